@@ -1,0 +1,43 @@
+# bowsim: the two commands are `make demo` and `make test`. Each bootstraps what it needs
+# (tools/bootstrap.sh) and skips setup steps whose inputs have not changed (stamps).
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+STAMP_DEPS  := .venv/.bowsim-deps
+STAMP_BUILD := ros_ws/install/.bowsim-build
+WS_SOURCES  := $(shell find ros_ws/src/bowsim_msgs bowsim_nodes -type f ! -path '*/__pycache__/*' ! -name '*.pyc' 2>/dev/null)
+IN_ENV      := . tools/env.sh &&
+
+.PHONY: help setup test lint demo bench clean
+
+help:
+	@echo "make demo   - run the end-to-end demo (sets everything up first)"
+	@echo "make test   - run the test suite (sets everything up first)"
+	@echo "make bench  - run the benchmarks, write benchmarks/results.json"
+	@echo "make setup  - only the setup: .venv with pinned wheels + colcon build of ros_ws"
+	@echo "make clean  - remove build products (keeps .venv)"
+
+setup: $(STAMP_BUILD)
+
+$(STAMP_DEPS): requirements.txt constraints.txt pyproject.toml tools/bootstrap.sh
+	tools/bootstrap.sh deps
+	touch $@
+
+$(STAMP_BUILD): $(STAMP_DEPS) $(WS_SOURCES)
+	tools/bootstrap.sh build
+	touch $@
+
+lint: setup
+	$(IN_ENV) ruff check .
+
+test: lint
+	$(IN_ENV) python -m pytest
+
+demo: setup
+	$(IN_ENV) python -m bowsim_core.demo
+
+bench: setup
+	$(IN_ENV) python benchmarks/run.py
+
+clean:
+	rm -rf ros_ws/build ros_ws/install ros_ws/log

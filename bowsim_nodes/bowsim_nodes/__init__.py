@@ -1,0 +1,1 @@
+"""ROS 2 nodes of bowsim: thin adapters around bowsim_core."""
