@@ -1,0 +1,42 @@
+"""The `bowsim` command: one entry point, one module per subcommand.
+
+Each subcommand module provides ``build_parser(parser)`` (adds its arguments to the given
+``argparse.ArgumentParser``) and ``run(args) -> int``. Modules are imported only when their
+subcommand runs, so ``bowsim --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``bowsim <subcommand> ...``; returns the process exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    top = argparse.ArgumentParser(
+        prog="bowsim",
+        description="bowsim: time-domain simulation of the bowed cello string.",
+        epilog="Run 'bowsim <subcommand> --help' for the options of one subcommand.",
+    )
+    names = sorted(SUBCOMMANDS)
+    top.add_argument("subcommand", choices=names, metavar="subcommand",
+                     help="; ".join(f"{n}: {SUBCOMMANDS[n][1]}" for n in names))
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in SUBCOMMANDS:
+        top.parse_args(argv[:1])  # prints help or the "invalid choice" error and exits
+        return 0
+    name, rest = argv[0], argv[1:]
+    module = importlib.import_module(SUBCOMMANDS[name][0])
+    parser = argparse.ArgumentParser(prog=f"bowsim {name}", description=SUBCOMMANDS[name][1])
+    module.build_parser(parser)
+    args = parser.parse_args(rest)
+    return int(module.run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
