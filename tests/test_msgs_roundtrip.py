@@ -1,4 +1,4 @@
-"""Every bowsim_msgs type builds, serializes to CDR and deserializes with rclpy, every field intact."""
+"""Every bowsim_msgs type builds, serializes to CDR and deserializes with rclpy intact."""
 
 from __future__ import annotations
 
