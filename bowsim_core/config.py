@@ -1,0 +1,43 @@
+"""Numerical thresholds and compiler flags of bowsim, in one place (spec §3.3, §4.3, §5, §6).
+
+Every tunable number used by the kernels and the filter design lives here, so that a change is
+one edit and tests can refer to the same value. Kernels take their ``fastmath`` flags from
+:data:`FASTMATH`; never hard-code ``fastmath=`` elsewhere.
+"""
+
+from __future__ import annotations
+
+# numba fastmath flag set for every @njit kernel. "nnan" and "ninf" are deliberately absent:
+# the kernels detect non-finite state (a diverging run must be reported, not optimised away).
+FASTMATH: set[str] = {"nsz", "arcp", "contract", "afn", "reassoc"}  # numba needs a set
+
+# --- reflection-function design (spec §3.3, §4.3) -------------------------------------------
+FFT_MIN_LENGTH = 32768
+"""Minimum FFT length for filter design (§3.3)."""
+FFT_ROUND_TRIPS = 16
+"""The FFT length is the smallest power of 2 >= max(FFT_MIN_LENGTH, FFT_ROUND_TRIPS x the
+longest round trip in samples), which keeps Lorentzian tails from wrapping around (§3.3)."""
+TRUNCATION_REL = 1e-5
+"""FIR truncation: keep taps up to the last |r| > TRUNCATION_REL x max|r| (§4.3.2 step 2)."""
+E_NC_MAX = 1e-3
+"""Largest accepted non-causal energy fraction E_nc (§4.3.2 step 1)."""
+PASSIVITY_LOG_G_FACTOR = 0.02
+"""Designs with ln G > PASSIVITY_LOG_G_FACTOR x pi / Q_line are rejected (§4.3.2 step 4)."""
+N_MIN = 8
+"""Short-segment threshold in samples (§4.3.4)."""
+LOWPASS_FRACTION_OF_NYQUIST = 0.3
+"""Default low-pass cutoff f_c = 0.3 x f_s/2 (§3.1)."""
+LOWPASS_TAPER_LO = 0.6
+LOWPASS_TAPER_HI = 1.4
+"""Raised-cosine taper of H_LP: 1 below 0.6 f_c, 0 above 1.4 f_c (§4.3.1)."""
+
+# --- sample rates (spec §3.3, §4.4) ---------------------------------------------------------
+FS_MIN = 44100.0
+"""Lowest accepted internal sample rate (Hz)."""
+FS_DEFAULT = 88200.0
+OUTPUT_RATE_DEFAULT = 44100.0
+
+# --- bridge junction (spec §6.2) ------------------------------------------------------------
+MODAL_1D_COS_MIN = 1e-6
+"""modal_1d: modes with |cos theta| below this have no X projection and are dropped
+(their X-projected mass m/cos^2 theta is infinite)."""
