@@ -1,0 +1,494 @@
+"""Automatic regime classification of a bowed-string waveform (spec §14).
+
+One implementation, :func:`classify_window`, with two front ends:
+
+* :func:`classify_run` labels a whole simulated run from its last 0.4 of the run (the last
+  0.4 s of a 1.0 s run), optionally checking stationarity by classifying the two halves of that
+  window separately (§14 "Window");
+* :class:`StreamingClassifier` labels sliding windows (default 0.1 s, hop 10 ms) of a block
+  stream, as the ROS classifier node does; a gap in ``first_sample`` drops the buffer and is
+  reported, so no window ever spans it.
+
+The thresholds are the spec's [E] choices (§14); they are named module constants below.
+
+Confidence
+----------
+``Label.confidence`` in [0, 1] is the *decision margin*: how far the window's features lie
+inside the region of the feature space that gave the label, in units of that region's
+tolerance, capped at 1 and multiplied by the strength of the periodicity where a period was
+used. A label with confidence near 0 would change under a small perturbation of q, k, d or ρ;
+confidence 1 means every condition holds with at least its full tolerance to spare.
+
+* periodic labels: ``min_i margin_i * clip((ρ - ρ_thr) / (1 - ρ_thr), 0, 1)``, where
+  ``ρ_thr`` = max(0.8, r_max − 0.05) is the peak-acceptance threshold and ``margin_i`` is, for
+  each condition of the rule that fired, the distance of q, k or d to the nearer bound of that
+  condition divided by the distance from the ideal value to the same bound (q = 1 and k = 1
+  with bounds ±0.1; d = β inside [0.5β, 1.6β + 3f0/f_c]; m·q = 1 with bounds ±0.08), or for a
+  one-sided condition (k ≥ 1.1, q ≥ 1.2, k < 1.5, d outside the Helmholtz interval) the
+  distance past its bound over that condition's tolerance (0.1 for q and k, the Helmholtz
+  interval's distance from β for d), each clipped to [0, 1];
+* ``stuck``: 1 (no slip sample is an exact statement);
+* ``continuous_slip``: (d − 0.98) / 0.02; ``decayed``: 1 − RMS / RMS_threshold;
+* ``aperiodic`` without an accepted period: 1 − max(r_max, 0) (the best correlation peak);
+  with a period that fits no rule: the smallest distance of (q, k) to any rule's region over
+  its tolerance; from the halves check: the smaller of the two halves' confidences;
+* ``unknown`` (a reported gap): 0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from bowsim_core.errors import ParameterError
+from bowsim_core.states import REGIME_CODE, STICK
+
+__all__ = [
+    "Label",
+    "StreamingClassifier",
+    "classify_run",
+    "classify_window",
+    "RUN_WINDOW_FRACTION",
+]
+
+# --- thresholds of spec §14 [E] ----------------------------------------------------------
+RUN_WINDOW_FRACTION = 0.4
+"""classify_run analyses the last 0.4 of the run (0.4 s of a 1 s run)."""
+CONTINUOUS_SLIP_DUTY = 0.98
+"""Slip duty above this is ``continuous_slip``."""
+DECAYED_RMS_FRACTION = 0.05
+"""RMS of F_br,X below this fraction of the Helmholtz RMS 2 Z0 v_b / (β √12) is ``decayed``."""
+MERGE_GAP = 2
+"""Slip runs separated by stick gaps shorter than this (samples) are merged."""
+MIN_SLIP = 2
+"""Merged slip runs shorter than this (samples) are dropped."""
+LAG_MIN = 0.15
+LAG_MAX = 4.5
+"""Autocorrelation lag range, in nominal periods N0 = f_s / f0."""
+RHO_MIN = 0.8
+RHO_DROP = 0.05
+"""A period peak is accepted if r >= max(RHO_MIN, r_max - RHO_DROP)."""
+Q_TOL = 0.1
+"""|q - 1| <= Q_TOL counts as the nominal period."""
+K_TOL = 0.1
+"""|k - 1| < K_TOL counts as one slip per period."""
+D_LO_BETA = 0.5
+D_HI_BETA = 1.6
+D_HI_FC = 3.0
+"""Helmholtz slip duty: D_LO_BETA β <= d <= D_HI_BETA β + D_HI_FC f0 / f_c."""
+RAMAN_ORDERS = (2, 3, 4, 5)
+RAMAN_TOL = 0.08
+"""raman_higher if |m q - 1| <= RAMAN_TOL for some m in RAMAN_ORDERS."""
+Q_LONG = 1.2
+K_ALF = 1.5
+"""q >= Q_LONG: ALF if k < K_ALF, else multiple_slip (period-doubled motion)."""
+Z0_DEFAULT = 0.55
+"""String impedance of the default D3 string [N s/m] (spec §3.1), for the decayed threshold."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Label:
+    """The regime of one analysis window.
+
+    Attributes
+    ----------
+    regime : str
+        Regime name, one of ``bowsim_core.states.REGIMES``.
+    code : int
+        ``REGIME_CODE[regime]`` (= ``bowsim_msgs/RegimeLabel`` constants).
+    window_start, window_end : int
+        Absolute sample indices of the window, end exclusive. For a gap report (``unknown``)
+        they are the expected next sample and the ``first_sample`` actually received.
+    q : float
+        Period ratio τ*/N0 [1]; 0 if no period was found.
+    k : float
+        Slips per detected period [1]; 0 if no period was found.
+    d : float
+        Slip duty, fraction of non-stick samples [1].
+    rho : float
+        Normalised autocorrelation at the period (or the best peak if none was accepted) [1].
+    m : int
+        Raman order for ``raman_higher`` (1 for the single-short-slip form), 0 otherwise.
+    confidence : float
+        Decision margin in [0, 1], see the module docstring.
+    """
+
+    regime: str
+    code: int
+    window_start: int
+    window_end: int
+    q: float
+    k: float
+    d: float
+    rho: float
+    m: int
+    confidence: float
+
+    def to_dict(self) -> dict:
+        """The label as a plain dict (JSON/CSV friendly)."""
+        return dataclasses.asdict(self)
+
+
+def _label(regime: str, start: int, end: int, q=0.0, k=0.0, d=0.0, rho=0.0, m=0, conf=1.0):
+    return Label(regime, REGIME_CODE[regime], int(start), int(end), float(q), float(k),
+                 float(d), float(rho), int(m), float(min(1.0, max(0.0, conf))))
+
+
+def _margin(x: float, lo: float, ideal: float, hi: float) -> float:
+    """Distance of x inside [lo, hi] to the nearer bound, in units of the distance from the
+    ideal value to that bound, clipped to [0, 1] (1 at the ideal value)."""
+    m = (x - lo) / (ideal - lo) if x < ideal else (hi - x) / (hi - ideal)
+    return min(1.0, max(0.0, m))
+
+
+# --- features -----------------------------------------------------------------------------
+def _slip_episodes(state: np.ndarray) -> int:
+    """Number of slip episodes (§14 step 2).
+
+    Maximal runs of non-stick samples; runs separated by stick gaps shorter than MERGE_GAP
+    samples are merged, then runs shorter than MIN_SLIP samples are dropped.
+    """
+    slip = np.concatenate(([False], state != STICK, [False]))
+    edges = np.flatnonzero(np.diff(slip.astype(np.int8)))
+    starts, ends = edges[0::2], edges[1::2]  # run i covers [starts[i], ends[i])
+    if starts.size == 0:
+        return 0
+    keep_break = (starts[1:] - ends[:-1]) >= MERGE_GAP  # gap long enough: runs stay separate
+    first = np.concatenate(([0], np.flatnonzero(keep_break) + 1))
+    last = np.concatenate((np.flatnonzero(keep_break), [starts.size - 1]))
+    lengths = ends[last] - starts[first]
+    return int(np.count_nonzero(lengths >= MIN_SLIP))
+
+
+def _autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
+    """Normalised autocorrelation r(τ), τ = 0..max_lag, summed over the overlap (§14 step 3).
+
+    r(τ) = Σ x[n] x[n+τ] / √(Σ x²[n] · Σ x²[n+τ]), both energies over the overlap.
+    """
+    n = x.size
+    nfft = 1 << int(2 * n - 1).bit_length()
+    spec = np.fft.rfft(x, nfft)
+    acf = np.fft.irfft(spec.real**2 + spec.imag**2, nfft)[: max_lag + 1]
+    c = np.concatenate(([0.0], np.cumsum(x * x)))
+    tau = np.arange(max_lag + 1)
+    e_head = c[n - tau]  # Σ_{n=0}^{N-1-τ} x²
+    e_tail = c[n] - c[tau]  # Σ_{n=τ}^{N-1} x²
+    den = np.sqrt(e_head * e_tail)
+    r = np.zeros(max_lag + 1)
+    ok = den > 0.0
+    r[ok] = acf[ok] / den[ok]
+    return r
+
+
+def _period(r: np.ndarray, lag_lo: int, lag_hi: int):
+    """Period detection (§14 step 3): returns (τ*, ρ, ρ_thr, r_max); τ* = 0 if none accepted."""
+    i = np.arange(max(lag_lo, 1), min(lag_hi, r.size - 2) + 1)
+    peaks = i[(r[i] > r[i - 1]) & (r[i] >= r[i + 1])]
+    if peaks.size == 0:
+        return 0.0, 0.0, RHO_MIN, 0.0
+    r_max = float(r[peaks].max())
+    thr = max(RHO_MIN, r_max - RHO_DROP)
+    ok = peaks[r[peaks] >= thr]
+    if ok.size == 0:
+        return 0.0, r_max, thr, r_max
+    p = int(ok[0])  # smallest qualifying lag: avoids octave errors
+    a, b, c = r[p - 1], r[p], r[p + 1]
+    curv = a - 2.0 * b + c
+    delta = 0.5 * (a - c) / curv if curv < 0.0 else 0.0
+    rho = min(1.0, b - 0.25 * (a - c) * delta)
+    return p + delta, rho, thr, r_max
+
+
+# --- the classifier -------------------------------------------------------------------------
+def _check_scalar(name: str, value: float, lo: float, hi: float, allowed: str) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and lo < value < hi):
+        raise ParameterError(name, value, allowed)
+    return value
+
+
+def _check_signals(bridge_force_x, state) -> tuple[np.ndarray, np.ndarray]:
+    F = np.asarray(bridge_force_x, dtype=np.float64)
+    s = np.asarray(state)
+    if F.ndim != 1 or s.shape != F.shape:
+        raise ParameterError("state", f"shape {s.shape}", f"1-D, shape {F.shape} like "
+                             "bridge_force_x")
+    if not np.all(np.isfinite(F)):
+        bad = int(np.flatnonzero(~np.isfinite(F))[0])
+        raise ParameterError(f"bridge_force_x[{bad}]", float(F[bad]), "finite values")
+    if s.size and (s.min() < 0 or s.max() > 3):
+        raise ParameterError("state", int(s.max() if s.max() > 3 else s.min()),
+                             "{0, 1, 2, 3} (stick, slip-, slip+, free)")
+    return F, s
+
+
+def _check_rates(fs, f0, beta, v_b, f_c, Z0):
+    fs = _check_scalar("fs", fs, 0.0, math.inf, "(0, inf) Hz")
+    f0 = _check_scalar("f0", f0, 0.0, fs / 2, f"(0, fs/2 = {fs / 2:g}) Hz")
+    beta = _check_scalar("beta", beta, 0.0, 0.5, "(0, 0.5)")
+    v_b = _check_scalar("v_b", v_b, -math.inf, math.inf, "finite values (m/s)")
+    f_c = _check_scalar("f_c", f_c, 0.0, math.inf, "(0, inf) Hz")
+    Z0 = _check_scalar("Z0", Z0, 0.0, math.inf, "(0, inf) N s/m")
+    return fs, f0, beta, v_b, f_c, Z0
+
+
+def classify_window(bridge_force_x, state, fs: float, f0: float, beta: float, v_b: float,
+                    f_c: float, *, Z0: float = Z0_DEFAULT, window_start: int = 0) -> Label:
+    """Classify one window of a bowed-string signal (spec §14 steps 1-4).
+
+    Parameters
+    ----------
+    bridge_force_x : array_like, shape (N,)
+        Bridge force F_br,X [N] at ``fs``.
+    state : array_like of int, shape (N,)
+        Contact state per sample (``bowsim_core.states``: stick, slip-, slip+, free). Free
+        samples (F_eff = 0) count as non-stick.
+    fs : float
+        Sample rate of the signals [Hz].
+    f0 : float
+        Nominal fundamental [Hz]; N0 = fs / f0 samples per period.
+    beta : float
+        Relative bow position β, in (0, 0.5).
+    v_b : float
+        Bow speed [m/s]; its magnitude sets the decayed threshold.
+    f_c : float
+        Low-pass cut-off of the reflection functions [Hz] (widens the Helmholtz duty bound).
+    Z0 : float, optional
+        String impedance [N s/m] for the decayed threshold 0.05 × 2 Z0 |v_b| / (β √12).
+    window_start : int, optional
+        Absolute index of the first sample, copied into the label.
+
+    Returns
+    -------
+    Label
+    """
+    F, s = _check_signals(bridge_force_x, state)
+    fs, f0, beta, v_b, f_c, Z0 = _check_rates(fs, f0, beta, v_b, f_c, Z0)
+    N0 = fs / f0
+    lag_hi = int(math.floor(LAG_MAX * N0))
+    if F.size < lag_hi + 2 + int(N0):
+        raise ParameterError("window length", F.size, f">= {lag_hi + 2 + int(N0)} samples "
+                             f"(4.5 + 1 nominal periods at fs = {fs:g} Hz)")
+    return _classify(F, s, N0, beta, abs(v_b), f0 / f_c, Z0, int(window_start))
+
+
+def _classify(F, s, N0, beta, v_b, f0_over_fc, Z0, start) -> Label:
+    n = F.size
+    end = start + n
+    nonstick = int(np.count_nonzero(s != STICK))
+    d = nonstick / n
+    # step 1: trivial states
+    if nonstick == 0:
+        return _label("stuck", start, end, d=0.0, conf=1.0)
+    if d > CONTINUOUS_SLIP_DUTY:
+        return _label("continuous_slip", start, end, d=d,
+                      conf=(d - CONTINUOUS_SLIP_DUTY) / (1.0 - CONTINUOUS_SLIP_DUTY))
+    x = F - F.mean()
+    rms = math.sqrt(float(np.dot(x, x)) / n)
+    rms_thr = DECAYED_RMS_FRACTION * 2.0 * Z0 * v_b / (beta * math.sqrt(12.0))
+    if rms < rms_thr:
+        return _label("decayed", start, end, d=d, conf=1.0 - rms / rms_thr)
+    # steps 2-3: slip episodes and period
+    n_slip = _slip_episodes(s)
+    lag_lo, lag_hi = int(math.ceil(LAG_MIN * N0)), int(math.floor(LAG_MAX * N0))
+    r = _autocorrelation(x, lag_hi + 1)
+    tau, rho, thr, r_max = _period(r, lag_lo, lag_hi)
+    if tau == 0.0:
+        return _label("aperiodic", start, end, d=d, rho=r_max, conf=1.0 - max(r_max, 0.0))
+    q = tau / N0
+    k = n_slip * tau / n
+    periodic = min(1.0, max(0.0, (rho - thr) / (1.0 - thr))) if thr < 1.0 else 1.0
+    # step 4: decision
+    if abs(q - 1.0) <= Q_TOL and abs(k - 1.0) < K_TOL:
+        d_lo, d_hi = D_LO_BETA * beta, D_HI_BETA * beta + D_HI_FC * f0_over_fc
+        base = min(_margin(q, 1 - Q_TOL, 1.0, 1 + Q_TOL), _margin(k, 1 - K_TOL, 1.0, 1 + K_TOL))
+        if d < d_lo:
+            return _label("raman_higher", start, end, q, k, d, rho, 1,
+                          min(base, (d_lo - d) / d_lo) * periodic)
+        if d > d_hi:
+            return _label("multiple_slip", start, end, q, k, d, rho, 0,
+                          min(base, (d - d_hi) / (d_hi - beta)) * periodic)
+        return _label("helmholtz", start, end, q, k, d, rho, 0,
+                      min(base, _margin(d, d_lo, beta, d_hi)) * periodic)
+    if abs(q - 1.0) <= Q_TOL and k >= 1.0 + K_TOL:
+        conf = min(_margin(q, 1 - Q_TOL, 1.0, 1 + Q_TOL), (k - 1.0) / K_TOL)
+        return _label("multiple_slip", start, end, q, k, d, rho, 0, min(1.0, conf) * periodic)
+    for m in RAMAN_ORDERS:
+        if abs(m * q - 1.0) <= RAMAN_TOL:
+            conf = 1.0 - abs(m * q - 1.0) / RAMAN_TOL
+            return _label("raman_higher", start, end, q, k, d, rho, m, conf * periodic)
+    if q >= Q_LONG:
+        conf_q = min(1.0, (q - Q_LONG) / Q_TOL)
+        if k < K_ALF:
+            return _label("alf", start, end, q, k, d, rho, 0,
+                          min(conf_q, (K_ALF - k) / K_TOL) * periodic)
+        return _label("multiple_slip", start, end, q, k, d, rho, 0,
+                      min(conf_q, (k - K_ALF) / K_TOL) * periodic)
+    # no rule fired: distance to the nearest rule region, in units of its tolerance
+    if abs(q - 1.0) <= Q_TOL:  # nominal period but fewer than 0.9 slips per period
+        dist = (1.0 - K_TOL - k) / K_TOL
+    else:  # Q_TOL < |q - 1| and q < Q_LONG, outside every Raman band
+        dist = min([abs(q - 1.0) - Q_TOL, Q_LONG - q]
+                   + [abs(m * q - 1.0) - RAMAN_TOL for m in RAMAN_ORDERS]) / Q_TOL
+    return _label("aperiodic", start, end, q, k, d, rho, 0, dist)
+
+
+def classify_run(bridge_force_x, state, fs: float, f0: float, beta: float, v_b: float,
+                 f_c: float, *, Z0: float = Z0_DEFAULT, check_halves: bool = False,
+                 first_sample: int = 0) -> Label:
+    """Classify a whole run from its last 0.4 (spec §14 "Window").
+
+    Parameters
+    ----------
+    bridge_force_x, state, fs, f0, beta, v_b, f_c, Z0
+        As in :func:`classify_window`; the arrays hold the whole run.
+    check_halves : bool, optional
+        Stationarity check: classify the two halves of the window too, and label the run
+        ``aperiodic`` if they disagree (their confidence is then the smaller of the two
+        halves'). Each half must itself be long enough for :func:`classify_window`.
+    first_sample : int, optional
+        Absolute index of the run's first sample (window indices are offset by it).
+
+    Returns
+    -------
+    Label
+        With ``window_start``/``window_end`` the analysed window.
+    """
+    F, s = _check_signals(bridge_force_x, state)
+    n_win = int(round(RUN_WINDOW_FRACTION * F.size))
+    lo = F.size - n_win
+    whole = classify_window(F[lo:], s[lo:], fs, f0, beta, v_b, f_c, Z0=Z0,
+                            window_start=first_sample + lo)
+    if not check_halves:
+        return whole
+    mid = lo + n_win // 2
+    halves = [classify_window(F[a:b], s[a:b], fs, f0, beta, v_b, f_c, Z0=Z0,
+                              window_start=first_sample + a)
+              for a, b in ((lo, mid), (mid, F.size))]
+    if halves[0].regime == halves[1].regime:
+        return whole
+    return dataclasses.replace(whole, regime="aperiodic", code=REGIME_CODE["aperiodic"], m=0,
+                               confidence=min(h.confidence for h in halves))
+
+
+class StreamingClassifier:
+    """Sliding-window regime classification of a block stream (spec §14, last note).
+
+    Windows of ``window_s`` seconds are classified every ``hop_s`` seconds, once a full window
+    of contiguous samples has arrived. The windows of one contiguous stretch end at
+    ``first + W + i·H`` (W, H in samples, ``first`` the stretch's first sample).
+
+    Parameters
+    ----------
+    fs : float
+        Sample rate of the pushed signals [Hz].
+    f0 : float
+        Nominal fundamental [Hz].
+    f_c : float
+        Low-pass cut-off of the reflection functions [Hz].
+    window_s, hop_s : float, optional
+        Window length and hop [s]; the window must hold at least 5.5 nominal periods.
+    Z0 : float, optional
+        String impedance [N s/m] for the decayed threshold.
+
+    Attributes
+    ----------
+    gaps : list of tuple(int, int)
+        Every discontinuity seen, as (expected first_sample, received first_sample).
+    """
+
+    def __init__(self, fs: float, f0: float, f_c: float, window_s: float = 0.1,
+                 hop_s: float = 0.01, *, Z0: float = Z0_DEFAULT) -> None:
+        self.fs, self.f0, _, _, self.f_c, self.Z0 = _check_rates(fs, f0, 0.1, 0.0, f_c, Z0)
+        self.window = int(round(_check_scalar("window_s", window_s, 0.0, math.inf,
+                                              "(0, inf) s") * self.fs))
+        self.hop = int(round(_check_scalar("hop_s", hop_s, 0.0, math.inf, "(0, inf) s")
+                             * self.fs))
+        N0 = self.fs / self.f0
+        need = int(math.floor(LAG_MAX * N0)) + 2 + int(N0)
+        if self.window < need:
+            raise ParameterError("window_s", window_s, f">= {need / self.fs:.4g} s "
+                                 "(4.5 + 1 nominal periods)")
+        if self.hop < 1:
+            raise ParameterError("hop_s", hop_s, f">= {1 / self.fs:.3g} s (one sample)")
+        self.gaps: list[tuple[int, int]] = []
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all buffered samples (the next push starts a new contiguous stretch)."""
+        self._expected: int | None = None
+        self._buf_start = 0  # absolute index of the buffer's first sample
+        self._next_end = 0  # absolute end (exclusive) of the next window
+        self._F = np.empty(0)
+        self._s = np.empty(0, dtype=np.uint8)
+        self._beta = np.empty(0)
+        self._vb = np.empty(0)
+
+    def push(self, first_sample: int, bridge_force_x, state, beta, v_b) -> list[Label]:
+        """Add one block and classify every window it completes.
+
+        Parameters
+        ----------
+        first_sample : int
+            Absolute index of the block's first sample.
+        bridge_force_x : array_like, shape (n,)
+            Bridge force F_br,X [N].
+        state : array_like of int, shape (n,)
+            Contact state per sample.
+        beta, v_b : float or array_like, shape (n,)
+            Relative bow position and bow speed [m/s] per sample (or constant); a window
+            uses their means.
+
+        Returns
+        -------
+        list of Label
+            In time order. A gap (``first_sample`` differs from the expected next sample)
+            drops the buffer and yields one ``unknown`` label whose ``window_start`` is the
+            expected sample and ``window_end`` the received one (smaller for a restart).
+        """
+        F, s = _check_signals(bridge_force_x, state)
+        n = F.size
+        beta = self._control("beta", beta, n, 0.0, 0.5)
+        v_b = self._control("v_b", v_b, n, -math.inf, math.inf)
+        first_sample = int(first_sample)
+        labels: list[Label] = []
+        if self._expected is not None and first_sample != self._expected:
+            self.gaps.append((self._expected, first_sample))
+            labels.append(_label("unknown", self._expected, first_sample, conf=0.0))
+            self.reset()
+        if self._expected is None:
+            self._buf_start = first_sample
+            self._next_end = first_sample + self.window
+        self._expected = first_sample + n
+        self._F = np.concatenate((self._F, F))
+        self._s = np.concatenate((self._s, s.astype(np.uint8)))
+        self._beta = np.concatenate((self._beta, beta))
+        self._vb = np.concatenate((self._vb, v_b))
+        N0 = self.fs / self.f0
+        buf_end = self._buf_start + self._F.size
+        while self._next_end <= buf_end:
+            a = self._next_end - self.window - self._buf_start
+            b = a + self.window
+            labels.append(_classify(self._F[a:b], self._s[a:b], N0,
+                                    float(self._beta[a:b].mean()),
+                                    abs(float(self._vb[a:b].mean())), self.f0 / self.f_c,
+                                    self.Z0, self._buf_start + a))
+            self._next_end += self.hop
+        drop = self._next_end - self.window - self._buf_start  # keep only what is still needed
+        if drop > 0:
+            self._F, self._s = self._F[drop:], self._s[drop:]
+            self._beta, self._vb = self._beta[drop:], self._vb[drop:]
+            self._buf_start += drop
+        return labels
+
+    @staticmethod
+    def _control(name: str, value, n: int, lo: float, hi: float) -> np.ndarray:
+        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
+        bad = ~(np.isfinite(arr) & (arr > lo) & (arr < hi))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ParameterError(f"{name}[{i}]", float(arr[i]),
+                                 f"({lo:g}, {hi:g})" if math.isfinite(hi) else "finite values")
+        return arr

@@ -1,0 +1,303 @@
+"""Regime classifier (spec §14) on synthetic canonical waveforms, streaming windows and gaps.
+
+The synthetic signals are idealised stick-slip waveforms: the bridge force falls linearly
+during stick and jumps back during each slip (the Helmholtz sawtooth for one slip of duty β
+per period, Euphonics §9.3.1), with the contact state marking the slips.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bowsim_core.classifier import (
+    Label,
+    StreamingClassifier,
+    _autocorrelation,
+    _slip_episodes,
+    classify_run,
+    classify_window,
+)
+from bowsim_core.errors import ParameterError
+from bowsim_core.states import REGIME_CODE, SLIP_BACKWARD, STICK
+
+FS = 88200.0
+F0 = 146.8
+N0 = FS / F0
+FC = 0.3 * FS / 2
+VB = 0.05
+Z0 = 0.55
+
+
+def stick_slip(n: int, period: float, slips, beta: float, amp: float = 1.0, phase0=0.37):
+    """Periodic stick-slip signal.
+
+    ``slips`` is a list of (onset phase, duration as a fraction of ``period``, relative jump).
+    Returns (bridge_force_x, state); the force amplitude is ``amp`` x the Helmholtz jump
+    2 Z0 v_b / β.
+    """
+    ph = np.mod(np.arange(n) / period + phase0, 1.0)
+    state = np.full(n, STICK, dtype=np.uint8)
+    force = np.zeros(n)
+    total = sum(j for _, _, j in slips)
+    for onset, width, jump in slips:
+        u = np.mod(ph - onset, 1.0)
+        inside = u < width
+        state[inside] = SLIP_BACKWARD
+        force += jump * np.where(inside, u / width, 1.0)
+    force -= total * ph
+    return amp * 2 * Z0 * VB / beta * force, state
+
+
+def classify(force, state, beta, **kw):
+    return classify_window(force, state, FS, F0, beta, VB, FC, Z0=Z0, **kw)
+
+
+W = int(0.4 * FS)
+
+
+@pytest.mark.parametrize("beta", [0.02, 0.05, 0.1, 0.2])
+def test_ideal_helmholtz(beta):
+    F, s = stick_slip(W, N0, [(0.0, beta, 1.0)], beta)
+    lab = classify(F, s, beta)
+    assert lab.regime == "helmholtz" and lab.code == REGIME_CODE["helmholtz"]
+    assert abs(lab.q - 1.0) < 1e-3
+    assert abs(lab.k - 1.0) < 0.02
+    assert abs(lab.d - beta) < 2 / N0
+    assert lab.rho > 0.99
+    assert lab.m == 0
+    assert lab.confidence > 0.7
+
+
+def test_helmholtz_confidence_falls_near_the_duty_bound():
+    beta = 0.1
+    F, s = stick_slip(W, N0, [(0.0, 0.52 * beta, 1.0)], beta)
+    lab = classify(F, s, beta)
+    assert lab.regime == "helmholtz"
+    assert lab.confidence < 0.1
+
+
+def test_double_slip():
+    beta = 0.1
+    F, s = stick_slip(W, N0, [(0.0, beta, 1.0), (0.5, beta / 2, 0.4)], beta)
+    lab = classify(F, s, beta)
+    assert lab.regime == "multiple_slip"
+    assert abs(lab.q - 1) < 1e-3 and abs(lab.k - 2) < 0.05
+
+
+def test_long_slip_is_multiple_slip():
+    beta = 0.05
+    F, s = stick_slip(W, N0, [(0.0, 3 * beta, 1.0)], beta)
+    assert classify(F, s, beta).regime == "multiple_slip"
+
+
+def test_short_single_slip_is_raman_higher():
+    beta = 0.1
+    F, s = stick_slip(W, N0, [(0.0, 0.3 * beta, 1.0)], beta)
+    lab = classify(F, s, beta)
+    assert (lab.regime, lab.m) == ("raman_higher", 1)
+
+
+@pytest.mark.parametrize("ratio", [1.5, 2.0])
+def test_alf(ratio):
+    beta = 0.05
+    F, s = stick_slip(W, ratio * N0, [(0.0, beta, 1.0)], beta)
+    lab = classify(F, s, beta)
+    assert lab.regime == "alf"
+    assert abs(lab.q - ratio) < 2e-3
+    assert abs(lab.k - 1) < 0.05
+
+
+def test_period_doubled_helmholtz_is_multiple_slip():
+    beta = 0.05
+    F, s = stick_slip(W, 2 * N0, [(0.0, beta / 2, 1.0), (0.5, beta / 2 * 0.7, 0.3)], beta)
+    lab = classify(F, s, beta)
+    assert lab.regime == "multiple_slip"
+    assert abs(lab.q - 2) < 2e-3 and abs(lab.k - 2) < 0.05
+
+
+@pytest.mark.parametrize("m", [2, 3])
+def test_raman_orders(m):
+    beta = 0.05
+    F, s = stick_slip(W, N0 / m, [(0.0, beta, 1.0)], beta)
+    lab = classify(F, s, beta)
+    assert (lab.regime, lab.m) == ("raman_higher", m)
+    assert abs(lab.q - 1 / m) < 1e-3
+
+
+def test_aperiodic_noise():
+    rng = np.random.default_rng(5)
+    beta = 0.1
+    F = rng.normal(0.0, 2 * Z0 * VB / beta, W)
+    s = np.where(rng.random(W) < 0.2, SLIP_BACKWARD, STICK).astype(np.uint8)
+    lab = classify(F, s, beta)
+    assert lab.regime == "aperiodic"
+    assert lab.q == 0.0 and lab.rho < 0.8
+    assert lab.confidence > 0.5
+
+
+def test_stuck_decayed_continuous_slip():
+    beta = 0.1
+    F, s = stick_slip(W, N0, [(0.0, beta, 1.0)], beta)
+    stuck = classify(F, np.zeros(W, np.uint8), beta)
+    assert (stuck.regime, stuck.d, stuck.confidence) == ("stuck", 0.0, 1.0)
+    decayed = classify(0.01 * F, s, beta)
+    assert decayed.regime == "decayed" and decayed.confidence > 0.5
+    # the threshold is 5 % of the Helmholtz RMS: 6 % is no longer decayed
+    assert classify(0.06 * F, s, beta).regime == "helmholtz"
+    cont = classify(F, np.full(W, SLIP_BACKWARD, np.uint8), beta)
+    assert cont.regime == "continuous_slip" and cont.d == 1.0
+
+
+def naive_slip_episodes(state):
+    runs = []  # [start, end) of maximal non-stick runs
+    for i, st in enumerate(state):
+        if st != STICK:
+            if runs and runs[-1][1] == i:
+                runs[-1][1] = i + 1
+            else:
+                runs.append([i, i + 1])
+    merged = []
+    for r in runs:
+        if merged and r[0] - merged[-1][1] < 2:
+            merged[-1][1] = r[1]
+        else:
+            merged.append(list(r))
+    return sum(1 for a, b in merged if b - a >= 2)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_slip_episodes_match_naive(seed):
+    rng = np.random.default_rng(seed)
+    s = (rng.random(3000) < [0.1, 0.4, 0.7, 0.5, 0.95][seed]).astype(np.uint8)
+    assert _slip_episodes(s) == naive_slip_episodes(s)
+
+
+def test_autocorrelation_matches_direct_sum():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=1500)
+    r = _autocorrelation(x, 700)
+    for tau in (0, 1, 90, 333, 700):
+        a, b = x[: x.size - tau], x[tau:]
+        assert r[tau] == pytest.approx(a @ b / np.sqrt((a @ a) * (b @ b)), abs=1e-12)
+
+
+def test_classify_run_uses_last_fraction_and_halves():
+    beta = 0.1
+    n = int(FS)  # 1 s run
+    F, s = stick_slip(n, N0, [(0.0, beta, 1.0)], beta)
+    F[: n // 2] *= 0.0  # a first half that would be "stuck"/decayed is outside the window
+    s[: n // 2] = STICK
+    lab = classify_run(F, s, FS, F0, beta, VB, FC, Z0=Z0, first_sample=100)
+    assert lab.regime == "helmholtz"
+    assert (lab.window_start, lab.window_end) == (100 + n - int(0.4 * n), 100 + n)
+    # non-stationary window: Helmholtz, then one short slip per period (raman_higher)
+    F2, s2 = stick_slip(n, N0, [(0.0, 0.4 * beta, 1.0)], beta)
+    half = n - int(0.2 * n)
+    F[half:], s[half:] = F2[half:], s2[half:]
+    assert classify_run(F, s, FS, F0, beta, VB, FC, Z0=Z0).regime == "helmholtz"
+    lab = classify_run(F, s, FS, F0, beta, VB, FC, Z0=Z0, check_halves=True)
+    assert lab.regime == "aperiodic" and lab.code == REGIME_CODE["aperiodic"]
+    assert 0.0 <= lab.confidence <= 1.0
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"beta": 0.7}, "beta"),
+        ({"beta": float("nan")}, "beta"),
+        ({"fs": -1.0}, "fs"),
+        ({"f_c": 0.0}, "f_c"),
+    ],
+)
+def test_bad_scalars(kw, field):
+    F, s = stick_slip(W, N0, [(0.0, 0.1, 1.0)], 0.1)
+    args = {"fs": FS, "f0": F0, "beta": 0.1, "v_b": VB, "f_c": FC} | kw
+    with pytest.raises(ParameterError, match=field):
+        classify_window(F, s, **args)
+
+
+def test_bad_arrays():
+    F, s = stick_slip(W, N0, [(0.0, 0.1, 1.0)], 0.1)
+    F[17] = np.nan
+    with pytest.raises(ParameterError, match=r"bridge_force_x\[17\] = nan"):
+        classify(F, s, 0.1)
+    with pytest.raises(ParameterError, match="state"):
+        classify(F[:100], s, 0.1)
+    with pytest.raises(ParameterError, match="state"):
+        classify(np.zeros(W), np.full(W, 7), 0.1)
+    with pytest.raises(ParameterError, match="window length"):
+        classify(np.zeros(2000), np.zeros(2000, np.uint8), 0.1)
+    with pytest.raises(ParameterError, match="window_s"):
+        StreamingClassifier(FS, F0, FC, window_s=0.02)
+
+
+def blocks(F, s, size, start=0):
+    for a in range(0, F.size, size):
+        yield start + a, F[a : a + size], s[a : a + size]
+
+
+def test_streaming_windows_equal_classify_window():
+    beta = 0.07
+    n = int(0.5 * FS)
+    F, s = stick_slip(n, N0, [(0.0, beta, 1.0)], beta)
+    sc = StreamingClassifier(FS, F0, FC, window_s=0.1, hop_s=0.01, Z0=Z0)
+    labels = []
+    for first, f, st in blocks(F, s, 882, start=1000):
+        labels += sc.push(first, f, st, beta, VB)
+    win, hop = 8820, 882
+    assert len(labels) == (n - win) // hop + 1
+    for i, lab in enumerate(labels):
+        assert isinstance(lab, Label)
+        assert (lab.window_start, lab.window_end) == (1000 + i * hop, 1000 + i * hop + win)
+        a = lab.window_start - 1000
+        assert lab == classify(F[a : a + win], s[a : a + win], beta, window_start=1000 + a)
+        assert lab.regime == "helmholtz"
+    # the labels do not depend on how the stream is cut into blocks
+    sc2 = StreamingClassifier(FS, F0, FC, Z0=Z0)
+    labels2, a = [], 0
+    for size in [1, 5000, 37, 20000, 1234] * 10:
+        if a >= n:
+            break
+        labels2 += sc2.push(1000 + a, F[a : a + size], s[a : a + size],
+                            np.full(min(size, n - a), beta), VB)
+        a += size
+    assert labels2 == labels
+
+
+def test_streaming_gap_and_restart():
+    beta = 0.1
+    n = int(0.4 * FS)
+    F, s = stick_slip(n, N0, [(0.0, beta, 1.0)], beta)
+    sc = StreamingClassifier(FS, F0, FC, Z0=Z0)
+    labels = []
+    missing = (11 * 882, 13 * 882)  # two blocks lost
+    for first, f, st in blocks(F, s, 882):
+        if missing[0] <= first < missing[1]:
+            continue
+        labels += sc.push(first, f, st, beta, VB)
+    gaps = [lab for lab in labels if lab.regime == "unknown"]
+    assert len(gaps) == 1 and sc.gaps == [missing]
+    assert (gaps[0].window_start, gaps[0].window_end) == missing
+    assert gaps[0].confidence == 0.0 and gaps[0].code == REGIME_CODE["unknown"]
+    after = labels[labels.index(gaps[0]) + 1 :]
+    assert after and after[0].window_start == missing[1]
+    for lab in labels:
+        if lab.regime != "unknown":  # no window spans the missing samples
+            assert lab.window_end <= missing[0] or lab.window_start >= missing[1]
+            assert lab.regime == "helmholtz"
+    # a restart (first_sample goes back) is reported too and starts a fresh stretch
+    out = sc.push(0, F[:882], s[:882], beta, VB)
+    assert [lab.regime for lab in out] == ["unknown"] and sc.gaps[-1] == (n, 0)
+
+
+def test_streaming_regime_change_and_bad_controls():
+    beta = 0.1
+    n = int(0.3 * FS)
+    F, s = stick_slip(n, N0, [(0.0, beta, 1.0)], beta)
+    s[n // 2 :] = STICK
+    sc = StreamingClassifier(FS, F0, FC, Z0=Z0)
+    labels = sc.push(0, F, s, beta, VB)
+    assert labels[0].regime == "helmholtz" and labels[-1].regime == "stuck"
+    with pytest.raises(ParameterError, match=r"beta\[3\]"):
+        sc.push(n, F[:10], s[:10], np.array([0.1, 0.1, 0.1, 0.6] + [0.1] * 6), VB)
