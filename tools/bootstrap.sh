@@ -56,7 +56,8 @@ step_build() {
   . "$VENV/bin/activate"
   export AMENT_PREFIX_PATH=$VIRTUAL_ENV CMAKE_PREFIX_PATH=$VIRTUAL_ENV
   echo "bowsim setup: colcon build of ros_ws (log: ros_ws/log/latest_build)"
-  (cd ros_ws && colcon build --event-handlers console_direct- \
+  # PYTHONDONTWRITEBYTECODE would make setuptools warn on stderr for bowsim_nodes; byte-compile.
+  (cd ros_ws && env -u PYTHONDONTWRITEBYTECODE colcon build --event-handlers console_direct- \
       --cmake-args -DPython3_EXECUTABLE="$VIRTUAL_ENV/bin/python" -DBUILD_TESTING=OFF) \
     || fail "colcon build" "read ros_ws/log/latest_build/*/stderr.log; after a dependency change, rm -rf ros_ws/build ros_ws/install and retry"
 }
