@@ -10,13 +10,17 @@ class ParameterError(ValueError):
     :param value: the rejected value.
     :param allowed: human-readable allowed range or set, e.g. ``"(0, 0.5)"``.
     :param detail: optional extra explanation appended to the message.
+    :param message: full message replacing the default
+        ``"<field> = <value> is outside the allowed range <allowed>"`` (e.g. for unknown keys
+        or invalid combinations); it must still name the field, the value and what is allowed.
     """
 
-    def __init__(self, field: str, value: object, allowed: str, detail: str = "") -> None:
+    def __init__(self, field: str, value: object, allowed: str, detail: str = "",
+                 message: str | None = None) -> None:
         self.field = field
         self.value = value
         self.allowed = allowed
-        msg = f"{field} = {value!r} is outside the allowed range {allowed}"
+        msg = message or f"{field} = {value!r} is outside the allowed range {allowed}"
         if detail:
             msg += f": {detail}"
         super().__init__(msg)
