@@ -1,0 +1,933 @@
+"""MCAP files of bowsim runs in rosbag2 Jazzy's conventions (ros-integration.md section 1).
+
+ROS-free: message definitions, type hashes and the CDR layout come from the ament share
+directory (``<prefix>/share/<pkg>/msg/<Type>.{msg,json}``, found through ``AMENT_PREFIX_PATH``),
+never from rclpy.
+
+* :func:`message_definition` builds the ``ros2msg`` schema text exactly as rosbag2 does (§1.2).
+* :func:`topic_type_hash` reads the RIHS01 hash (§1.4).
+* :class:`OfferedQos` and :func:`offered_qos_yaml` give the ``offered_qos_profiles`` channel
+  metadata as a YAML list in the Jazzy (v9) string form (§1.3).
+* :class:`McapRunWriter` writes raw CDR bytes: profile ``ros2``, zstd chunks, statistics and
+  indexes, ``log_time`` = sim time of the block (read from the header stamp in the raw bytes),
+  ``publish_time`` = wall clock, and a ``bowsim`` provenance metadata record (§1.6).
+* :class:`RunReader` reads a run back: contiguous numpy arrays per signal, with gaps reported.
+  Decoding uses :class:`CdrDecoder` (``np.frombuffer`` on the CDR layout, no rclpy).
+* :func:`recover` rewrites a truncated or corrupt file (e.g. after ``kill -9``) keeping every
+  complete chunk; it is the ``bowsim recover`` subcommand.
+
+Times are integer nanoseconds; sim time starts at 0 (shown as 1970 by tools, see §2.6).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import struct
+import subprocess
+import sys
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import CompressionType, Writer
+
+import bowsim_core
+from bowsim_core.errors import DataFileError
+
+PROFILE = "ros2"
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
+PROVENANCE_RECORD = "bowsim"
+LIBRARY = f"bowsim-recorder/{bowsim_core.__version__}"
+
+# ---------------------------------------------------------------------------------------------
+# Message definitions (ament share lookup)
+
+#: Primitive .msg types, as in rosbag2's local_message_definition_source.cpp.
+PRIMITIVE_TYPES = frozenset(
+    "bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 string"
+    .split()
+)
+# rosbag2's MSG_FIELD_TYPE_REGEX: the type token at the start of each line of a .msg file.
+_MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
+_ROS_NAME = r"[a-zA-Z][a-zA-Z0-9_]*"
+_TYPE_NAME = re.compile(rf"^({_ROS_NAME})/(?:({_ROS_NAME})/)?({_ROS_NAME})$")
+_DELIMITER = "=" * 80
+
+
+def _split_type(type_name: str) -> tuple[str, str, str]:
+    """``pkg/Type`` or ``pkg/msg/Type`` -> ``(pkg, "msg", Type)``."""
+    m = _TYPE_NAME.match(type_name)
+    if not m:
+        raise DataFileError(
+            type_name, None, "message type is not of the form 'pkg/msg/Type' or 'pkg/Type'"
+        )
+    return m.group(1), m.group(2) or "msg", m.group(3)
+
+
+def full_type_name(type_name: str) -> str:
+    """``pkg/Type`` -> ``pkg/msg/Type`` (the form rosbag2 uses for schema names)."""
+    pkg, ns, name = _split_type(type_name)
+    return f"{pkg}/{ns}/{name}"
+
+
+def _share_file(type_name: str, suffix: str) -> Path:
+    """Path of ``<share>/<pkg>/<ns>/<Type><suffix>`` from the ament index."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+    pkg, ns, name = _split_type(type_name)
+    try:
+        share = Path(get_package_share_directory(pkg))
+    except (PackageNotFoundError, LookupError, KeyError, ValueError) as exc:
+        raise DataFileError(
+            type_name, None, f"package {pkg!r} (for type {type_name}) is not in the ament index "
+            f"(AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r}); "
+            "source tools/env.sh"
+        ) from exc
+    path = share / ns / f"{name}{suffix}"
+    if not path.is_file():
+        raise DataFileError(path, None, f"definition file for type {type_name} does not exist")
+    return path
+
+
+def _msg_text(type_name: str) -> str:
+    # newline="" keeps the file byte for byte (rosbag2 embeds it unchanged)
+    with open(_share_file(type_name, ".msg"), encoding="utf-8", newline="") as f:
+        return f.read()
+
+
+def _msg_dependencies(text: str, package: str) -> list[str]:
+    """Non-primitive field types of a .msg text, sorted, ``Type`` qualified by ``package``."""
+    deps = set()
+    for m in _MSG_FIELD_TYPE.finditer(text):
+        t = m.group(1)
+        if t in PRIMITIVE_TYPES:
+            continue
+        deps.add(t if "/" in t else f"{package}/{t}")
+    return sorted(deps)
+
+
+def message_definition(type_name: str) -> str:
+    """Concatenated ``ros2msg`` definition of ``type_name``, as rosbag2 Jazzy writes it.
+
+    The root ``.msg`` file comes first, unchanged; then each dependency once (depth first,
+    sorted within a level) as ``"\\n" + 80 '=' + "\\nMSG: pkg/Type\\n" + its text``
+    (ros-integration.md §1.2).
+
+    :param type_name: ``pkg/msg/Type`` or ``pkg/Type``.
+    """
+    seen: set[str] = set()
+
+    def append(t: str, depth: int) -> str:
+        if depth <= 0:
+            raise DataFileError(type_name, None, "recursion too deep resolving the definition")
+        text = _msg_text(t)
+        out = text
+        for dep in _msg_dependencies(text, _split_type(t)[0]):
+            if dep not in seen:
+                seen.add(dep)
+                out += f"\n{_DELIMITER}\nMSG: {dep}\n" + append(dep, depth - 1)
+        return out
+
+    return append(type_name, 50)
+
+
+def topic_type_hash(type_name: str) -> str:
+    """RIHS01 type hash from ``share/<pkg>/msg/<Type>.json`` (ros-integration.md §1.4)."""
+    path = _share_file(type_name, ".json")
+    try:
+        doc = json.loads(path.read_text())
+        want = full_type_name(type_name)
+        for entry in doc["type_hashes"]:
+            if entry["type_name"] == want:
+                return str(entry["hash_string"])
+        return str(doc["type_hashes"][0]["hash_string"])
+    except (KeyError, IndexError, ValueError) as exc:
+        raise DataFileError(path, None, f"no type_hashes[].hash_string entry ({exc})") from exc
+
+
+# ---------------------------------------------------------------------------------------------
+# QoS (channel metadata offered_qos_profiles)
+
+#: "Infinite" duration as rosbag2 writes it (INT64_MAX ns).
+INFINITE_DURATION = (9223372036, 854775807)
+_HISTORY = ("keep_last", "keep_all", "system_default", "unknown")
+_RELIABILITY = ("reliable", "best_effort", "system_default", "best_available", "unknown")
+_DURABILITY = ("volatile", "transient_local", "system_default", "best_available", "unknown")
+_LIVELINESS = ("automatic", "manual_by_topic", "system_default", "best_available", "unknown")
+
+
+@dataclass(frozen=True)
+class OfferedQos:
+    """QoS offered by one publisher, in rosbag2's v9 vocabulary.
+
+    Durations are ``(sec, nsec)``; :data:`INFINITE_DURATION` is "infinite", ``(0, 0)``
+    "unspecified". Defaults are what discovery reports for a Fast DDS publisher (§1.3).
+    """
+
+    history: str = "unknown"
+    depth: int = 0
+    reliability: str = "reliable"
+    durability: str = "volatile"
+    deadline: tuple[int, int] = INFINITE_DURATION
+    lifespan: tuple[int, int] = INFINITE_DURATION
+    liveliness: str = "automatic"
+    liveliness_lease_duration: tuple[int, int] = INFINITE_DURATION
+    avoid_ros_namespace_conventions: bool = False
+
+    def __post_init__(self) -> None:
+        for name, allowed in (("history", _HISTORY), ("reliability", _RELIABILITY),
+                              ("durability", _DURABILITY), ("liveliness", _LIVELINESS)):
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"QoS {name} = {value!r} is not one of {allowed}")
+        if self.depth < 0:
+            raise ValueError(f"QoS depth = {self.depth} is outside the allowed range [0, inf)")
+
+    @staticmethod
+    def duration_from_ns(ns: int) -> tuple[int, int]:
+        """Nanoseconds -> ``(sec, nsec)``; INT64_MAX ns gives :data:`INFINITE_DURATION`."""
+        return int(ns) // 1_000_000_000, int(ns) % 1_000_000_000
+
+
+def offered_qos_yaml(profiles: Sequence[OfferedQos]) -> str:
+    """``offered_qos_profiles`` channel metadata: a YAML sequence, one entry per publisher.
+
+    Jazzy v9 form (policies as strings), formatted directly so there are no YAML anchors;
+    an empty sequence is ``[]`` (§1.3).
+    """
+    if not profiles:
+        return "[]"
+
+    def dur(name: str, d: tuple[int, int]) -> str:
+        return f"  {name}:\n    sec: {int(d[0])}\n    nsec: {int(d[1])}\n"
+
+    out = []
+    for q in profiles:
+        out.append(
+            f"- history: {q.history}\n"
+            f"  depth: {int(q.depth)}\n"
+            f"  reliability: {q.reliability}\n"
+            f"  durability: {q.durability}\n"
+            + dur("deadline", q.deadline)
+            + dur("lifespan", q.lifespan)
+            + f"  liveliness: {q.liveliness}\n"
+            + dur("liveliness_lease_duration", q.liveliness_lease_duration)
+            + f"  avoid_ros_namespace_conventions: "
+            f"{'true' if q.avoid_ros_namespace_conventions else 'false'}"
+        )
+    return "\n".join(out)
+
+
+# ---------------------------------------------------------------------------------------------
+# CDR decoding from the .msg layout (XCDR1 little endian, as rmw_fastrtps writes)
+
+_PRIM_DTYPE = {
+    "bool": "?", "byte": "u1", "char": "u1", "int8": "i1", "uint8": "u1",
+    "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4",
+    "int64": "<i8", "uint64": "<u8", "float32": "<f4", "float64": "<f8",
+}
+_PRIM_STRUCT = {
+    "bool": "?", "byte": "B", "char": "B", "int8": "b", "uint8": "B", "int16": "<h",
+    "uint16": "<H", "int32": "<i", "uint32": "<I", "int64": "<q", "uint64": "<Q",
+    "float32": "<f", "float64": "<d",
+}
+_FIELD_LINE = re.compile(r"^(\S+)\s+([A-Za-z][A-Za-z0-9_]*)(\s*=)?")
+_TYPE_TOKEN = re.compile(r"^([A-Za-z0-9_/]+)(?:<=\d+)?(?:\[(<=)?(\d*)\])?$")
+
+
+@dataclass(frozen=True)
+class _Field:
+    name: str
+    base: str          # primitive name, "string", or a full message type pkg/msg/Type
+    kind: str          # "scalar", "sequence" (variable or bounded) or "array" (fixed length)
+    length: int = 0    # fixed array length
+
+
+def _parse_fields(type_name: str) -> list[_Field]:
+    pkg = _split_type(type_name)[0]
+    fields = []
+    for raw in _msg_text(type_name).splitlines():
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        m = _FIELD_LINE.match(line)
+        if not m:
+            raise DataFileError(type_name, None, f"cannot parse definition line {raw!r}")
+        if m.group(3):  # constant: TYPE NAME=value
+            continue
+        t = _TYPE_TOKEN.match(m.group(1))
+        if not t:
+            raise DataFileError(type_name, None, f"cannot parse field type {m.group(1)!r}")
+        base = t.group(1)
+        if base not in PRIMITIVE_TYPES and base != "wstring":
+            base = full_type_name(base if "/" in base else f"{pkg}/{base}")
+        if "[" not in m.group(1):
+            kind, n = "scalar", 0
+        elif t.group(3) and not t.group(2):
+            kind, n = "array", int(t.group(3))
+        else:
+            kind, n = "sequence", 0
+        fields.append(_Field(m.group(2), base, kind, n))
+    return fields
+
+
+class CdrDecoder:
+    """Decode CDR bytes of one message type into a dict (nested messages as dicts).
+
+    Primitive arrays come back as read-only numpy views into the message bytes
+    (``np.frombuffer``); strings as ``str``. Only little-endian CDR (``00 01``) is accepted.
+    """
+
+    _cache: dict[str, list[_Field]] = {}
+
+    def __init__(self, type_name: str):
+        self.type_name = full_type_name(type_name)
+        self._layout(self.type_name)
+
+    @classmethod
+    def _layout(cls, type_name: str) -> list[_Field]:
+        if type_name not in cls._cache:
+            cls._cache[type_name] = _parse_fields(type_name)
+            for f in cls._cache[type_name]:
+                if f.base not in PRIMITIVE_TYPES:
+                    cls._layout(f.base)
+        return cls._cache[type_name]
+
+    @property
+    def fields(self) -> list[str]:
+        """Top-level field names, in wire order."""
+        return [f.name for f in self._cache[self.type_name]]
+
+    def decode(self, data: bytes | memoryview, max_fields: int | None = None) -> dict[str, Any]:
+        """Decode one message; ``max_fields`` stops after that many top-level fields."""
+        if len(data) < 4 or data[1] != 1:
+            raise DataFileError(
+                self.type_name, None, f"not little-endian CDR (encapsulation "
+                f"{bytes(data[:4]).hex() or 'missing'})"
+            )
+        try:
+            out, _ = self._decode(self.type_name, data, 4, max_fields)
+        except (struct.error, ValueError, IndexError) as exc:
+            raise DataFileError(self.type_name, None, f"malformed CDR message ({exc})") from exc
+        return out
+
+    def _decode(self, type_name: str, buf, off: int, max_fields: int | None = None):
+        out: dict[str, Any] = {}
+        for i, f in enumerate(self._cache[type_name]):
+            if max_fields is not None and i >= max_fields:
+                break
+            if f.kind == "scalar":
+                out[f.name], off = self._one(f.base, buf, off)
+                continue
+            if f.kind == "array":
+                n = f.length
+            else:
+                off = _align(off, 4)
+                (n,) = struct.unpack_from("<I", buf, off)
+                off += 4
+            if f.base in _PRIM_DTYPE:
+                dt = np.dtype(_PRIM_DTYPE[f.base])
+                if n:
+                    off = _align(off, dt.itemsize)
+                if off + n * dt.itemsize > len(buf):
+                    raise ValueError(f"field {f.name}: {n} elements run past the end")
+                out[f.name] = np.frombuffer(buf, dt, n, off)
+                off += n * dt.itemsize
+            else:
+                items = []
+                for _ in range(n):
+                    v, off = self._one(f.base, buf, off)
+                    items.append(v)
+                out[f.name] = items
+        return out, off
+
+    def _one(self, base: str, buf, off: int):
+        if base == "string":
+            off = _align(off, 4)
+            (n,) = struct.unpack_from("<I", buf, off)
+            off += 4
+            if off + n > len(buf):
+                raise ValueError(f"string of {n} bytes runs past the end")
+            s = bytes(buf[off:off + max(n - 1, 0)]).decode("utf-8")
+            return s, off + n
+        if base in _PRIM_STRUCT:
+            fmt = _PRIM_STRUCT[base]
+            size = struct.calcsize(fmt)
+            off = _align(off, size)
+            return struct.unpack_from(fmt, buf, off)[0], off + size
+        return self._decode(base, buf, off)
+
+
+def _align(off: int, n: int) -> int:
+    """Align ``off`` (absolute, including the 4-byte encapsulation header) to ``n`` bytes."""
+    rel = off - 4
+    return 4 + ((rel + n - 1) // n) * n
+
+
+def stamp_ns(data: bytes | memoryview) -> int:
+    """``header.stamp`` (or a leading ``builtin_interfaces/Time``) of CDR bytes, in ns."""
+    sec, nsec = struct.unpack_from("<iI", data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def _stamp_first(type_name: str) -> bool:
+    """True if the type's first field is a std_msgs/Header or a builtin_interfaces/Time."""
+    fields = CdrDecoder._layout(full_type_name(type_name))
+    return bool(fields) and fields[0].kind == "scalar" and fields[0].base in (
+        "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+
+
+def _block_fields(type_name: str) -> tuple[int, str] | None:
+    """For a block type (first_sample + *rate + arrays): (fields up to the first array, rate)."""
+    fields = CdrDecoder._layout(full_type_name(type_name))
+    names = [f.name for f in fields]
+    rates = [f.name for f in fields if f.name.endswith("rate") and f.base == "float64"]
+    seqs = [i for i, f in enumerate(fields) if f.kind == "sequence" and f.base in _PRIM_DTYPE]
+    if "first_sample" not in names or not rates or not seqs:
+        return None
+    return seqs[0] + 1, rates[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# Provenance
+
+
+def git_revision(path: str | os.PathLike | None = None) -> str:
+    """``git rev-parse HEAD`` of the bowsim source tree (``+dirty`` if modified), or "unknown"."""
+    where = Path(path) if path else Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True,
+                             text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=where, capture_output=True, text=True, timeout=5).stdout
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return rev + ("+dirty" if dirty.strip() else "")
+
+
+def provenance_from_run_config(cfg: dict[str, Any]) -> dict[str, str]:
+    """The ``bowsim`` record entries carried by a decoded ``bowsim_msgs/RunConfig``."""
+    return {
+        "run_id": cfg["run_id"],
+        "software_version": cfg["software_version"],
+        "git_revision": cfg["git_revision"],
+        "parameters_yaml": cfg["parameters_yaml"],
+        "data_files": json.dumps(list(cfg["data_files"])),
+        "data_file_sha256": json.dumps(list(cfg["data_file_sha256"])),
+        "gesture_source": cfg["gesture_source"],
+        "body": cfg["body"],
+        "sample_rate": repr(float(cfg["sample_rate"])),
+        "output_sample_rate": repr(float(cfg["output_sample_rate"])),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Writer
+
+
+@dataclass
+class TopicStats:
+    """What the writer saw on one topic."""
+
+    type_name: str
+    messages: int = 0
+    last_log_time: int = -1
+    log_time_adjusted: int = 0   # stamps that were not strictly increasing and were bumped
+    next_sample: int | None = None
+    gaps: int = 0                # discontinuities in first_sample (lost blocks)
+    missing_samples: int = 0
+    dropped_blocks: int = 0      # missing_samples / block length at each gap
+    resets: int = 0              # first_sample went backwards (simulator reset)
+
+
+class McapRunWriter:
+    """Write one run as a flat rosbag2-compatible ``.mcap`` from raw CDR bytes.
+
+    ``log_time`` = the header stamp (sim time of the first sample), forced strictly increasing
+    per topic; ``publish_time`` = wall clock (``time.time_ns()``) unless given (§1.6).
+    :meth:`finish` writes the ``bowsim`` provenance record, the summary, statistics and
+    indexes; it is idempotent and also runs on ``with`` exit.
+
+    :param output: path or binary file object (e.g. ``io.BytesIO``).
+    :param chunk_size: uncompressed chunk size [bytes].
+    :param compression: ``"zstd"``, ``"lz4"`` or ``"none"``.
+    """
+
+    def __init__(self, output: str | os.PathLike | IO[bytes], *, chunk_size: int = 1 << 20,
+                 compression: str = "zstd", provenance: dict[str, str] | None = None):
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}
+        if compression not in comp:
+            raise ValueError(f"compression = {compression!r} is not one of {sorted(comp)}")
+        if isinstance(output, (str, os.PathLike)):
+            self._file: IO[bytes] | None = open(output, "wb")  # noqa: SIM115 (closed in finish)
+            stream: IO[bytes] = self._file
+        else:
+            self._file, stream = None, output
+        self._writer = Writer(stream, chunk_size=chunk_size, compression=comp[compression])
+        self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._stamped: dict[str, bool] = {}
+        self._block: dict[str, tuple[CdrDecoder, int, str] | None] = {}
+        self.topics: dict[str, TopicStats] = {}
+        self.provenance: dict[str, str] = {
+            "software_version": bowsim_core.__version__,
+            "git_revision": git_revision(),
+            "recorder": LIBRARY,
+            "wall_clock_start_ns": str(time.time_ns()),
+            "sim_time_epoch": "0 (sim time in ns since the start of the simulation)",
+        }
+        self.provenance.update(provenance or {})
+        self._last_log_time = 0
+        self._finished = False
+
+    def add_topic(self, topic: str, type_name: str,
+                  offered_qos: Sequence[OfferedQos] = (), type_hash: str | None = None) -> int:
+        """Register a channel (and its schema once per type); returns the channel id.
+
+        :param topic: fully qualified topic name (leading ``/``).
+        :param type_name: ``pkg/msg/Type``.
+        :param offered_qos: QoS of the publishers seen in discovery.
+        :param type_hash: ``RIHS01_...``; read from the share directory if not given.
+        """
+        if not topic.startswith("/"):
+            raise ValueError(f"topic = {topic!r} must be fully qualified (start with '/')")
+        if topic in self._channels:
+            raise ValueError(f"topic {topic} is already registered")
+        type_name = full_type_name(type_name)
+        if type_name not in self._schemas:
+            self._schemas[type_name] = self._writer.register_schema(
+                name=type_name, encoding=SCHEMA_ENCODING,
+                data=message_definition(type_name).encode("utf-8"))
+        cid = self._writer.register_channel(
+            topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=self._schemas[type_name],
+            metadata={"offered_qos_profiles": offered_qos_yaml(offered_qos),
+                      "topic_type_hash": type_hash or topic_type_hash(type_name)})
+        self._channels[topic] = cid
+        self._stamped[topic] = _stamp_first(type_name)
+        blk = _block_fields(type_name)
+        self._block[topic] = (CdrDecoder(type_name), *blk) if blk else None
+        self.topics[topic] = TopicStats(type_name)
+        return cid
+
+    def write(self, topic: str, data: bytes, publish_time: int | None = None) -> int:
+        """Append one raw CDR message; returns the ``log_time`` used [ns]."""
+        if self._finished:
+            raise ValueError("write() after finish()")
+        st = self.topics[topic]
+        log_time = stamp_ns(data) if self._stamped[topic] else self._last_log_time
+        if log_time <= st.last_log_time:  # strictly increasing per topic (§1.6, rosbag2 #2173)
+            log_time = st.last_log_time + 1
+            st.log_time_adjusted += 1
+        blk = self._block[topic]
+        if blk is not None:
+            self._check_continuity(st, blk, data)
+        self._writer.add_message(
+            channel_id=self._channels[topic], log_time=log_time, data=data,
+            publish_time=time.time_ns() if publish_time is None else publish_time, sequence=0)
+        st.messages += 1
+        st.last_log_time = log_time
+        self._last_log_time = max(self._last_log_time, log_time)
+        return log_time
+
+    @staticmethod
+    def _check_continuity(st: TopicStats, blk: tuple[CdrDecoder, int, str], data: bytes) -> None:
+        dec, n_fields, _ = blk
+        head = dec.decode(data, max_fields=n_fields)
+        first = int(head["first_sample"])
+        n = len(head[dec.fields[n_fields - 1]])
+        if st.next_sample is not None and first != st.next_sample:
+            if first < st.next_sample:
+                st.resets += 1
+            else:
+                st.gaps += 1
+                st.missing_samples += first - st.next_sample
+                st.dropped_blocks += -(-(first - st.next_sample) // max(n, 1))
+        st.next_sample = first + n
+
+    def update_provenance(self, entries: dict[str, str]) -> None:
+        """Add entries to the ``bowsim`` metadata record written by :meth:`finish`."""
+        self.provenance.update({str(k): str(v) for k, v in entries.items()})
+
+    @property
+    def dropped_blocks(self) -> int:
+        """Blocks missing from the block topics (first_sample discontinuities)."""
+        return sum(st.dropped_blocks for st in self.topics.values())
+
+    def finish(self) -> None:
+        """Write provenance, summary, statistics and footer; close a file opened here."""
+        if self._finished:
+            return
+        self._finished = True
+        prov = dict(self.provenance)
+        prov["wall_clock_end_ns"] = str(time.time_ns())
+        prov["topics"] = json.dumps({
+            t: {"type": s.type_name, "messages": s.messages, "gaps": s.gaps,
+                "missing_samples": s.missing_samples, "resets": s.resets,
+                "log_time_adjusted": s.log_time_adjusted} for t, s in self.topics.items()})
+        self._writer.add_metadata(PROVENANCE_RECORD, prov)
+        self._writer.finish()
+        if self._file is not None:
+            self._file.close()
+
+    def __enter__(self) -> McapRunWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.finish()
+
+
+# ---------------------------------------------------------------------------------------------
+# Reader
+
+
+@dataclass(frozen=True)
+class Gap:
+    """Missing samples in a block topic: ``n_missing`` samples from ``start_sample`` on."""
+
+    start_sample: int
+    n_missing: int
+
+
+@dataclass
+class BlockSeries:
+    """One block topic of a run, concatenated on its sample grid.
+
+    ``signals[name][i]`` is sample ``first_sample + i``; samples lost in gaps are NaN in float
+    arrays and 0 in integer arrays, with ``valid`` False there. ``block_values`` holds the
+    per-block scalars other than the time base (e.g. ``probe_position``), one per block.
+    """
+
+    topic: str
+    type_name: str
+    sample_rate: float
+    first_sample: int
+    signals: dict[str, np.ndarray]
+    valid: np.ndarray
+    gaps: list[Gap]
+    block_first_samples: np.ndarray
+    block_values: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n_samples(self) -> int:
+        """Length of every signal array [samples]."""
+        return int(self.valid.size)
+
+    @property
+    def sample_index(self) -> np.ndarray:
+        """Sample index of every array element (int64)."""
+        return self.first_sample + np.arange(self.n_samples, dtype=np.int64)
+
+    @property
+    def time(self) -> np.ndarray:
+        """Sim time of every sample [s] (display only; the sample index is exact)."""
+        return self.sample_index / self.sample_rate
+
+
+def _incomplete(path: Any, exc: Exception) -> DataFileError:
+    return DataFileError(
+        path, None, f"not a complete MCAP file ({type(exc).__name__}: {exc}); it is truncated, "
+        f"corrupt or was not finalised (recorder killed). "
+        f"Recover the complete chunks with: bowsim recover {path} -o FIXED.mcap"
+    )
+
+
+class RunReader:
+    """Read a bowsim ``.mcap`` run (needs the summary; see :func:`recover` otherwise).
+
+    :param source: path or binary file object positioned anywhere (it is seeked).
+    """
+
+    def __init__(self, source: str | os.PathLike | IO[bytes]):
+        self.path = source if isinstance(source, (str, os.PathLike)) else "<stream>"
+        self._file = open(source, "rb") if isinstance(source, (str, os.PathLike)) else source  # noqa: SIM115
+        try:
+            self._reader = make_reader(self._file)
+            self.header = self._reader.get_header()
+            self.summary = self._reader.get_summary()
+        except (McapError, struct.error, EOFError, ValueError, OSError) as exc:
+            self.close()
+            raise _incomplete(self.path, exc) from exc
+        if self.summary is None or self.summary.statistics is None:
+            self.close()
+            raise _incomplete(self.path, ValueError("no summary/statistics section"))
+        self._channel_by_topic = {c.topic: c for c in self.summary.channels.values()}
+
+    def close(self) -> None:
+        """Close a file opened by the reader."""
+        if isinstance(self.path, (str, os.PathLike)) and not self._file.closed:
+            self._file.close()
+
+    def __enter__(self) -> RunReader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Topic -> type name (``pkg/msg/Type``) of every channel."""
+        return {c.topic: self.summary.schemas[c.schema_id].name
+                for c in self.summary.channels.values()}
+
+    def channel(self, topic: str) -> Channel:
+        """The MCAP channel record of ``topic``."""
+        if topic not in self._channel_by_topic:
+            raise DataFileError(self.path, None,
+                                f"no topic {topic!r}; topics: {sorted(self.topics)}")
+        return self._channel_by_topic[topic]
+
+    def message_count(self, topic: str) -> int:
+        """Messages on ``topic`` according to the Statistics record."""
+        return int(self.summary.statistics.channel_message_counts.get(self.channel(topic).id, 0))
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """Metadata records by name (the last one of each name wins, as rosbag2 reads)."""
+        return {m.name: dict(m.metadata) for m in self._reader.iter_metadata()}
+
+    def iter_raw(self, topics: Iterable[str] | None = None
+                 ) -> Iterator[tuple[str, Message]]:
+        """``(topic, message)`` in log-time order; ``message.data`` is the CDR bytes."""
+        names = None if topics is None else list(topics)
+        for name in names or ():
+            self.channel(name)
+        try:
+            for _, channel, message in self._reader.iter_messages(topics=names,
+                                                                  log_time_order=True):
+                yield channel.topic, message
+        except (McapError, struct.error, EOFError, ValueError) as exc:
+            raise _incomplete(self.path, exc) from exc
+
+    def messages(self, topic: str) -> list[dict[str, Any]]:
+        """Decoded messages of ``topic`` (arrays as numpy views), with ``_log_time`` and
+        ``_publish_time`` [ns] added."""
+        dec = CdrDecoder(self.topics[self.channel(topic).topic])
+        out = []
+        for _, m in self.iter_raw([topic]):
+            d = dec.decode(m.data)
+            d["_log_time"], d["_publish_time"] = m.log_time, m.publish_time
+            out.append(d)
+        return out
+
+    def table(self, topic: str) -> dict[str, np.ndarray]:
+        """Scalar fields of every message of ``topic`` as columns (``header`` flattened to
+        ``stamp_ns`` and ``frame_id``), plus ``log_time`` and ``publish_time`` [ns]."""
+        rows = self.messages(topic)
+        cols: dict[str, list] = {}
+        for r in rows:
+            for k, v in r.items():
+                if k == "header":
+                    cols.setdefault("stamp_ns", []).append(
+                        v["stamp"]["sec"] * 1_000_000_000 + v["stamp"]["nanosec"])
+                    cols.setdefault("frame_id", []).append(v["frame_id"])
+                elif isinstance(v, (int, float, str, bool, np.generic)):
+                    cols.setdefault(k.lstrip("_"), []).append(v)
+        return {k: np.asarray(v) for k, v in cols.items()}
+
+    def segments(self, topic: str) -> list[BlockSeries]:
+        """A block topic as contiguous series; a new segment starts where ``first_sample``
+        goes backwards (simulator reset, replay loop)."""
+        type_name = self.topics[self.channel(topic).topic]
+        blk = _block_fields(type_name)
+        if blk is None:
+            raise DataFileError(topic, None, f"type {type_name} is not a block topic "
+                                "(first_sample, a sample rate and array fields)")
+        _, rate_field = blk
+        dec = CdrDecoder(type_name)
+        groups: list[list[dict[str, Any]]] = []
+        nxt = None
+        for _, m in self.iter_raw([topic]):
+            d = dec.decode(m.data)
+            first = int(d["first_sample"])
+            if nxt is None or first < nxt:
+                groups.append([])
+            groups[-1].append(d)
+            arrays = [v for v in d.values() if isinstance(v, np.ndarray)]
+            nxt = first + (len(arrays[0]) if arrays else 0)
+        return [_concat(topic, type_name, rate_field, g) for g in groups]
+
+    def signals(self, topic: str) -> BlockSeries:
+        """The one segment of a block topic (:meth:`segments` if the run was reset)."""
+        segs = self.segments(topic)
+        if len(segs) != 1:
+            raise DataFileError(self.path, None, f"{topic} has {len(segs)} segments "
+                                "(simulator resets); use RunReader.segments()")
+        return segs[0]
+
+
+def _concat(topic: str, type_name: str, rate_field: str, blocks: list[dict]) -> BlockSeries:
+    firsts = np.array([int(b["first_sample"]) for b in blocks], dtype=np.int64)
+    arrays = [k for k, v in blocks[0].items() if isinstance(v, np.ndarray)]
+    lens = np.array([len(b[arrays[0]]) for b in blocks], dtype=np.int64)
+    for b, n in zip(blocks, lens, strict=True):
+        bad = [k for k in arrays if len(b[k]) != n]
+        if bad:
+            raise DataFileError(topic, None, f"block at sample {b['first_sample']} has arrays of "
+                                f"unequal length ({', '.join(bad)} != {n})")
+    first = int(firsts[0])
+    total = int(firsts[-1] + lens[-1] - first)
+    valid = np.zeros(total, dtype=bool)
+    offs = firsts - first
+    for o, n in zip(offs, lens, strict=True):
+        valid[o:o + n] = True
+    gaps = [Gap(int(firsts[i - 1] + lens[i - 1]), int(firsts[i] - firsts[i - 1] - lens[i - 1]))
+            for i in range(1, len(blocks)) if firsts[i] != firsts[i - 1] + lens[i - 1]]
+    signals = {}
+    for k in arrays:
+        dt = blocks[0][k].dtype
+        if gaps:
+            out = np.full(total, np.nan if dt.kind == "f" else 0, dtype=dt)
+            for b, o, n in zip(blocks, offs, lens, strict=True):
+                out[o:o + n] = b[k]
+        else:
+            out = np.concatenate([b[k] for b in blocks]).astype(dt.newbyteorder("="), copy=False)
+        signals[k] = np.ascontiguousarray(out)
+    scalars = [k for k, v in blocks[0].items()
+               if k not in ("first_sample", rate_field, "header") and not isinstance(v, np.ndarray)
+               and isinstance(v, (int, float))]
+    return BlockSeries(
+        topic=topic, type_name=type_name, sample_rate=float(blocks[0][rate_field]),
+        first_sample=first, signals=signals, valid=valid, gaps=gaps, block_first_samples=firsts,
+        block_values={k: np.array([b[k] for b in blocks]) for k in scalars})
+
+
+# ---------------------------------------------------------------------------------------------
+# Recovery
+
+
+@dataclass
+class RecoveryReport:
+    """What :func:`recover` kept and lost."""
+
+    messages: int = 0
+    chunks: int = 0
+    bad_chunks: int = 0
+    orphan_messages: int = 0    # messages whose channel definition was lost
+    truncated_at: int | None = None   # byte offset where reading stopped, None if complete
+    error: str = ""
+
+    def summary(self) -> str:
+        """One-paragraph human-readable account."""
+        end = ("the file was complete" if self.truncated_at is None
+               else f"reading stopped at byte {self.truncated_at}: {self.error}")
+        return (f"kept {self.messages} messages from {self.chunks} complete chunks; "
+                f"{self.bad_chunks} corrupt chunks and {self.orphan_messages} messages without "
+                f"a channel dropped; {end}")
+
+
+def recover(source: str | os.PathLike | IO[bytes], output: str | os.PathLike | IO[bytes]
+            ) -> RecoveryReport:
+    """Copy every complete, CRC-valid chunk of a damaged run into a new, finalised file.
+
+    Schemas, channels (with their metadata) and metadata records are carried over; a
+    ``bowsim_recovery`` metadata record says what was lost. Raises :class:`DataFileError` if
+    the source is not an MCAP file at all or holds no complete chunk.
+    """
+    src = open(source, "rb") if isinstance(source, (str, os.PathLike)) else source  # noqa: SIM115
+    rep = RecoveryReport()
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    metadata: list[Metadata] = []
+    kept: list[Message] = []
+    head = src.read(8)
+    src.seek(-len(head), os.SEEK_CUR)
+    if head != b"\x89MCAP0\r\n":
+        raise DataFileError(source, None, f"not an MCAP file (magic {head!r})")
+    reader = StreamReader(src, emit_chunks=True, record_size_limit=1 << 30)
+    try:
+        for rec in reader.records:
+            if isinstance(rec, Chunk):
+                try:
+                    inner = breakup_chunk(rec, validate_crc=True)
+                except Exception:  # noqa: BLE001 (any decompression/CRC failure: drop the chunk)
+                    rep.bad_chunks += 1
+                    continue
+                rep.chunks += 1
+                for r in inner:
+                    _collect(r, schemas, channels, kept)
+            elif isinstance(rec, Metadata):
+                metadata.append(rec)
+            else:
+                _collect(rec, schemas, channels, kept)
+    except Exception as exc:  # noqa: BLE001 (truncation shows up as any parse error)
+        rep.truncated_at = src.tell()
+        rep.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    finally:
+        if isinstance(source, (str, os.PathLike)):
+            src.close()
+    if not kept:
+        raise DataFileError(source, None, f"no complete chunk with messages could be recovered "
+                            f"({rep.summary()})")
+    dst = open(output, "wb") if isinstance(output, (str, os.PathLike)) else output  # noqa: SIM115
+    try:
+        w = Writer(dst, compression=CompressionType.ZSTD)
+        w.start(profile=PROFILE, library=LIBRARY)
+        sid = {k: w.register_schema(s.name, s.encoding, s.data) for k, s in schemas.items()}
+        cid = {}
+        for k, c in channels.items():
+            if c.schema_id in sid:
+                cid[k] = w.register_channel(c.topic, c.message_encoding, sid[c.schema_id],
+                                            dict(c.metadata))
+        kept.sort(key=lambda m: m.log_time)
+        for m in kept:
+            if m.channel_id not in cid:
+                rep.orphan_messages += 1
+                continue
+            w.add_message(cid[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
+            rep.messages += 1
+        for md in metadata:
+            w.add_metadata(md.name, dict(md.metadata))
+        w.add_metadata("bowsim_recovery", {
+            "source": str(source), "summary": rep.summary(),
+            "messages": str(rep.messages), "chunks": str(rep.chunks),
+            "bad_chunks": str(rep.bad_chunks)})
+        w.finish()
+    finally:
+        if isinstance(output, (str, os.PathLike)):
+            dst.close()
+    return rep
+
+
+def _collect(rec, schemas, channels, kept) -> None:
+    if isinstance(rec, Schema):
+        schemas[rec.id] = rec
+    elif isinstance(rec, Channel):
+        channels[rec.id] = rec
+    elif isinstance(rec, Message):
+        kept.append(rec)
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI: bowsim recover
+
+
+def build_parser(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``bowsim recover``."""
+    parser.add_argument("run", help="damaged .mcap (e.g. the recorder was killed)")
+    parser.add_argument("-o", "--output", required=True, help="recovered .mcap to write")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``bowsim recover RUN.mcap -o FIXED.mcap``."""
+    if Path(args.output).resolve() == Path(args.run).resolve():
+        print("bowsim recover: the output must differ from the input", file=sys.stderr)
+        return 2
+    try:
+        rep = recover(args.run, args.output)
+    except (DataFileError, OSError) as exc:
+        print(f"bowsim recover: {exc}", file=sys.stderr)
+        return 1
+    print(f"{args.output}: {rep.summary()}")
+    return 0

@@ -1,0 +1,180 @@
+"""The ``recorder`` node: raw CDR from the graph into one flat rosbag2-compatible ``.mcap``.
+
+Subscriptions are ``raw=True`` (no deserialisation; ros-integration.md §1.10). A topic's
+channel is registered when its first message arrives, with ``offered_qos_profiles`` and
+``topic_type_hash`` from discovery (``get_publishers_info_by_topic``, §1.3); so nothing sent
+before registration is lost. Topics of the bowsim contract are subscribed at start-up;
+any other requested topic as soon as discovery shows a publisher. ``log_time`` is the sim
+time in the header stamp, ``publish_time`` the wall clock at receipt (§1.6); the writer is
+:class:`bowsim_core.mcap_io.McapRunWriter`. ``destroy_node`` finalises the file, so SIGINT and
+SIGTERM (both end ``spin`` with ``ExternalShutdownException``, §2.7) leave a valid file.
+
+Parameters: ``output`` (path; default ``bowsim_run_<UTC time>.mcap``), ``topics`` (default
+every bowsim topic with ``/clock`` and ``/diagnostics``), ``compression`` (zstd|lz4|none),
+``chunk_size`` [bytes], ``events_executor`` (spin ``main`` on the experimental
+EventsExecutor, §2.1).
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from pathlib import Path
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from bowsim_core.mcap_io import CdrDecoder, McapRunWriter, OfferedQos, provenance_from_run_config
+from bowsim_nodes.messages import diagnostic_status, time_msg
+from bowsim_nodes.qos import CONFIG_TOPIC, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, TOPICS
+
+#: Subscription depth for recording: absorbs bursts of a fast-mode simulator (§2.4, §2.11).
+RECORD_DEPTH = 1000
+
+
+def message_class(type_name: str):
+    """``pkg/msg/Type`` -> the rosidl message class (no rosidl_runtime_py here, §0)."""
+    pkg, ns, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+
+
+def offered_qos(profile: QoSProfile) -> OfferedQos:
+    """rclpy QoS of one discovered publisher -> the writer's v9 QoS record."""
+    dur = OfferedQos.duration_from_ns
+    return OfferedQos(
+        history=profile.history.name.lower(), depth=int(profile.depth),
+        reliability=profile.reliability.name.lower(),
+        durability=profile.durability.name.lower(),
+        deadline=dur(profile.deadline.nanoseconds), lifespan=dur(profile.lifespan.nanoseconds),
+        liveliness=profile.liveliness.name.lower(),
+        liveliness_lease_duration=dur(profile.liveliness_lease_duration.nanoseconds),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+def _recording_qos(publishers: list[QoSProfile], default: QoSProfile | None) -> QoSProfile:
+    """Subscriber QoS compatible with the publishers (rosbag2's adaptive rule, §1.3)."""
+    if publishers:
+        reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+        latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+    else:
+        reliable = default is None or default.reliability == ReliabilityPolicy.RELIABLE
+        latched = default is not None and default.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class RecorderNode(Node):
+    """Record the chosen topics of a run into one ``.mcap`` (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("recorder", **kwargs)
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        self.declare_parameter("output", f"bowsim_run_{stamp}.mcap")
+        self.declare_parameter("topics", list(TOPICS))
+        self.declare_parameter("compression", "zstd")
+        self.declare_parameter("chunk_size", 1 << 20)
+        self.declare_parameter("events_executor", False)
+        self.output = Path(self.get_parameter("output").value)
+        self.output.parent.mkdir(parents=True, exist_ok=True)
+        wanted = [t if t.startswith("/") else "/" + t
+                  for t in self.get_parameter("topics").value]
+        self.writer = McapRunWriter(
+            self.output, chunk_size=int(self.get_parameter("chunk_size").value),
+            compression=str(self.get_parameter("compression").value))
+        self._config_decoder = CdrDecoder(TOPICS[CONFIG_TOPIC][0])
+        self._subs = {}
+        self._types: dict[str, str] = {}
+        self._pending = [t for t in wanted if t not in TOPICS]
+        for topic in wanted:
+            if topic in TOPICS:
+                type_name, contract_qos = TOPICS[topic]
+                self._subscribe(topic, type_name, _recording_qos([], contract_qos))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self._pending:
+            self._discovery_timer = self.create_timer(0.2, self._discover, clock=steady)
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                               DIAGNOSTICS_QOS)
+        self._diag_timer = self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        self.get_logger().info(f"recording {len(wanted)} topics to {self.output}")
+
+    def _subscribe(self, topic: str, type_name: str, qos: QoSProfile) -> None:
+        self._subs[topic] = self.create_subscription(
+            message_class(type_name), topic, lambda data, t=topic: self._on_message(t, data),
+            qos, raw=True)
+        self._types[topic] = type_name
+
+    def _discover(self) -> None:
+        """Subscribe to requested non-contract topics once a publisher shows up."""
+        for topic in list(self._pending):
+            infos = self.get_publishers_info_by_topic(topic)
+            if infos:
+                self._subscribe(topic, infos[0].topic_type,
+                                _recording_qos([i.qos_profile for i in infos], None))
+                self._pending.remove(topic)
+
+    def _register(self, topic: str) -> None:
+        infos = [i for i in self.get_publishers_info_by_topic(topic)
+                 if i.topic_type == self._types[topic]]
+        type_hash = str(infos[0].topic_type_hash) if infos else None
+        self.writer.add_topic(topic, self._types[topic],
+                              [offered_qos(i.qos_profile) for i in infos],
+                              type_hash if type_hash and type_hash.startswith("RIHS01_") else None)
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        if topic not in self.writer.topics:
+            self._register(topic)
+        self.writer.write(topic, data)
+        if topic == CONFIG_TOPIC:
+            self.writer.update_provenance(
+                provenance_from_run_config(self._config_decoder.decode(data)))
+
+    def _publish_diagnostics(self) -> None:
+        stats = self.writer.topics
+        values = {"output": str(self.output),
+                  "messages": sum(s.messages for s in stats.values()),
+                  "dropped_blocks": self.writer.dropped_blocks,
+                  "gaps": sum(s.gaps for s in stats.values()),
+                  "resets": sum(s.resets for s in stats.values())}
+        level = DiagnosticStatus.OK if not values["dropped_blocks"] else DiagnosticStatus.WARN
+        msg = DiagnosticArray()
+        last = max((s.last_log_time for s in stats.values()), default=0)
+        msg.header.stamp = time_msg(max(last, 0))
+        msg.status = [diagnostic_status("bowsim/recorder", level,
+                                        "recording" if level == DiagnosticStatus.OK
+                                        else "blocks lost (first_sample gaps)", values)]
+        self._diag_pub.publish(msg)
+
+    def destroy_node(self) -> None:
+        """Finalise the ``.mcap`` (summary, statistics, provenance), then destroy the node."""
+        self.writer.finish()
+        super().destroy_node()
+
+
+def main(args=None) -> None:
+    """``ros2 run bowsim_nodes recorder --ros-args -p output:=run.mcap``."""
+    rclpy.init(args=args)
+    node = RecorderNode()
+    if node.get_parameter("events_executor").value:
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+    else:
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,140 @@
+"""Synthetic bowsim runs for the MCAP, recorder, replay, Rerun and comparison tests.
+
+The messages are built with the graph's own builders (``bowsim_nodes.messages``) and
+serialised by rclpy, so their bytes are what the recorder gets off the wire. The signals are
+an ideal Helmholtz motion (two-valued velocity at the probe point, spec §16 style), enough to
+have recognisable shapes; no simulator is needed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from bowsim_nodes.qos import TOPICS
+from rclpy.serialization import serialize_message
+
+from bowsim_core.mcap_io import McapRunWriter, OfferedQos
+from bowsim_nodes import messages
+
+FS = 44100.0
+BLOCK = 441
+F0 = 146.8
+L = 0.69
+BETA = 0.1
+PROBE = 0.2 * L
+
+
+@dataclass
+class Block:
+    """Duck-typed SignalBlock (docs/architecture.md field names)."""
+
+    first_sample: int
+    sample_rate: float
+    fields: dict
+
+    def __getattr__(self, name):
+        try:
+            return self.__dict__["fields"][name]
+        except KeyError as exc:
+            raise AttributeError(name) from exc
+
+
+def helmholtz_block(first: int, n: int = BLOCK, fs: float = FS, y_ratio: float = 0.3) -> Block:
+    """Ideal Helmholtz motion sampled at ``first .. first+n`` (probe at ``PROBE``)."""
+    t = (first + np.arange(n)) / fs
+    phase = (t * F0) % 1.0
+    xp = PROBE / L
+    v_b = 0.05
+    # velocity at the probe: +v1 for (1 - xp) of the period, -v2 for xp of it (zero mean)
+    v1, v2 = v_b * xp / BETA, v_b * (1 - xp) / BETA
+    vx = np.where(phase < 1 - xp, v1 * xp, -v2 * xp)
+    dx = np.cumsum(vx) / fs
+    fields = dict(
+        bow_point_velocity=np.where(phase < 1 - BETA, v_b, -v_b * (1 - BETA) / BETA),
+        torsion_velocity=0.01 * np.sin(2 * np.pi * 768 * t),
+        probe_displacement_x=dx, probe_displacement_y=y_ratio * np.roll(dx, 7),
+        probe_velocity_x=vx, probe_velocity_y=y_ratio * np.roll(vx, 7),
+        bridge_force_x=0.4 * np.sin(2 * np.pi * F0 * t), bridge_force_y=0.1 * np.cos(
+            2 * np.pi * F0 * t),
+        bridge_velocity_x=1e-4 * np.sin(2 * np.pi * F0 * t), bridge_velocity_y=np.zeros(n),
+        friction_force=0.3 * np.ones(n), sliding_velocity=np.where(phase < 1 - BETA, 0.0, -0.4),
+        contact_velocity=np.where(phase < 1 - BETA, v_b, -0.35),
+        state=np.where(phase < 1 - BETA, 0, 1).astype(np.uint8),
+        effective_force=0.5 + 0.01 * np.sin(2 * np.pi * 2000 * t),
+        effective_bow_velocity=np.full(n, v_b), fluctuating_force=0.01 * np.sin(
+            2 * np.pi * 2000 * t),
+        match_velocity=np.zeros(n), nominal_force=np.full(n, 0.5),
+        nominal_bow_velocity=np.full(n, v_b), beta=np.full(n, BETA))
+    return Block(first, fs, fields)
+
+
+def run_config_msg(run_id: str = "test-run"):
+    from bowsim_msgs.msg import RunConfig
+
+    m = RunConfig(run_id=run_id, software_version="0.1.0", git_revision="abc123",
+                  body="rigid", sample_rate=88200.0, output_sample_rate=FS, block_size=BLOCK,
+                  parameters_yaml="string:\n  f0: 146.8\n", gesture_source="script:test",
+                  data_files=["bowsim_core/data/body_modes_synthetic_v1.csv"],
+                  data_file_sha256=["0" * 64])
+    return m
+
+
+def label_msg(end: int, code: int = 0):
+    from bowsim_core.states import REGIMES
+
+    @dataclass
+    class Lab:
+        regime: str
+        code: int
+        window_start: int
+        window_end: int
+        q: float = 1.0
+        k: float = 1.0
+        d: float = 0.1
+        rho: float = 0.95
+        m: int = 0
+        confidence: float = 0.9
+
+    return messages.regime_label(Lab(REGIMES[code], code, end - 4410, end), FS)
+
+
+def graph_messages(n_blocks: int, skip: tuple[int, ...] = ()):
+    """``(topic, message)`` in publication order for ``n_blocks`` 10 ms blocks."""
+    out = [("/sim/config", run_config_msg())]
+    for k in range(n_blocks):
+        if k in skip:
+            continue
+        first = k * BLOCK
+        blk = helmholtz_block(first)
+        stamp = messages.sample_time_ns(first, FS)
+        out.append(("/clock", messages.clock_msg(stamp)))
+        out.append(("/gesture/controls", messages.bow_control(
+            stamp, 10 * k, 1000.0, np.full(10, 0.5), np.full(10, 0.05), np.full(10, BETA),
+            "script:test")))
+        out.append(("/sim/string", messages.string_block(blk, PROBE)))
+        out.append(("/sim/bridge", messages.bridge_block(blk)))
+        out.append(("/sim/contact", messages.contact_block(blk)))
+        if k >= 10:
+            code = 0 if k < n_blocks // 2 else 1
+            out.append(("/classifier/regime", label_msg(first + BLOCK, code)))
+            if k in (10, n_blocks // 2):
+                out.append(("/classifier/regime_change", label_msg(first + BLOCK, code)))
+    return out
+
+
+def write_run(output, n_blocks: int = 30, skip: tuple[int, ...] = (), **kw):
+    """Write a synthetic run (every bowsim topic) with :class:`McapRunWriter`.
+
+    Returns the writer and the ``(topic, cdr_bytes)`` written, in order (Fast CDR leaves
+    garbage in padding, so bytes are only comparable to these exact ones, §1.9).
+    """
+    w = McapRunWriter(output, **kw)
+    for topic, (type_name, _) in TOPICS.items():
+        if topic != "/diagnostics":
+            w.add_topic(topic, type_name, [OfferedQos()])
+    sent = [(t, serialize_message(m)) for t, m in graph_messages(n_blocks, skip)]
+    for i, (topic, data) in enumerate(sent):
+        w.write(topic, data, publish_time=1_700_000_000_000_000_000 + i)
+    w.finish()
+    return w, sent

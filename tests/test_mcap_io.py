@@ -1,0 +1,300 @@
+"""MCAP round trips in memory (ros-integration.md §1.14): every record field, rosbag2's schema
+text, QoS YAML, type hash, log/publish times, statistics; damaged files and recovery."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+from bowsim_nodes.qos import TOPICS  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
+from mcap.records import Chunk  # noqa: E402
+from mcap.stream_reader import StreamReader, breakup_chunk  # noqa: E402
+from mcap_fixtures import BLOCK, FS, helmholtz_block, write_run  # noqa: E402
+from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+
+from bowsim_core import mcap_io  # noqa: E402
+from bowsim_core.errors import DataFileError  # noqa: E402
+
+SEP = "\n" + "=" * 80 + "\nMSG: "
+
+
+def share_msg(type_name: str) -> str:
+    pkg, _, name = type_name.split("/")
+    for prefix in os.environ["AMENT_PREFIX_PATH"].split(os.pathsep):
+        p = Path(prefix) / "share" / pkg / "msg" / f"{name}.msg"
+        if p.is_file():
+            return p.read_bytes().decode()
+    raise AssertionError(f"{type_name} not installed")
+
+
+HEADER_DEPS = [("std_msgs/Header", "std_msgs/msg/Header"),
+               ("builtin_interfaces/Time", "builtin_interfaces/msg/Time")]
+# rosbag2 order: dependencies sorted per level, depth first, each once (§1.2)
+EXPECTED_DEPS = {
+    "bowsim_msgs/msg/BowControl": HEADER_DEPS,
+    "bowsim_msgs/msg/StringBlock": HEADER_DEPS,
+    "bowsim_msgs/msg/BridgeBlock": HEADER_DEPS,
+    "bowsim_msgs/msg/ContactBlock": HEADER_DEPS,
+    "bowsim_msgs/msg/RunConfig": HEADER_DEPS,
+    "bowsim_msgs/msg/RegimeLabel": HEADER_DEPS,
+    "rosgraph_msgs/msg/Clock": [("builtin_interfaces/Time", "builtin_interfaces/msg/Time")],
+    "diagnostic_msgs/msg/DiagnosticArray": [
+        ("diagnostic_msgs/DiagnosticStatus", "diagnostic_msgs/msg/DiagnosticStatus"),
+        ("diagnostic_msgs/KeyValue", "diagnostic_msgs/msg/KeyValue"),
+    ] + HEADER_DEPS,
+}
+
+
+@pytest.mark.parametrize("type_name", sorted(EXPECTED_DEPS))
+def test_schema_text_follows_rosbag2_rules(type_name):
+    expected = share_msg(type_name) + "".join(
+        SEP + ref + "\n" + share_msg(full) for ref, full in EXPECTED_DEPS[type_name])
+    assert mcap_io.message_definition(type_name) == expected
+
+
+def test_type_hash_from_share_json():
+    for type_name in EXPECTED_DEPS:
+        h = mcap_io.topic_type_hash(type_name)
+        assert h.startswith("RIHS01_") and len(h) == 7 + 64
+    assert mcap_io.topic_type_hash("bowsim_msgs/msg/BridgeBlock") != mcap_io.topic_type_hash(
+        "bowsim_msgs/msg/StringBlock")
+
+
+def test_qos_yaml_is_v9_list_without_anchors():
+    profiles = [mcap_io.OfferedQos(),
+                mcap_io.OfferedQos(history="keep_last", depth=1, durability="transient_local",
+                                   deadline=(0, 0))]
+    text = mcap_io.offered_qos_yaml(profiles)
+    assert "&" not in text and "*" not in text
+    parsed = yaml.safe_load(text)
+    assert isinstance(parsed, list) and len(parsed) == 2
+    assert parsed[0] == {
+        "history": "unknown", "depth": 0, "reliability": "reliable", "durability": "volatile",
+        "deadline": {"sec": 9223372036, "nsec": 854775807},
+        "lifespan": {"sec": 9223372036, "nsec": 854775807}, "liveliness": "automatic",
+        "liveliness_lease_duration": {"sec": 9223372036, "nsec": 854775807},
+        "avoid_ros_namespace_conventions": False}
+    assert parsed[1]["durability"] == "transient_local" and parsed[1]["deadline"] == {
+        "sec": 0, "nsec": 0}
+    assert yaml.safe_load(mcap_io.offered_qos_yaml([])) == []
+    assert mcap_io.OfferedQos.duration_from_ns(2**63 - 1) == mcap_io.INFINITE_DURATION
+    with pytest.raises(ValueError, match="reliability"):
+        mcap_io.OfferedQos(reliability="sometimes")
+
+
+@pytest.fixture(scope="module")
+def run_bytes():
+    buf = io.BytesIO()
+    w, sent = write_run(buf, n_blocks=30, skip=(17,))
+    return buf.getvalue(), w, sent
+
+
+def test_round_trip_every_field(run_bytes):
+    data, w, sent = run_bytes
+    r = make_reader(io.BytesIO(data), decoder_factories=[DecoderFactory()])
+    header = r.get_header()
+    assert header.profile == "ros2" and header.library.startswith("bowsim-recorder/")
+    summary = r.get_summary()
+    # schemas: pkg/msg/Type names, ros2msg, rosbag2 text; one per type
+    names = sorted(s.name for s in summary.schemas.values())
+    assert names == sorted({t for t, _ in TOPICS.values() if t != "diagnostic_msgs/msg/"
+                            "DiagnosticArray"})
+    for s in summary.schemas.values():
+        assert s.encoding == "ros2msg"
+        assert s.data.decode() == mcap_io.message_definition(s.name)
+    # channels: cdr, fully qualified, QoS list, hash
+    for c in summary.channels.values():
+        assert c.message_encoding == "cdr" and c.topic.startswith("/")
+        assert isinstance(yaml.safe_load(c.metadata["offered_qos_profiles"]), list)
+        assert c.metadata["topic_type_hash"] == mcap_io.topic_type_hash(
+            summary.schemas[c.schema_id].name)
+    # statistics: counts per channel equal what was sent
+    st = summary.statistics
+    assert st.message_count == len(sent)
+    by_topic = {c.topic: st.channel_message_counts[c.id] for c in summary.channels.values()}
+    for topic in by_topic:
+        assert by_topic[topic] == sum(1 for t, _ in sent if t == topic)
+    assert st.schema_count == len(summary.schemas) and st.chunk_count == len(summary.chunk_indexes)
+    assert summary.chunk_indexes and all(ci.compression == "zstd" for ci in summary.chunk_indexes)
+    # messages: bytes unchanged, log_time = header stamp strictly increasing, publish_time kept
+    got = list(r.iter_decoded_messages(log_time_order=False))
+    assert [(c.topic, m.data) for _, c, m, _ in got] == sent
+    last: dict[str, int] = {}
+    for i, (_schema, c, m, dec) in enumerate(got):
+        assert m.publish_time == 1_700_000_000_000_000_000 + i and m.sequence == 0
+        stamp = dec.clock if c.topic == "/clock" else dec.header.stamp
+        assert m.log_time == stamp.sec * 10**9 + stamp.nanosec
+        assert m.log_time > last.get(c.topic, -1)
+        last[c.topic] = m.log_time
+    assert st.message_start_time == 0 and st.message_end_time == max(last.values())
+    # provenance record
+    meta = {m.name: m.metadata for m in r.iter_metadata()}
+    prov = meta["bowsim"]
+    assert prov["software_version"] == "0.1.0" and prov["git_revision"]
+    assert json.loads(prov["topics"])["/sim/bridge"]["gaps"] == 1
+    assert w.topics["/sim/bridge"].dropped_blocks == 1 and w.dropped_blocks == 4  # 4 block topics
+
+
+def _same(ours, *refs):
+    """Our decoded value equals the mcap_ros2 and rclpy values (recursively)."""
+    if isinstance(ours, np.ndarray):
+        for r in refs:  # uint8[] comes back as bytes from mcap_ros2
+            ref = np.frombuffer(r, np.uint8) if isinstance(r, bytes) else np.asarray(r)
+            np.testing.assert_array_equal(ours, ref)
+    elif isinstance(ours, dict):
+        for k, v in ours.items():
+            _same(v, *(getattr(r, k) for r in refs))
+    elif isinstance(ours, list):
+        for r in refs:
+            assert len(r) == len(ours)
+        for i, v in enumerate(ours):
+            _same(v, *(r[i] for r in refs))
+    else:
+        for r in refs:
+            assert ours == r
+
+
+def test_cdr_decoder_matches_rclpy_and_mcap_ros2(run_bytes):
+    data, _, _ = run_bytes
+    r = make_reader(io.BytesIO(data), decoder_factories=[DecoderFactory()])
+    seen = set()
+    for schema, c, m, ref in r.iter_decoded_messages():
+        if c.topic in seen:
+            continue
+        seen.add(c.topic)
+        ours = mcap_io.CdrDecoder(schema.name).decode(m.data)
+        assert list(ours) == [f for f in _msg_class(schema.name).get_fields_and_field_types()]
+        _same(ours, ref, deserialize_message(m.data, _msg_class(schema.name)))
+    assert len(seen) == 8
+
+
+def _msg_class(type_name):
+    import importlib
+
+    pkg, ns, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+
+
+def test_reader_arrays_contiguous_with_gaps(run_bytes):
+    data, _, _ = run_bytes
+    with mcap_io.RunReader(io.BytesIO(data)) as r:
+        s = r.signals("/sim/string")
+        assert s.sample_rate == FS and s.first_sample == 0 and s.n_samples == 30 * BLOCK
+        assert s.gaps == [mcap_io.Gap(17 * BLOCK, BLOCK)]
+        assert not s.valid[17 * BLOCK:18 * BLOCK].any() and s.valid.sum() == 29 * BLOCK
+        ref = helmholtz_block(5 * BLOCK).probe_velocity_x
+        x = s.signals["probe_velocity_x"]
+        assert x.flags.c_contiguous and x.dtype == np.float64
+        np.testing.assert_array_equal(x[5 * BLOCK:6 * BLOCK], ref)
+        assert np.isnan(x[17 * BLOCK:18 * BLOCK]).all()
+        np.testing.assert_array_equal(s.block_values["probe_position"], 0.2 * 0.69)
+        c = r.signals("/sim/contact")
+        assert c.signals["state"].dtype == np.uint8 and c.signals["state"][17 * BLOCK] == 0
+        g = r.signals("/gesture/controls")
+        assert g.sample_rate == 1000.0 and g.n_samples == 300 and len(g.gaps) == 1
+        lab = r.table("/classifier/regime")
+        assert list(np.unique(lab["regime"])) == [0, 1]
+        assert (lab["log_time"] == lab["stamp_ns"]).all()
+        assert r.message_count("/sim/bridge") == 29
+        with pytest.raises(DataFileError, match="no topic"):
+            r.signals("/nope")
+        with pytest.raises(DataFileError, match="not a block topic"):
+            r.signals("/classifier/regime")
+
+
+def test_strictly_increasing_log_time_on_equal_stamps():
+    from bowsim_nodes import messages
+
+    buf = io.BytesIO()
+    w = mcap_io.McapRunWriter(buf)
+    w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+    times = [w.write("/clock", serialize_message(messages.clock_msg(5))) for _ in range(3)]
+    assert times == [5, 6, 7] and w.topics["/clock"].log_time_adjusted == 2
+    with pytest.raises(ValueError, match="fully qualified"):
+        w.add_topic("clock2", "rosgraph_msgs/msg/Clock")
+    w.finish()
+    w.finish()  # idempotent
+    with pytest.raises(ValueError, match="after finish"):
+        w.write("/clock", serialize_message(messages.clock_msg(9)))
+
+
+def _chunks_with_end_offsets(data: bytes):
+    f = io.BytesIO(data)
+    out = []
+    for rec in StreamReader(f, emit_chunks=True).records:
+        if isinstance(rec, Chunk):
+            out.append((f.tell(), sum(1 for x in breakup_chunk(rec) if type(x).__name__
+                                       == "Message")))
+    return out
+
+
+@pytest.fixture(scope="module")
+def chunked_run():
+    buf = io.BytesIO()
+    write_run(buf, n_blocks=60, chunk_size=64 * 1024)
+    return buf.getvalue()
+
+
+def test_truncated_file_gives_clear_error_and_recovery_keeps_complete_chunks(chunked_run):
+    data = chunked_run
+    chunks = _chunks_with_end_offsets(data)
+    assert len(chunks) >= 6
+    cut = len(data) // 2
+    bad = data[:cut]
+    with pytest.raises(DataFileError, match="not a complete MCAP file.*bowsim recover"):
+        mcap_io.RunReader(io.BytesIO(bad))
+    out = io.BytesIO()
+    rep = mcap_io.recover(io.BytesIO(bad), out)
+    expected = sum(n for end, n in chunks if end <= cut)
+    assert rep.messages == expected > 0 and rep.truncated_at is not None
+    assert rep.chunks == sum(1 for end, _ in chunks if end <= cut)
+    out.seek(0)
+    with mcap_io.RunReader(out) as r:
+        assert r.summary.statistics.message_count == expected
+        assert r.metadata()["bowsim_recovery"]["messages"] == str(expected)
+        assert r.signals("/sim/bridge").gaps == []
+        assert "offered_qos_profiles" in r.channel("/sim/bridge").metadata
+
+
+def test_corrupt_chunk_is_dropped_by_recovery(chunked_run):
+    data = bytearray(chunked_run)
+    chunks = _chunks_with_end_offsets(bytes(data))
+    end2, n2 = chunks[2]
+    data[end2 - 100] ^= 0xFF  # inside the compressed records of chunk 2
+    total = sum(n for _, n in chunks)
+    rep = mcap_io.recover(io.BytesIO(bytes(data)), out := io.BytesIO())
+    assert rep.bad_chunks == 1 and rep.messages == total - n2
+    out.seek(0)
+    with mcap_io.RunReader(out) as r:
+        assert len(r.signals("/sim/bridge").gaps) >= 1
+
+
+def test_not_mcap_and_empty_recovery_errors(tmp_path):
+    with pytest.raises(DataFileError, match="not an MCAP file"):
+        mcap_io.recover(io.BytesIO(b"hello world, not mcap"), io.BytesIO())
+    with pytest.raises(DataFileError, match="no complete chunk"):
+        mcap_io.recover(io.BytesIO(b"\x89MCAP0\r\n\x01\x00"), io.BytesIO())
+    p = tmp_path / "x.mcap"
+    p.write_bytes(b"garbage")
+    with pytest.raises(DataFileError, match="not a complete MCAP file"):
+        mcap_io.RunReader(p)
+
+
+def test_recover_cli(tmp_path, chunked_run):
+    from bowsim_core.cli import main
+
+    src = tmp_path / "run.mcap"
+    src.write_bytes(chunked_run[: len(chunked_run) * 2 // 3])
+    assert main(["recover", str(src), "-o", str(tmp_path / "fixed.mcap")]) == 0
+    assert mcap_io.RunReader(tmp_path / "fixed.mcap").message_count("/sim/string") > 0
+    (tmp_path / "junk.mcap").write_bytes(b"junk")
+    assert main(["recover", str(tmp_path / "junk.mcap"), "-o", str(tmp_path / "f2.mcap")]) == 1
