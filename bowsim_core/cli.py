@@ -13,6 +13,7 @@ import sys
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "recover": ("bowsim_core.mcap_io", "rewrite a damaged .mcap run keeping every complete chunk"),
 }
 
 
