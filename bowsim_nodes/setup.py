@@ -8,6 +8,7 @@ package_name = "bowsim_nodes"
 
 # executable name -> module:function (ros2 run bowsim_nodes <executable>)
 EXECUTABLES = {
+    "recorder": "bowsim_nodes.recorder_node:main",
 }
 
 setup(
