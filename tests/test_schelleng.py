@@ -1,0 +1,128 @@
+"""Schelleng maps (spec §15): analytic bounds, grid extraction, sweep storage/resume/engines,
+and the map facts of spec §16 (items 15-19, 22) on reduced grids.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bowsim_core.params import ModelParams
+from bowsim_core.schelleng_bounds import (
+    extract_bounds,
+    f_max_hyperbolic,
+    f_max_schelleng,
+    f_min_schelleng,
+    f_min_woodhouse,
+    fit_slope,
+    r_equivalent,
+    woodhouse_sum,
+)
+from bowsim_core.states import REGIME_CODE
+
+H, MS, AP = REGIME_CODE["helmholtz"], REGIME_CODE["multiple_slip"], REGIME_CODE["aperiodic"]
+P = ModelParams()
+DMU = P.friction.mu_s - P.friction.mu_d
+VB = 0.05
+
+
+# --- analytic bounds (§15.2) --------------------------------------------------------------
+@pytest.mark.parametrize("beta, quoted, half_ulp", [(0.02, 4.4, 0.05), (0.1, 1.0, 0.05),
+                                                    (0.2, 0.59, 0.005)])
+def test_f_max_hyperbolic_spec_numbers(beta, quoted, half_ulp):
+    F = f_max_hyperbolic(beta, P.string.Z_eff, VB, DMU, P.friction.v0)
+    assert abs(F - quoted) <= half_ulp
+
+
+def test_f_max_forms():
+    # Schelleng's form is the v0 -> 0 limit of the hyperbolic one, and scales as 1/β
+    b = np.array([0.02, 0.05, 0.2])
+    s = f_max_schelleng(b, 0.55, VB, DMU)
+    assert np.allclose(s, 2 * 0.55 * VB / (b * DMU), rtol=1e-15)
+    assert np.allclose(f_max_hyperbolic(b, 0.55, VB, DMU, 1e-12), s, rtol=1e-9)
+    assert np.allclose(s * b, s[0] * b[0], rtol=1e-14)
+
+
+def test_f_min_schelleng_ratio_and_spec_numbers():
+    b = np.array([0.02, 0.05])
+    F = f_min_schelleng(b, 43.0, P.string.Z0, VB, DMU)
+    # spec: R = 43 N s/m gives 0.87 N at 0.02 and 0.14 N at 0.05 (R quoted to 2 digits)
+    assert F[0] == pytest.approx(0.87, abs=0.012) and F[1] == pytest.approx(0.14, abs=0.005)
+    # F_max/F_min = 4 R β / Z0 for Schelleng's two forms with Z = Z0
+    ratio = f_max_schelleng(b, P.string.Z0, VB, DMU) / F
+    assert np.allclose(ratio, 4 * 43.0 * b / P.string.Z0, rtol=1e-14)
+
+
+def test_woodhouse_reduces_to_schelleng_for_a_dashpot():
+    R = 43.0
+    for n_max in (90, 20000):
+        Y = np.full(n_max, 1.0 / R, dtype=complex)
+        odd = np.arange(1, n_max + 1, 2)
+        assert woodhouse_sum(Y) == pytest.approx(np.sum(2.0 / odd**2) / R, rel=1e-12)
+    # with all harmonics, R_equiv = R and the two F_min forms agree
+    assert r_equivalent(Y) == pytest.approx(R, rel=1e-4)
+    assert f_min_woodhouse(0.02, Y, 0.55, VB, DMU) == pytest.approx(
+        f_min_schelleng(0.02, R, 0.55, VB, DMU), rel=1e-4)
+
+
+def test_woodhouse_sum_matches_direct_maximisation():
+    rng = np.random.default_rng(3)
+    n = np.arange(1, 41)
+    Y = (rng.random(40) + 1j * rng.normal(size=40)) * 0.02
+    t = np.linspace(0.0, 2 * np.pi, 200001)
+    direct = max(np.sum(((1 - (-1.0) ** n * np.exp(1j * n * th)) * Y).real / n**2)
+                 for th in t[::50])
+    assert woodhouse_sum(Y) == pytest.approx(direct, rel=1e-5)
+    assert woodhouse_sum(Y) >= direct
+
+
+# --- grid extraction (§15.2) --------------------------------------------------------------
+FORCES = 0.1 * 25.0 ** (np.arange(20) / 19)
+BETAS = 0.02 * 10.0 ** (np.arange(20) / 19)
+
+
+def column(*runs, n=20, fill=MS):
+    c = np.full(n, fill)
+    for lo, hi in runs:
+        c[lo : hi + 1] = H
+    return c
+
+
+def test_extraction_band_islands_ties_edges():
+    cols = [column((3, 8)),               # plain band
+            column((2, 4), (7, 12)),      # island: the longer upper run wins
+            column((2, 4), (7, 9)),       # tie: the lower run wins
+            column((0, 5)),               # reaches the bottom: F_min unresolved
+            column((14, 19)),             # reaches the top: F_max unresolved
+            column(),                     # no Helmholtz cell
+            column((6, 6))]               # a single cell
+    b = extract_bounds(np.array(cols), BETAS[: len(cols)], FORCES)
+    assert list(b.j_lo) == [3, 7, 2, 0, 14, 20, 6]
+    assert list(b.j_hi) == [8, 12, 4, 5, 19, -1, 6]
+    gm = lambda j: math.sqrt(FORCES[j] * FORCES[j + 1])  # noqa: E731
+    assert b.F_min[0] == pytest.approx(gm(2)) and b.F_max[0] == pytest.approx(gm(8))
+    assert b.F_min[1] == pytest.approx(gm(6)) and b.F_max[1] == pytest.approx(gm(12))
+    assert b.F_min[2] == pytest.approx(gm(1)) and b.F_max[2] == pytest.approx(gm(4))
+    assert math.isnan(b.F_min[3]) and b.F_max[3] == pytest.approx(gm(5))
+    assert b.F_min[4] == pytest.approx(gm(13)) and math.isnan(b.F_max[4])
+    assert math.isnan(b.F_min[5]) and math.isnan(b.F_max[5])
+    assert b.F_min[6] == pytest.approx(gm(5)) and b.F_max[6] == pytest.approx(gm(6))
+
+
+def test_extraction_slopes_follow_power_laws_and_beta_limit():
+    n_F = 60
+    forces = 0.05 * 100.0 ** (np.arange(n_F) / (n_F - 1))
+    f_max = 0.03 / BETAS  # slope -1
+    f_min = 2e-4 / BETAS**2  # slope -2
+    codes = np.where((forces > f_min[:, None]) & (forces < f_max[:, None]), H, AP)
+    codes[BETAS > 0.125, :46] = H  # off-law F_max above β = 0.125 must not enter the fit
+    b = extract_bounds(codes, BETAS, forces)
+    assert b.f_max_slope.slope == pytest.approx(-1.0, abs=0.05)
+    assert b.f_max_slope.n == int(np.count_nonzero(BETAS <= 0.125))
+    assert b.f_min_slope.slope == pytest.approx(-2.0, abs=0.05)
+    exact = fit_slope(BETAS, 0.7 * BETAS**-1.3)
+    assert exact.slope == pytest.approx(-1.3, rel=1e-12)
+    assert exact.intercept == pytest.approx(math.log(0.7), rel=1e-12)
+    assert math.isnan(fit_slope(BETAS[:1], [1.0]).slope)
