@@ -180,7 +180,8 @@ def wavenumber(omega, c: float, stiffness: tuple[float, float, float] | None = N
     return (w / c) * np.sqrt(2.0 / (1.0 + np.sqrt(1.0 + 4.0 * B * m_s * w * w / (T * T))))
 
 
-def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line, reason=""):
+def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line, length_m,
+            reason=""):
     """Core of §4.3.1-4.3.2 for a propagation path of length ``path_m`` (2l or one way)."""
     tau = path_m / c
     N = int(n_fft) if n_fft is not None else fft_length(tau * fs)
@@ -219,7 +220,7 @@ def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line,
         name=name, length=int(kernel.size), offset=offset, E_nc=E_nc,
         dc_gain=float(kernel.sum()), max_abs_R=max_abs_R, G=G, short_segment=False,
         reason="; ".join(problems) if problems else reason, rejected=bool(problems),
-        tau_samples=tau * fs, length_m=float(path_m), Q=float(Q))
+        tau_samples=tau * fs, length_m=float(length_m), Q=float(Q))
     return ReflectionFilter(offset, kernel, diag)
 
 
@@ -261,7 +262,8 @@ def design_segment(length_m: float, c: float, Q: float, sigma: float, fs: float,
         Even if the design fails a check; then ``diagnostics.rejected`` is True and
         ``diagnostics.reason`` says why (use :func:`design_line` to apply §4.3.4).
     """
-    return _design(name, 2.0 * length_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line)
+    return _design(name, 2.0 * length_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line,
+                   length_m)
 
 
 def design_one_way(distance_m: float, c: float, Q: float, fs: float, f_c: float | None,
@@ -277,14 +279,15 @@ def design_one_way(distance_m: float, c: float, Q: float, fs: float, f_c: float 
     A one-way filter without low-pass is only well behaved when the damping itself smooths the
     pulse (low Q, as on the hair); check ``diagnostics.rejected``.
     """
-    return _design(name, distance_m, c, Q, 1.0, fs, f_c, f_ref, stiffness, n_fft, None)
+    return _design(name, distance_m, c, Q, 1.0, fs, f_c, f_ref, stiffness, n_fft, None,
+                   distance_m)
 
 
-def _pure_delay(name, tau, sigma, fs, why):
+def _pure_delay(name, length_m, tau, sigma, fs, why):
     D = max(1, int(round(tau * fs)))
     diag = FilterDiagnostics(
         name=name, length=1, offset=D, E_nc=0.0, dc_gain=float(sigma), max_abs_R=1.0, G=1.0,
-        short_segment=True, reason=why, tau_samples=tau * fs, length_m=0.5 * tau, Q=math.inf)
+        short_segment=True, reason=why, tau_samples=tau * fs, length_m=float(length_m), Q=math.inf)
     return ReflectionFilter(D, np.array([float(sigma)]), diag), D
 
 
@@ -336,14 +339,14 @@ def design_line(length_a: float, length_b: float, c: float, Q: float, fs: float,
         return designs[0], designs[1]
     j = short.index(True)
     p = 1 - j
-    short_filt, D = _pure_delay(names[j], taus[j], sigmas[j], fs,
+    short_filt, D = _pure_delay(names[j], lengths[j], taus[j], sigmas[j], fs,
                                 "short-segment rule (§4.3.4): " + whys[j])
     l_p = lengths[p] + (taus[j] - D / fs) * c / 2.0
     Q_p = Q * (2.0 * l_p / c) / (taus[p] + taus[j])
     why_p = (f"partner of {names[j]} (§4.3.4): l' = {l_p:.6g} m (was {lengths[p]:.6g}), "
              f"Q' = {Q_p:.6g} (was {Q:.6g})")
     partner = _design(names[p], 2.0 * l_p, c, Q_p, sigmas[p], fs, f_c, f_ref, stiffness, N, Q,
-                      why_p)
+                      l_p, why_p)
     if partner.diagnostics.rejected:
         raise ValueError(f"partner segment {names[p]} fails §4.3.2: "
                          f"{partner.diagnostics.reason}")
