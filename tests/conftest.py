@@ -1,0 +1,62 @@
+"""Shared fixtures. No ROS import at module level: pure-numerics tests must run without rclpy.
+
+* The bowsim_nodes source tree goes first on ``sys.path``, so in-process graph tests exercise
+  the checkout (the colcon install tree is what the multi-process tests start).
+* In-process graph tests use a fresh ``rclpy.Context`` per test with
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` (ros-integration.md §2.9-2.10).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bowsim_nodes"))
+
+
+@pytest.fixture
+def ros_context(monkeypatch):
+    """A fresh, initialised rclpy Context with discovery off; shut down afterwards."""
+    import rclpy
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def executor(ros_context):
+    """A SingleThreadedExecutor on ``ros_context``; its nodes are destroyed afterwards."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=ros_context)
+    try:
+        yield ex
+    finally:
+        for node in list(ex.get_nodes()):
+            ex.remove_node(node)
+            node.destroy_node()
+        ex.shutdown()
+
+
+def spin_until(ex, predicate, timeout: float = 5.0) -> bool:
+    """Spin ``ex`` until ``predicate()`` holds or ``timeout`` wall seconds pass."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not predicate():
+        ex.spin_once(timeout_sec=0.01)
+    return bool(predicate())
+
+
+@pytest.fixture
+def spin():
+    """The :func:`spin_until` helper, as a fixture."""
+    return spin_until
+
