@@ -6,8 +6,9 @@ channel is registered when its first message arrives, with ``offered_qos_profile
 before registration is lost. Topics of the bowsim contract are subscribed at start-up;
 any other requested topic as soon as discovery shows a publisher. ``log_time`` is the sim
 time in the header stamp, ``publish_time`` the wall clock at receipt (§1.6); the writer is
-:class:`bowsim_core.mcap_io.McapRunWriter`. ``destroy_node`` finalises the file, so SIGINT and
-SIGTERM (both end ``spin`` with ``ExternalShutdownException``, §2.7) leave a valid file.
+:class:`bowsim_core.mcap_io.McapRunWriter`. ``destroy_node`` finalises the file, and ``main``
+turns SIGINT and SIGTERM into an orderly shutdown (:func:`spin_until_signal`), so both leave a
+valid file; after ``kill -9`` use ``bowsim recover``.
 
 Parameters: ``output`` (path; default ``bowsim_run_<UTC time>.mcap``), ``topics`` (default
 every bowsim topic with ``/clock`` and ``/diagnostics``), ``compression`` (zstd|lz4|none),
@@ -18,6 +19,7 @@ EventsExecutor, §2.1).
 from __future__ import annotations
 
 import importlib
+import signal
 import time
 from pathlib import Path
 
@@ -27,6 +29,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from bowsim_core.mcap_io import CdrDecoder, McapRunWriter, OfferedQos, provenance_from_run_config
 from bowsim_nodes.messages import diagnostic_status, time_msg
@@ -156,24 +159,47 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
+def spin_until_signal(executor, nodes, args=None) -> None:
+    """Spin ``nodes`` until SIGINT/SIGTERM, then shut down in order: executor, nodes, rclpy.
+
+    rclpy's own signal handler shuts the context down from its signal thread while
+    ``destroy_node`` runs in the main thread; tearing down publishers in that race segfaulted
+    about 1 in 12 times here (rclpy 7.1.6). So rclpy is initialised without signal handlers
+    (``SignalHandlerOptions.NO``) and a Python handler only sets a flag that the spin loop
+    checks every 0.1 s; the context stays valid until the nodes are destroyed.
+    """
+    stop: list[int] = []
+
+    def request_stop(signum, _frame) -> None:
+        stop.append(signum)
+
+    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        while not stop and rclpy.ok(context=executor.context):
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=executor.context)
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
 def main(args=None) -> None:
     """``ros2 run bowsim_nodes recorder --ros-args -p output:=run.mcap``."""
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = RecorderNode()
     if node.get_parameter("events_executor").value:
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor()
     else:
         executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    spin_until_signal(executor, [node])
 
 
 if __name__ == "__main__":

@@ -1,0 +1,149 @@
+"""The recorder node: in process with synthetic publishers, and as a subprocess ended by
+SIGINT / SIGTERM (valid file) or SIGKILL (recoverable file)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+import rclpy  # noqa: E402
+from bowsim_nodes.qos import TOPICS  # noqa: E402
+from bowsim_nodes.recorder_node import RecorderNode, message_class  # noqa: E402
+from domain_coordinator import domain_id  # noqa: E402
+from mcap_fixtures import BLOCK, graph_messages, helmholtz_block, run_config_msg  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+
+from bowsim_core import mcap_io  # noqa: E402
+from bowsim_core.errors import DataFileError  # noqa: E402
+from bowsim_nodes import messages  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+def spin_until(ex, pred, timeout=10.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not pred():
+        ex.spin_once(timeout_sec=0.01)
+    return pred()
+
+
+@pytest.fixture
+def ctx(monkeypatch):
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    c = rclpy.Context()
+    rclpy.init(context=c)
+    yield c
+    rclpy.try_shutdown(context=c)
+
+
+def _publishers(node):
+    return {t: node.create_publisher(message_class(ty), t, qos) for t, (ty, qos) in TOPICS.items()}
+
+
+def test_recorder_in_process(ctx, tmp_path):
+    out = tmp_path / "run.mcap"
+    src = Node("synthetic", context=ctx)
+    pubs = _publishers(src)
+    pubs["/sim/config"].publish(run_config_msg("inproc-run"))  # latched before the recorder
+    rec = RecorderNode(context=ctx, parameter_overrides=[
+        rclpy.parameter.Parameter("output", value=str(out))])
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(src)
+    ex.add_node(rec)
+    try:
+        assert spin_until(ex, lambda: pubs["/sim/bridge"].get_subscription_count() > 0)
+        msgs = [m for m in graph_messages(40) if m[0] != "/sim/config"]
+        sent: dict[str, int] = {}
+        for topic, msg in msgs:  # paced: the publishers keep only 10..100 messages (KEEP_LAST)
+            pubs[topic].publish(msg)
+            sent[topic] = sent.get(topic, 0) + 1
+            assert spin_until(ex, lambda t=topic: t in rec.writer.topics
+                              and rec.writer.topics[t].messages == sent[t])
+        hashes = {t: str(src.get_publishers_info_by_topic(t)[0].topic_type_hash)
+                  for t in ("/sim/config", "/sim/bridge")}
+    finally:
+        ex.shutdown()
+        rec.destroy_node()
+        rec.destroy_node()  # finalising twice is harmless
+        src.destroy_node()
+    with mcap_io.RunReader(out) as r:
+        counts = {t: r.message_count(t) for t in r.topics}
+        for topic in ("/sim/string", "/sim/bridge", "/sim/contact", "/gesture/controls", "/clock"):
+            assert counts[topic] == 40
+        assert counts["/sim/config"] == 1 and counts["/classifier/regime_change"] == 2
+        cfg_qos = yaml.safe_load(r.channel("/sim/config").metadata["offered_qos_profiles"])
+        assert len(cfg_qos) == 1 and cfg_qos[0]["durability"] == "transient_local"
+        assert cfg_qos[0]["reliability"] == "reliable"
+        for t, h in hashes.items():
+            assert r.channel(t).metadata["topic_type_hash"] == h == mcap_io.topic_type_hash(
+                r.topics[t])
+        s = r.signals("/sim/bridge")
+        assert s.gaps == [] and s.n_samples == 40 * BLOCK
+        assert (s.signals["force_x"][BLOCK:2 * BLOCK]
+                == helmholtz_block(BLOCK).bridge_force_x).all()
+        prov = r.metadata()["bowsim"]
+        assert prov["run_id"] == "inproc-run" and prov["gesture_source"] == "script:test"
+        assert prov["data_file_sha256"] == '["' + "0" * 64 + '"]'
+
+
+def _publish_blocks(node, ex, n):
+    pub = node.create_publisher(message_class(TOPICS["/sim/bridge"][0]), "/sim/bridge",
+                                TOPICS["/sim/bridge"][1])
+    assert spin_until(ex, lambda: pub.get_subscription_count() > 0, timeout=20)
+    time.sleep(0.3)  # let the reliable writer/reader handshake settle
+    for k in range(n):
+        pub.publish(messages.bridge_block(helmholtz_block(k * BLOCK)))
+        if k % 20 == 0:
+            ex.spin_once(timeout_sec=0.001)
+    spin_until(ex, lambda: False, timeout=1.0)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL],
+                         ids=["SIGINT", "SIGTERM", "SIGKILL"])
+def test_recorder_subprocess_signal(sig, tmp_path, monkeypatch):
+    out = tmp_path / "run.mcap"
+    n = 300
+    with domain_id() as dom:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                   PYTHONFAULTHANDLER="1")
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "bowsim_nodes.recorder_node", "--ros-args",
+             "-p", f"output:={out}", "-p", "topics:=['/sim/bridge']",
+             "-p", "chunk_size:=65536"], env=env, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True)
+        c = rclpy.Context()
+        rclpy.init(context=c, domain_id=dom)
+        node = Node("synthetic", context=c)
+        ex = SingleThreadedExecutor(context=c)
+        ex.add_node(node)
+        try:
+            _publish_blocks(node, ex, n)
+        finally:
+            proc.send_signal(sig)
+            log = proc.communicate(timeout=20)[0]
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=c)
+    if sig == signal.SIGKILL:
+        with pytest.raises(DataFileError, match="bowsim recover"):
+            mcap_io.RunReader(out)
+        rep = mcap_io.recover(out, tmp_path / "fixed.mcap")
+        # at most the open chunk (64 KiB, about 5 blocks) is lost
+        assert n - 10 <= rep.messages <= n and rep.bad_chunks == 0, rep.summary()
+        s = mcap_io.RunReader(tmp_path / "fixed.mcap").signals("/sim/bridge")
+        assert s.first_sample == 0 and s.gaps == []  # complete chunks are a prefix of the run
+        return
+    assert proc.returncode == 0, log
+    assert "Traceback" not in log, log
+    with mcap_io.RunReader(out) as r:
+        assert r.message_count("/sim/bridge") == n
+        assert r.signals("/sim/bridge").gaps == []
