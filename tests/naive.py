@@ -91,3 +91,40 @@ def solve_contact_naive(s_h, Z_c, F_eff, prev_state, mu_s, mu_d, v0, forward_sli
     if f_st < 0 and s_f is not None:
         return slip(s_f, SLIP_FORWARD)
     return f_st, 0.0, STICK, gap  # forward slip disabled: held in stick (§5.4)
+
+
+def body_response_naive(f_hz, Q, m_kg, theta_deg, fs, Z0, i_x, i_y):
+    """Reference bridge junction (spec §6.2) written directly from the formulas, mode by mode.
+
+    Runs the trapezoidal, jointly solved update for input wave sequences i_x, i_y and returns
+    the bridge forces and velocities (F_x, F_y, V_x, V_y) as lists.
+    """
+    h = 1.0 / fs
+    th = [math.radians(t) for t in theta_deg]
+    modes = []
+    for f, q_, m, t in zip(f_hz, Q, m_kg, th, strict=True):
+        w = 2 * math.pi * f
+        sig = w / (2 * q_)
+        wd = w * math.sqrt(1 - 1 / (4 * q_ * q_))
+        modes.append({"E": complex(math.exp(-sig * h) * math.cos(wd * h),
+                                   math.exp(-sig * h) * math.sin(wd * h)),
+                      "g": (h / m) * complex(1.0, sig / wd), "c": math.cos(t),
+                      "s": math.sin(t), "m": m, "q": 0j})
+    gam = [[0.0, 0.0], [0.0, 0.0]]
+    for md in modes:
+        gam[0][0] += 0.5 * h * md["c"] ** 2 / md["m"]
+        gam[0][1] += 0.5 * h * md["c"] * md["s"] / md["m"]
+        gam[1][1] += 0.5 * h * md["s"] ** 2 / md["m"]
+    gam[1][0] = gam[0][1]
+    A = np.eye(2) + 2 * Z0 * np.array(gam)
+    out = ([], [], [], [])
+    for ix, iy in zip(i_x, i_y, strict=True):
+        vp = np.array([sum(md["q"].real * md["c"] for md in modes),
+                       sum(md["q"].real * md["s"] for md in modes)])
+        F = np.linalg.solve(A, 2 * Z0 * (np.array([ix, iy]) - vp))
+        V = vp + np.array(gam) @ F
+        for md in modes:
+            md["q"] = md["E"] * (md["q"] + md["g"] * (F[0] * md["c"] + F[1] * md["s"]))
+        for lst, v in zip(out, (F[0], F[1], V[0], V[1]), strict=True):
+            lst.append(float(v))
+    return out
