@@ -1,0 +1,227 @@
+"""The per-step loop of the bowed-string model (spec §10), compiled with numba.
+
+One call advances the model by a block of N steps. All state lives in arrays owned by the
+caller (`bowsim_core.simulator`), so a run cut into blocks of any sizes gives bit-identical
+results to one long call.
+
+State layout (designed so that core II adds *lines*, not a rewrite):
+
+* **Channels** are departure histories (rows of ``hist``, see `bowsim_core.fftconv`): the
+  waves leaving a junction into a waveguide segment. Base model: ``CH_DB`` (X wave leaving the
+  bow toward the bridge, d_B), ``CH_DF`` (toward the nut, d_F), ``CH_E`` (X wave leaving the
+  modal bridge, e), ``CH_TB`` / ``CH_TF`` (torsion, t_B / t_F). Core II appends Y-string,
+  hair-transverse and hair-longitudinal channels (``N_CH_BASE`` onwards).
+* **Convolvers** turn a channel into an arrival with one reflection function each; the
+  ``roles`` table maps a physical role (``R_*``) to a convolver index, -1 if absent.
+* **Scalars**: ``pv`` (float parameters, ``P_*``), ``flags`` (``F_*``), ``cs`` (carried float
+  state: smoothed controls and the probe displacement), ``istate`` (carried int state).
+
+Lumping (spec §4.3.5): the whole bridge-side round trip sits on the return leg, so the wave
+d_B leaving the bow reaches the bridge junction in the same step; every bridge signal
+(bridge force and velocity) therefore *leads* physical time by tau_B/2 = beta*L/c0.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from bowsim_core import config
+from bowsim_core.body import body_step
+from bowsim_core.fftconv import _arrival, _block_updates, _min_block, _push
+from bowsim_core.friction import solve_contact
+from bowsim_core.states import FREE
+
+# --- channels (rows of hist) ---------------------------------------------------------------
+CH_DB = 0  # d_B^X: X wave leaving the bow toward the bridge (m/s)
+CH_DF = 1  # d_F^X: X wave leaving the bow toward the nut
+CH_E = 2  # e_X: X wave leaving the modal bridge (lumped, §4.3.5)
+CH_TB = 3  # t_B: torsional surface-velocity wave toward the bridge
+CH_TF = 4  # t_F: toward the nut
+N_CH_BASE = 5
+
+# --- convolver roles ------------------------------------------------------------------------
+R_XB = 0  # a_B^X = r_B * d_B (rigid) or p_B * e (modal)
+R_XF = 1  # a_F^X = r_F * d_F
+R_TB = 2  # b_B = r_tB * t_B
+R_TF = 3  # b_F = r_tF * t_F
+R_PROBE = 4  # probe: the bow departure toward the probe over 2|x_p - x_b| (feed-forward)
+N_ROLES_BASE = 5
+
+# --- float parameters pv ---------------------------------------------------------------------
+P_Z0 = 0  # string impedance Z0 (N s/m)
+P_ZT = 1  # torsional impedance Z_t
+P_ZC = 2  # load-line impedance Z_c, Eq. (L1)
+P_ZEFF = 3  # Z_eff, Eq. (T1)
+P_MU_S = 4
+P_MU_D = 5
+P_V0 = 6
+P_H = 7  # time step h = 1/f_s (s)
+P_ALPHA = 8  # one-pole control smoothing coefficient (0 = none)
+N_PV = 9
+
+# --- int flags -------------------------------------------------------------------------------
+F_TORSION = 0
+F_MODAL = 1  # body is modal (1-D here; 2-D with core II)
+F_FORWARD_SLIP = 2
+F_PROBE_SIDE = 3  # probe on the bridge side (0: add a_B) or the finger side (1: add a_F)
+N_FLAGS = 4
+
+# --- carried float state cs ------------------------------------------------------------------
+S_VB = 0  # smoothed bow speed (m/s)
+S_F = 1  # smoothed nominal force (N)
+S_PROBE_X = 2  # probe displacement X (m), the running integral of the probe velocity
+N_CS = 3
+
+# --- carried int state istate ----------------------------------------------------------------
+I_STATE = 0  # previous contact state
+N_IS = 1
+
+# --- output rows (SignalBlock float fields, in this order) -----------------------------------
+OUT_FIELDS = (
+    "bow_point_velocity", "torsion_velocity",
+    "probe_displacement_x", "probe_displacement_y", "probe_velocity_x", "probe_velocity_y",
+    "bridge_force_x", "bridge_force_y", "bridge_velocity_x", "bridge_velocity_y",
+    "friction_force", "sliding_velocity", "contact_velocity", "effective_force",
+    "effective_bow_velocity", "fluctuating_force", "match_velocity", "nominal_force",
+    "nominal_bow_velocity", "beta",
+)
+(O_VTR, O_W, O_PDX, O_PDY, O_PVX, O_PVY, O_FBX, O_FBY, O_VBX, O_VBY, O_F, O_S, O_VC,
+ O_FEFF, O_VBEFF, O_FFLUC, O_VMATCH, O_FNOM, O_VB, O_BETA) = range(len(OUT_FIELDS))
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, roles, pv,
+            flags, cs, istate, q, E, g, cos_t, sin_t, M, Gamma, out, state_out):
+    """Advance the model by ``v_b.size`` steps starting at global step ``n0`` (spec §10).
+
+    Parameters
+    ----------
+    n0 : int
+        Global index of the first step of the block.
+    v_b, F_nom : float64 arrays [N]
+        Bow speed (m/s) and nominal normal force (N) per step, before smoothing.
+    f_drive : float64 array [N]
+        Force on the string at the bow (N) used while the contact is free (F_eff = 0); zero
+        in normal runs, an impulse for the linear tests of spec §16 items 1-3.
+    beta : float
+        Bow position (fraction of L), constant over the block (recorded only).
+    ci, head, parts, fdl, outbuf, hist :
+        Convolver tables and state (`bowsim_core.fftconv`).
+    roles : int64 array
+        Convolver index of each role ``R_*`` (-1 if absent).
+    pv, flags : arrays
+        Parameters ``P_*`` and switches ``F_*``.
+    cs, istate : arrays
+        Carried state ``S_*`` and ``I_*`` (updated in place).
+    q, E, g, cos_t, sin_t, M, Gamma :
+        Modal body state and constants (`bowsim_core.body`); q is updated in place.
+    out : float64 array [len(OUT_FIELDS), N]
+        Output rows ``O_*`` (SI units, see `bowsim_core.simulator.SignalBlock`).
+    state_out : uint8 array [N]
+        Contact state per step (``bowsim_core.states``).
+
+    Returns
+    -------
+    int
+        -1 if every step stayed finite, else the block-relative index of the first step whose
+        history velocity or bridge force was not finite (the block stops there).
+    """
+    Z0, Zt, Zc, Zeff = pv[P_Z0], pv[P_ZT], pv[P_ZC], pv[P_ZEFF]
+    mu_s, mu_d, v0, h, alpha = pv[P_MU_S], pv[P_MU_D], pv[P_V0], pv[P_H], pv[P_ALPHA]
+    inv2Z0 = 0.5 / Z0
+    inv2Zt = 0.5 / Zt
+    inv2Zc = 0.5 / Zc
+    inv2Zeff = 0.5 / Zeff
+    torsion = flags[F_TORSION] != 0
+    modal = flags[F_MODAL] != 0
+    forward_slip = flags[F_FORWARD_SLIP] != 0
+    c_xb, c_xf, c_tb, c_tf = roles[R_XB], roles[R_XF], roles[R_TB], roles[R_TF]
+    c_p = roles[R_PROBE]
+    probe_finger = flags[F_PROBE_SIDE] != 0
+    vb_s, F_s, y_probe = cs[S_VB], cs[S_F], cs[S_PROBE_X]
+    prev = istate[I_STATE]
+    bad = -1
+    b_min = _min_block(ci)
+    for i in range(v_b.size):
+        n = n0 + i
+        if b_min > 0 and (n & (b_min - 1)) == 0:
+            _block_updates(ci, parts, fdl, outbuf, hist, n)
+        # 1. controls (one-pole smoothing, §4.5; exact for constant controls)
+        vb_s += alpha * (v_b[i] - vb_s)
+        F_s += alpha * (F_nom[i] - F_s)
+        # 2. arrivals at the bow (§4.1, §4.2)
+        a_B = _arrival(ci, head, outbuf, hist, c_xb, n)
+        a_F = _arrival(ci, head, outbuf, hist, c_xf, n)
+        b_B = 0.0
+        b_F = 0.0
+        if torsion:
+            b_B = _arrival(ci, head, outbuf, hist, c_tb, n)
+            b_F = _arrival(ci, head, outbuf, hist, c_tf, n)
+        # 4. X friction on the load line (L1); F_eff = F_nom without dual polarisation
+        v_h = a_B + a_F + b_B + b_F
+        if not np.isfinite(v_h):
+            bad = i
+            break
+        F_eff = max(0.0, F_s)
+        s_h = v_h - vb_s
+        f, s, st = solve_contact(s_h, Zc, F_eff, prev, mu_s, mu_d, v0, forward_slip)
+        if st == FREE:
+            f = f_drive[i]
+            s = s_h + f * inv2Zc
+        prev = st
+        # 5. departures
+        d_B = a_F + f * inv2Z0
+        d_F = a_B + f * inv2Z0
+        _push(hist, CH_DB, n, d_B)
+        _push(hist, CH_DF, n, d_F)
+        w = 0.0
+        if torsion:
+            _push(hist, CH_TB, n, b_F + f * inv2Zt)
+            _push(hist, CH_TF, n, b_B + f * inv2Zt)
+            w = b_B + b_F + f * inv2Zt
+        # 6. bridge junction (§6.2): trapezoidal modal update, or rigid F_br = 2 Z0 d_B
+        if modal:
+            F_x, F_y, V_x, V_y = body_step(q, E, g, cos_t, sin_t, M, Gamma, d_B, 0.0)
+            _push(hist, CH_E, n, V_x - d_B)
+        else:
+            F_x = 2.0 * Z0 * d_B
+            V_x = 0.0
+        if not np.isfinite(F_x):
+            bad = i
+            break
+        # probe velocity, delayed by D = |x_p - x_b|/c0 (see bowsim_core.simulator): the
+        # outgoing wave over 2D plus the arrival at the bow; v_tr if the probe is at the bow
+        if c_p >= 0:
+            v_p = _arrival(ci, head, outbuf, hist, c_p, n)
+            v_p += a_F if probe_finger else a_B
+        else:
+            v_p = a_B + a_F + f * inv2Z0
+        y_probe += h * v_p
+        # 8. record (§12)
+        out[O_VTR, i] = a_B + a_F + f * inv2Z0
+        out[O_W, i] = w
+        out[O_PDX, i] = y_probe
+        out[O_PDY, i] = 0.0
+        out[O_PVX, i] = v_p
+        out[O_PVY, i] = 0.0
+        out[O_FBX, i] = F_x
+        out[O_FBY, i] = 0.0
+        out[O_VBX, i] = V_x
+        out[O_VBY, i] = 0.0
+        out[O_F, i] = f
+        out[O_S, i] = s
+        out[O_VC, i] = v_h + f * inv2Zeff
+        out[O_FEFF, i] = F_eff
+        out[O_VBEFF, i] = vb_s
+        out[O_FFLUC, i] = 0.0
+        out[O_VMATCH, i] = 0.0
+        out[O_FNOM, i] = F_s
+        out[O_VB, i] = vb_s
+        out[O_BETA, i] = beta
+        state_out[i] = st
+    cs[S_VB] = vb_s
+    cs[S_F] = F_s
+    cs[S_PROBE_X] = y_probe
+    istate[I_STATE] = prev
+    return bad

@@ -1,0 +1,520 @@
+"""The two simulation APIs: offline `simulate` and streaming `Simulator` (one kernel).
+
+Both drive `bowsim_core.kernel._kernel` with state kept in arrays, so the same inputs give
+bit-identical outputs however a run is cut into blocks. Outputs are the §12 signals at the
+internal rate f_s (`SignalBlock`), decimated to 44.1 kHz on request by a half-band FIR
+(`Decimator`).
+
+Conventions of the outputs (see also docs/architecture.md):
+
+* Time: sample i of a block is at t = (first_sample + i) / sample_rate (s), t = 0 being the
+  §11 sawtooth start.
+* Bridge signals (``bridge_force_*``, ``bridge_velocity_*``) lead physical time by
+  tau_B/2 = beta L / c0 (the bridge-side round trip is lumped on the return leg, spec §4.3.5).
+* The probe point x_p = numerics.probe_position (m from the bridge): the probe velocity is the
+  X velocity at x_p **delayed by D = |x_p - x_b|/c0** (``diagnostics["probe_delay_s"]``) and
+  seen through one one-way propagation filter over D. It is computed outside the feedback loop
+  as (departure toward x_p, passed through the one-way filter over 2D of ``design_one_way``:
+  delay, one-way constant-Q loss, dispersion and the low-pass) + (the arrival at the bow from
+  that side): the wave travelling away from the bow passed x_p D ago, and the wave travelling
+  toward the bow passed x_p D before arriving now. That costs one filter per step, and the
+  bridge lumping does not shift it. Within N_min/2 samples of the bow it reports v_tr. The
+  displacement is its running integral (rectangle rule) from t = 0, i.e. relative to the
+  string's position at the start.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, fields
+
+import numba
+import numpy as np
+
+from bowsim_core import config
+from bowsim_core.errors import ParameterError
+from bowsim_core.fftconv import _prime, build_bank
+from bowsim_core.initial import sawtooth_departures
+from bowsim_core.kernel import (
+    CH_DB,
+    CH_DF,
+    CH_E,
+    CH_TB,
+    CH_TF,
+    F_FORWARD_SLIP,
+    F_MODAL,
+    F_PROBE_SIDE,
+    F_TORSION,
+    I_STATE,
+    N_CH_BASE,
+    N_CS,
+    N_FLAGS,
+    N_IS,
+    N_PV,
+    N_ROLES_BASE,
+    OUT_FIELDS,
+    P_ALPHA,
+    P_H,
+    P_MU_D,
+    P_MU_S,
+    P_V0,
+    P_Z0,
+    P_ZC,
+    P_ZEFF,
+    P_ZT,
+    R_PROBE,
+    R_TB,
+    R_TF,
+    R_XB,
+    R_XF,
+    S_F,
+    S_VB,
+    _kernel,
+)
+from bowsim_core.params import validate_controls
+from bowsim_core.reflection import design_one_way, string_filters
+from bowsim_core.states import STICK
+
+__all__ = ["SignalBlock", "Run", "Simulator", "simulate", "Decimator"]
+
+CONTROL_SMOOTHING_S = 2e-3
+"""Time constant (s) of the one-pole smoothing of v_b and F (spec §4.5: 1-5 ms). Constant
+controls pass unchanged (the smoother starts at the first control value)."""
+
+
+@dataclass
+class SignalBlock:
+    """A block of equal-length signals; field names equal the bowsim_msgs message fields.
+
+    All float fields are float64 arrays in SI units (m/s, N, m); ``state`` is uint8
+    (``bowsim_core.states``). Sample i is at time (first_sample + i) / sample_rate (s).
+    """
+
+    first_sample: int
+    sample_rate: float
+    bow_point_velocity: np.ndarray  # v_tr (m/s)
+    torsion_velocity: np.ndarray  # w, surface velocity (m/s)
+    probe_displacement_x: np.ndarray  # (m)
+    probe_displacement_y: np.ndarray  # (m), zero without dual polarisation
+    probe_velocity_x: np.ndarray  # (m/s)
+    probe_velocity_y: np.ndarray  # (m/s)
+    bridge_force_x: np.ndarray  # F_br,X (N)
+    bridge_force_y: np.ndarray  # F_br,Y (N)
+    bridge_velocity_x: np.ndarray  # V_B,X (m/s)
+    bridge_velocity_y: np.ndarray  # V_B,Y (m/s)
+    friction_force: np.ndarray  # f, on the string along X (N)
+    sliding_velocity: np.ndarray  # s (m/s)
+    contact_velocity: np.ndarray  # v_c (m/s)
+    effective_force: np.ndarray  # F_eff (N)
+    effective_bow_velocity: np.ndarray  # V_bEff (m/s)
+    fluctuating_force: np.ndarray  # F_fluc (N)
+    match_velocity: np.ndarray  # V_match (m/s)
+    nominal_force: np.ndarray  # F_nom after smoothing (N)
+    nominal_bow_velocity: np.ndarray  # v_b after smoothing (m/s)
+    beta: np.ndarray  # bow position (fraction of L)
+    state: np.ndarray  # contact state (uint8)
+
+    def __len__(self) -> int:
+        return int(self.state.size)
+
+    @classmethod
+    def concatenate(cls, blocks: list[SignalBlock]) -> SignalBlock:
+        """Join consecutive blocks (first_sample of each must follow the previous one)."""
+        for a, b in zip(blocks, blocks[1:], strict=False):
+            if b.first_sample != a.first_sample + len(a):
+                raise ValueError(f"blocks are not consecutive: {a.first_sample}+{len(a)} "
+                                 f"!= {b.first_sample}")
+        kw = {f.name: np.concatenate([getattr(b, f.name) for b in blocks])
+              for f in fields(cls) if f.name not in ("first_sample", "sample_rate")}
+        return cls(first_sample=blocks[0].first_sample, sample_rate=blocks[0].sample_rate,
+                   **kw)
+
+
+# ---------------------------------------------------------------------------------------------
+# decimation
+# ---------------------------------------------------------------------------------------------
+
+HALFBAND_TAPS = 55
+"""Half-band FIR length (4k+3): Kaiser-windowed sinc at f_s/4, Kaiser beta 7.86 (about 80 dB
+stop-band); pass band to 0.41 f_out/... i.e. 18 kHz at 88.2 -> 44.1 kHz, alias-free there."""
+HALFBAND_DELAY = (HALFBAND_TAPS - 1) // 2
+"""Group delay of one stage in input samples (27)."""
+
+
+def halfband_taps() -> np.ndarray:
+    """Taps of the 2:1 decimation filter (every even offset from the centre is 0 but 0)."""
+    j = np.arange(HALFBAND_TAPS) - HALFBAND_DELAY
+    h = 0.5 * np.sinc(0.5 * j) * np.kaiser(HALFBAND_TAPS, 7.86)
+    return h / h.sum()
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _decimate2(x, st, tail, stail, n0, taps, delay, y, sy):
+    """One 2:1 stage for a block: y[m] = sum_j taps[j] x[2m' - j] at the even global steps.
+
+    ``tail``/``stail`` hold the last taps.size-1 inputs of the previous block (zeros / STICK
+    before t = 0) and are updated in place. ``sy`` takes the state of step 2m' - delay, the
+    input sample aligned with the filter's group delay.
+    """
+    nt = taps.size
+    nf = x.shape[0]
+    n = x.shape[1]
+    k0 = n0 + (n0 & 1)  # first even global step in the block
+    m = 0
+    for k in range(k0, n0 + n, 2):
+        i = k - n0  # block index of step k
+        for r in range(nf):
+            acc = 0.0
+            for j in range(nt):
+                ii = i - j
+                acc += taps[j] * (x[r, ii] if ii >= 0 else tail[r, nt - 1 + ii])
+            y[r, m] = acc
+        ii = i - delay
+        sy[m] = st[ii] if ii >= 0 else stail[nt - 1 + ii]
+        m += 1
+    # roll the tails
+    for r in range(nf):
+        if n >= nt - 1:
+            tail[r, :] = x[r, n - (nt - 1):]
+        else:
+            tail[r, :nt - 1 - n] = tail[r, n:].copy()
+            tail[r, nt - 1 - n:] = x[r, :]
+    if n >= nt - 1:
+        stail[:] = st[n - (nt - 1):]
+    else:
+        stail[:nt - 1 - n] = stail[n:].copy()
+        stail[nt - 1 - n:] = st[:]
+    return m
+
+
+class Decimator:
+    """Streaming decimation of SignalBlocks from f_s to f_s / 2**k (a cascade of half-bands).
+
+    Every float field is filtered by the half-band FIR of `halfband_taps`; the state of output
+    sample m is the state of the input step aligned with the cascade's group delay (each stage
+    takes the state of its step 2m - 27), so output sample m describes physical time
+    (2**k m - D) / f_s with D = 27 (2**k - 1) input steps; inputs before t = 0 are taken as
+    0 (state stick). Blocks must be fed in order; any cut of a run gives the same output.
+
+    :param fs: input rate (Hz); fs / out_rate must be a power of 2.
+    :param out_rate: output rate (Hz), 44.1 kHz by default.
+    """
+
+    def __init__(self, fs: float, out_rate: float = config.OUTPUT_RATE_DEFAULT) -> None:
+        ratio = fs / out_rate
+        stages = int(round(np.log2(ratio))) if ratio >= 1 else -1
+        if stages < 0 or abs(2.0 ** stages - ratio) > 1e-9 * ratio:
+            raise ParameterError("numerics.fs", fs, f"{out_rate:g} Hz x 2**k",
+                                 "decimation to the output rate needs a power-of-2 ratio")
+        self.fs, self.out_rate, self.stages = float(fs), float(out_rate), stages
+        self.taps = halfband_taps()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the filter history (back to t = 0)."""
+        nt, nf = self.taps.size, len(OUT_FIELDS)
+        self._tails = [np.zeros((nf, nt - 1)) for _ in range(self.stages)]
+        self._stails = [np.full(nt - 1, STICK, np.uint8) for _ in range(self.stages)]
+        self._next = [0] * (self.stages + 1)
+
+    def __call__(self, block: SignalBlock) -> SignalBlock:
+        """Decimate the next block of the run; returns the output-rate SignalBlock."""
+        if block.first_sample != self._next[0]:
+            raise ValueError(f"Decimator expects step {self._next[0]}, got block at "
+                             f"{block.first_sample}")
+        x = np.stack([getattr(block, name) for name in OUT_FIELDS])
+        st = block.state
+        first = block.first_sample
+        for k in range(self.stages):
+            n0 = self._next[k]
+            y = np.empty((x.shape[0], (x.shape[1] + 1) // 2 + 1))
+            sy = np.empty(y.shape[1], np.uint8)
+            m = _decimate2(x, st, self._tails[k], self._stails[k], n0, self.taps,
+                           HALFBAND_DELAY, y, sy)
+            self._next[k] = n0 + x.shape[1]
+            x, st = y[:, :m], sy[:m]
+            first = (n0 + 1) // 2
+        self._next[0] = block.first_sample + len(block)
+        return SignalBlock(first_sample=first, sample_rate=self.out_rate,
+                           state=np.ascontiguousarray(st),
+                           **{name: np.ascontiguousarray(x[r])
+                              for r, name in enumerate(OUT_FIELDS)})
+
+
+# ---------------------------------------------------------------------------------------------
+# the model: filters, tables and state for one (params, beta)
+# ---------------------------------------------------------------------------------------------
+
+
+class _Model:
+    """Everything the kernel needs for one parameter set and bow position."""
+
+    def __init__(self, params, beta: float, block_override: int | None = None) -> None:
+        validate_controls(beta=beta)
+        self.params, self.beta = params, float(beta)
+        s, fr, num, feat = params.string, params.friction, params.numerics, params.features
+        self.fs = float(num.fs)
+        self.f0 = float(s.f0)
+        self.modal = feat.body != "rigid"
+        if feat.body == "modal_2d" or feat.dual_polarization:
+            raise ParameterError("features.body", feat.body, "{'rigid', 'modal_1d'}",
+                                 "core II (dual polarisation, modal_2d, hair lines, stick "
+                                 "modes) is not implemented in this kernel yet")
+        if feat.hair_longitudinal or feat.stick_modes:
+            raise ParameterError("features.hair_longitudinal", feat.hair_longitudinal,
+                                 "{False}", "core II hair lines are not implemented yet")
+        self.filters = string_filters(params, beta)
+        specs = [(CH_E if self.modal else CH_DB, self.filters["string_bridge"]),
+                 (CH_DF, self.filters["string_finger"])]
+        roles = np.full(N_ROLES_BASE, -1, np.int64)
+        roles[R_XB], roles[R_XF] = 0, 1
+        if feat.torsion:
+            specs += [(CH_TB, self.filters["torsion_bridge"]),
+                      (CH_TF, self.filters["torsion_finger"])]
+            roles[R_TB], roles[R_TF] = 2, 3
+        self.probe = self._probe_filter()
+        probe_finger = float(num.probe_position) > self.beta * s.L
+        if self.probe is not None:
+            roles[R_PROBE] = len(specs)
+            specs.append((CH_DF if probe_finger else CH_DB, self.probe))
+        self.roles = roles
+        self.bank = build_bank([(ch, f.offset, f.kernel) for ch, f in specs], N_CH_BASE,
+                               block_override)
+        self.pv = np.zeros(N_PV)
+        Z0, Zt = float(s.Z0), float(s.Z_t)
+        self.pv[P_Z0], self.pv[P_ZT] = Z0, Zt
+        Zeff = 1.0 / (1.0 / Z0 + 1.0 / Zt) if feat.torsion else Z0  # (T1)
+        self.pv[P_ZEFF] = self.pv[P_ZC] = Zeff  # (L1) without the longitudinal hair
+        self.pv[P_MU_S], self.pv[P_MU_D], self.pv[P_V0] = fr.mu_s, fr.mu_d, fr.v0
+        self.pv[P_H] = 1.0 / self.fs
+        tau = CONTROL_SMOOTHING_S
+        self.pv[P_ALPHA] = 1.0 - np.exp(-1.0 / (tau * self.fs)) if tau > 0 else 1.0
+        self.flags = np.zeros(N_FLAGS, np.int64)
+        self.flags[F_TORSION] = int(bool(feat.torsion))
+        self.flags[F_MODAL] = int(self.modal)
+        self.flags[F_FORWARD_SLIP] = int(bool(feat.forward_slip))
+        self.flags[F_PROBE_SIDE] = int(probe_finger)
+        if self.modal:
+            from bowsim_core.body import ModalBody
+            from bowsim_core.data import load_body_table
+
+            self.body = ModalBody.from_table(load_body_table(params.body.table), self.fs, Z0,
+                                             feat.body)
+        else:
+            self.body = None
+        self.cs = np.zeros(N_CS)
+        self.istate = np.zeros(N_IS, np.int64)
+        self.q = np.zeros(0, np.complex128)
+
+    def _probe_filter(self):
+        """The probe's one-way filter over 2|x_p - x_b| (module docstring), or None at the bow."""
+        s, num, feat = self.params.string, self.params.numerics, self.params.features
+        dist = abs(float(num.probe_position) - self.beta * s.L)
+        self.probe_delay_s = dist / s.c0
+        if 2.0 * dist / s.c0 * self.fs < config.N_MIN:
+            self.probe_delay_s = 0.0
+            return None  # too close to the bow for a filter: the probe reports v_tr
+        stiff = (s.T, s.B, s.m_s) if feat.bending_stiffness else None
+        return design_one_way(2.0 * dist, s.c0, s.Q, num.fs, num.f_c, s.c0 / (2.0 * s.L),
+                              stiff, "probe")
+
+    def diagnostics(self) -> dict:
+        """Per-filter design diagnostics plus the convolver layout (spec §12)."""
+        from bowsim_core.fftconv import C_BLOCK, C_HEAD_LEN, C_N_PART
+
+        out = {"fs": self.fs, "f_c": float(self.params.numerics.f_c), "beta": self.beta,
+               "body": self.params.features.body, "probe_delay_s": self.probe_delay_s,
+               "filters": {}}
+        filts = list(self.filters.values()) + ([self.probe] if self.probe is not None else [])
+        for c, filt in enumerate(filts):
+            name = filt.diagnostics.name
+            d = filt.diagnostics.as_dict()
+            d.update(block=int(self.bank.ci[c, C_BLOCK]),
+                     direct_taps=int(self.bank.ci[c, C_HEAD_LEN]),
+                     fft_partitions=int(self.bank.ci[c, C_N_PART]))
+            out["filters"][name] = d
+        return out
+
+    def reset(self, v_b0: float, F0: float) -> None:
+        """§11 start for bow speed v_b0: sawtooth X histories, everything else zero, stick."""
+        b = self.bank
+        b.hist[:] = 0.0
+        b.fdl[:] = 0.0
+        b.outbuf[:] = 0.0
+        nh = b.nh
+        n = np.arange(-nh, 0)
+        d_B, d_F = sawtooth_departures(n, self.fs, self.f0, v_b0, self.beta)
+        idx = n & (nh - 1)
+        for ch, val in ((CH_DB, d_B), (CH_DF, d_F), (CH_E, -d_B)):
+            b.hist[ch, idx] = val
+            b.hist[ch, idx + nh] = val
+        _prime(b.ci, b.fdl, b.hist)
+        self.cs[:] = 0.0
+        self.cs[S_VB], self.cs[S_F] = v_b0, F0
+        self.istate[I_STATE] = STICK
+        if self.body is not None:
+            self.q = np.zeros(self.body.E.size, np.complex128)
+
+    def run(self, n0: int, v_b, F, f_drive) -> SignalBlock:
+        """Advance by len(v_b) steps from global step n0."""
+        n = v_b.size
+        out = np.empty((len(OUT_FIELDS), n))
+        st = np.empty(n, np.uint8)
+        b, body = self.bank, self.body
+        if body is None:
+            E = g = np.zeros(0, np.complex128)
+            cos_t = sin_t = np.zeros(0)
+            M = Gamma = np.zeros((2, 2))
+        else:
+            E, g, cos_t, sin_t, M, Gamma = body.E, body.g, body.cos_t, body.sin_t, body.M, \
+                body.Gamma
+        bad = _kernel(n0, v_b, F, f_drive, self.beta, b.ci, b.head, b.parts, b.fdl, b.outbuf,
+                      b.hist, self.roles, self.pv, self.flags, self.cs, self.istate, self.q, E,
+                      g, cos_t, sin_t, M, Gamma, out, st)
+        if bad >= 0:
+            raise FloatingPointError(
+                f"non-finite state at step {n0 + bad} (t = {(n0 + bad) / self.fs:.6f} s): the "
+                f"run diverged; check the parameters (beta = {self.beta}, "
+                f"v_b = {v_b[bad]}, F = {F[bad]})")
+        return SignalBlock(first_sample=n0, sample_rate=self.fs, state=st,
+                           **{name: out[r] for r, name in enumerate(OUT_FIELDS)})
+
+
+def _control(value, n: int, name: str) -> np.ndarray:
+    """Broadcast a scalar or length-n control to a float64 array."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.ndim == 0:
+        return np.full(n, float(a))
+    if a.shape != (n,):
+        raise ParameterError(name, f"array of shape {a.shape}", f"a scalar or shape ({n},)")
+    return np.ascontiguousarray(a)
+
+
+def _check_beta(beta, current: float, n: int) -> None:
+    """Reject a β different from the one the filters were designed for (spec §4.5, not done)."""
+    if beta is None:
+        return
+    b = np.asarray(beta, dtype=np.float64)
+    validate_controls(beta=b)
+    if np.any(b != current):
+        bad = float(b.flat[int(np.argmax(b != current))])
+        raise ParameterError(
+            "beta", bad, f"{{{current}}} (the beta this simulator was built for)",
+            "time-varying beta (spec §4.5, movable fractional bow junction) is not "
+            "implemented; build a new Simulator for a new bow position")
+
+
+# ---------------------------------------------------------------------------------------------
+# public APIs
+# ---------------------------------------------------------------------------------------------
+
+
+class Simulator:
+    """Streaming simulator: advances block by block, keeping the state between calls.
+
+    :param params: `bowsim_core.params.ModelParams`.
+    :param beta: bow position x_b/L in (0, 0.5), fixed for this simulator.
+
+    The §11 sawtooth start is laid down at the first `step` after construction or `reset`,
+    for the bow speed and force of that step's first sample.
+    """
+
+    def __init__(self, params, beta: float, *, _block_override: int | None = None) -> None:
+        self._model = _Model(params, beta, _block_override)
+        self.params = params
+        self.beta = self._model.beta
+        self.fs = self._model.fs
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the §11 sawtooth start (laid down at the next step) and step 0."""
+        self.n = 0
+        self._started = False
+
+    @property
+    def diagnostics(self) -> dict:
+        """Filter design diagnostics and convolver layout (spec §12)."""
+        return self._model.diagnostics()
+
+    def step(self, n: int, v_b, F, beta=None, f_drive=None) -> SignalBlock:
+        """Advance by n internal steps.
+
+        :param n: number of steps at f_s (>= 0).
+        :param v_b: bow speed (m/s), scalar or length-n array.
+        :param F: nominal normal force (N), scalar or length-n array.
+        :param beta: optional; must equal the simulator's beta (time-varying beta raises).
+        :param f_drive: optional force on the string at the bow (N, scalar or array), applied
+            only while the bow is lifted (F = 0): impulse responses for linear tests.
+        :returns: the `SignalBlock` of the n steps at f_s.
+        """
+        n = int(n)
+        if n < 0:
+            raise ParameterError("n", n, "[0, inf)")
+        v = _control(v_b, n, "v_b")
+        Fa = _control(F, n, "F")
+        fd = _control(0.0 if f_drive is None else f_drive, n, "f_drive")
+        validate_controls(v_b=v, F=Fa)
+        if not np.all(np.isfinite(fd)):
+            raise ParameterError("f_drive", "non-finite value", "finite forces")
+        _check_beta(beta, self.beta, n)
+        if n == 0:
+            return self._model.run(self.n, v, Fa, fd)
+        if not self._started:
+            self._model.reset(float(v[0]), float(Fa[0]))
+            self._started = True
+        blk = self._model.run(self.n, v, Fa, fd)
+        self.n += n
+        return blk
+
+
+@dataclass(eq=False)
+class Run:
+    """Result of `simulate`: signals at f_s and at the output rate, plus diagnostics."""
+
+    params: object
+    internal: SignalBlock
+    diagnostics: dict
+
+    @functools.cached_property
+    def output(self) -> SignalBlock:
+        """The run decimated to 44.1 kHz (`Decimator`; state by its group-delay rule)."""
+        return Decimator(self.internal.sample_rate,
+                         self.params.numerics.output_rate)(self.internal)
+
+    def write_wav(self, path, normalize: bool = True) -> float:
+        """Write the X bridge force at 44.1 kHz as a 32-bit float WAV.
+
+        :param path: output file.
+        :param normalize: scale to a peak of 0.99 (else the samples are in N).
+        :returns: the scale factor applied (samples = scale x F_br,X in N).
+        """
+        from scipy.io import wavfile
+
+        x = self.output.bridge_force_x
+        peak = float(np.max(np.abs(x))) if x.size else 0.0
+        scale = 0.99 / peak if normalize and peak > 0 else 1.0
+        wavfile.write(str(path), int(round(self.output.sample_rate)),
+                      (scale * x).astype(np.float32))
+        return scale
+
+
+def simulate(params, duration: float, v_b, F, beta, *, f_drive=None) -> Run:
+    """Offline run from the §11 sawtooth start.
+
+    :param params: `bowsim_core.params.ModelParams`.
+    :param duration: run length (s); rounded to whole steps at f_s.
+    :param v_b: bow speed (m/s), scalar or array at f_s of the run's length.
+    :param F: nominal normal force (N), scalar or array at f_s.
+    :param beta: bow position x_b/L in (0, 0.5) (scalar or a constant array).
+    :param f_drive: optional force at the bow while F = 0 (see `Simulator.step`).
+    :returns: a `Run`.
+    """
+    if not np.isfinite(duration) or duration < 0:
+        raise ParameterError("duration", duration, "[0, inf) s")
+    b = np.asarray(beta, dtype=np.float64)
+    validate_controls(beta=b)
+    beta0 = float(b.flat[0])
+    sim = Simulator(params, beta0)
+    n = int(round(duration * sim.fs))
+    blk = sim.step(n, v_b, F, beta=beta, f_drive=f_drive)
+    return Run(params=params, internal=blk, diagnostics=sim.diagnostics)
