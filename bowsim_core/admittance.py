@@ -54,6 +54,8 @@ class FRF:
     :param Y_yy: admittance perpendicular to the bowing direction [s/kg].
     :param Y_xy: cross admittance Y_xy = Y_yx [s/kg].
     :param source: where it came from (file path or a description).
+    :param synthetic: True if made from a SYNTHETIC table (a comment containing ``SYNTHETIC``);
+        a fit to it is marked SYNTHETIC too.
     """
 
     f_hz: np.ndarray
@@ -61,6 +63,7 @@ class FRF:
     Y_yy: np.ndarray
     Y_xy: np.ndarray
     source: str = "<memory>"
+    synthetic: bool = False
 
     def component(self, name: str) -> np.ndarray:
         """The admittance ``"xx"``, ``"yy"`` or ``"xy"`` [s/kg]."""
@@ -70,7 +73,7 @@ class FRF:
         """The points with ``f_lo <= f_hz <= f_hi``."""
         sel = (self.f_hz >= f_lo) & (self.f_hz <= f_hi)
         return FRF(self.f_hz[sel], self.Y_xx[sel], self.Y_yy[sel], self.Y_xy[sel],
-                   f"{self.source} [{f_lo:g}, {f_hi:g}] Hz")
+                   f"{self.source} [{f_lo:g}, {f_hi:g}] Hz", self.synthetic)
 
 
 # --- FRF files ---------------------------------------------------------------------------------
@@ -87,18 +90,20 @@ def load_frf(path: str | Path) -> FRF:
         raise DataFileError(path, None, f"unknown FRF format {suffix!r} (expected .csv or .npz)")
     if not path.is_file():
         raise DataFileError(path, None, "no such file")
-    f, yxx, yyy, yxy = _read_csv(path) if suffix == ".csv" else _read_npz(path)
-    return FRF(f, yxx, yyy, yxy, str(path))
+    f, yxx, yyy, yxy, synthetic = _read_csv(path) if suffix == ".csv" else _read_npz(path)
+    return FRF(f, yxx, yyy, yxy, str(path), synthetic)
 
 
 def _read_csv(path: Path):
     header: list[str] | None = None
     rows: list[list[float]] = []
     lines: list[int] = []
+    synthetic = False
     with open(path, newline="") as fh:
         for lineno, raw in enumerate(fh, start=1):
             text = raw.strip()
             if not text or text.startswith("#"):
+                synthetic = synthetic or "SYNTHETIC" in text
                 continue
             cells = [c.strip() for c in next(csv.reader([text]))]
             if header is None:
@@ -134,7 +139,8 @@ def _read_csv(path: Path):
                                             "strictly increase)")
     if f[0] <= 0:
         raise DataFileError(path, lines[0], f"f_hz = {float(f[0])!r} must be > 0")
-    return (f,) + tuple(col[f"Re_Y{c}"] + 1j * col[f"Im_Y{c}"] for c in COMPONENTS)
+    Y = tuple(col[f"Re_Y{c}"] + 1j * col[f"Im_Y{c}"] for c in COMPONENTS)
+    return (f, *Y, synthetic)
 
 
 def _check_header(path: Path, lineno: int, cells: list[str]) -> list[str]:
@@ -158,6 +164,11 @@ def _read_npz(path: Path):
     except (OSError, ValueError) as exc:
         raise DataFileError(path, None, f"not a readable .npz file ({exc})") from None
     with npz:
+        comments = npz["comments"] if "comments" in npz.files else np.array([], str)
+        if comments.ndim != 1 or comments.dtype.kind != "U":
+            raise DataFileError(path, None, f"key 'comments': expected a 1-D array of strings, "
+                                            f"got dtype {comments.dtype}, shape {comments.shape}")
+        synthetic = any("SYNTHETIC" in c for c in comments)
         missing = [k for k in NPZ_KEYS if k not in npz.files]
         if missing:
             raise DataFileError(path, None, f"missing key {missing[0]!r} (required keys: "
@@ -192,19 +203,23 @@ def _read_npz(path: Path):
                                         "(frequencies must strictly increase)")
     if f[0] <= 0:
         raise DataFileError(path, None, f"key 'f_hz': element 0 = {float(f[0])!r} must be > 0")
-    return tuple(arrays)
+    return (*arrays, synthetic)
 
 
 def write_frf(path: str | Path, frf: FRF, comments: Sequence[str] = ()) -> None:
-    """Write an FRF as ``.csv`` (with ``# `` comment lines) or ``.npz`` (comments dropped).
+    """Write an FRF as ``.csv`` (``# `` comment lines) or ``.npz`` (key ``comments``).
 
     :param path: output file; the format follows the extension.
     :param frf: the admittances [s/kg] on their frequencies [Hz].
     :param comments: provenance lines for the CSV header.
     """
     path = Path(path)
+    comments = list(comments)
+    if frf.synthetic and not any("SYNTHETIC" in c for c in comments):
+        comments.insert(0, "SYNTHETIC data")
     if path.suffix.lower() == ".npz":
-        np.savez(path, f_hz=frf.f_hz, Y_xx=frf.Y_xx, Y_yy=frf.Y_yy, Y_xy=frf.Y_xy)
+        np.savez(path, f_hz=frf.f_hz, Y_xx=frf.Y_xx, Y_yy=frf.Y_yy, Y_xy=frf.Y_xy,
+                 comments=np.array(comments, dtype=str))
         return
     if path.suffix.lower() != ".csv":
         raise ParameterError("output", str(path), "a file name ending in .csv or .npz")
@@ -261,7 +276,7 @@ def table_frf(table: ModalTable, f_hz: np.ndarray, noise: float = 0.0, seed: int
     for y in Y:
         eps = rng.standard_normal(y.size) + 1j * rng.standard_normal(y.size)
         out.append(y * (1.0 + eps * (noise / math.sqrt(2))))
-    return FRF(f_hz, *out, source=source)
+    return FRF(f_hz, *out, source=source, synthetic=table.synthetic)
 
 
 # --- pole identification -------------------------------------------------------------------------
@@ -356,6 +371,8 @@ class ModalFit:
         """Comment lines describing the fit, for the body-table CSV."""
         lines = [
             f"fitted by bowsim admittance (spec 6.3) from {self.source_note}",
+            *(["SYNTHETIC: the measurement was made from a synthetic table"]
+              if self.table.synthetic else []),
             f"band {self.band[0]:g}-{self.band[1]:g} Hz, {self.n_points} points, weights 1/|Y|;"
             f" NNLS for A=cos^2(theta)/m, B=sin^2(theta)/m; sign of theta from a fit of Y_xy",
             "weighted rms relative misfit: " + ", ".join(f"Y_{c} {self.misfit[c]:.4f}"
@@ -461,8 +478,10 @@ def fit_modal_table(frf: FRF, f_k: Sequence[float], Q_k: Sequence[float],
     weights = {"xx": w_xx, "yy": w_yy, "xy": w_xy}
     misfit = {c: float(np.sqrt(np.mean(np.abs((recon[c] - sub.component(c)) * weights[c])**2)))
               for c in COMPONENTS}
-    table = ModalTable(names=tuple(n_ for n_, k in zip(names, kept, strict=True) if k),
-                       f_hz=f_k[kept], Q=Q_k[kept], m_kg=m[kept], theta_deg=theta[kept])
+    table = ModalTable(index=np.arange(1, kept.sum() + 1),
+                       names=tuple(n_ for n_, k in zip(names, kept, strict=True) if k),
+                       f_hz=f_k[kept], Q=Q_k[kept], m_kg=m[kept], theta_deg=theta[kept],
+                       path=f"<fit to {frf.source}>", sha256="", synthetic=frf.synthetic)
     return ModalFit(table=table, names=names, f_hz=f_k, Q=Q_k, A=A, B=B, C=C,
                     sigma_A=sigma_A, sigma_B=sigma_B, theta_range_deg=theta_range, kept=kept,
                     dropped=tuple(dropped), band=(lo, hi), n_points=P, misfit=misfit,
