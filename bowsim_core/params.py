@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -52,7 +53,13 @@ __all__ = [
 BODY_MODES = ("rigid", "modal_1d", "modal_2d")
 
 
+# PyYAML (YAML 1.1) reads "3e-4" (no dot) as a string; accept that spelling of a number.
+_EXP_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
 def _number(name: str, value: Any) -> float:
+    if isinstance(value, str) and _EXP_NUMBER.fullmatch(value.strip()):
+        value = float(value)
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ParameterError(name, value, "a real number",
                              message=f"{name} = {value!r} must be a real number")
