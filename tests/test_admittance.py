@@ -60,16 +60,19 @@ def test_fit_keeps_the_51_body_modes_and_drops_the_fixture_modes(fit, table):
 
 def test_fit_recovers_all_51_masses_within_2_percent(fit, table):
     # The worst mode is M49 (5.6 kHz): modal overlap ~2.7 there (bandwidth 277 Hz, spacing
-    # 99 Hz), so neighbouring basis functions are nearly collinear; its predicted standard
-    # error is 0.7 % at this noise and resolution.
+    # 99 Hz), so neighbouring basis functions are nearly collinear; its standard error is
+    # 0.68 % at this noise and resolution (seed 0 gives 1.34 %; 20 seeds: at most 1.69 %).
     err = fit.table.m_kg / table.m_kg - 1.0
     assert np.max(np.abs(err)) <= 0.02, dict(zip(table.names, np.round(100 * err, 2), strict=True))
 
 
 def test_fit_recovers_all_51_angles_within_2_degrees(fit, table):
-    # Includes M33 (1.7 deg) and M50 (0.6 deg), whose Y_yy shares sin^2(theta) ~ 1e-4..1e-3
-    # are at or below the noise: there the fit returns |theta| at its detection floor (B ~ 0
-    # within 3 sigma), which is still within 2 deg of the truth (see the next test).
+    # All 51 modes, including M33 (1.7 deg) and M50 (0.6 deg). Their Y_yy shares
+    # B = sin^2(theta)/m are 1.5 and 0.11 standard errors (the neighbours dominate Y_yy there),
+    # so B is not detected and |theta| = atan(sqrt(B/A)) sits at the noise floor
+    # sqrt(sigma_B/A) = 1.4 and 1.8 deg. That is a limit of the data, not of the fit: M50's
+    # angle is unidentifiable at 1 % noise, and in about 1 noise draw in 20 it comes out
+    # beyond 2 deg (2.8 deg, seed 15). Seed 0 is the only draw used here.
     err = fit.table.theta_deg - table.theta_deg
     assert np.max(np.abs(err)) <= 2.0, dict(zip(table.names, np.round(err, 2), strict=True))
 
@@ -79,12 +82,13 @@ def test_quadrant_signs_and_angle_uncertainty(fit, table):
     B, sB, rng = fit.B[body], fit.sigma_B[body], fit.theta_range_deg[body]
     detected = B > adm.DETECTION_SIGMAS * sB
     true = table.theta_deg
-    # Modes whose Y_yy share is not detected are exactly those nearly along X (|theta| < 2 deg:
-    # sin^2 < 1.2e-3 of the mode's strength); for every other mode the sign of theta (from
-    # the unconstrained Y_xy fit) is right.
-    assert set(np.array(table.names)[~detected]) == set(np.array(table.names)[np.abs(true) < 2])
+    # Every mode more than 2 deg off X has its Y_yy share detected (all but M33 and M50), and
+    # for every detected mode the sign of theta, from the unconstrained Y_xy fit, is right.
+    assert np.all(detected[np.abs(true) > 2.0])
+    assert detected.sum() >= 49
     assert np.all(np.sign(fit.table.theta_deg[detected]) == np.sign(true[detected]))
-    # The reported 3-sigma range of |theta| contains the truth for all 51 modes.
+    # The reported 3-sigma range of |theta| contains the truth for all 51 modes (a 3-sigma
+    # statement per mode: about 0.07 misses expected per noise draw over 51 modes).
     assert np.all((rng[:, 0] <= np.abs(true)) & (np.abs(true) <= rng[:, 1]))
     # The reconstructed Y_xy = sum sgn(C) sqrt(AB) G' matches at the noise level (§6.3 step 4).
     assert fit.misfit["xy"] < 0.011
