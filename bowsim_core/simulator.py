@@ -450,10 +450,10 @@ class Simulator:
         n = int(n)
         if n < 0:
             raise ParameterError("n", n, "[0, inf)")
+        validate_controls(v_b=v_b, F=F)  # before broadcasting, so scalars are named as given
         v = _control(v_b, n, "v_b")
         Fa = _control(F, n, "F")
         fd = _control(0.0 if f_drive is None else f_drive, n, "f_drive")
-        validate_controls(v_b=v, F=Fa)
         if not np.all(np.isfinite(fd)):
             raise ParameterError("f_drive", "non-finite value", "finite forces")
         _check_beta(beta, self.beta, n)

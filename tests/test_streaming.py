@@ -1,0 +1,168 @@
+"""Streaming Simulator == offline simulate (bit for bit), determinism, decimation, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.io import wavfile
+
+from bowsim_core.errors import ParameterError
+from bowsim_core.params import ModelParams
+from bowsim_core.simulator import Decimator, SignalBlock, Simulator, simulate
+
+FS = 88200.0
+
+
+def _params(body="modal_1d", **feat):
+    p = ModelParams()
+    return dataclasses.replace(p, features=dataclasses.replace(p.features, body=body, **feat))
+
+
+def _assert_same(a: SignalBlock, b: SignalBlock):
+    assert a.first_sample == b.first_sample and a.sample_rate == b.sample_rate
+    for f in dataclasses.fields(SignalBlock):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and np.array_equal(x, y), f.name
+
+
+@pytest.mark.parametrize("body", ["rigid", "modal_1d"])
+def test_blocks_of_any_size_equal_offline(body):
+    params = _params(body)
+    n = 12000
+    t = np.arange(n) / FS
+    v_b = 0.05 + 0.01 * np.sin(2 * np.pi * 3 * t)
+    F = 0.5 + 0.2 * np.sin(2 * np.pi * 5 * t)
+    run = simulate(params, n / FS, v_b, F, 0.08)
+    sim = Simulator(params, beta=0.08)
+    sizes = [1, 7, 0, 64, 333, 1000, 2, 4096, 127]
+    blocks, dec, pos = [], Decimator(FS), 0
+    out_blocks = []
+    i = 0
+    while pos < n:
+        k = min(sizes[i % len(sizes)], n - pos)
+        blk = sim.step(k, v_b[pos:pos + k], F[pos:pos + k], beta=0.08)
+        assert blk.first_sample == pos and len(blk) == k
+        if k:
+            blocks.append(blk)
+            out_blocks.append(dec(blk))
+        pos += k
+        i += 1
+    _assert_same(SignalBlock.concatenate(blocks), run.internal)
+    _assert_same(SignalBlock.concatenate(out_blocks), run.output)
+    assert len(run.output) == n // 2 and run.output.sample_rate == 44100.0
+
+
+def test_deterministic_and_reset():
+    params = _params()
+    a = simulate(params, 0.05, 0.05, 0.6, 0.12)
+    b = simulate(params, 0.05, 0.05, 0.6, 0.12)
+    _assert_same(a.internal, b.internal)
+    sim = Simulator(params, beta=0.12)
+    first = sim.step(3000, 0.05, 0.6)
+    sim.step(500, 0.07, 0.3)
+    sim.reset()
+    again = sim.step(3000, 0.05, 0.6)
+    _assert_same(first, again)
+    head = {f.name: getattr(a.internal, f.name) for f in dataclasses.fields(SignalBlock)}
+    head = {k: (v[:3000] if isinstance(v, np.ndarray) else v) for k, v in head.items()}
+    _assert_same(first, SignalBlock(**head))  # the streaming start equals the offline one
+
+
+def test_decimator_passes_the_audio_band_and_delays_state():
+    dec = Decimator(FS)
+    n = 8820
+    t = np.arange(n) / FS
+    x = np.sin(2 * np.pi * 1000.0 * t)
+    blk = simulate(_params("rigid"), n / FS, 0.05, 0.4, 0.1).internal
+    blk.bridge_force_x = x
+    out = dec(blk)
+    y = out.bridge_force_x[200:]
+    assert abs(np.std(y) * np.sqrt(2) - 1.0) < 1e-3  # pass band gain 1
+    # a tone above the output Nyquist is removed (stop band)
+    dec.reset()
+    blk.bridge_force_x = np.sin(2 * np.pi * 30000.0 * t)
+    assert np.max(np.abs(dec(blk).bridge_force_x[200:])) < 1e-3
+    # state m is the input state at step 2m - 27
+    np.testing.assert_array_equal(out.state[20:], blk.state[2 * np.arange(20, len(out)) - 27])
+
+
+def test_wav_export(tmp_path):
+    run = simulate(_params(), 0.05, 0.05, 0.5, 0.1)
+    path = tmp_path / "bridge.wav"
+    scale = run.write_wav(path)
+    rate, data = wavfile.read(path)
+    assert rate == 44100 and data.dtype == np.float32
+    np.testing.assert_allclose(data, scale * run.output.bridge_force_x, rtol=1e-6, atol=1e-7)
+    assert np.max(np.abs(data)) == pytest.approx(0.99, rel=1e-6)
+
+
+def test_diagnostics_name_every_filter():
+    d = simulate(_params(), 0.01, 0.05, 0.5, 0.05).diagnostics
+    assert set(d["filters"]) == {"string_bridge", "string_finger", "torsion_bridge",
+                                 "torsion_finger", "probe"}
+    tb = d["filters"]["torsion_bridge"]
+    assert tb["short_segment"] and "N_min" in tb["reason"]  # 2 beta L / c_t f_s < 8 here
+    for f in d["filters"].values():
+        assert f["E_nc"] <= 1e-3 and f["max_abs_R"] <= 1.0 + 1e-12
+        assert f["block"] >= 1 and f["direct_taps"] + f["fft_partitions"] >= 1
+
+
+def test_non_finite_state_is_reported():
+    sim = Simulator(_params(), beta=0.1)
+    sim.step(10, 0.05, 0.5)
+    sim._model.bank.hist[:] = np.nan  # corrupt the state: the next step must notice
+    with pytest.raises(FloatingPointError, match="non-finite state at step 10"):
+        sim.step(10, 0.05, 0.5)
+
+
+@pytest.mark.parametrize("kwargs,field", [
+    (dict(beta=0.7), "beta"),
+    (dict(beta=0.0), "beta"),
+    (dict(F=-0.1), "F"),
+    (dict(F=np.nan), "F"),
+    (dict(v_b=np.inf), "v_b"),
+    (dict(v_b=np.array([0.05, np.nan, 0.05])), "v_b[1]"),
+    (dict(F=np.ones(5)), "F"),
+    (dict(duration=-1.0), "duration"),
+])
+def test_simulate_rejects_bad_controls(kwargs, field):
+    args = dict(duration=3 / FS, v_b=0.05, F=0.5, beta=0.1)
+    args.update(kwargs)
+    with pytest.raises(ParameterError) as exc:
+        simulate(_params(), **args)
+    assert exc.value.field == field
+    assert str(exc.value.value) in str(exc.value) or field in str(exc.value)
+
+
+def test_simulator_rejects_bad_steps_and_time_varying_beta():
+    sim = Simulator(_params(), beta=0.1)
+    with pytest.raises(ParameterError, match="n = -1"):
+        sim.step(-1, 0.05, 0.5)
+    with pytest.raises(ParameterError, match="time-varying beta"):
+        sim.step(4, 0.05, 0.5, beta=0.11)
+    with pytest.raises(ParameterError, match="time-varying beta"):
+        sim.step(3, 0.05, 0.5, beta=np.array([0.1, 0.1, 0.12]))
+    with pytest.raises(ParameterError) as exc:
+        sim.step(3, 0.05, 0.5, f_drive=np.array([0.0, np.nan, 0.0]))
+    assert exc.value.field == "f_drive"
+    sim.step(3, 0.05, 0.5, beta=np.full(3, 0.1))  # a constant beta array is fine
+    with pytest.raises(ParameterError) as exc:
+        Simulator(_params(), beta=0.5)
+    assert exc.value.field == "beta"
+
+
+@pytest.mark.parametrize("feat", [dict(dual_polarization=True), dict(hair_longitudinal=True)])
+def test_core_two_features_are_rejected_clearly(feat):
+    with pytest.raises(ParameterError, match="not implemented"):
+        Simulator(_params("modal_1d", **feat), beta=0.1)
+
+
+def test_output_rate_needs_power_of_two_ratio():
+    p = ModelParams()
+    p = dataclasses.replace(p, numerics=dataclasses.replace(p.numerics, output_rate=29400.0))
+    run = simulate(p, 0.001, 0.05, 0.5, 0.1)
+    with pytest.raises(ParameterError, match="power-of-2"):
+        _ = run.output
