@@ -35,6 +35,11 @@ def _check_mode(mode: str) -> None:
         raise ParameterError("mode", mode, "one of " + ", ".join(_MODES))
 
 
+def _check_positive(name: str, value: float) -> None:
+    if not (np.isfinite(value) and value > 0):
+        raise ParameterError(name, value, "(0, inf)")
+
+
 def admittance(f_hz, table: ModalTable, mode: str = "modal_2d"):
     """Driving-point admittance matrix of the modal body at the bridge, Eq. (1').
 
@@ -82,11 +87,12 @@ class ModalBody:
     m : float64 ndarray
         Modal masses used (X-projected m/cos^2 theta for ``modal_1d``) (kg).
     Gamma, M : float64 (2, 2) ndarray
-        Half-jump matrix Gamma and junction matrix M = (I + 2 Z0 Gamma)^-1 2 Z0.
+        Half-jump matrix Gamma and junction matrix M = (I + 2 Z0 Gamma)^-1 2 Z0 (bridge) or
+        (I + Z Gamma)^-1 Z with Z = diag(Z_bL0, Z_bt0) (stick tip).
     fs, Z0 : float
-        Sample rate (Hz) and string impedance (N s/m).
+        Sample rate (Hz) and string impedance (N s/m; 0 for the stick tip).
     mode : str
-        ``"modal_1d"`` or ``"modal_2d"``.
+        ``"modal_1d"``, ``"modal_2d"`` or ``"stick"`` (:meth:`from_stick_table`).
     """
 
     E: np.ndarray
@@ -113,11 +119,7 @@ class ModalBody:
             |cos theta| < 1e-6 are dropped) or ``"modal_2d"``.
         """
         _check_mode(mode)
-        if not (np.isfinite(fs) and fs > 0):
-            raise ParameterError("fs", fs, "(0, inf)")
-        if not (np.isfinite(Z0) and Z0 > 0):
-            raise ParameterError("Z0", Z0, "(0, inf)")
-        h = 1.0 / fs
+        _check_positive("Z0", Z0)
         th = table.theta_rad
         c, s, m = np.cos(th), np.sin(th), np.asarray(table.m_kg, dtype=np.float64)
         f, Q = np.asarray(table.f_hz, dtype=np.float64), np.asarray(table.Q, dtype=np.float64)
@@ -125,6 +127,40 @@ class ModalBody:
             keep = np.abs(c) >= config.MODAL_1D_COS_MIN
             f, Q, m = f[keep], Q[keep], m[keep] / c[keep] ** 2
             c, s = np.ones(m.size), np.zeros(m.size)
+        return cls._discretise(f, Q, m, c, s, fs, 2.0 * Z0 * np.eye(2), Z0, mode)
+
+    @classmethod
+    def from_stick_table(cls, table: ModalTable, fs: float, Z_bL0: float, Z_bt0: float,
+                         Q: float | None = None) -> ModalBody:
+        """Discretise the bow-stick modes at the tip, trapezoidal form of §9.1.
+
+        Then ``M = (I + Z Gamma_b)^-1 Z`` with Z = diag(Z_bL0, Z_bt0), and :func:`body_step`
+        called with ``i = (2 u_L^in, 2 u_T^in)`` returns the tip forces F = (F_L, F_T) and the
+        tip velocities U = (U_L, U_T); the waves leaving the tip are u^out = U - u^in. The
+        angle theta_b is measured from the hair's longitudinal direction (+X) toward +Y.
+
+        :param table: stick modes.
+        :param fs: sample rate (Hz).
+        :param Z_bL0: longitudinal hair impedance (N s/m); 0 if that hair line is off.
+        :param Z_bt0: transverse hair impedance (N s/m); 0 if that hair line is off.
+        :param Q: quality factor for every mode (10 in play, 30 free); None keeps the table's.
+        """
+        for name, z in (("Z_bL0", Z_bL0), ("Z_bt0", Z_bt0)):
+            if not (np.isfinite(z) and z >= 0):
+                raise ParameterError(name, z, "[0, inf)")
+        if Q is not None:
+            _check_positive("Q", Q)
+        th = table.theta_rad
+        m = np.asarray(table.m_kg, dtype=np.float64)
+        Qs = np.full(m.size, float(Q)) if Q is not None else np.asarray(table.Q, np.float64)
+        return cls._discretise(np.asarray(table.f_hz, dtype=np.float64), Qs, m, np.cos(th),
+                               np.sin(th), fs, np.diag([float(Z_bL0), float(Z_bt0)]), 0.0,
+                               "stick")
+
+    @classmethod
+    def _discretise(cls, f, Q, m, c, s, fs, Zmat, Z0, mode) -> ModalBody:
+        _check_positive("fs", fs)
+        h = 1.0 / fs
         wk = 2.0 * np.pi * f
         sig = wk / (2.0 * Q)
         wd = wk * np.sqrt(1.0 - 1.0 / (4.0 * Q * Q))
@@ -132,9 +168,10 @@ class ModalBody:
         g = (h / m) * (1.0 + 1j * sig / wd)
         Gamma = 0.5 * np.array([[np.sum(h * c * c / m), np.sum(h * c * s / m)],
                                 [np.sum(h * c * s / m), np.sum(h * s * s / m)]])
-        M = np.linalg.solve(np.eye(2) + 2.0 * Z0 * Gamma, 2.0 * Z0 * np.eye(2))
+        M = np.linalg.solve(np.eye(2) + Zmat @ Gamma, Zmat)
         arrays = dict(E=E.astype(np.complex128), g=g.astype(np.complex128),
-                      cos_t=np.ascontiguousarray(c), sin_t=np.ascontiguousarray(s),
+                      cos_t=np.ascontiguousarray(c, dtype=np.float64),
+                      sin_t=np.ascontiguousarray(s, dtype=np.float64),
                       m=np.ascontiguousarray(m), Gamma=Gamma, M=M)
         for a in arrays.values():
             a.setflags(write=False)

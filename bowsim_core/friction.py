@@ -36,6 +36,31 @@ def mu(u, mu_s: float, mu_d: float, v0: float):
     return mu_d + (mu_s - mu_d) * v0 / (v0 + np.abs(u))
 
 
+def load_line_impedance(Z0: float, Z_t: float | None = None,
+                        Z_bL0: float | None = None) -> float:
+    """Load-line impedance Z_c of Eq. (L1): 1/Z_c = 1/Z0 (+ 1/Z_t) (+ 1/Z_bL0).
+
+    Parameters
+    ----------
+    Z0 : float
+        String transverse impedance (N s/m).
+    Z_t : float or None
+        Torsional surface impedance (N s/m) if torsion is on.
+    Z_bL0 : float or None
+        Longitudinal hair impedance (N s/m) if the longitudinal hair line is on.
+
+    Returns
+    -------
+    float
+        Z_c (N s/m): 0.421 with torsion, 0.381 with torsion and longitudinal hair (§5.2).
+    """
+    inv = 1.0 / Z0
+    for z in (Z_t, Z_bL0):
+        if z is not None:
+            inv += 1.0 / z
+    return 1.0 / inv
+
+
 @njit(cache=True, fastmath=config.FASTMATH)
 def _outer_root(s_h, Z_c, F_eff, mu_s, mu_d, v0):
     """Outer (smaller) root s < 0 of the backward-slip quadratic (spec §5.3), or NaN.

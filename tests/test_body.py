@@ -186,3 +186,33 @@ def test_invalid_inputs():
         impulse_response(ModalBody.from_table(TABLE, FS, Z0), 10, "z")
     with pytest.raises(ParameterError, match="mode"):
         admittance(100.0, TABLE, "modal_3d")
+
+
+def test_stick_tip_junction():
+    """§9.1 trapezoidal tip: F = (I + Z Gamma_b)^-1 Z (2 u_in - U_pred), U = U_pred + Gamma_b F."""
+    from bowsim_core.data import load_stick_table
+
+    st = load_stick_table()
+    tip = ModalBody.from_stick_table(st, FS, 4.0, 0.68, Q=30.0)
+    assert tip.mode == "stick" and tip.E.size == 14
+    assert np.allclose(np.abs(tip.E), np.exp(-np.pi * st.f_hz / 30.0 / FS))
+    ref = ModalBody.from_table(dataclasses.replace(st, Q=np.full(14, 30.0)), FS, Z0, "modal_2d")
+    np.testing.assert_array_equal(tip.E, ref.E)
+    np.testing.assert_array_equal(tip.Gamma, ref.Gamma)
+    Z = np.diag([4.0, 0.68])
+    np.testing.assert_allclose((np.eye(2) + Z @ tip.Gamma) @ tip.M, Z, atol=1e-15)
+    rng = np.random.default_rng(8)
+    u_in = rng.normal(size=(200, 2))
+    out = _run(tip, 2 * u_in[:, 0], 2 * u_in[:, 1])
+    q = tip.new_state()
+    for n in range(200):  # the same update written out
+        U_pred = np.array([np.sum(q.real * tip.cos_t), np.sum(q.real * tip.sin_t)])
+        F = np.linalg.solve(np.eye(2) + Z @ tip.Gamma, Z @ (2 * u_in[n] - U_pred))
+        U = U_pred + tip.Gamma @ F
+        q = tip.E * (q + tip.g * (F[0] * tip.cos_t + F[1] * tip.sin_t))
+        np.testing.assert_allclose(out[n], [*F, *U], rtol=1e-10, atol=1e-14)
+    # a hair line that is off exerts no force (its Z term dropped)
+    off = ModalBody.from_stick_table(st, FS, 4.0, 0.0)
+    assert not np.any(_run(off, 2 * u_in[:, 0], 2 * u_in[:, 1])[:, 1])
+    with pytest.raises(ParameterError, match="Z_bt0"):
+        ModalBody.from_stick_table(st, FS, 4.0, -1.0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bowsim_core.friction import mu, solve_contact
+from bowsim_core.friction import load_line_impedance, mu, solve_contact
 from bowsim_core.states import FREE, SLIP_BACKWARD, SLIP_FORWARD, STICK
 from tests.naive import solve_contact_naive
 
@@ -125,3 +125,11 @@ def test_zero_force_is_free_and_free_counts_as_stick():
     a = solve_contact(0.01, Z_C, 0.5, FREE, MU_S, MU_D, V0, True)
     b = solve_contact(0.01, Z_C, 0.5, STICK, MU_S, MU_D, V0, True)
     assert a == b
+
+
+def test_load_line_impedance_defaults():
+    """§5.2: Z_c = 0.421 N s/m with torsion, 0.381 with torsion and longitudinal hair."""
+    assert load_line_impedance(0.55) == 0.55
+    assert load_line_impedance(0.55, 1.8) == pytest.approx(Z_C) and Z_C == pytest.approx(0.421,
+                                                                                       abs=5e-4)
+    assert load_line_impedance(0.55, 1.8, 4.0) == pytest.approx(0.381, abs=5e-4)
