@@ -380,11 +380,17 @@ class ModalFit:
         ]
         for name, f, reason in self.dropped:
             lines.append(f"dropped {name} ({f:g} Hz): {reason}")
-        wide = [f"{n} [{lo:.1f}, {hi:.1f}]" for n, (lo, hi), k in
-                zip(self.names, self.theta_range_deg, self.kept, strict=True)
-                if k and hi - lo > 4.0]
-        if wide:
-            lines.append("|theta| 3-sigma range wider than 4 deg: " + "; ".join(wide))
+        n = DETECTION_SIGMAS
+        bounded = []
+        for k in np.nonzero(self.kept)[0]:
+            lo, hi = self.theta_range_deg[k]
+            if self.B[k] <= n * self.sigma_B[k]:
+                bounded.append(f"{self.names[k]} |theta| <= {hi:.1f} deg")
+            elif self.A[k] <= n * self.sigma_A[k]:
+                bounded.append(f"{self.names[k]} |theta| >= {lo:.1f} deg")
+        if bounded:
+            lines.append(f"angle only bounded (Y_yy or Y_xx share below {n:g} sigma): "
+                         + "; ".join(bounded))
         return lines
 
     source_note: str = ""

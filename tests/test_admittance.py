@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from bowsim_core import admittance as adm
-from bowsim_core.body import admittance
+from bowsim_core.body import ModalBody, admittance
 from bowsim_core.cli import main as bowsim
 from bowsim_core.data import ModalTable, load_body_table
 from bowsim_core.errors import DataFileError
+from bowsim_core.params import ModelParams
 
 F_GRID = np.arange(2.0, 8000.0, 0.5)
 FIXTURES = {"F1": (3.0, 8.0, 3.0, 30.0), "F2": (7.0, 12.0, 1.5, -60.0)}  # f, Q, m, theta
@@ -119,6 +120,7 @@ def test_written_table_loads_back_and_reproduces_eq1(fit, tmp_path):
     adm.write_body_table(path, fit.table, fit.provenance())
     text = path.read_text()
     assert text.count("\n#") + text.startswith("#") >= 3 and "k,name,f_hz,Q,m_kg,theta_deg" in text
+    assert "dropped F1 (3 Hz): fixture mode" in text and "M50 |theta| <=" in text
     loaded = load_body_table(path)
     assert loaded.names == fit.table.names
     # Eq. (1') of the loaded table (bowsim_core.body) equals the fit's own reconstruction.
@@ -242,6 +244,10 @@ def test_command_synth_fit_plot(suspended, tmp_path, capsys):
     assert fitted.synthetic  # fitted to data made from the SYNTHETIC table: marked so
     assert fitted.names == suspended.names[2:]
     assert np.max(np.abs(fitted.m_kg / suspended.m_kg[2:] - 1)) < 0.05
+    # what the simulator does with `body: {table: body.csv}` (simulator.py)
+    params = ModelParams.from_yaml(f"body: {{table: '{body}'}}\n")
+    assert len(ModalBody.from_table(load_body_table(params.body.table), 88200.0, 0.5)
+               .new_state()) == 51
     assert bowsim(["admittance", "plot", "--table", str(body), "--measured", str(frf),
                    "-o", str(tmp_path / "a.png")]) == 0
     assert (tmp_path / "a.png").stat().st_size > 20000 and (tmp_path / "fit.svg").stat().st_size
