@@ -15,6 +15,7 @@ import sys
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "admittance": ("bowsim_core.admittance_cli", "fit body tables to FRFs (6.3), plot |Y|"),
     "recover": ("bowsim_core.mcap_io", "rewrite a damaged .mcap run keeping every complete chunk"),
+    "rrd": ("bowsim_core.viz", "convert a recorded .mcap run to a Rerun .rrd (bowsim layout)"),
     "schelleng": ("bowsim_core.schelleng_cli", "Schelleng-map sweeps, figures, seed maps M1-M5"),
 }
 
