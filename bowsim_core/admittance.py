@@ -286,13 +286,13 @@ def identify_poles(frf: FRF, band: tuple[float, float] | None = None,
     """Starter estimate of the mode frequencies and Q from peaks of the conductance trace.
 
     Peaks of Re(Y_xx + Y_yy) = Σ_k Re G'_k / m_k (independent of the mode angles, so modes
-    nearly along Y are found too) give f_k; the full width Δf at half maximum of each peak gives
-    Q_k = f_k/Δf (for one mode, Re G'_k halves at the half-power points). Only modes that make
-    their own conductance peak are found: where modes overlap (half-power bandwidth larger than
-    the spacing, above about 2 kHz for the default table) several modes merge into one peak.
-    The half width is taken on the side where the conductance falls to half before rising
-    again (the side away from a close neighbour), so Q is not widened by a neighbour; a peak
-    with no such side is skipped. Check and edit the result before fitting.
+    nearly along Y are found too) give f_k. For one mode Re G'_k halves at the half-power
+    points, so Q_k = f_k/(2 δf) with δf the half width at half maximum. δf is taken on the side
+    where the conductance falls to half before rising again toward a neighbour (the smaller
+    one if both do), so a close neighbour does not widen it; a peak with no such side is
+    skipped. Only modes that make their own conductance peak are found: where modes overlap
+    (half-power bandwidth larger than the spacing, above about 2 kHz for the default table)
+    several merge into one peak. Check and edit the result before fitting.
 
     :param frf: measured FRF.
     :param band: (f_lo, f_hi) [Hz] to search; default the whole FRF.
@@ -308,6 +308,7 @@ def identify_poles(frf: FRF, band: tuple[float, float] | None = None,
     g = trace.real
     # prominence relative to |trace|: noise on Re is a fraction of |Y|, not of Re Y
     peaks, _ = find_peaks(g, prominence=min_prominence * np.abs(trace))
+    peaks = peaks[g[peaks] > 0]
     f_k, Q_k = [], []
     bounds = np.concatenate([[0], peaks, [g.size - 1]])
     for n, i in enumerate(peaks):
@@ -342,13 +343,14 @@ class ModalFit:
     :param A, B: NNLS amplitudes cos²θ/m and sin²θ/m [1/kg]; ``sigma_A``, ``sigma_B`` their
         standard errors (unconstrained weighted least squares, noise scale from the residual).
     :param C: unconstrained Y_xy amplitudes [1/kg]; sgn(C) is the quadrant.
-    :param theta_range_deg: (K, 2) array, the 3σ interval of |θ| implied by A ± 3σ_A and
-        B ± 3σ_B: an angle is resolved to a degree only when this interval is that narrow.
+    :param theta_range_deg: (K, 2) array [deg], the interval of |θ| implied by A ± 3σ_A and
+        B ± 3σ_B (``DETECTION_SIGMAS``); it reaches 0 (or 90) when B (or A) is not detected.
     :param kept: True for the modes in ``table``.
     :param dropped: (name, f_hz, reason) of every mode not in ``table``.
     :param band: (f_lo, f_hi) [Hz] used by the fit; ``n_points`` frequencies in it.
     :param misfit: weighted rms relative residual per component ``"xx"``, ``"yy"``, ``"xy"``
         (Y_xy reconstructed as Σ sgn(C)√(AB) G'_k, §6.3 step 4).
+    :param source: the FRF's source (file path).
     """
 
     table: ModalTable
@@ -366,11 +368,12 @@ class ModalFit:
     band: tuple[float, float]
     n_points: int
     misfit: dict[str, float]
+    source: str
 
     def provenance(self) -> list[str]:
         """Comment lines describing the fit, for the body-table CSV."""
         lines = [
-            f"fitted by bowsim admittance (spec 6.3) from {self.source_note}",
+            f"fitted by bowsim admittance (spec 6.3) from {self.source}",
             *(["SYNTHETIC: the measurement was made from a synthetic table"]
               if self.table.synthetic else []),
             f"band {self.band[0]:g}-{self.band[1]:g} Hz, {self.n_points} points, weights 1/|Y|;"
@@ -392,8 +395,6 @@ class ModalFit:
             lines.append(f"angle only bounded (Y_yy or Y_xx share below {n:g} sigma): "
                          + "; ".join(bounded))
         return lines
-
-    source_note: str = ""
 
 
 def fit_modal_table(frf: FRF, f_k: Sequence[float], Q_k: Sequence[float],
@@ -491,7 +492,7 @@ def fit_modal_table(frf: FRF, f_k: Sequence[float], Q_k: Sequence[float],
     return ModalFit(table=table, names=names, f_hz=f_k, Q=Q_k, A=A, B=B, C=C,
                     sigma_A=sigma_A, sigma_B=sigma_B, theta_range_deg=theta_range, kept=kept,
                     dropped=tuple(dropped), band=(lo, hi), n_points=P, misfit=misfit,
-                    source_note=frf.source)
+                    source=frf.source)
 
 
 def _weighted_fit(G: np.ndarray, y: np.ndarray, w: np.ndarray,

@@ -17,7 +17,7 @@ from bowsim_core import admittance as adm
 from bowsim_core.body import ModalBody, admittance
 from bowsim_core.cli import main as bowsim
 from bowsim_core.data import ModalTable, load_body_table
-from bowsim_core.errors import DataFileError
+from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.params import ModelParams
 
 F_GRID = np.arange(2.0, 8000.0, 0.5)
@@ -221,6 +221,32 @@ def test_unknown_format_and_missing_file(tmp_path):
         adm.load_frf(tmp_path / "junk.npz")
 
 
+@pytest.mark.parametrize("kwargs, words", [
+    ({"Q_k": [30.0, -1.0]}, "Q_k[1] = -1.0 is outside the allowed range (0, inf)"),
+    ({"f_k": [100.0, np.nan]}, "f_k[1] = nan"),
+    ({"Q_k": [30.0]}, "two 1-D arrays of one nonzero length"),
+    ({"names": ["a"]}, "2 names, one per mode"),
+    ({"band": (500.0, 100.0)}, "0 <= f_lo < f_hi"),
+    ({"band": (100.0, 100.4)}, "a band with at least 3 points for 2 modes"),
+    ({"fixture_cutoff_hz": -1.0}, "fixture_cutoff_hz = -1.0"),
+])
+def test_bad_fit_arguments_are_refused(measured, kwargs, words):
+    args = {"f_k": [100.0, 200.0], "Q_k": [30.0, 30.0]} | kwargs
+    with pytest.raises(ParameterError) as exc:
+        adm.fit_modal_table(measured, **args)
+    assert words in str(exc.value)
+
+
+def test_mode_list_errors(tmp_path):
+    path = tmp_path / "modes.csv"
+    path.write_text("name,f_hz\nA,100\n")
+    with pytest.raises(DataFileError, match="modes.csv:1: missing column 'Q'"):
+        adm.load_mode_list(path)
+    path.write_text("name,f_hz,Q\nA,100,30\nB,200,-3\n")
+    with pytest.raises(DataFileError, match="modes.csv:3: column Q: -3.0 must be finite and > 0"):
+        adm.load_mode_list(path)
+
+
 # --- plots and the command ------------------------------------------------------------------------
 
 def test_plots_are_written(fit, measured, tmp_path):
@@ -248,6 +274,8 @@ def test_command_synth_fit_plot(suspended, tmp_path, capsys):
     params = ModelParams.from_yaml(f"body: {{table: '{body}'}}\n")
     assert len(ModalBody.from_table(load_body_table(params.body.table), 88200.0, 0.5)
                .new_state()) == 51
+    assert bowsim(["admittance", "poles", str(frf), "-o", str(modes)]) == 0
+    assert len(adm.load_mode_list(modes)[1]) >= 20
     assert bowsim(["admittance", "plot", "--table", str(body), "--measured", str(frf),
                    "-o", str(tmp_path / "a.png")]) == 0
     assert (tmp_path / "a.png").stat().st_size > 20000 and (tmp_path / "fit.svg").stat().st_size
