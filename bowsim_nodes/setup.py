@@ -9,6 +9,10 @@ package_name = "bowsim_nodes"
 # executable name -> module:function (ros2 run bowsim_nodes <executable>)
 EXECUTABLES = {
     "recorder": "bowsim_nodes.recorder_node:main",
+    "simulator": "bowsim_nodes.simulator_node:main",
+    "gesture": "bowsim_nodes.gesture_node:main",
+    "classifier": "bowsim_nodes.classifier_node:main",
+    "bringup": "bowsim_nodes.bringup:main",
 }
 
 setup(

@@ -1,0 +1,130 @@
+"""In-process bringup: the experiment graph composed on one SingleThreadedExecutor.
+
+For environments without ``ros2 launch`` (this one): the same nodes, parameters and topics as
+``launch/experiment.launch.py``, in one process (ros-integration.md §2.8)::
+
+    python -m bowsim_nodes.bringup --gesture seed_beta0037_F0544.yaml --mode realtime
+    python -m bowsim_nodes.bringup --gesture crescendo_wedge.yaml --mode fast --duration 6 \\
+        --features body=rigid,torsion=false --record on -- --ros-args -p recorder.output:=x.mcap
+
+Arguments after ``--`` go to rclpy (``--ros-args --params-file f.yaml`` etc.). In fast mode
+the other nodes run with ``use_sim_time`` (the simulator publishes ``/clock``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+
+from rclpy.parameter import Parameter
+
+from bowsim_nodes import spin
+
+FEATURE_NAMES = ("body", "dual_polarization", "hair_longitudinal", "stick_modes", "torsion",
+                 "bending_stiffness", "forward_slip")
+
+
+def parse_features(text: str) -> dict[str, object]:
+    """``"body=rigid,torsion=false"`` -> ``{"features.body": "rigid", "features.torsion": False}``.
+
+    :raises ValueError: unknown feature name or a boolean feature with a non-boolean value.
+    """
+    out: dict[str, object] = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        name, sep, value = item.partition("=")
+        name, value = name.strip(), value.strip()
+        if not sep or name not in FEATURE_NAMES:
+            raise ValueError(f"feature {item!r}: expected name=value with name one of "
+                             + ", ".join(FEATURE_NAMES))
+        if name == "body":
+            out["features.body"] = value
+        elif value.lower() in ("true", "on", "1", "false", "off", "0"):
+            out[f"features.{name}"] = value.lower() in ("true", "on", "1")
+        else:
+            raise ValueError(f"feature {name} = {value!r} is not one of true, false")
+    return out
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    """The bringup's arguments (the launch file declares the same names)."""
+    parser = parser or argparse.ArgumentParser(
+        prog="python -m bowsim_nodes.bringup",
+        description="Run the bowsim experiment graph (simulator, gesture, classifier and "
+                    "optionally the recorder) in one process.")
+    parser.add_argument("--gesture", default="seed_beta0037_F0544.yaml",
+                        help="gesture YAML file (script or player_data), a path or a name in "
+                             "bowsim_nodes/config; empty = live knobs")
+    parser.add_argument("--mode", choices=("realtime", "fast"), default="realtime",
+                        help="simulator pacing: wall clock, or as fast as possible with /clock")
+    parser.add_argument("--features", default="",
+                        help="model features, e.g. body=rigid,dual_polarization=true")
+    parser.add_argument("--record", choices=("on", "off"), default="off",
+                        help="also run the MCAP recorder node")
+    parser.add_argument("--duration", type=float, default=0.0,
+                        help="stop after this much sim time [s] (0 = until Ctrl-C)")
+    return parser
+
+
+def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
+    """Parameters per node name, from the bringup/launch arguments."""
+    fast = args.mode == "fast"
+    sim = {"mode": args.mode, "duration_s": float(args.duration), **parse_features(args.features)}
+    return {"simulator": sim,
+            "gesture": {"script": args.gesture, "use_sim_time": fast},
+            "classifier": {"use_sim_time": fast},
+            "recorder": {"use_sim_time": fast}}
+
+
+def factories(args: argparse.Namespace) -> list:
+    """Node constructors with their parameter overrides, in start order."""
+    from bowsim_nodes.classifier_node import ClassifierNode
+    from bowsim_nodes.gesture_node import GestureNode
+    from bowsim_nodes.simulator_node import SimulatorNode
+
+    params = node_parameters(args)
+    classes = [("classifier", ClassifierNode), ("simulator", SimulatorNode),
+               ("gesture", GestureNode)]
+    if args.record == "on":
+        from bowsim_nodes.recorder_node import RecorderNode  # only when recording
+
+        classes.insert(0, ("recorder", RecorderNode))
+    return [functools.partial(cls, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params[name].items()]) for name, cls in classes]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m bowsim_nodes.bringup`` and ``ros2 run bowsim_nodes bringup``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args: list[str] = []
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        argv, ros_args = argv[:i], argv[i:]
+    if "--" in argv:
+        i = argv.index("--")
+        argv, ros_args = argv[:i], argv[i + 1:] + ros_args
+    args = build_parser().parse_args(argv)
+    try:
+        node_parameters(args)
+    except ValueError as exc:
+        print(f"bowsim bringup: {exc}", file=sys.stderr)
+        return 2
+    made = factories(args)
+    simulator: list = []
+
+    def done() -> bool:
+        return args.duration > 0 and bool(simulator) and simulator[0].sim_time_s >= args.duration
+
+    def track(factory):
+        def make():
+            node = factory()
+            if node.get_name() == "simulator":
+                simulator.append(node)
+            return node
+        return make
+
+    return spin.run([track(f) for f in made], [sys.argv[0], *ros_args], until=done)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,228 @@
+"""Gesture node: publishes the bow controls (F_nom, v_b, β) on ``/gesture/controls``.
+
+Sources (``bowsim_core.gesture``):
+
+* ``script`` = path of a gesture YAML file (a script, or a ``player_data`` reference to a
+  recorded CSV). Relative paths are looked up in the working directory, then in the
+  package's ``config/`` directory. Setting ``script`` while running loads the new file (a file
+  with an error is refused with the line-numbered reason) and starts it at once.
+* ``script`` = "" (the default): live knobs. The parameters ``force``, ``velocity`` and
+  ``beta`` are held; a change is published immediately, stamped at the simulator's current
+  sim time, and replaces what was already sent ahead.
+* Live input from elsewhere: any node publishing ``bowsim_msgs/BowControl`` on the same topic
+  (a bowing machine, a sensor driver) replaces this node; run it instead.
+
+Timing: the node follows the simulator's sim time from ``/clock`` (whatever its own
+``use_sim_time``) and publishes blocks of ``samples_per_message`` control samples up to
+``lead_s`` ahead of it, from a wall timer, so it keeps up both in real time and when the
+simulator runs as fast as possible. When ``/clock`` jumps back (a simulator reset) the gesture
+starts again from its beginning. Outgoing blocks pass the bad-input policy (clamp or reject,
+counted, logged once per burst); ``/diagnostics`` reports the counts at 1 Hz.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from bowsim_msgs.msg import BowControl
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from bowsim_core.gesture import (
+    CONTROL_RATE_DEFAULT,
+    SLEW_DEFAULTS,
+    BadInputPolicy,
+    ControlSanitizer,
+    ControlTrack,
+    constant_track,
+    load_gesture,
+)
+from bowsim_nodes import descriptors, messages, qos, spin
+
+POLICY_PARAMS = ("bad_input", "max_force_slew", "max_velocity_slew", "max_beta_slew")
+KNOBS = ("force", "velocity", "beta")
+
+
+def declare_policy(node: Node) -> None:
+    """Declare the bad-input policy parameters (shared with the simulator node)."""
+    descriptors.declare(node, "bad_input", "clamp", "what to do with bad control input",
+                        choices=("clamp", "reject"))
+    for q, unit in (("force", "N/s"), ("velocity", "m/s^2"), ("beta", "1/s")):
+        descriptors.declare(node, f"max_{q}_slew", SLEW_DEFAULTS[q],
+                            f"largest accepted |d{q}/dt| between control samples", unit,
+                            1e-6, 1e9)
+
+
+def policy_from(values: dict) -> BadInputPolicy:
+    """BadInputPolicy from parameter values (raises ValueError with the reason)."""
+    return BadInputPolicy(values["bad_input"], values["max_force_slew"],
+                          values["max_velocity_slew"], values["max_beta_slew"])
+
+
+def find_config(path: str) -> Path:
+    """Resolve a config file: as given, else in the installed or source ``config/``."""
+    p = Path(path).expanduser()
+    if p.is_absolute() or p.exists():
+        return p
+    candidates = [Path(__file__).resolve().parents[1] / "config" / p]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.insert(0, Path(get_package_share_directory("bowsim_nodes")) / "config" / p)
+    except (ImportError, LookupError, ValueError):  # no ament index: source tree only
+        pass
+    return next((c for c in candidates if c.exists()), p)
+
+
+class GestureNode(Node):
+    """Publishes BowControl blocks from a script, player data or live knobs."""
+
+    def __init__(self, **kwargs):
+        super().__init__("gesture", **kwargs)
+        self._script = descriptors.declare(
+            self, "script", "", "gesture YAML file (script or player_data); empty = knobs")
+        self._knobs = {
+            "force": descriptors.declare(self, "force", 0.544, "knob: nominal bow force F_nom",
+                                         "N", 0.0, 10.0),
+            "velocity": descriptors.declare(self, "velocity", 0.05, "knob: bow speed v_b",
+                                            "m/s", -5.0, 5.0),
+            "beta": descriptors.declare(self, "beta", 0.037, "knob: bow position beta = "
+                                        "bow-bridge distance / string length", "1", 1e-3,
+                                        0.499),
+        }
+        self.rate = descriptors.declare(self, "control_rate", CONTROL_RATE_DEFAULT,
+                                        "control samples per second", "Hz", 1.0, 1e5,
+                                        read_only=True)
+        self.block = descriptors.declare(self, "samples_per_message", 10,
+                                         "control samples per BowControl message", "", 1,
+                                         10_000, read_only=True)
+        self.lead_s = descriptors.declare(self, "lead_s", 0.1, "how far ahead of the "
+                                          "simulator's sim time controls are published", "s",
+                                          0.0, 1.0)
+        declare_policy(self)
+        values = {n: self.get_parameter(n).value for n in POLICY_PARAMS}
+        self.sanitizer = ControlSanitizer(policy_from(values))
+        self.track = self._load(self._script, self._knobs, self.sanitizer.policy)
+        self._pending: ControlTrack | None = None
+        self._sim_now_ns = 0
+        self._origin_ns: int | None = None  # sim time of gesture sample 0
+        self._next = 0  # next gesture sample to publish
+        self.published = 0
+        self.restarts = 0
+        self.pub = self.create_publisher(BowControl, qos.CONTROLS_TOPIC, qos.CONTROLS_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS_TOPIC,
+                                              qos.DIAGNOSTICS_QOS)
+        self.create_subscription(ClockMsg, qos.CLOCK_TOPIC, self._on_clock, qos.CLOCK_QOS)
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        period = min(0.002, self.block / self.rate / 2)
+        self.timer = self.create_timer(period, self._publish_ahead, clock=steady)
+        self.diag_timer = self.create_timer(1.0, self._diagnostics, clock=steady)
+        self.get_logger().info(f"gesture from {self.track.source} ({self.track.duration:.3f} s"
+                               f"{', looped' if self.track.loop else ''}) at {self.rate:g} Hz")
+
+    # -- sources -----------------------------------------------------------------------------
+
+    def _load(self, script: str, knobs: dict, policy: BadInputPolicy) -> ControlTrack:
+        if not script:
+            return constant_track(knobs["force"], knobs["velocity"], knobs["beta"], self.rate,
+                                  source="live:knobs")
+        return load_gesture(find_config(script), self.rate, policy)
+
+    # on-set: validation only (parses a new script so that a bad file is refused with its line)
+    def _validate(self, params) -> SetParametersResult:
+        changed = {p.name: p.value for p in params}
+        script = changed.get("script", self._script)
+        knobs = {k: changed.get(k, self._knobs[k]) for k in KNOBS}
+        values = {n: changed.get(n, self.get_parameter(n).value) for n in POLICY_PARAMS}
+        try:
+            policy = policy_from(values)
+            if ("script" in changed or (not script and changed.keys() & set(KNOBS))
+                    or (script and changed.keys() & set(POLICY_PARAMS))):
+                self._pending = self._load(script, knobs, policy)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    # post-set: apply the accepted values
+    def _apply(self, params) -> None:
+        names = {p.name for p in params}
+        for p in params:
+            if p.name in KNOBS:
+                self._knobs[p.name] = p.value
+            elif p.name == "script":
+                self._script = p.value
+            elif p.name == "lead_s":
+                self.lead_s = p.value
+        if names & set(POLICY_PARAMS):
+            self.sanitizer.policy = policy_from(
+                {n: self.get_parameter(n).value for n in POLICY_PARAMS})
+        if self._pending is not None:
+            self.track, self._pending = self._pending, None
+            self.get_logger().info(f"gesture now from {self.track.source}")
+            self._restart(self._sim_now_ns)
+            self._publish_ahead()
+
+    # -- timing ------------------------------------------------------------------------------
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        now = messages.time_ns(msg.clock)
+        if now < self._sim_now_ns:  # the simulator was reset: start the gesture again
+            self.restarts += 1
+            self.sanitizer.reset()
+            self._restart(now)
+        self._sim_now_ns = now
+
+    def _restart(self, sim_ns: int) -> None:
+        period_ns = 1e9 / self.rate
+        self._origin_ns = int(math.ceil(sim_ns / period_ns) * period_ns)
+        self._next = 0
+
+    def _sample_ns(self, index: int) -> int:
+        return self._origin_ns + round(index * 1e9 / self.rate)
+
+    def _publish_ahead(self) -> None:
+        if self._origin_ns is None:
+            self._restart(self._sim_now_ns)
+        horizon = self._sim_now_ns + self.lead_s * 1e9
+        while self._sample_ns(self._next) <= horizon:
+            force, velocity, beta = self.track.block(self._next, self.block)
+            result = self.sanitizer.apply(force, velocity, beta, self.rate)
+            if result.log_message:
+                self.get_logger().warning(result.log_message)
+            if result.accepted:
+                self.pub.publish(messages.bow_control(
+                    self._sample_ns(self._next), self._next, self.rate, result.force,
+                    result.velocity, result.beta, self.track.source))
+                self.published += 1
+            self._next += self.block
+
+    def _diagnostics(self) -> None:
+        s = self.sanitizer
+        bad = sum(s.counts.values()) + sum(self.track.violations.values())
+        values = {"source": self.track.source, "messages_published": self.published,
+                  "gesture_sample": self._next, "sim_time_s": f"{self._sim_now_ns / 1e9:.6f}",
+                  "restarts": self.restarts, "rejected_blocks": s.rejected_blocks,
+                  "clamped_blocks": s.clamped_blocks, "policy": s.policy.mode}
+        values.update({f"bad_input.{k}": v for k, v in s.counts.items()})
+        values.update({f"load.{k}": v for k, v in self.track.violations.items()})
+        level = DiagnosticStatus.WARN if bad else DiagnosticStatus.OK
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [messages.diagnostic_status(
+            "bowsim/gesture", level, "bad control input seen" if bad else "ok", values)]
+        self.diag_pub.publish(msg)
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run bowsim_nodes gesture``."""
+    return spin.run([GestureNode], args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,485 @@
+"""Simulator node: a streaming ``bowsim_core.simulator.Simulator`` on the ROS graph.
+
+It consumes ``/gesture/controls`` (BowControl blocks stamped in sim time, interpolated per
+sample; before the first block the ``default_*`` controls apply), steps the model one block
+at a time (``block_size`` output samples, 10 ms by default) and publishes ``/sim/string``,
+``/sim/bridge`` and ``/sim/contact`` at the output rate, ``/clock`` (the sim time at the end of
+each block), the latched ``/sim/config`` and ``/diagnostics`` (1 Hz).
+
+Modes (``mode``, read-only):
+
+* ``realtime``: a wall timer paces the blocks; block k is computed when the wall clock reaches
+  its start and must be out before its end. A later block is an *overrun* (counted); a
+  simulator more than ``max_catchup`` blocks behind skips ahead in wall time (counted), never
+  in sim time, so the sample stream has no gaps.
+* ``fast``: as fast as possible. While a gesture publisher exists the simulator waits (up to
+  ``gesture_timeout_s`` of wall time per block) until the controls cover the next block, so a
+  run is deterministic whatever the machine's speed.
+
+The model parameters are ROS parameters named as in the ModelParams YAML (``string.T``,
+``friction.mu_s``, ``features.body``, ``numerics.probe_position``, ...). A change is validated
+in the on-set callback by building the new model (the rejection reason names the field, the
+value and the allowed range), then applied in post-set: it restarts the simulation from the
+§11 sawtooth (a new configuration is a new run). A reset (service ``/simulator/reset`` or
+setting the parameter ``reset`` to true) also restarts from the sawtooth at sample 0.
+
+The bow position β of a Simulator is fixed (time-varying β, spec §4.5, is not implemented in
+the core): when the gesture's β moves by more than ``beta_tolerance`` (relative) the node
+re-places the bow, i.e. switches to a model built for the new β, which starts from the §11
+sawtooth while the sample count runs on (counted as ``beta_changes``).
+
+Robustness: incoming controls pass the bad-input policy (clamp or reject, counted, logged once
+per burst); a block with a non-finite value is never published: the error is reported and the
+simulation reset.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import subprocess
+import time
+import uuid
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+from bowsim_msgs.msg import BowControl, BridgeBlock, ContactBlock, RunConfig, StringBlock
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
+
+from bowsim_core.data import load_body_table, load_stick_table
+from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.gesture import ControlBuffer, ControlSanitizer
+from bowsim_core.params import ModelParams
+from bowsim_core.simulator import HALFBAND_DELAY, Decimator, Simulator
+from bowsim_nodes import descriptors, messages, qos, spin
+from bowsim_nodes.gesture_node import POLICY_PARAMS, declare_policy, policy_from
+
+# ModelParams field -> (unit, description, low, high). Ranges are the node's accepted ranges
+# (closed); ModelParams validation (open ends, cross-field rules) runs on top in on-set.
+MODEL_PARAMS: dict[str, tuple[str, str, float | None, float | None]] = {
+    "string.f0": ("Hz", "open-string fundamental f0", 10.0, 5000.0),
+    "string.L": ("m", "vibrating string length L", 0.05, 3.0),
+    "string.T": ("N", "string tension T", 0.1, 5000.0),
+    "string.Z0": ("N s/m", "transverse string impedance Z0", 1e-3, 100.0),
+    "string.Q": ("1", "transverse quality factor Q", 1.0, 1e6),
+    "string.B": ("N m^2", "bending stiffness B", 0.0, 1.0),
+    "string.Z_t": ("N s/m", "torsional surface impedance Z_t", 1e-3, 1000.0),
+    "string.c_t": ("m/s", "torsional wave speed c_t", 1.0, 1e5),
+    "string.Q_t": ("1", "torsional quality factor Q_t", 1.0, 1e6),
+    "friction.mu_s": ("1", "static friction coefficient mu_s", 0.0, 10.0),
+    "friction.mu_d": ("1", "limiting dynamic friction coefficient mu_d (<= mu_s)", 0.0, 10.0),
+    "friction.v0": ("m/s", "velocity scale v0 of the hyperbolic friction law", 1e-6, 10.0),
+    "hair.mu_h": ("kg/m", "bow-hair mass per length mu_h", 1e-6, 1.0),
+    "hair.L_h": ("m", "bow-hair ribbon length L_h", 0.01, 2.0),
+    "hair.T_h": ("N", "bow-hair tension T_h", 0.1, 1000.0),
+    "hair.Q_t": ("1", "transverse hair quality factor", 1.0, 1e5),
+    "hair.bow_beta": ("1", "contact-to-frog distance / L_h", 0.0, 1.0),
+    "hair.Z_bL0": ("N s/m", "longitudinal hair impedance Z_bL0", 1e-3, 1000.0),
+    "hair.c_L": ("m/s", "longitudinal hair wave speed c_L", 1.0, 1e5),
+    "hair.Q_L": ("1", "longitudinal hair quality factor Q_L", 1.0, 1e5),
+    "stick.Q": ("1", "Q of every bow-stick mode (0 = the table's Q column)", 0.0, 1e5),
+    "stick.table": ("", "bow-stick mode table CSV (empty = shipped SYNTHETIC table)", None, None),
+    "body.table": ("", "body mode table CSV (empty = shipped SYNTHETIC table)", None, None),
+    "numerics.fs": ("Hz", "internal sample rate f_s", 44100.0, 705600.0),
+    "numerics.lowpass_cutoff_hz": ("Hz", "reflection-function low-pass cut-off f_c "
+                                   "(0 = 0.3 f_s/2)", 0.0, 1e6),
+    "numerics.output_rate": ("Hz", "sample rate of the published blocks", 1000.0, 705600.0),
+    "numerics.probe_position": ("m", "probe point, distance from the bridge", 0.0, 3.0),
+    "features.body": ("", "body model", None, None),
+    "features.dual_polarization": ("", "Y polarisation and transverse hair on", None, None),
+    "features.hair_longitudinal": ("", "longitudinal bow-hair waveguide on", None, None),
+    "features.stick_modes": ("", "bow-stick modes at the tip on", None, None),
+    "features.torsion": ("", "torsional string waves on", None, None),
+    "features.bending_stiffness": ("", "string bending stiffness (dispersion) on", None, None),
+    "features.forward_slip": ("", "forward slip (string ahead of the bow) allowed", None, None),
+}
+READ_ONLY = ("numerics.fs", "numerics.output_rate")
+# ROS parameters cannot be null: these ModelParams fields map None <-> the given value.
+NULLS = {"stick.Q": 0.0, "stick.table": "", "body.table": "", "numerics.lowpass_cutoff_hz": 0.0}
+MAX_CATCHUP = 5
+"""Realtime mode: blocks computed in one timer tick at most before skipping ahead."""
+SIM_CACHE = 8
+"""Models kept per bow position (rebuilding costs the reflection-function design)."""
+
+
+def _ros_value(name: str, value):
+    return NULLS[name] if value is None else value
+
+
+def _model_value(name: str, value):
+    return None if name in NULLS and value == NULLS[name] else value
+
+
+def model_from(values: dict) -> ModelParams:
+    """ModelParams from flat ROS parameter values (``section.key`` -> value)."""
+    nested: dict[str, dict] = collections.defaultdict(dict)
+    for name, value in values.items():
+        section, key = name.split(".", 1)
+        nested[section][key] = _model_value(name, value)
+    return ModelParams.from_dict(dict(nested))
+
+
+def _git_revision() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=2, check=True)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+class SimulatorNode(Node):
+    """Streams the bowed-string model as string, bridge and contact blocks."""
+
+    def __init__(self, **kwargs):
+        super().__init__("simulator", **kwargs)
+        d = descriptors.declare
+        self.mode = d(self, "mode", "realtime", "pacing", choices=("realtime", "fast"),
+                      read_only=True)
+        if self.mode not in ("realtime", "fast"):
+            raise ValueError(f"mode = {self.mode!r} is not one of 'realtime', 'fast'")
+        self.block_size = d(self, "block_size", 441, "output samples per published block", "",
+                            1, 1_000_000, read_only=True)
+        self.publish_clock = d(self, "publish_clock", True, "publish /clock (sim time) after "
+                               "every block", read_only=True)
+        self.duration_s = d(self, "duration_s", 0.0, "stop stepping at this sim time "
+                            "(0 = run until shut down)", "s", 0.0, 1e7)
+        self.defaults = [
+            d(self, "default_force", 0.5, "nominal bow force before any gesture", "N",
+              0.0, 10.0),
+            d(self, "default_velocity", 0.05, "bow speed before any gesture", "m/s", -5.0, 5.0),
+            d(self, "default_beta", 0.1, "bow position before any gesture", "1", 1e-3, 0.499)]
+        self.gesture_timeout_s = d(self, "gesture_timeout_s", 2.0, "fast mode: longest wait "
+                                   "for controls covering the next block", "s", 0.0, 3600.0)
+        self.beta_tolerance = d(self, "beta_tolerance", 1e-3, "relative change of beta that "
+                                "re-places the bow (new model from the sawtooth)", "1",
+                                0.0, 1.0)
+        d(self, "reset", False, "set to true to restart from the sawtooth at sample 0")
+        declare_policy(self)
+        defaults = ModelParams().to_dict()
+        for name, (unit, text, lo, hi) in MODEL_PARAMS.items():
+            section, key = name.split(".", 1)
+            choices = ("rigid", "modal_1d", "modal_2d") if name == "features.body" else ()
+            d(self, name, _ros_value(name, defaults[section][key]), text, unit, lo, hi,
+              read_only=name in READ_ONLY, choices=choices)
+        self._values = {n: self.get_parameter(n).value for n in MODEL_PARAMS}
+        self.params = model_from(self._values)  # raises ParameterError on a bad start config
+        self.sanitizer = ControlSanitizer(policy_from(
+            {n: self.get_parameter(n).value for n in POLICY_PARAMS}))
+        self.fs = self.params.numerics.fs
+        self.decimation = self.params.numerics.decimation
+        self.n_step = self.block_size * self.decimation  # internal samples per block
+        self._sims: collections.OrderedDict[float, Simulator] = collections.OrderedDict()
+        self._pending: tuple[ModelParams, Simulator] | None = None
+        self.sim = self._simulator(self.defaults[2])
+        self.sim.step(1, v_b=self.defaults[1], F=self.defaults[0])  # compile the kernel now
+        self.run_id = uuid.uuid4().hex
+        self.git = _git_revision()
+        try:
+            self.version = metadata.version("bowsim")
+        except metadata.PackageNotFoundError:
+            self.version = "unknown"
+        self.counters = collections.Counter()
+        self.step_ms: collections.deque[float] = collections.deque(maxlen=200)
+        self.buffer = ControlBuffer(tuple(self.defaults))
+        self.pub_string = self.create_publisher(StringBlock, qos.STRING_TOPIC, qos.SIGNAL_QOS)
+        self.pub_bridge = self.create_publisher(BridgeBlock, qos.BRIDGE_TOPIC, qos.SIGNAL_QOS)
+        self.pub_contact = self.create_publisher(ContactBlock, qos.CONTACT_TOPIC,
+                                                 qos.SIGNAL_QOS)
+        self.pub_config = self.create_publisher(RunConfig, qos.CONFIG_TOPIC, qos.CONFIG_QOS)
+        self.pub_clock = self.create_publisher(ClockMsg, qos.CLOCK_TOPIC, qos.CLOCK_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS_TOPIC,
+                                              qos.DIAGNOSTICS_QOS)
+        self.create_subscription(BowControl, qos.CONTROLS_TOPIC, self._on_controls,
+                                 qos.CONTROLS_QOS)
+        self.create_service(Trigger, "~/reset", self._on_reset_service)
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+        self._restart("start")
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.block_s = self.block_size / self.params.numerics.output_rate
+        period = self.block_s if self.mode == "realtime" else 0.0
+        self.timer = self.create_timer(period, self._tick, clock=steady)
+        self.diag_timer = self.create_timer(1.0, self._diagnostics, clock=steady)
+        self._wall0 = time.monotonic()
+        self.get_logger().info(
+            f"{self.mode} mode, {self.block_size} samples per block at "
+            f"{self.params.numerics.output_rate:g} Hz (f_s = {self.fs:g} Hz), run {self.run_id}")
+
+    # -- models ------------------------------------------------------------------------------
+
+    def _simulator(self, beta: float, params: ModelParams | None = None) -> Simulator:
+        """A model for bow position ``beta`` (cached per beta for the current parameters)."""
+        if params is not None:
+            return Simulator(params, beta=beta)
+        key = round(float(beta), 12)
+        if key in self._sims:
+            self._sims.move_to_end(key)
+            sim = self._sims[key]
+            sim.reset()
+            return sim
+        sim = Simulator(self.params, beta=key)
+        self._sims[key] = sim
+        while len(self._sims) > SIM_CACHE:
+            self._sims.popitem(last=False)
+        return sim
+
+    def _restart(self, why: str) -> None:
+        """Back to the sawtooth start at sample 0; republish the configuration."""
+        self.sim.reset()
+        self.decimator = Decimator(self.fs, self.params.numerics.output_rate)
+        self.n = 0  # internal samples since the start
+        self._tails: dict[str, np.ndarray] = {}
+        self.buffer.clear()
+        self.sanitizer.reset()
+        self._anchor: float | None = None  # realtime: wall time of block 0
+        self._blocks = 0
+        self._wait_since: float | None = None
+        self._seen_controls = False
+        self.counters["restarts." + why] += 1
+        self.pub_config.publish(self._run_config())
+
+    def _run_config(self) -> RunConfig:
+        p, f = self.params, self.params.features
+        tables = []
+        if f.body != "rigid":
+            tables.append(load_body_table(p.body.table))
+        if f.stick_modes:
+            tables.append(load_stick_table(p.stick.table))
+        msg = RunConfig(
+            run_id=self.run_id, software_version=self.version, git_revision=self.git,
+            body=f.body, dual_polarization=f.dual_polarization,
+            hair_transverse=f.hair_transverse_on, hair_longitudinal=f.hair_longitudinal,
+            stick_modes=f.stick_modes, torsion=f.torsion, bending_stiffness=f.bending_stiffness,
+            forward_slip=f.forward_slip, sample_rate=float(self.fs),
+            output_sample_rate=float(p.numerics.output_rate), block_size=self.block_size,
+            lowpass_cutoff_hz=float(p.numerics.f_c), parameters_yaml=p.to_yaml(),
+            data_files=[t.path for t in tables], data_file_sha256=[t.sha256 for t in tables],
+            gesture_source=f"topic:{qos.CONTROLS_TOPIC}")
+        msg.header.stamp = messages.time_msg(messages.sample_time_ns(self.n, self.fs))
+        msg.header.frame_id = "simulator"
+        return msg
+
+    # -- controls ----------------------------------------------------------------------------
+
+    def _on_controls(self, msg: BowControl) -> None:
+        self.counters["controls_received"] += 1
+        force, velocity, beta = (messages.view(msg.force), messages.view(msg.velocity),
+                                 messages.view(msg.beta))
+        if not (force.size == velocity.size == beta.size >= 1) or not (msg.control_rate > 0):
+            self.counters["controls_malformed"] += 1
+            self.get_logger().warning(
+                f"BowControl from {msg.header.frame_id!r} dropped: array lengths "
+                f"{force.size}/{velocity.size}/{beta.size}, control_rate {msg.control_rate}",
+                throttle_duration_sec=1.0)
+            return
+        result = self.sanitizer.apply(force, velocity, beta, msg.control_rate)
+        if result.log_message:
+            self.get_logger().warning(f"{result.log_message} (from {msg.header.frame_id!r})")
+        if result.accepted:
+            self._seen_controls = True
+            self.buffer.insert(messages.time_ns(msg.header.stamp) / 1e9, msg.control_rate,
+                               result.force, result.velocity, result.beta)
+
+    # -- stepping ----------------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        if self.duration_s > 0 and self.n >= self.duration_s * self.fs:
+            return
+        if self.mode == "fast":
+            if self._controls_ready():
+                self._step_block()
+            return
+        now = time.monotonic()
+        if self._anchor is None:
+            self._anchor = now
+        due = int((now - self._anchor) / self.block_s) + 1
+        done = 0
+        while self._blocks < due and done < MAX_CATCHUP:
+            self._step_block()
+            done += 1
+            if time.monotonic() > self._anchor + self._blocks * self.block_s:
+                self.counters["overruns"] += 1
+        if self._blocks < due:  # hopelessly behind: skip ahead in wall time, not in sim time
+            self.counters["skipped_ticks"] += due - self._blocks
+            self._anchor += (due - self._blocks) * self.block_s
+
+    def _controls_ready(self) -> bool:
+        """Fast mode: wait for controls covering the next block while a gesture is there."""
+        t_last = (self.n + self.n_step - 1) / self.fs
+        if self.buffer.last_time >= t_last:
+            self._wait_since = None
+            return True
+        if not self._seen_controls and self.count_publishers(qos.CONTROLS_TOPIC) == 0 \
+                and time.monotonic() - self._wall0 > self.gesture_timeout_s:
+            return True  # no gesture at all: run on the defaults
+        now = time.monotonic()
+        if self._wait_since is None:
+            self._wait_since = now
+        if now - self._wait_since > self.gesture_timeout_s:
+            self.counters["control_underruns"] += 1
+            self._wait_since = None
+            return True
+        return False
+
+    def _step_block(self) -> None:
+        t0 = time.perf_counter()
+        n0 = self.n
+        t = (n0 + np.arange(self.n_step)) / self.fs
+        force, velocity, beta = self.buffer.sample(t)
+        if abs(beta[0] - self.sim.beta) > self.beta_tolerance * self.sim.beta:
+            self.sim = self._simulator(float(beta[0]))
+            self.counters["beta_changes"] += 1
+        try:
+            blk = self.sim.step(self.n_step, v_b=velocity, F=force)
+        except (ParameterError, ValueError, FloatingPointError) as exc:
+            self._fail(f"model step failed: {exc}")
+            return
+        blk = dataclasses.replace(blk, first_sample=n0)
+        out = self.decimator(blk)
+        out = self._exact_controls(blk, out)
+        bad = [f.name for f in dataclasses.fields(out)
+               if isinstance(getattr(out, f.name), np.ndarray)
+               and not np.isfinite(getattr(out, f.name)).all()]
+        if bad:
+            self._fail(f"non-finite {', '.join(bad)} at sample {out.first_sample}")
+            return
+        self.pub_string.publish(messages.string_block(out, self.params.numerics.probe_position))
+        self.pub_bridge.publish(messages.bridge_block(out))
+        self.pub_contact.publish(messages.contact_block(out))
+        self.n += self.n_step
+        self._blocks += 1
+        self.buffer.prune(self.n / self.fs)
+        if self.publish_clock:
+            self.pub_clock.publish(messages.clock_msg(
+                messages.sample_time_ns(out.first_sample + len(out), out.sample_rate)))
+        self.counters["blocks"] += 1
+        self.step_ms.append((time.perf_counter() - t0) * 1e3)
+
+    def _exact_controls(self, blk, out):
+        """Controls of the output at their physical times, not through the half-band FIR.
+
+        Output sample m describes internal step k·m - D (``Decimator``); the controls there are
+        known exactly, so they are taken, not filtered (no ringing, β stays in (0, 0.5)).
+        """
+        k = self.decimation
+        delay = HALFBAND_DELAY * (k - 1)
+        fields = {}
+        for name in ("nominal_force", "nominal_bow_velocity", "beta"):
+            x = getattr(blk, name)
+            head = self._tails.get(name, np.full(delay, x[0]))
+            full = np.concatenate((head, x))  # full[j] is internal step n0 - delay + j
+            fields[name] = np.ascontiguousarray(full[0:x.size:k][:len(out)])
+            self._tails[name] = full[full.size - delay:] if delay else full[:0]
+        return dataclasses.replace(out, **fields)
+
+    def _fail(self, why: str) -> None:
+        self.counters["non_finite_resets"] += 1
+        self.get_logger().error(f"{why}; nothing published, restarting from the sawtooth")
+        self._restart("non_finite")
+
+    # -- reset and parameters ----------------------------------------------------------------
+
+    def _on_reset_service(self, request, response):
+        self._restart("service")
+        response.success = True
+        response.message = f"restarted from the sawtooth at sample 0 (run {self.run_id})"
+        return response
+
+    # on-set: validation only; a model change is built here so that its reason can be returned
+    def _validate(self, params) -> SetParametersResult:
+        changed = {p.name: p.value for p in params}
+        if "bad_input" in changed or changed.keys() & set(POLICY_PARAMS):
+            values = {n: changed.get(n, self.get_parameter(n).value) for n in POLICY_PARAMS}
+            try:
+                policy_from(values)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        model = {n: v for n, v in changed.items() if n in MODEL_PARAMS}
+        self._pending = None
+        if model:
+            try:
+                new = model_from({**self._values, **model})
+                self._pending = (new, self._simulator(self.sim.beta, new))
+                self._pending[1].step(1, v_b=self.defaults[1], F=self.defaults[0])
+            except (ParameterError, DataFileError, ValueError, OSError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    # post-set: apply accepted values to the running state
+    def _apply(self, params) -> None:
+        names = {p.name for p in params}
+        for p in params:
+            if p.name in MODEL_PARAMS:
+                self._values[p.name] = p.value
+            elif p.name == "duration_s":
+                self.duration_s = p.value
+            elif p.name == "beta_tolerance":
+                self.beta_tolerance = p.value
+            elif p.name == "gesture_timeout_s":
+                self.gesture_timeout_s = p.value
+            elif p.name.startswith("default_"):
+                i = ("default_force", "default_velocity", "default_beta").index(p.name)
+                self.defaults[i] = p.value
+                self.buffer.default = tuple(self.defaults)
+        if names & set(POLICY_PARAMS):
+            self.sanitizer.policy = policy_from(
+                {n: self.get_parameter(n).value for n in POLICY_PARAMS})
+        if self._pending is not None:
+            self.params, self.sim = self._pending
+            self._pending = None
+            self._sims.clear()
+            self._sims[round(self.sim.beta, 12)] = self.sim
+            self._restart("parameters")
+        elif any(p.name == "reset" and p.value for p in params):
+            self._restart("parameter")
+
+    def _diagnostics(self) -> None:
+        c = self.counters
+        wall = time.monotonic() - self._wall0
+        sim_s = self.n / self.fs
+        steps = np.array(self.step_ms) if self.step_ms else np.zeros(1)
+        values = {"mode": self.mode, "run_id": self.run_id, "sim_time_s": f"{sim_s:.6f}",
+                  "blocks": c["blocks"], "overruns": c["overruns"],
+                  "skipped_ticks": c["skipped_ticks"],
+                  "control_underruns": c["control_underruns"],
+                  "controls_received": c["controls_received"],
+                  "controls_malformed": c["controls_malformed"],
+                  "rejected_blocks": self.sanitizer.rejected_blocks,
+                  "clamped_blocks": self.sanitizer.clamped_blocks,
+                  "beta": f"{self.sim.beta:.6g}", "beta_changes": c["beta_changes"],
+                  "non_finite_resets": c["non_finite_resets"],
+                  "step_ms_mean": f"{steps.mean():.3f}", "step_ms_max": f"{steps.max():.3f}",
+                  "wall_s": f"{wall:.3f}"}
+        values.update({f"bad_input.{k}": v for k, v in self.sanitizer.counts.items()})
+        values.update({k: v for k, v in c.items() if k.startswith("restarts.")})
+        problems = c["overruns"] + c["non_finite_resets"] + sum(self.sanitizer.counts.values())
+        level = DiagnosticStatus.ERROR if c["non_finite_resets"] else (
+            DiagnosticStatus.WARN if problems else DiagnosticStatus.OK)
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [messages.diagnostic_status(
+            "bowsim/simulator", level, "ok" if level == DiagnosticStatus.OK else
+            "see overruns / bad_input / non_finite_resets", values)]
+        self.pub_diag.publish(msg)
+
+    @property
+    def sim_time_s(self) -> float:
+        """Sim time at the end of the last published block [s]."""
+        return self.n / self.fs
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run bowsim_nodes simulator``."""
+    return spin.run([SimulatorNode], args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
