@@ -506,14 +506,18 @@ def _weighted_fit(G: np.ndarray, y: np.ndarray, w: np.ndarray,
     M = np.vstack([Gw.real, Gw.imag])
     b = np.concatenate([(y * w).real, (y * w).imag])
     scale = np.linalg.norm(M, axis=0)   # unit columns: amplitudes span decades
-    Ms = M / scale
+    # Reduce to the K x K triangle: R of [M b] holds R, Q^T b and the out-of-span residual
+    K = M.shape[1]
+    Ra = np.linalg.qr(np.column_stack([M / scale, b]), mode="r")
+    R, qb, rest = Ra[:K, :K], Ra[:K, K], Ra[K, K]
     if nonnegative:
-        xs, _ = nnls(Ms, b, maxiter=50 * Ms.shape[1])
+        xs, _ = nnls(R, qb, maxiter=50 * R.shape[1])
     else:
-        xs = np.linalg.lstsq(Ms, b, rcond=None)[0]
-    r = Ms @ xs - b
+        xs = np.linalg.lstsq(R, qb, rcond=None)[0]
+    rss = float(np.sum((R @ xs - qb) ** 2) + rest**2)
     dof = max(M.shape[0] - M.shape[1], 1)
-    cov = np.linalg.pinv(Ms.T @ Ms) * (r @ r / dof)
+    R_inv = np.linalg.pinv(R)
+    cov = (R_inv @ R_inv.T) * (rss / dof)
     return xs / scale, np.sqrt(np.diag(cov)) / scale
 
 
