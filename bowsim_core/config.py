@@ -17,6 +17,11 @@ FFT_MIN_LENGTH = 32768
 FFT_ROUND_TRIPS = 16
 """The FFT length is the smallest power of 2 >= max(FFT_MIN_LENGTH, FFT_ROUND_TRIPS x the
 longest round trip in samples), which keeps Lorentzian tails from wrapping around (§3.3)."""
+FFT_TAIL_FACTOR = 4
+"""[E] extension of the §3.3 rule for low-Q lines: N is also >= FFT_TAIL_FACTOR x (tau + the
+distance at which the Lorentzian tail of constant-Q damping, half-width a = tau/(2Q) samples,
+falls to TRUNCATION_REL of its peak, a/sqrt(TRUNCATION_REL)). Without it the hair's transverse
+tip segment at 176.4 kHz (Q = 20) was cut at N/2 by the 32768-point grid."""
 TRUNCATION_REL = 1e-5
 """FIR truncation: keep taps up to the last |r| > TRUNCATION_REL x max|r| (§4.3.2 step 2)."""
 E_NC_MAX = 1e-3

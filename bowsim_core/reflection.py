@@ -139,9 +139,16 @@ class ReflectionFilter:
         return out.reshape(np.shape(f_hz))
 
 
-def fft_length(tau_samples: float) -> int:
-    """Design FFT length (§3.3): smallest power of 2 >= max(32768, 16 x round trip)."""
+def fft_length(tau_samples: float, Q: float | None = None) -> int:
+    """Design FFT length: smallest power of 2 >= max(32768, 16 x round trip) (§3.3), and, if Q
+    is given, >= 4 (tau + a/sqrt(1e-5)) with a = tau/(2Q), so that the Lorentzian tail of the
+    constant-Q damping decays below the truncation threshold well inside N/2 ([E], see
+    ``config.FFT_TAIL_FACTOR``)."""
     need = max(config.FFT_MIN_LENGTH, config.FFT_ROUND_TRIPS * float(tau_samples))
+    if Q is not None:
+        a = float(tau_samples) / (2.0 * Q)
+        need = max(need, config.FFT_TAIL_FACTOR
+                   * (float(tau_samples) + a / math.sqrt(config.TRUNCATION_REL)))
     return 1 << int(math.ceil(math.log2(need)))
 
 
@@ -181,14 +188,14 @@ def wavenumber(omega, c: float, stiffness: tuple[float, float, float] | None = N
 
 
 def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line, length_m,
-            reason=""):
+            reason="", lp_power=1.0):
     """Core of §4.3.1-4.3.2 for a propagation path of length ``path_m`` (2l or one way)."""
     tau = path_m / c
-    N = int(n_fft) if n_fft is not None else fft_length(tau * fs)
+    N = int(n_fft) if n_fft is not None else fft_length(tau * fs, Q)
     f = np.arange(N // 2 + 1) * (fs / N)
     w = 2.0 * np.pi * f
     R = sigma * np.exp(-1j * wavenumber(w, c, stiffness) * path_m - w * tau / (2.0 * Q))
-    R *= lowpass(f, f_c)
+    R *= lowpass(f, f_c) ** lp_power
     r = np.fft.irfft(R, N)
     energy = float(np.dot(r, r))
     E_nc = float(r[0] ** 2 + np.dot(r[N // 2:], r[N // 2:])) / energy  # step 1
@@ -200,7 +207,8 @@ def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line,
     if f_ref is not None:
         n = offset + np.arange(kernel.size)
         H_ref = abs(np.dot(kernel, np.exp(-2j * np.pi * f_ref * n / fs)))
-        target = math.exp(-2.0 * math.pi * f_ref * tau / (2.0 * Q)) * float(lowpass(f_ref, f_c))
+        target = (math.exp(-2.0 * math.pi * f_ref * tau / (2.0 * Q))
+                  * float(lowpass(f_ref, f_c)) ** lp_power)
         kernel *= target / H_ref
     # step 4: passivity on the zero-padded N-point grid
     dense = np.zeros(N)
@@ -211,6 +219,8 @@ def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line,
         kernel /= G
         max_abs_R = float(np.max(np.abs(np.fft.rfft(dense / G))))
     problems = []
+    if n_end == N // 2 - 1:
+        problems.append(f"the tail reaches N/2 = {N // 2} (FFT length too short)")
     if E_nc > config.E_NC_MAX:
         problems.append(f"E_nc = {E_nc:.3g} > {config.E_NC_MAX:g}")
     if math.log(G) > config.PASSIVITY_LOG_G_FACTOR * math.pi / (q_line or Q):
@@ -252,7 +262,7 @@ def design_segment(length_m: float, c: float, Q: float, sigma: float, fs: float,
     name : str
         Name recorded in the diagnostics.
     n_fft : int or None
-        FFT length; default by the §3.3 rule from this segment's round trip.
+        FFT length; default :func:`fft_length` of this segment's round trip and Q.
     q_line : float or None
         Q of the whole line, for the passivity rejection threshold 0.02 pi/Q_line (default Q).
 
@@ -321,17 +331,13 @@ def design_line(length_a: float, length_b: float, c: float, Q: float, fs: float,
     """
     lengths, sigmas = (float(length_a), float(length_b)), (float(sigma_a), float(sigma_b))
     taus = (2.0 * lengths[0] / c, 2.0 * lengths[1] / c)
-    N = int(n_fft) if n_fft is not None else fft_length(max(taus) * fs)
+    N = int(n_fft) if n_fft is not None else fft_length(max(taus) * fs, Q)
     designs, whys = [], []
     for j in range(2):
-        if taus[j] * fs < config.N_MIN:
-            designs.append(None)
-            whys.append(f"tau f_s = {taus[j] * fs:.3f} < N_min = {config.N_MIN}")
-            continue
-        filt = design_segment(lengths[j], c, Q, sigmas[j], fs, f_c, f_ref, stiffness,
-                              names[j], N)
+        filt, why = _segment_or_why(lengths[j], c, Q, sigmas[j], fs, f_c, f_ref, stiffness,
+                                    names[j], N)
         designs.append(filt)
-        whys.append(filt.diagnostics.reason if filt.diagnostics.rejected else "")
+        whys.append(why)
     short = [bool(w) for w in whys]
     if all(short):
         raise ValueError(f"both segments of line {names} need the short-segment rule: {whys}")
@@ -339,21 +345,39 @@ def design_line(length_a: float, length_b: float, c: float, Q: float, fs: float,
         return designs[0], designs[1]
     j = short.index(True)
     p = 1 - j
-    short_filt, D = _pure_delay(names[j], lengths[j], taus[j], sigmas[j], fs,
-                                "short-segment rule (§4.3.4): " + whys[j])
-    l_p = lengths[p] + (taus[j] - D / fs) * c / 2.0
-    Q_p = Q * (2.0 * l_p / c) / (taus[p] + taus[j])
-    why_p = (f"partner of {names[j]} (§4.3.4): l' = {l_p:.6g} m (was {lengths[p]:.6g}), "
-             f"Q' = {Q_p:.6g} (was {Q:.6g})")
-    partner = _design(names[p], 2.0 * l_p, c, Q_p, sigmas[p], fs, f_c, f_ref, stiffness, N, Q,
-                      l_p, why_p)
-    if partner.diagnostics.rejected:
-        raise ValueError(f"partner segment {names[p]} fails §4.3.2: "
-                         f"{partner.diagnostics.reason}")
-    log.warning("reflection %s: %s; %s", names[j], short_filt.diagnostics.reason, why_p)
+    short_filt, l_p, Q_p, why_p = _shorten(names[j], lengths[j], sigmas[j], whys[j], c, Q, fs,
+                                           names[p], lengths[p])
+    partner = _checked(_design(names[p], 2.0 * l_p, c, Q_p, sigmas[p], fs, f_c, f_ref,
+                               stiffness, N, Q, l_p, why_p))
     out = [None, None]
     out[j], out[p] = short_filt, partner
     return out[0], out[1]
+
+
+def _segment_or_why(length, c, Q, sigma, fs, f_c, f_ref, stiffness, name, N):
+    """Design a round-trip segment, or say why §4.3.4 must replace it: (filter or None, why)."""
+    tau_s = 2.0 * length / c * fs
+    if tau_s < config.N_MIN:
+        return None, f"tau f_s = {tau_s:.3f} < N_min = {config.N_MIN}"
+    filt = design_segment(length, c, Q, sigma, fs, f_c, f_ref, stiffness, name, N)
+    return filt, (filt.diagnostics.reason if filt.diagnostics.rejected else "")
+
+
+def _shorten(name_j, length_j, sigma_j, why_j, c, Q, fs, name_p, length_p):
+    """§4.3.4: pure delay for segment j and the partner's corrected length and Q.
+
+    Returns (pure-delay filter, l_p', Q_p', reason recorded on the partner); logs a warning.
+    """
+    tau_j, tau_p = 2.0 * length_j / c, 2.0 * length_p / c
+    short_filt, D = _pure_delay(name_j, length_j, tau_j, sigma_j, fs,
+                                "short-segment rule (§4.3.4): " + why_j)
+    l_p = length_p + (tau_j - D / fs) * c / 2.0
+    Q_p = Q * (2.0 * l_p / c) / (tau_p + tau_j)
+    why_p = (f"partner of {name_j} (§4.3.4): l' = {l_p:.6g} m (was {length_p:.6g}), "
+             f"Q' = {Q_p:.6g} (was {Q:.6g})")
+    log.warning("reflection %s: %s; %s for %s", name_j, short_filt.diagnostics.reason, why_p,
+                name_p)
+    return short_filt, l_p, Q_p, why_p
 
 
 def string_filters(params, beta: float) -> dict[str, ReflectionFilter]:
@@ -399,7 +423,10 @@ def hair_filters(params) -> dict[str, ReflectionFilter]:
     The contact divides the ribbon into a frog segment (bow_beta L_h) and a tip segment.
     With rigid ends both are round-trip filters (sigma = -1). With stick modes on, the tip
     segment is a pair of one-way filters (contact -> tip without low-pass, tip -> contact with
-    it, §4.3.5) and the frog stays rigid.
+    it, §4.3.5) and the frog stays rigid. If the frog segment needs the §4.3.4 rule, the two
+    one-way legs are its partner (each over l_tip', with Q'). If the unfiltered out leg fails
+    §4.3.2 (the longitudinal line at 44.1 kHz), sqrt(H_LP) is put on each leg instead [E], which
+    keeps the round trip's single low-pass; the reason is in the diagnostics.
 
     Returns
     -------
@@ -420,12 +447,29 @@ def hair_filters(params) -> dict[str, ReflectionFilter]:
     for prefix, c, Q in lines:
         f_ref = c / (2.0 * h.L_h)
         if feat.stick_modes:
-            out[f"{prefix}_frog"] = _checked(design_segment(
-                l_fr, c, Q, -1.0, fs, f_c, f_ref, name=f"{prefix}_frog"))
-            out[f"{prefix}_tip_out"] = _checked(design_one_way(
-                l_tip, c, Q, fs, None, f_ref, name=f"{prefix}_tip_out"))
-            out[f"{prefix}_tip_back"] = _checked(design_one_way(
-                l_tip, c, Q, fs, f_c, f_ref, name=f"{prefix}_tip_back"))
+            # frog rigid (round trip); tip as two one-way legs, which absorb the §4.3.4
+            # correction if the frog segment is too short (longitudinal line at 44.1 kHz)
+            name = f"{prefix}_frog"
+            frog, why = _segment_or_why(l_fr, c, Q, -1.0, fs, f_c, f_ref, None, name, None)
+            l_leg, Q_leg, why_p = l_tip, Q, ""
+            if why:
+                frog, l_leg, Q_leg, why_p = _shorten(name, l_fr, -1.0, why, c, Q, fs,
+                                                     f"{prefix}_tip", l_tip)
+            out[name] = frog
+            legs = [_design(f"{prefix}_tip_{leg}", l_leg, c, Q_leg, 1.0, fs, lp, f_ref, None,
+                            None, Q, l_leg, why_p)
+                    for leg, lp in (("out", None), ("back", f_c))]  # low-pass on return only
+            if legs[0].diagnostics.rejected:
+                # [E] fallback (e.g. longitudinal line at 44.1 kHz, where the unfiltered out
+                # leg is non-causal): sqrt(H_LP) on each leg, the same round trip
+                why_s = "; ".join(x for x in (why_p, "low-pass split as sqrt(H_LP) on both "
+                                              "legs: unfiltered out leg had "
+                                              + legs[0].diagnostics.reason) if x)
+                legs = [_design(f"{prefix}_tip_{leg}", l_leg, c, Q_leg, 1.0, fs, f_c, f_ref,
+                                None, None, Q, l_leg, why_s, lp_power=0.5)
+                        for leg in ("out", "back")]
+                log.warning("reflection %s_tip: %s", prefix, why_s)
+            out[f"{prefix}_tip_out"], out[f"{prefix}_tip_back"] = map(_checked, legs)
         else:
             out[f"{prefix}_frog"], out[f"{prefix}_tip"] = design_line(
                 l_fr, l_tip, c, Q, fs, f_c, f_ref, -1.0, -1.0, None,

@@ -86,6 +86,37 @@ def test_fft_length_rule():
     assert fft_length(600.8) == 32768
     assert fft_length(2100.0) == 65536  # 16 x 2100 = 33600 > 32768
     assert fft_length(2048.0) == 32768
+    # low-Q tail extension: hair transverse tip at 176.4 kHz (tau = 1792, Q = 20)
+    assert fft_length(896.3, 20.0) == 32768 and fft_length(1792.5, 20.0) == 65536
+    assert fft_length(600.8, 500.0) == 32768
+
+
+@pytest.mark.parametrize("fs", [44100.0, 176400.0])
+def test_designs_at_other_sample_rates_with_f_c_fixed(fs):
+    """§16 item 26 setting: f_s and 2 f_s with f_c fixed in Hz; every design passes §4.3.2
+    (the short-segment rule replaces the ones that do not) and no kernel reaches N/2."""
+    feat = Features(dual_polarization=True, hair_longitudinal=True, body="modal_2d")
+    p = dataclasses.replace(P, features=feat, numerics=dataclasses.replace(
+        P.numerics, fs=fs, lowpass_cutoff_hz=min(F_C, 0.3 * fs / 2)))
+    filters = dict(hair_filters(p))
+    filters.update(hair_filters(dataclasses.replace(p, features=dataclasses.replace(
+        feat, stick_modes=True))))
+    for beta in (0.02, 0.1, 0.2):
+        filters.update({f"{k}@{beta}": v for k, v in string_filters(p, beta).items()})
+    for name, r in filters.items():
+        d = r.diagnostics
+        assert not d.rejected and d.E_nc <= config.E_NC_MAX and d.max_abs_R <= 1.0 + 1e-12, name
+        if not d.short_segment:
+            assert r.end < fft_length(d.tau_samples, d.Q) // 2 - 1, name
+    if fs == 44100.0:  # longitudinal frog (7.7 samples) is short; the tip legs are its partner
+        h = P.hair
+        frog, out, back = (filters[f"hair_l_{k}"] for k in ("frog", "tip_out", "tip_back"))
+        assert frog.diagnostics.short_segment and "N_min" in frog.diagnostics.reason
+        tau_fr, tau_tip = 2 * h.bow_beta * h.L_h / h.c_L, 2 * (1 - h.bow_beta) * h.L_h / h.c_L
+        legs = 2 * out.diagnostics.length_m / h.c_L
+        assert legs + frog.offset / fs == pytest.approx(tau_fr + tau_tip, rel=1e-12)
+        assert legs / out.diagnostics.Q == pytest.approx((tau_fr + tau_tip) / h.Q_L, rel=1e-12)
+        assert "sqrt(H_LP)" in back.diagnostics.reason
 
 
 def test_lowpass_shape():
