@@ -99,31 +99,34 @@ def _read_csv(path: Path):
     rows: list[list[float]] = []
     lines: list[int] = []
     synthetic = False
-    with open(path, newline="") as fh:
-        for lineno, raw in enumerate(fh, start=1):
-            text = raw.strip()
-            if not text or text.startswith("#"):
-                synthetic = synthetic or "SYNTHETIC" in text
-                continue
-            cells = [c.strip() for c in next(csv.reader([text]))]
-            if header is None:
-                header = _check_header(path, lineno, cells)
-                continue
-            if len(cells) != len(header):
-                raise DataFileError(path, lineno, f"{len(cells)} columns, the header has "
-                                                  f"{len(header)}")
-            values = []
-            for name, cell in zip(header, cells, strict=True):
-                try:
-                    v = float(cell)
-                except ValueError:
-                    raise DataFileError(path, lineno, f"column {name}: {cell!r} is not a "
-                                                      "number") from None
-                if not math.isfinite(v):
-                    raise DataFileError(path, lineno, f"column {name}: {cell!r} is not finite")
-                values.append(v)
-            rows.append(values)
-            lines.append(lineno)
+    try:
+        content = path.read_text(encoding="utf-8-sig")  # tolerates a spreadsheet's BOM
+    except UnicodeDecodeError as exc:
+        raise DataFileError(path, None, f"not UTF-8 text ({exc.reason})") from None
+    for lineno, raw in enumerate(content.splitlines(), start=1):
+        text = raw.strip()
+        if not text or text.startswith("#"):
+            synthetic = synthetic or "SYNTHETIC" in text
+            continue
+        cells = [c.strip() for c in next(csv.reader([text]))]
+        if header is None:
+            header = _check_header(path, lineno, cells)
+            continue
+        if len(cells) != len(header):
+            raise DataFileError(path, lineno, f"{len(cells)} columns, the header has "
+                                              f"{len(header)}")
+        values = []
+        for name, cell in zip(header, cells, strict=True):
+            try:
+                v = float(cell)
+            except ValueError:
+                raise DataFileError(path, lineno, f"column {name}: {cell!r} is not a "
+                                                  "number") from None
+            if not math.isfinite(v):
+                raise DataFileError(path, lineno, f"column {name}: {cell!r} is not finite")
+            values.append(v)
+        rows.append(values)
+        lines.append(lineno)
     if header is None:
         raise DataFileError(path, None, f"empty file (expected the header {','.join(CSV_COLUMNS)})")
     if len(rows) < 2:
@@ -144,6 +147,13 @@ def _read_csv(path: Path):
 
 
 def _check_header(path: Path, lineno: int, cells: list[str]) -> list[str]:
+    try:
+        float(cells[0])
+    except ValueError:
+        pass
+    else:
+        raise DataFileError(path, lineno, f"no header line: expected {','.join(CSV_COLUMNS)} "
+                                          "before the data")
     unknown = [c for c in cells if c not in CSV_COLUMNS]
     if unknown:
         raise DataFileError(path, lineno, f"unknown column {unknown[0]!r} in the header "
@@ -563,37 +573,40 @@ def load_mode_list(path: str | Path) -> tuple[tuple[str, ...], np.ndarray, np.nd
         raise DataFileError(path, None, "no such file")
     header = None
     names, f, q = [], [], []
-    with open(path, newline="") as fh:
-        for lineno, raw in enumerate(fh, start=1):
-            text = raw.strip()
-            if not text or text.startswith("#"):
-                continue
-            cells = [c.strip() for c in next(csv.reader([text]))]
-            if header is None:
-                for need in ("f_hz", "Q"):
-                    if need not in cells:
-                        raise DataFileError(path, lineno, f"missing column {need!r} in the "
-                                                          "header (need f_hz and Q)")
-                header = cells
-                continue
-            if len(cells) != len(header):
-                raise DataFileError(path, lineno, f"{len(cells)} columns, the header has "
-                                                  f"{len(header)}")
-            row = dict(zip(header, cells, strict=True))
-            vals = []
-            for col in ("f_hz", "Q"):
-                try:
-                    v = float(row[col])
-                except ValueError:
-                    raise DataFileError(path, lineno, f"column {col}: {row[col]!r} is not a "
-                                                      "number") from None
-                if not (math.isfinite(v) and v > 0):
-                    raise DataFileError(path, lineno, f"column {col}: {v!r} must be finite "
-                                                      "and > 0")
-                vals.append(v)
-            names.append(row.get("name") or f"M{len(names) + 1}")
-            f.append(vals[0])
-            q.append(vals[1])
+    try:
+        content = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise DataFileError(path, None, f"not UTF-8 text ({exc.reason})") from None
+    for lineno, raw in enumerate(content.splitlines(), start=1):
+        text = raw.strip()
+        if not text or text.startswith("#"):
+            continue
+        cells = [c.strip() for c in next(csv.reader([text]))]
+        if header is None:
+            for need in ("f_hz", "Q"):
+                if need not in cells:
+                    raise DataFileError(path, lineno, f"missing column {need!r} in the "
+                                                      "header (need f_hz and Q)")
+            header = cells
+            continue
+        if len(cells) != len(header):
+            raise DataFileError(path, lineno, f"{len(cells)} columns, the header has "
+                                              f"{len(header)}")
+        row = dict(zip(header, cells, strict=True))
+        vals = []
+        for col in ("f_hz", "Q"):
+            try:
+                v = float(row[col])
+            except ValueError:
+                raise DataFileError(path, lineno, f"column {col}: {row[col]!r} is not a "
+                                                  "number") from None
+            if not (math.isfinite(v) and v > 0):
+                raise DataFileError(path, lineno, f"column {col}: {v!r} must be finite "
+                                                  "and > 0")
+            vals.append(v)
+        names.append(row.get("name") or f"M{len(names) + 1}")
+        f.append(vals[0])
+        q.append(vals[1])
     if not f:
         raise DataFileError(path, None, "no modes")
     return tuple(names), np.array(f), np.array(q)

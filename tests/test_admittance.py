@@ -178,6 +178,7 @@ ROW2 = "101,0.01,0.002,0.003,0.001,0.0001,0.0002"
     (f"{HEADER}\n{ROW2}\n{ROW1}\n", 3, "frequencies must strictly increase"),
     (f"{HEADER}\n{ROW1}\n", None, "1 data rows"),
     (f"{HEADER}\n{ROW1.replace('100', '0', 1)}\n{ROW2}\n", 2, "must be > 0"),
+    (f"# c\n{ROW1}\n{ROW2}\n", 2, "no header line: expected f_hz,Re_Yxx"),
 ])
 def test_malformed_csv_is_refused_with_file_line_and_problem(tmp_path, text, line, words):
     path = tmp_path / "bad.csv"
@@ -185,6 +186,15 @@ def test_malformed_csv_is_refused_with_file_line_and_problem(tmp_path, text, lin
     with pytest.raises(DataFileError) as exc:
         adm.load_frf(path)
     assert exc.value.line == line and str(path) in str(exc.value) and words in str(exc.value)
+
+
+def test_csv_encoding(tmp_path):
+    path = tmp_path / "excel.csv"
+    path.write_bytes(f"\ufeff{HEADER}\n{ROW1}\n{ROW2}\n".encode())  # spreadsheet BOM
+    assert adm.load_frf(path).f_hz.tolist() == [100.0, 101.0]
+    path.write_bytes(b"\xff\xfe" + HEADER.encode("utf-16-le"))
+    with pytest.raises(DataFileError, match="not UTF-8 text"):
+        adm.load_frf(path)
 
 
 def _npz(**over):
