@@ -63,6 +63,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                         help="also run the MCAP recorder node")
     parser.add_argument("--duration", type=float, default=0.0,
                         help="stop after this much sim time [s] (0 = until Ctrl-C)")
+    parser.add_argument("--params-file", dest="params_file", default="",
+                        help="ROS params file for every node (keys /**/simulator: etc.)")
     return parser
 
 
@@ -104,6 +106,9 @@ def main(argv: list[str] | None = None) -> int:
         i = argv.index("--")
         argv, ros_args = argv[:i], argv[i + 1:] + ros_args
     args = build_parser().parse_args(argv)
+    if args.params_file:
+        ros_args = ["--ros-args", "--params-file", args.params_file] + \
+            (ros_args[1:] if ros_args[:1] == ["--ros-args"] else ros_args)
     try:
         node_parameters(args)
     except ValueError as exc:

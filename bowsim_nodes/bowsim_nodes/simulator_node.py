@@ -406,6 +406,10 @@ class SimulatorNode(Node):
         if model:
             try:
                 new = model_from({**self._values, **model})
+                for name, load in (("body.table", load_body_table),
+                                   ("stick.table", load_stick_table)):
+                    if model.get(name):  # a data file is checked even while unused
+                        load(model[name])
                 self._pending = (new, self._simulator(self.sim.beta, new))
                 self._pending[1].step(1, v_b=self.defaults[1], F=self.defaults[0])
             except (ParameterError, DataFileError, ValueError, OSError) as exc:

@@ -44,6 +44,10 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
                 executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # a signal can shut the context down while a message is being taken
+        if rclpy.ok():
+            raise
     finally:
         executor.shutdown()
         for node in reversed(nodes):

@@ -1,0 +1,347 @@
+"""In-process tests of the node graph: simulator, gesture and classifier on one executor.
+
+Each test gets a fresh rclpy Context with discovery off (conftest ``executor``). Runs are
+short fast-mode runs (the simulator waits for the gesture, so they are deterministic).
+"""
+
+from __future__ import annotations
+
+import ast
+import collections
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+pytestmark = pytest.mark.ros
+
+from bowsim_msgs.msg import (  # noqa: E402
+    BowControl,
+    BridgeBlock,
+    ContactBlock,
+    RegimeLabel,
+    RunConfig,
+)
+from bowsim_nodes.classifier_node import ClassifierNode  # noqa: E402
+from bowsim_nodes.gesture_node import GestureNode  # noqa: E402
+from bowsim_nodes.simulator_node import MODEL_PARAMS, SimulatorNode  # noqa: E402
+from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from bowsim_nodes import bringup, messages, qos  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FS_OUT = 44100.0
+
+
+class Probe(Node):
+    """Test node recording what the graph publishes."""
+
+    def __init__(self, **kwargs):
+        super().__init__("probe", **kwargs)
+        self.contact: list[ContactBlock] = []
+        self.bridge: list[BridgeBlock] = []
+        self.labels: list[RegimeLabel] = []
+        self.changes: list[RegimeLabel] = []
+        self.configs: list[RunConfig] = []
+        self.clock: list[int] = []
+        self.create_subscription(ContactBlock, qos.CONTACT_TOPIC, self.contact.append,
+                                 qos.SIGNAL_QOS)
+        self.create_subscription(BridgeBlock, qos.BRIDGE_TOPIC, self.bridge.append,
+                                 qos.SIGNAL_QOS)
+        self.create_subscription(RegimeLabel, qos.REGIME_TOPIC, self.labels.append,
+                                 qos.REGIME_QOS)
+        self.create_subscription(RegimeLabel, qos.REGIME_CHANGE_TOPIC, self.changes.append,
+                                 qos.REGIME_CHANGE_QOS)
+        self.create_subscription(RunConfig, qos.CONFIG_TOPIC, self.configs.append,
+                                 qos.CONFIG_QOS)
+        self.create_subscription(ClockMsg, qos.CLOCK_TOPIC,
+                                 lambda m: self.clock.append(messages.time_ns(m.clock)),
+                                 qos.CLOCK_QOS)
+        self.controls = self.create_publisher(BowControl, qos.CONTROLS_TOPIC, qos.CONTROLS_QOS)
+
+
+def p(**values):
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def graph(executor, ctx, sim=None, gesture=None, classifier=True):
+    """Simulator (fast mode), gesture node and classifier, plus a Probe; returns them."""
+    nodes = {"probe": Probe(context=ctx)}
+    if classifier:
+        nodes["classifier"] = ClassifierNode(context=ctx)
+    nodes["simulator"] = SimulatorNode(context=ctx, parameter_overrides=p(
+        mode="fast", **{"features.body": "rigid", **(sim or {})}))
+    if gesture is not None:
+        nodes["gesture"] = GestureNode(context=ctx, parameter_overrides=p(**gesture))
+    for node in nodes.values():
+        executor.add_node(node)
+    return nodes
+
+
+def run_until(executor, spin, sim, seconds, timeout=30.0):
+    assert spin(executor, lambda: sim.sim_time_s >= seconds, timeout), \
+        f"simulator reached only {sim.sim_time_s:.3f} s"
+
+
+def steady_labels(labels, after_s=0.2):
+    return collections.Counter(m.regime_name for m in labels
+                               if m.window_start_sample >= after_s * FS_OUT)
+
+
+def test_mid_wedge_constant_gesture_is_helmholtz(executor, ros_context, spin):
+    n = graph(executor, ros_context, sim={"duration_s": 0.6},
+              gesture={"force": 0.4, "velocity": 0.05, "beta": 0.1})
+    run_until(executor, spin, n["simulator"], 0.6)
+    spin(executor, lambda: len(n["probe"].labels) >= 50, 5.0)
+    counts = steady_labels(n["probe"].labels)
+    assert sum(counts.values()) >= 30, counts
+    assert counts["helmholtz"] >= 0.9 * sum(counts.values()), counts
+    # the stream: contiguous, stamped with the sim time of its first sample, controls in effect
+    contact = n["probe"].contact
+    firsts = [m.first_sample for m in contact]
+    assert firsts == list(range(0, 441 * len(contact), 441))
+    for m in contact:
+        assert messages.time_ns(m.header.stamp) == messages.sample_time_ns(m.first_sample, FS_OUT)
+    force = np.concatenate([messages.view(m.nominal_force) for m in contact])
+    beta = np.concatenate([messages.view(m.beta) for m in contact])
+    np.testing.assert_allclose(force, 0.4)
+    np.testing.assert_allclose(beta, 0.1)
+    assert n["probe"].changes and n["probe"].changes[-1].regime_name == "helmholtz"
+    assert n["probe"].configs and n["probe"].configs[-1].body == "rigid"
+
+
+def test_far_above_fmax_is_not_helmholtz(executor, ros_context, spin):
+    # F_max,hyp(Z_eff) = 1.0 N at beta = 0.1 (spec §15.2); 2.5 N is far above it
+    n = graph(executor, ros_context, sim={"duration_s": 0.5},
+              gesture={"force": 2.5, "velocity": 0.05, "beta": 0.1})
+    run_until(executor, spin, n["simulator"], 0.5)
+    spin(executor, lambda: len(n["probe"].labels) >= 40, 5.0)
+    counts = steady_labels(n["probe"].labels)
+    assert sum(counts.values()) >= 20 and counts["helmholtz"] == 0, counts
+
+
+def test_simulator_parameters_validated_with_reasons(executor, ros_context, spin):
+    n = graph(executor, ros_context, classifier=False)
+    sim = n["simulator"]
+    reasons = {}
+    for name, value in [("friction.mu_d", 0.9), ("features.body", "modal_3d"),
+                        ("numerics.fs", 176400.0), ("string.T", -1.0),
+                        ("numerics.probe_position", 0.8), ("bad_input", "ignore"),
+                        ("body.table", "/nonexistent/modes.csv")]:
+        result = sim.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful, name
+        reasons[name] = result.reason
+    assert "friction.mu_d" in reasons["friction.mu_d"] and "0.9" in reasons["friction.mu_d"]
+    assert "modal_3d" in reasons["features.body"]
+    assert "read-only" in reasons["numerics.fs"]
+    assert "out of range" in reasons["string.T"]  # descriptor range
+    assert "probe_position" in reasons["numerics.probe_position"]
+    assert "ignore" in reasons["bad_input"]
+    assert "modes.csv" in reasons["body.table"]
+    # a valid model change is applied and restarts the run from the sawtooth
+    spin(executor, lambda: sim.sim_time_s > 0.05, 10.0)
+    ok = sim.set_parameters([Parameter("friction.v0", value=0.05)])[0]
+    assert ok.successful, ok.reason
+    assert sim.params.friction.v0 == 0.05 and sim.counters["restarts.parameters"] == 1
+    assert sim.n < 0.05 * sim.fs
+    # every model field (hair_transverse follows dual_polarization) is a ROS parameter
+    from bowsim_core.params import ModelParams
+
+    fields = {f"{s}.{k}" for s, d in ModelParams().to_dict().items() for k in d}
+    assert fields - set(MODEL_PARAMS) == {"features.hair_transverse"}
+    descriptor = sim.describe_parameter("string.T")
+    assert "[N]" in descriptor.description and descriptor.floating_point_range
+
+
+def test_bad_startup_config_fails_fast(ros_context):
+    with pytest.raises(InvalidParameterValueException):
+        SimulatorNode(context=ros_context, parameter_overrides=p(**{"string.Q": -5.0}))
+    with pytest.raises(ValueError, match="friction.mu_d"):
+        SimulatorNode(context=ros_context, parameter_overrides=p(**{"friction.mu_d": 0.95}))
+
+
+def test_gesture_script_parameter_refuses_bad_file_with_line(executor, ros_context, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("start: {force: 0.5, velocity: 0.05, beta: 0.1}\nsegments:\n"
+                   "  - ramp: {duration: 1.0, beta: 0.7}\n")
+    node = GestureNode(context=ros_context)
+    executor.add_node(node)
+    result = node.set_parameters([Parameter("script", value=str(bad))])[0]
+    assert not result.successful and "bad.yaml:3:" in result.reason and "0.7" in result.reason
+    good = node.set_parameters([Parameter("script", value="crescendo_wedge.yaml")])[0]
+    assert good.successful, good.reason
+    assert node.track.source == "script:crescendo_wedge.yaml"
+
+
+def test_bad_control_input_clamped_or_rejected(executor, ros_context, spin):
+    n = graph(executor, ros_context, classifier=False,
+              sim={"default_force": 0.3, "default_beta": 0.1, "gesture_timeout_s": 0.2})
+    probe, sim = n["probe"], n["simulator"]
+    assert spin(executor, lambda: len(probe.contact) >= 2, 10.0)
+    t_ns = probe.clock[-1]
+    probe.controls.publish(messages.bow_control(
+        t_ns, 0, 1000.0, [math.nan, -1.0, 0.3, 0.3], [0.05] * 4, [0.1, 0.1, 0.7, 0.1], "test"))
+    probe.controls.publish(messages.bow_control(t_ns, 0, 1000.0, [0.3, 0.3], [0.05], [0.1],
+                                                "test"))  # malformed: unequal lengths
+    assert spin(executor, lambda: sim.counters["controls_received"] >= 2, 5.0)
+    counts = sim.sanitizer.counts
+    assert counts["non_finite"] == 1 and counts["negative_force"] == 1
+    assert counts["beta_range"] == 1 and sim.counters["controls_malformed"] == 1
+    start = len(probe.contact)
+    assert spin(executor, lambda: len(probe.contact) >= start + 5, 10.0)
+    for m in probe.contact:
+        for name in ("nominal_force", "beta", "friction_force", "effective_force"):
+            x = messages.view(getattr(m, name))
+            assert np.isfinite(x).all()
+        assert (messages.view(m.nominal_force) >= 0).all()
+        assert ((messages.view(m.beta) > 0) & (messages.view(m.beta) < 0.5)).all()
+    # reject: the block is dropped and counted
+    assert sim.set_parameters([Parameter("bad_input", value="reject")])[0].successful
+    received = sim.counters["controls_received"]
+    probe.controls.publish(messages.bow_control(probe.clock[-1], 0, 1000.0, [-1.0], [0.05],
+                                                [0.1], "test"))
+    assert spin(executor, lambda: sim.counters["controls_received"] > received, 5.0)
+    assert sim.sanitizer.rejected_blocks == 1
+
+
+def test_non_finite_state_is_reported_and_reset(executor, ros_context, spin, monkeypatch):
+    n = graph(executor, ros_context, classifier=False, sim={"gesture_timeout_s": 0.1})
+    sim, probe = n["simulator"], n["probe"]
+    assert spin(executor, lambda: len(probe.contact) >= 3, 10.0)
+    real_step = sim.sim.step
+
+    def poisoned(*args, **kwargs):
+        blk = real_step(*args, **kwargs)
+        blk.bridge_force_x[100] = math.nan
+        monkeypatch.setattr(sim.sim, "step", real_step)
+        return blk
+
+    monkeypatch.setattr(sim.sim, "step", poisoned)
+    before = len(probe.contact)
+    assert spin(executor, lambda: sim.counters["non_finite_resets"] == 1, 5.0)
+    assert spin(executor, lambda: len(probe.contact) >= before + 3, 5.0)
+    for m in probe.contact:
+        assert np.isfinite(messages.view(m.friction_force)).all()
+    assert [m.first_sample for m in probe.contact[before:before + 2]] == [0, 441]  # restarted
+    assert len(probe.configs) >= 2  # config republished on reset
+
+
+def test_sim_time_follows_the_simulator(executor, ros_context, spin):
+    n = graph(executor, ros_context, sim={"duration_s": 0.3},
+              gesture={"force": 0.4, "velocity": 0.05, "beta": 0.1, "use_sim_time": True})
+    watcher = Node("watcher", context=ros_context, parameter_overrides=p(use_sim_time=True))
+    executor.add_node(watcher)
+    sim, probe = n["simulator"], n["probe"]
+    run_until(executor, spin, sim, 0.3)
+    assert spin(executor, lambda: probe.clock and probe.clock[-1] == round(0.3 * 1e9), 5.0)
+    spin(executor, lambda: watcher.get_clock().now().nanoseconds == probe.clock[-1], 2.0)
+    assert watcher.get_clock().ros_time_is_active
+    assert watcher.get_clock().now().nanoseconds == probe.clock[-1]  # on /clock, not the wall
+    assert probe.clock == sorted(probe.clock) and len(probe.clock) == len(probe.contact)
+    for m in probe.labels:
+        assert messages.time_ns(m.header.stamp) == messages.sample_time_ns(
+            m.window_end_sample, FS_OUT)
+    # a reset restarts sim time, the run and the gesture
+    client = watcher.create_client(Trigger, qos.RESET_SERVICE)
+    assert client.wait_for_service(timeout_sec=2.0)
+    sim.set_parameters([Parameter("duration_s", value=0.6)])
+    future = client.call_async(Trigger.Request())
+    assert spin(executor, future.done, 5.0) and future.result().success
+    assert spin(executor, lambda: n["gesture"].restarts == 1, 5.0)
+    assert spin(executor, lambda: probe.contact[-1].first_sample > 0
+                and any(m.first_sample == 0 for m in probe.contact[10:]), 5.0)
+
+
+def test_classifier_reports_gaps_as_unknown(executor, ros_context, spin):
+    classifier = ClassifierNode(context=ros_context)
+    probe = Probe(context=ros_context)
+    source = Node("source", context=ros_context)
+    for node in (classifier, probe, source):
+        executor.add_node(node)
+    config_pub = source.create_publisher(RunConfig, qos.CONFIG_TOPIC, qos.CONFIG_QOS)
+    bridge_pub = source.create_publisher(BridgeBlock, qos.BRIDGE_TOPIC, qos.SIGNAL_QOS)
+    contact_pub = source.create_publisher(ContactBlock, qos.CONTACT_TOPIC, qos.SIGNAL_QOS)
+    config_pub.publish(RunConfig(output_sample_rate=FS_OUT, lowpass_cutoff_hz=13230.0,
+                                 parameters_yaml="string: {f0: 146.8, Z0: 0.55}\n"))
+    assert spin(executor, lambda: classifier.sc is not None, 5.0)
+    # ideal Helmholtz sawtooth-like bridge force and a stick/slip pattern, beta = 0.1
+    n_period = FS_OUT / 146.8
+    idx = np.arange(441 * 40)
+    phase = (idx / n_period) % 1.0
+    force = phase - 0.5
+    state = (phase > 0.9).astype(np.uint8)
+
+    class Blk:
+        sample_rate = FS_OUT
+
+    def send(first):
+        blk = Blk()
+        blk.first_sample = first
+        sl = slice(first, first + 441)
+        for name in ("bridge_force_x", "bridge_force_y", "bridge_velocity_x",
+                     "bridge_velocity_y"):
+            setattr(blk, name, force[sl] if name == "bridge_force_x" else 0 * force[sl])
+        for name in messages.CONTACT_FIELDS:
+            setattr(blk, name, np.full(441, 0.1 if name == "beta" else 0.05))
+        blk.state = state[sl]
+        bridge_pub.publish(messages.bridge_block(blk))
+        contact_pub.publish(messages.contact_block(blk))
+
+    for k in range(15):
+        send(441 * k)
+    for k in range(17, 40):  # blocks 15 and 16 are lost
+        send(441 * k)
+    assert spin(executor, lambda: classifier.counters["blocks"] == 38, 5.0)
+    assert spin(executor, lambda: len(probe.labels) >= 20, 5.0)
+    unknown = [m for m in probe.labels if m.regime == RegimeLabel.UNKNOWN]
+    assert [(m.window_start_sample, m.window_end_sample) for m in unknown] == \
+        [(441 * 15, 441 * 17)]
+    assert classifier.counters["gaps"] == 1 and classifier.counters["gap_samples"] == 882
+    for m in probe.labels:  # no window spans the gap
+        if m.regime != RegimeLabel.UNKNOWN:
+            assert m.window_end_sample <= 441 * 15 or m.window_start_sample >= 441 * 17
+
+
+def test_bringup_and_launch_share_arguments():
+    parser = bringup.build_parser()
+    dests = {a.dest for a in parser._actions} - {"help"}
+    tree = ast.parse((ROOT / "bowsim_nodes/launch/experiment.launch.py").read_text())
+    compile(tree, "experiment.launch.py", "exec")
+    arguments = next(node for node in ast.walk(tree) if isinstance(node, ast.Assign)
+                     and getattr(node.targets[0], "id", "") == "ARGUMENTS")
+    assert set(ast.literal_eval(arguments.value)) == dests
+    args = parser.parse_args(["--mode", "fast", "--features", "body=rigid,torsion=off",
+                              "--record", "on"])
+    params = bringup.node_parameters(args)
+    assert params["simulator"]["features.body"] == "rigid"
+    assert params["simulator"]["features.torsion"] is False
+    assert params["gesture"]["use_sim_time"] and params["classifier"]["use_sim_time"]
+    with pytest.raises(ValueError, match="warp"):
+        bringup.parse_features("warp=9")
+    with pytest.raises(ValueError, match="maybe"):
+        bringup.parse_features("torsion=maybe")
+
+
+def test_params_file_is_read_by_the_nodes(executor, ros_context):
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx, args=["--ros-args", "--params-file",
+                                  str(ROOT / "bowsim_nodes/config/experiment_params.yaml")])
+    try:
+        gesture = GestureNode(context=ctx)
+        assert gesture.lead_s == 0.1 and gesture.block == 10
+        sim = SimulatorNode(context=ctx, parameter_overrides=p(mode="fast"))
+        assert sim.get_parameter("features.body").value == "modal_1d"
+        assert sim.get_parameter("numerics.probe_position").value == 0.138
+        sim.destroy_node()
+        gesture.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
