@@ -14,7 +14,7 @@ from tests.naive import body_response_naive
 
 FS = 88200.0
 Z0 = 0.55
-N_IR = 1 << 18  # 3 s: the slowest mode (CBR, sigma = 15 /s) has decayed by e^-44
+N_IR = 1 << 17  # 1.5 s: the slowest mode (CBR, sigma = 15 /s) has decayed by e^-22
 TABLE = load_body_table()
 
 
