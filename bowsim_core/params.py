@@ -402,13 +402,19 @@ class ModelParams:
             mark = getattr(exc, "problem_mark", None)
             line = mark.line + 1 if mark is not None else None
             raise DataFileError(where, line, f"malformed YAML: {exc}") from None
+        if isinstance(data, str) and where == "<text>" and "\n" not in text.strip():
+            raise DataFileError(text.strip(), None, "no such parameter file (and not a YAML "
+                                                    "mapping either)")
         return cls.from_dict(data)
 
 
 def _read_text(path_or_text: str | os.PathLike) -> tuple[str, str]:
     if isinstance(path_or_text, os.PathLike):
         p = Path(path_or_text)
-        return p.read_text(encoding="utf-8"), str(p)
+        try:
+            return p.read_text(encoding="utf-8"), str(p)
+        except (OSError, UnicodeDecodeError) as exc:
+            raise DataFileError(str(p), None, f"cannot read: {exc}") from None
     if not isinstance(path_or_text, str):
         raise TypeError(f"expected a path or YAML text, got {type(path_or_text).__name__}")
     if "\n" not in path_or_text and Path(path_or_text).is_file():

@@ -121,6 +121,13 @@ def test_malformed_yaml_reports_the_line(tmp_path):
     assert exc.value.path == str(p) and exc.value.line is not None and exc.value.line >= 3
 
 
+def test_missing_parameter_file(tmp_path):
+    with pytest.raises(DataFileError, match="no such parameter file"):
+        ModelParams.from_yaml(str(tmp_path / "nope.yaml"))
+    with pytest.raises(DataFileError, match="cannot read"):
+        ModelParams.from_yaml(tmp_path / "nope.yaml")
+
+
 def test_direct_construction_validates():
     with pytest.raises(ParameterError, match="string.Z0"):
         StringParams(Z0=0.0)
