@@ -127,7 +127,7 @@ def test_far_above_fmax_is_not_helmholtz(executor, ros_context, spin):
 
 
 def test_simulator_parameters_validated_with_reasons(executor, ros_context, spin):
-    n = graph(executor, ros_context, classifier=False)
+    n = graph(executor, ros_context, classifier=False, sim={"gesture_timeout_s": 0.2})
     sim = n["simulator"]
     reasons = {}
     for name, value in [("friction.mu_d", 0.9), ("features.body", "modal_3d"),
@@ -145,7 +145,8 @@ def test_simulator_parameters_validated_with_reasons(executor, ros_context, spin
     assert "ignore" in reasons["bad_input"]
     assert "modes.csv" in reasons["body.table"]
     # a valid model change is applied and restarts the run from the sawtooth
-    spin(executor, lambda: sim.sim_time_s > 0.05, 10.0)
+    assert spin(executor, lambda: sim.sim_time_s > 0.05, 10.0)
+    assert sim.counters["control_underruns"] == 1  # the probe's publisher never sends
     ok = sim.set_parameters([Parameter("friction.v0", value=0.05)])[0]
     assert ok.successful, ok.reason
     assert sim.params.friction.v0 == 0.05 and sim.counters["restarts.parameters"] == 1

@@ -242,6 +242,7 @@ class SimulatorNode(Node):
         self._blocks = 0
         self._wait_since: float | None = None
         self._seen_controls = False
+        self._starved = False  # fast mode: gave up waiting for the gesture
         self.counters["restarts." + why] += 1
         self.pub_config.publish(self._run_config())
 
@@ -284,6 +285,7 @@ class SimulatorNode(Node):
             self.get_logger().warning(f"{result.log_message} (from {msg.header.frame_id!r})")
         if result.accepted:
             self._seen_controls = True
+            self._starved = False
             self.buffer.insert(messages.time_ns(msg.header.stamp) / 1e9, msg.control_rate,
                                result.force, result.velocity, result.beta)
 
@@ -311,20 +313,25 @@ class SimulatorNode(Node):
             self._anchor += (due - self._blocks) * self.block_s
 
     def _controls_ready(self) -> bool:
-        """Fast mode: wait for controls covering the next block while a gesture is there."""
+        """Fast mode: wait for controls covering the next block while a gesture is there.
+
+        A gesture that stops sending for ``gesture_timeout_s`` is given up on (counted as a
+        control underrun): the run goes on holding the last controls until a block arrives.
+        """
         t_last = (self.n + self.n_step - 1) / self.fs
-        if self.buffer.last_time >= t_last:
+        if self.buffer.last_time >= t_last or self._starved:
             self._wait_since = None
             return True
-        if not self._seen_controls and self.count_publishers(qos.CONTROLS_TOPIC) == 0 \
-                and time.monotonic() - self._wall0 > self.gesture_timeout_s:
-            return True  # no gesture at all: run on the defaults
         now = time.monotonic()
+        if not self._seen_controls and self.count_publishers(qos.CONTROLS_TOPIC) == 0:
+            if now - self._wall0 > self.gesture_timeout_s:
+                self._starved = True  # no gesture at all: run on the defaults
+            return self._starved
         if self._wait_since is None:
             self._wait_since = now
         if now - self._wait_since > self.gesture_timeout_s:
             self.counters["control_underruns"] += 1
-            self._wait_since = None
+            self._starved = True
             return True
         return False
 
