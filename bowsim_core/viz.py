@@ -114,6 +114,24 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
+def comparison_blueprint(components: list[str], labels: tuple[str, str]) -> rrb.Blueprint:
+    """Simulation and video (or a second run): overlaid per component, and side by side."""
+    ref, other = labels
+    overlay = [rrb.TimeSeriesView(name=f"{c}: {ref} and {other} overlaid", origin="/compare",
+                                  contents=[f"+ /compare/sim/{c}", f"+ /compare/video/{c}"],
+                                  plot_legend=rrb.PlotLegend(visible=True)) for c in components]
+    side = rrb.Horizontal(
+        rrb.TimeSeriesView(name=ref, origin="/compare/sim"),
+        rrb.TimeSeriesView(name=other, origin="/compare/video"), column_shares=[1, 1])
+    right = [rrb.TextDocumentView(name="Metrics", origin="/compare/metrics")]
+    if len(components) == 2:
+        right.insert(0, rrb.Spatial2DView(name="X-Y orbits [mm]", origin="/compare/orbit"))
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Vertical(*overlay, side), rrb.Vertical(*right),
+                       column_shares=[3, 1]),
+        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
+
+
 def _time_columns(sample: np.ndarray, fs: float) -> list[rr.TimeColumn]:
     return [rr.TimeColumn(SAMPLE, sequence=sample),
             rr.TimeColumn(SIM_TIME, duration=sample / fs)]

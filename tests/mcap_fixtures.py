@@ -15,6 +15,7 @@ from bowsim_nodes.qos import TOPICS
 from rclpy.serialization import serialize_message
 
 from bowsim_core.mcap_io import McapRunWriter, OfferedQos
+from bowsim_core.trace import helmholtz_velocity
 from bowsim_nodes import messages
 
 FS = 44100.0
@@ -40,16 +41,21 @@ class Block:
             raise AttributeError(name) from exc
 
 
+def _helmholtz_displacement(t, f0, xp, v_b, beta):
+    p = (t * f0) % 1.0
+    v1, v2 = v_b * xp / beta, v_b * (1 - xp) / beta
+    u = np.where(p < 1 - xp, v1 * p, v1 * (1 - xp) - v2 * (p - (1 - xp))) / f0
+    return u - 0.5 * v1 * (1 - xp) / f0
+
+
 def helmholtz_block(first: int, n: int = BLOCK, fs: float = FS, y_ratio: float = 0.3) -> Block:
     """Ideal Helmholtz motion sampled at ``first .. first+n`` (probe at ``PROBE``)."""
     t = (first + np.arange(n)) / fs
     phase = (t * F0) % 1.0
-    xp = PROBE / L
     v_b = 0.05
-    # velocity at the probe: +v1 for (1 - xp) of the period, -v2 for xp of it (zero mean)
-    v1, v2 = v_b * xp / BETA, v_b * (1 - xp) / BETA
-    vx = np.where(phase < 1 - xp, v1 * xp, -v2 * xp)
-    dx = np.cumsum(vx) / fs
+    vx = helmholtz_velocity(t, F0, PROBE / L, v_b, BETA)
+    # displacement: the exact integral of the two-valued velocity, zero mean over a period
+    dx = _helmholtz_displacement(t, F0, PROBE / L, v_b, BETA)
     fields = dict(
         bow_point_velocity=np.where(phase < 1 - BETA, v_b, -v_b * (1 - BETA) / BETA),
         torsion_velocity=0.01 * np.sin(2 * np.pi * 768 * t),

@@ -1,0 +1,451 @@
+"""Compare a simulated run with a high-speed-video trace, or with another simulated run.
+
+``bowsim compare RUN.mcap TRACE.csv`` (or ``RUN.mcap OTHER.mcap``, e.g. dual polarisation on
+against off): the string motion at the probe point of the run (``/sim/string``) is the
+reference; the other motion is resampled onto a common uniform grid (the lower of the two
+rates, the faster one low-passed first, :func:`bowsim_core.trace.resample`), aligned by
+normalised cross-correlation over a lag window (optionally locked to +-half a period), and
+compared:
+
+* ``period_*`` [s]: fundamental period of each (autocorrelation peak);
+* ``correlation``: Pearson r at the best lag; ``lag_s``: the other motion is late by this;
+* ``rms_error`` (in the unit of the quantity) and ``nrmse`` (relative to the other's RMS);
+* ``amplitude_ratio``: RMS(other)/RMS(reference) of the aligned component, ``gain``: the
+  least-squares factor other ~ gain x reference;
+* ``yx_ratio_*``: RMS(Y)/RMS(X) of each, when both components exist;
+* ``corner_fraction_*``: the Helmholtz corner's two passages split the period; the fraction
+  between the large velocity drop and the following rise (x/L or 1 - x/L for ideal
+  Helmholtz motion at x); ``corner_offset_s``: median time of the other's drops minus the
+  reference's after alignment (wrapped to +-P/2).
+
+The tracked point should be the run's probe point (``numerics.probe_position``); a mismatch
+is reported (``position_mismatch_m``), not hidden.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import signal as sps
+
+from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.mcap_io import RunReader
+from bowsim_core.trace import VideoTrace, load_trace, resample
+
+STRING = "/sim/string"
+#: Frequency search range of the period estimate [Hz].
+PERIOD_FMIN, PERIOD_FMAX = 30.0, 2000.0
+#: A velocity jump counts as a corner passage above this fraction of the largest jump.
+CORNER_THRESHOLD = 0.5
+#: Reported position mismatch tolerance [m].
+POSITION_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Uniformly sampled motion of one point: ``x``/``y`` at ``t0 + i/fs`` [s]."""
+
+    label: str
+    t0: float
+    fs: float
+    x: np.ndarray | None
+    y: np.ndarray | None
+    quantity: str
+    position: float
+    source: str
+
+    @property
+    def duration(self) -> float:
+        """Covered time [s]."""
+        n = len(self.x if self.x is not None else self.y)
+        return n / self.fs
+
+    def component(self, c: str) -> np.ndarray:
+        """``x`` or ``y`` with a clear error when missing."""
+        v = getattr(self, c)
+        if v is None:
+            raise DataFileError(self.source, None, f"{self.label} has no {c!r} component")
+        return v
+
+
+def motion_from_run(path: str | os.PathLike, quantity: str = "displacement",
+                    label: str = "simulation") -> Motion:
+    """Probe-point motion of a recorded run (``/sim/string``), gaps as NaN."""
+    if quantity not in ("displacement", "velocity"):
+        raise ParameterError("quantity", quantity, "{displacement, velocity}")
+    with RunReader(path) as r:
+        s = r.signals(STRING)
+    kind = "displacement" if quantity == "displacement" else "velocity"
+    pos = s.block_values.get("probe_position")
+    return Motion(label=label, t0=s.first_sample / s.sample_rate, fs=s.sample_rate,
+                  x=s.signals[f"probe_{kind}_x"], y=s.signals[f"probe_{kind}_y"],
+                  quantity=quantity, position=float(pos[0]) if pos is not None else math.nan,
+                  source=str(path))
+
+
+def motion_from_trace(tr: VideoTrace, label: str = "video") -> Motion:
+    """A video trace on its own uniform frame grid (times from the first frame)."""
+    n = tr.time.size
+    grid = tr.time[0] + np.arange(n) / tr.frame_rate
+    comp = {c: (np.interp(grid, tr.time, getattr(tr, c)) if getattr(tr, c) is not None
+                else None) for c in ("x", "y")}
+    return Motion(label=label, t0=float(tr.time[0]), fs=tr.frame_rate, x=comp["x"],
+                  y=comp["y"], quantity=tr.quantity, position=tr.position, source=tr.source)
+
+
+def trim(m: Motion, t_from: float, t_to: float) -> Motion:
+    """The part of ``m`` in ``[t_from, t_to)`` [s]."""
+    i0 = max(0, int(math.ceil((t_from - m.t0) * m.fs - 1e-9)))
+    i1 = max(i0, int(math.floor((t_to - m.t0) * m.fs + 1e-9)))
+    if i1 - i0 < 16:
+        raise ParameterError("window", (t_from, t_to), f"at least 16 samples of {m.label}")
+    cut = {c: (None if getattr(m, c) is None else getattr(m, c)[i0:i1]) for c in ("x", "y")}
+    return Motion(m.label, m.t0 + i0 / m.fs, m.fs, cut["x"], cut["y"], m.quantity,
+                  m.position, m.source)
+
+
+def estimate_period(v: np.ndarray, fs: float, fmin: float = PERIOD_FMIN,
+                    fmax: float = PERIOD_FMAX) -> float:
+    """Fundamental period [s] from the highest normalised-autocorrelation peak in
+    ``[1/fmax, 1/fmin]``, refined by parabolic interpolation; NaN if none."""
+    v = np.asarray(v, dtype=np.float64)
+    v = v[np.isfinite(v)] - np.nanmean(v)
+    lo, hi = max(1, int(fs / fmax)), min(v.size // 2, int(math.ceil(fs / fmin)))
+    if hi <= lo + 2 or not v.any():
+        return math.nan
+    ac = sps.correlate(v, v, mode="full", method="fft")[v.size - 1:]
+    ac = ac / (ac[0] * (v.size - np.arange(v.size)) / v.size)
+    seg = ac[lo:hi + 1]
+    peaks, _ = sps.find_peaks(seg)
+    if peaks.size == 0:
+        return math.nan
+    best = seg[peaks].max()
+    k = lo + int(peaks[np.argmax(seg[peaks] >= 0.9 * best)])  # first near-best: not a multiple
+    lag = k + _parabolic(ac, k)
+    # refine on the farthest multiple of the period inside half the window (error / m)
+    m = int((v.size // 2) / lag)
+    if m > 1:
+        c = int(round(m * lag))
+        w = max(2, int(0.1 * lag))
+        km = c - w + int(np.argmax(ac[c - w:c + w + 1]))
+        lag = (km + _parabolic(ac, km)) / m
+    return lag / fs
+
+
+def _parabolic(y: np.ndarray, k: int) -> float:
+    if k <= 0 or k >= y.size - 1:
+        return 0.0
+    a, b, c = y[k - 1], y[k], y[k + 1]
+    den = a - 2 * b + c
+    return 0.0 if den == 0 else float(0.5 * (a - c) / den)
+
+
+def corner_passages(v: np.ndarray, fs: float, period: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Times [s from sample 0] of the velocity drops and rises (Helmholtz corner passages)."""
+    d = np.diff(np.nan_to_num(np.asarray(v, dtype=np.float64)))
+    if not d.any() or not math.isfinite(period):
+        return np.zeros(0), np.zeros(0)
+    dist = max(1, int(0.5 * period * fs))
+
+    def find(sig):
+        p, _ = sps.find_peaks(sig, height=CORNER_THRESHOLD * sig.max(), distance=dist)
+        return np.array([(k + 0.5 + _parabolic(sig, int(k))) / fs for k in p])
+
+    return find(-d), find(d)
+
+
+def _corner_fraction(drops: np.ndarray, rises: np.ndarray, period: float) -> float:
+    fr = []
+    for t in drops:
+        later = rises[rises > t]
+        if later.size and later[0] - t < period:
+            fr.append((later[0] - t) / period)
+    return float(np.median(fr)) if fr else math.nan
+
+
+@dataclass
+class Comparison:
+    """Aligned motions and the metrics (see the module docstring)."""
+
+    metrics: dict
+    component: str
+    quantity: str
+    fs: float
+    t: np.ndarray                   # grid times on the reference (sim) time axis [s]
+    reference: dict = field(default_factory=dict)   # component -> aligned array
+    other: dict = field(default_factory=dict)
+    labels: tuple[str, str] = ("simulation", "video")
+
+
+def _as_quantity(m: Motion, quantity: str) -> Motion:
+    if m.quantity == quantity:
+        return m
+    out = {}
+    for c in ("x", "y"):
+        v = getattr(m, c)
+        if v is None:
+            out[c] = None
+        elif quantity == "velocity":
+            out[c] = np.gradient(v) * m.fs
+        else:
+            u = np.cumsum(v) / m.fs
+            out[c] = u - np.nanmean(u)
+    return Motion(m.label, m.t0, m.fs, out["x"], out["y"], quantity, m.position, m.source)
+
+
+def compare(reference: Motion, other: Motion, *, component: str = "x",
+            start: float | None = None, max_lag: float = 0.01, period_lock: bool = False,
+            ) -> Comparison:
+    """Align ``other`` to ``reference`` and compute the metrics.
+
+    :param component: ``"x"`` or ``"y"``, the component used for the alignment.
+    :param start: reference time [s] at which the other's first sample is placed before the
+        lag search; default: centred in the reference.
+    :param max_lag: half-width of the lag window [s].
+    :param period_lock: search only +-P/2 around ``start`` (P from the reference), i.e. pick
+        the phase within one period rather than a whole-period shift.
+    """
+    if component not in ("x", "y"):
+        raise ParameterError("component", component, "{x, y}")
+    if not (max_lag >= 0 and math.isfinite(max_lag)):
+        raise ParameterError("max_lag", max_lag, "[0, inf)")
+    other = _as_quantity(other, reference.quantity)
+    ref_v, oth_v = reference.component(component), other.component(component)
+    fs = min(reference.fs, other.fs)
+    ref_t = reference.t0 + np.arange(ref_v.size) / reference.fs
+    period = estimate_period(ref_v[np.isfinite(ref_v)], reference.fs)
+    if period_lock:
+        if not math.isfinite(period):
+            raise DataFileError(reference.source, None,
+                                "period_lock: no period found in the reference")
+        max_lag = 0.5 * period
+    dur = other.duration
+    if start is None:
+        start = reference.t0 + 0.5 * (reference.duration - dur)
+    lo, hi = start - max_lag, start + dur + max_lag
+    if lo < ref_t[0] - 1e-12 or hi > ref_t[-1] + 1.0 / reference.fs + 1e-12:
+        raise ParameterError(
+            "start", start, f"[{ref_t[0] + max_lag:.6g}, {ref_t[-1] - dur - max_lag:.6g}] s: "
+            f"the {other.label} ({dur:.4g} s) plus the lag window (+-{max_lag:.4g} s) must "
+            f"lie inside the {reference.label} ({ref_t[0]:.4g}-{ref_t[-1]:.4g} s)")
+    n = int(math.floor(dur * fs))
+    k_max = int(math.floor(max_lag * fs))
+    t_o = np.arange(n) / fs
+    o = resample(other.t0 + np.arange(oth_v.size) / other.fs, oth_v, other.fs,
+                 other.t0 + t_o, fs)
+    grid = start - k_max / fs + np.arange(n + 2 * k_max) / fs
+    r = resample(ref_t, ref_v, reference.fs, grid, fs)
+    if np.isnan(o).any() or np.isnan(r).any():
+        raise DataFileError(reference.source, None, "the compared window contains gaps "
+                            "(missing samples); choose another start")
+    lag, rho = _best_lag(r, o, fs, k_max)
+    # the other(t_o) ~ reference(start + t_o - lag); sample the reference there exactly
+    t_ref = start + t_o - lag
+    ref_al = {c: resample(ref_t, reference.component(c), reference.fs, t_ref, fs)
+              for c in ("x", "y") if getattr(reference, c) is not None
+              and getattr(other, c) is not None}
+    oth_al = {c: resample(other.t0 + np.arange(other.component(c).size) / other.fs,
+                          other.component(c), other.fs, other.t0 + t_o, fs) for c in ref_al}
+    metrics = _metrics(ref_al, oth_al, component, fs, lag, rho, period, max_lag,
+                       reference.quantity)
+    metrics.update(start_s=float(start), position_reference_m=reference.position,
+                   position_other_m=other.position,
+                   position_mismatch_m=float(other.position - reference.position),
+                   quantity=reference.quantity, component=component,
+                   period_lock=bool(period_lock), frames=int(n), fs_hz=float(fs))
+    if abs(metrics["position_mismatch_m"]) > POSITION_TOLERANCE:
+        metrics["warning"] = (f"the {other.label} point is {other.position:.4f} m from the "
+                              f"bridge, the {reference.label} probe {reference.position:.4f} m")
+    return Comparison(metrics, component, reference.quantity, fs, t_ref, ref_al, oth_al,
+                      (reference.label, other.label))
+
+
+def _best_lag(r: np.ndarray, o: np.ndarray, fs: float, k_max: int) -> tuple[float, float]:
+    """Lag [s] (other late) maximising Pearson r between ``o`` and windows of ``r``."""
+    n = o.size
+    oc = o - o.mean()
+    num = sps.correlate(r, oc, mode="valid", method="fft")      # sum_i r[k+i] oc[i]
+    c1 = np.concatenate([[0.0], np.cumsum(r)])
+    c2 = np.concatenate([[0.0], np.cumsum(r * r)])
+    s1 = c1[n:] - c1[:-n]
+    s2 = c2[n:] - c2[:-n]
+    var = np.maximum(s2 - s1 * s1 / n, 1e-300)
+    rho = num / np.sqrt(var * float(oc @ oc) + 1e-300)
+    k = int(np.argmax(rho))
+    frac = _parabolic(rho, k)
+    # window k starts at start - k_max/fs + k/fs = start - lag  ->  lag = (k_max - k)/fs
+    return (k_max - (k + frac)) / fs, float(rho[k])
+
+
+def _rms(v: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(v))))
+
+
+def _metrics(ref: dict, oth: dict, comp: str, fs: float, lag: float, rho: float,
+             period_ref_window: float, max_lag: float, quantity: str) -> dict:
+    a, b = ref[comp], oth[comp]
+    p_ref, p_oth = estimate_period(a, fs), estimate_period(b, fs)
+    err = b - a
+    m = {"lag_s": float(lag), "max_lag_s": float(max_lag), "correlation": rho,
+         "period_reference_s": p_ref, "period_other_s": p_oth,
+         "period_reference_run_s": period_ref_window,
+         "period_ratio": p_oth / p_ref if p_ref else math.nan,
+         "rms_error": _rms(err), "nrmse": _rms(err) / max(_rms(b), 1e-300),
+         "amplitude_ratio": _rms(b - b.mean()) / max(_rms(a - a.mean()), 1e-300),
+         "gain": float((b - b.mean()) @ (a - a.mean()) / max((a - a.mean()) @ (a - a.mean()),
+                                                              1e-300))}
+    for side, d in (("reference", ref), ("other", oth)):
+        if "x" in d and "y" in d:
+            m[f"yx_ratio_{side}"] = _rms(d["y"] - d["y"].mean()) / max(
+                _rms(d["x"] - d["x"].mean()), 1e-300)
+    p = p_ref if math.isfinite(p_ref) else p_oth
+    vel = {}
+    for side, v in (("reference", a), ("other", b)):
+        vel[side] = corner_passages(v if quantity == "velocity" else np.gradient(v) * fs, fs, p)
+        m[f"corner_fraction_{side}"] = _corner_fraction(*vel[side], p)
+    dr, do = vel["reference"][0], vel["other"][0]
+    if dr.size and do.size and math.isfinite(p):
+        diffs = [((t - dr[np.argmin(np.abs(dr - t))]) + 0.5 * p) % p - 0.5 * p for t in do]
+        m["corner_offset_s"] = float(np.median(diffs))
+    else:
+        m["corner_offset_s"] = math.nan
+    return m
+
+
+def format_metrics(metrics: dict, labels: tuple[str, str]) -> str:
+    """The metrics as an aligned two-column text block."""
+    ref, oth = labels
+    rows = [
+        ("lag (other late)", f"{metrics['lag_s'] * 1e3:+.4f} ms "
+                             f"(window +-{metrics['max_lag_s'] * 1e3:.3f} ms"
+                             f"{', period-locked' if metrics['period_lock'] else ''})"),
+        ("correlation", f"{metrics['correlation']:.4f}"),
+        (f"period {ref}", f"{metrics['period_reference_s'] * 1e3:.4f} ms"),
+        (f"period {oth}", f"{metrics['period_other_s'] * 1e3:.4f} ms"),
+        ("RMS error", f"{metrics['rms_error']:.4g} "
+                      f"{'m' if metrics['quantity'] == 'displacement' else 'm/s'} "
+                      f"(NRMSE {metrics['nrmse']:.3f})"),
+        (f"amplitude ratio {oth}/{ref}", f"{metrics['amplitude_ratio']:.4f} "
+                                         f"(LS gain {metrics['gain']:.4f})"),
+    ]
+    for side, name in (("reference", ref), ("other", oth)):
+        if f"yx_ratio_{side}" in metrics:
+            rows.append((f"Y/X amplitude {name}", f"{metrics[f'yx_ratio_{side}']:.4f}"))
+    rows += [(f"corner fraction {ref}", f"{metrics['corner_fraction_reference']:.4f}"),
+             (f"corner fraction {oth}", f"{metrics['corner_fraction_other']:.4f}"),
+             ("corner timing offset", f"{metrics['corner_offset_s'] * 1e6:+.1f} us"),
+             ("point from the bridge", f"{metrics['position_reference_m']:.4f} m ({ref}), "
+                                       f"{metrics['position_other_m']:.4f} m ({oth})")]
+    w = max(len(k) for k, _ in rows)
+    out = [f"{k:<{w}}  {v}" for k, v in rows]
+    if "warning" in metrics:
+        out.append(f"WARNING: {metrics['warning']}")
+    return "\n".join(out)
+
+
+def log_comparison(result: Comparison, rrd_path: str | os.PathLike,
+                   recording_id: str) -> None:
+    """Write the overlaid and side-by-side Rerun views of ``result`` to ``rrd_path``."""
+    import rerun as rr
+
+    from bowsim_core import viz
+
+    comps = sorted(result.reference)
+    rec = rr.RecordingStream(viz.APPLICATION_ID, recording_id=recording_id)
+    rec.save(rrd_path, default_blueprint=viz.comparison_blueprint(comps, result.labels))
+    frames = np.arange(result.t.size)
+    idx = [rr.TimeColumn("frame", sequence=frames),
+           rr.TimeColumn(viz.SIM_TIME, duration=result.t)]
+    unit = "m" if result.quantity == "displacement" else "m/s"
+    for side, data, color in (("sim", result.reference, [31, 119, 180]),
+                              ("video", result.other, [214, 39, 40])):
+        label = result.labels[0] if side == "sim" else result.labels[1]
+        for c in comps:
+            ent = f"/compare/{side}/{c}"
+            rec.log(ent, rr.SeriesLines(names=[f"{label} {c} [{unit}]"], colors=[color]),
+                    static=True)
+            rec.send_columns(ent, indexes=idx,
+                             columns=rr.Scalars.columns(scalars=np.asarray(data[c])))
+        if len(comps) == 2:
+            rec.log(f"/compare/orbit/{side}", rr.LineStrips2D(
+                [np.column_stack([data["x"], data["y"]]) * 1e3], colors=[color]), static=True)
+    rec.log("/compare/metrics", rr.TextDocument(
+        "```\n" + format_metrics(result.metrics, result.labels) + "\n```",
+        media_type="text/markdown"), static=True)
+    rec.flush()
+    rec.disconnect()
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+
+
+def build_parser(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``bowsim compare``."""
+    parser.add_argument("run", help="simulated run (.mcap): the reference")
+    parser.add_argument("other", help="video trace (.csv, see bowsim_core.trace) or a second "
+                        "run (.mcap)")
+    parser.add_argument("--component", choices=("x", "y"), default="x",
+                        help="component used for the alignment (default x)")
+    parser.add_argument("--quantity", choices=("displacement", "velocity"), default=None,
+                        help="compare displacement or velocity (default: the trace's quantity; "
+                             "displacement for two runs)")
+    parser.add_argument("--start", type=float, default=None,
+                        help="run time [s] where the other's first frame goes before the lag "
+                             "search (default: centred in the run)")
+    parser.add_argument("--max-lag", type=float, default=0.01, help="lag window +- [s]")
+    parser.add_argument("--period-lock", action="store_true",
+                        help="search the lag within +-P/2 only (P from the run)")
+    parser.add_argument("--rrd", default=None, help="also write the Rerun comparison view")
+    parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``bowsim compare RUN.mcap TRACE.csv|OTHER.mcap``."""
+    try:
+        if Path(args.other).suffix.lower() == ".mcap":
+            q = args.quantity or "displacement"
+            other = motion_from_run(args.other, q, label=Path(args.other).stem)
+            ref = motion_from_run(args.run, q, label=Path(args.run).stem)
+            margin = max(args.max_lag, 0.5 / PERIOD_FMIN) + 1.0 / other.fs
+            other = trim(other, other.t0 + margin, other.t0 + other.duration - margin)
+            if args.start is None:  # same sim-time placement: a lag is a real time shift
+                args.start = other.t0
+        else:
+            tr = load_trace(args.other)
+            q = args.quantity or tr.quantity
+            other = motion_from_trace(tr.as_velocity() if q == "velocity"
+                                      else tr.as_displacement(),
+                                      label="video (SYNTHETIC)" if tr.synthetic else "video")
+            ref = motion_from_run(args.run, q)
+        res = compare(ref, other, component=args.component, start=args.start,
+                      max_lag=args.max_lag, period_lock=args.period_lock)
+        if args.rrd:
+            from bowsim_core import viz
+
+            viz.ensure_analytics_disabled()
+            with RunReader(args.run) as r:
+                rid = r.metadata().get("bowsim", {}).get("run_id") or Path(args.run).stem
+            log_comparison(res, args.rrd, rid)
+    except (DataFileError, ParameterError, OSError) as exc:
+        print(f"bowsim compare: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(res.metrics, indent=1, sort_keys=True))
+    else:
+        print(f"{res.labels[1]} vs {res.labels[0]}: {res.quantity} {res.component}, "
+              f"{res.metrics['frames']} frames at {res.fs:g} Hz")
+        print(format_metrics(res.metrics, res.labels))
+        if args.rrd:
+            from bowsim_core import viz
+
+            viz.print_open_command(args.rrd)
+    return 0
