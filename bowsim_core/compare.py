@@ -9,7 +9,8 @@ compared:
 
 * ``period_*`` [s]: fundamental period of each (autocorrelation peak);
 * ``correlation``: Pearson r at the best lag; ``lag_s``: the other motion is late by this;
-* ``rms_error`` (in the unit of the quantity) and ``nrmse`` (relative to the other's RMS);
+* ``rms_error`` (in the unit of the quantity, each signal about its mean over the window:
+  a video tracking origin is arbitrary) and ``nrmse`` (relative to the other's RMS);
 * ``amplitude_ratio``: RMS(other)/RMS(reference) of the aligned component, ``gain``: the
   least-squares factor other ~ gain x reference;
 * ``yx_ratio_*``: RMS(Y)/RMS(X) of each, when both components exist;
@@ -293,12 +294,12 @@ def _metrics(ref: dict, oth: dict, comp: str, fs: float, lag: float, rho: float,
              period_ref_window: float, max_lag: float, quantity: str) -> dict:
     a, b = ref[comp], oth[comp]
     p_ref, p_oth = estimate_period(a, fs), estimate_period(b, fs)
-    err = b - a
+    err = (b - b.mean()) - (a - a.mean())  # a tracking origin is arbitrary: compare about means
     m = {"lag_s": float(lag), "max_lag_s": float(max_lag), "correlation": rho,
          "period_reference_s": p_ref, "period_other_s": p_oth,
          "period_reference_run_s": period_ref_window,
          "period_ratio": p_oth / p_ref if p_ref else math.nan,
-         "rms_error": _rms(err), "nrmse": _rms(err) / max(_rms(b), 1e-300),
+         "rms_error": _rms(err), "nrmse": _rms(err) / max(_rms(b - b.mean()), 1e-300),
          "amplitude_ratio": _rms(b - b.mean()) / max(_rms(a - a.mean()), 1e-300),
          "gain": float((b - b.mean()) @ (a - a.mean()) / max((a - a.mean()) @ (a - a.mean()),
                                                               1e-300))}

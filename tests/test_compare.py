@@ -104,7 +104,8 @@ def test_alignment_recovers_lag_and_amplitude_ratio(lag, gain, period_lock):
     assert abs(m["corner_offset_s"]) < 1.0 / 20_000
     # the error is the gain mismatch (plus 2 % tracking noise): |1 - gain| / gain of the other
     assert m["nrmse"] == pytest.approx(abs(1 - gain) / gain, abs=0.03)
-    assert m["rms_error"] == pytest.approx(m["nrmse"] * np.sqrt(np.mean(res.other["x"] ** 2)))
+    b = res.other["x"] - res.other["x"].mean()
+    assert m["rms_error"] == pytest.approx(m["nrmse"] * np.sqrt(np.mean(b ** 2)))
 
 
 def test_period_lock_restricts_window_and_velocity_traces():
