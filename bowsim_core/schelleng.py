@@ -26,6 +26,7 @@ import csv
 import dataclasses
 import io
 import json
+import logging
 import math
 import multiprocessing
 import os
@@ -191,18 +192,17 @@ def _model_constants(params: ModelParams) -> dict:
             "f_c": params.numerics.f_c}
 
 
-def _run_cell(cfg: MapConfig, consts: dict, i: int, j: int) -> dict:
-    """Simulate and classify one cell; returns one table row."""
-    from bowsim_core.simulator import simulate
-
+def _run_cell(cfg: MapConfig, consts: dict, sim, i: int, j: int) -> dict:
+    """Simulate and classify cell (i, j) with ``sim``, the Simulator of column i."""
     beta, F = cfg.betas[i], cfg.forces[j]
-    blk = simulate(cfg.params, duration=cfg.duration, v_b=cfg.v_b, F=F, beta=beta).internal
+    sim.reset()  # the §11 sawtooth start: identical to simulate(params, duration, v_b, F, beta)
+    blk = sim.step(int(round(cfg.duration * sim.fs)), cfg.v_b, F)
     lab = classifier.classify_run(blk.bridge_force_x, blk.state, blk.sample_rate,
                                   consts["f0"], beta, cfg.v_b, consts["f_c"], Z0=consts["Z0"],
                                   check_halves=cfg.check_halves)
     w = slice(lab.window_start, lab.window_end)
     F_eff, V_bEff = blk.effective_force[w], blk.effective_bow_velocity[w]
-    return {"i": i, "j": j, "beta": beta, "F": F, "regime": lab.regime, "code": lab.code,
+    return {"beta": beta, "F": F, "regime": lab.regime, "code": lab.code,
             "q": lab.q, "k": lab.k, "d": lab.d, "rho": lab.rho, "m": lab.m,
             "confidence": lab.confidence, "F_eff_max": float(F_eff.max()),
             "F_eff_min": float(F_eff.min()), "V_bEff_min": float(V_bEff.min()),
@@ -210,9 +210,40 @@ def _run_cell(cfg: MapConfig, consts: dict, i: int, j: int) -> dict:
 
 
 def run_cells(cfg: MapConfig, cells: Sequence[tuple[int, int]]) -> list[dict]:
-    """Simulate and classify a batch of cells (the unit of work of every engine)."""
+    """Simulate and classify a batch of cells (the unit of work of every engine).
+
+    The reflection functions depend on β only, so one ``Simulator`` is built per β column
+    of the batch and reset to the sawtooth start for each force. Its per-run notices (the
+    short-segment rule, §4.3.4) are in every run's diagnostics and are not logged per cell.
+    """
+    from bowsim_core.simulator import Simulator
+
     consts = _model_constants(cfg.params)
-    return [_run_cell(cfg, consts, i, j) for i, j in cells]
+    rows, sims = [], {}
+    design_log = logging.getLogger("bowsim_core.reflection")
+    level = design_log.level
+    design_log.setLevel(logging.ERROR)
+    try:
+        for i, j in cells:
+            if i not in sims:
+                sims = {i: Simulator(cfg.params, cfg.betas[i])}
+            rows.append({"i": i, "j": j} | _run_cell(cfg, consts, sims[i], i, j))
+    finally:
+        design_log.setLevel(level)
+    return rows
+
+
+def _batches(cells: list, batch: int) -> list[list]:
+    """Tasks of at most ``batch`` cells, each within one β column (one filter design)."""
+    columns: dict[int, list] = {}
+    for c in cells:
+        columns.setdefault(c[0], []).append(c)
+    out = []
+    for col in columns.values():
+        n_chunks = -(-len(col) // batch)
+        out += [[(int(i), int(j)) for i, j in part]
+                for part in np.array_split(np.array(col), n_chunks)]
+    return out
 
 
 # --- storage ------------------------------------------------------------------------------
@@ -312,10 +343,6 @@ def _jsonable(obj):
 
 
 # --- engines ------------------------------------------------------------------------------
-def _batches(cells: list, batch: int) -> list[list]:
-    return [cells[a : a + batch] for a in range(0, len(cells), batch)]
-
-
 def _local_engine(cfg: MapConfig, batches: list, workers: int) -> Iterable[list[dict]]:
     if workers == 1:
         for b in batches:
@@ -368,7 +395,8 @@ def run_map(cfg: MapConfig, out_dir: str | os.PathLike | None = None, *,
     :param scheduler: address of a Dask scheduler, e.g. ``"tcp://10.0.0.5:8786"``.
     :param dask_local: run on a Dask LocalCluster of ``workers`` processes.
     :param resume: continue the sweep stored in ``out_dir``.
-    :param batch: cells per task (default: about 20 tasks per worker, at most 8 cells each).
+    :param batch: most cells per task, within one β column (default: about 4 tasks per
+        worker, at most 10 cells each).
     :param max_cells: stop after this many new cells (run a long sweep in chunks).
     :param progress: show a progress bar with ETA on stderr.
     :param on_row: called with each finished row (after it is stored).
@@ -385,7 +413,9 @@ def run_map(cfg: MapConfig, out_dir: str | os.PathLike | None = None, *,
     if max_cells is not None:
         todo = todo[: max(0, int(max_cells))]
     if batch is None:
-        batch = min(8, max(1, len(todo) // (20 * workers)))
+        batch = min(10, max(1, -(-len(todo) // (4 * workers))))
+    if int(batch) < 1:
+        raise ParameterError("batch", batch, "integers >= 1")
     batches = _batches(todo, int(batch))
     if scheduler is not None or dask_local:
         engine = _dask_engine(cfg, batches, workers, scheduler)

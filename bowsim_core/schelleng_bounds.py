@@ -30,6 +30,8 @@ from bowsim_core.states import REGIME_CODE
 
 __all__ = [
     "GridBounds",
+    "analytic_bounds",
+    "body_harmonic_admittance",
     "Slope",
     "extract_bounds",
     "f_max_hyperbolic",
@@ -242,23 +244,13 @@ def extract_bounds(codes, betas, forces) -> GridBounds:
                       fit_slope(betas[low_beta], F_max[low_beta]), fit_slope(betas, F_min))
 
 
-def load_line_impedance(params) -> float:
-    """Z_c of the load line (L1): 1/Z_c = 1/Z0 (+ 1/Z_t with torsion) (+ 1/Z_bL0 with
-    longitudinal hair) [N s/m] (spec §5.2)."""
-    inv = 1.0 / params.string.Z0
-    if params.features.torsion:
-        inv += 1.0 / params.string.Z_t
-    if params.features.hair_longitudinal:
-        inv += 1.0 / params.hair.Z_bL0
-    return 1.0 / inv
-
-
 def body_harmonic_admittance(params) -> np.ndarray:
     """Y_xx of the model's body table at n f0 up to the low-pass cut-off [s/kg]."""
-    from bowsim_core.body import admittance, load_body
+    from bowsim_core.body import admittance
+    from bowsim_core.data import load_body_table
 
-    table = load_body(params)
-    return harmonic_admittance(lambda f: admittance(table, f)[0], params.string.f0,
+    table = load_body_table(params.body.table)
+    return harmonic_admittance(lambda f: admittance(f, table)[0], params.string.f0,
                                params.numerics.f_c)
 
 
@@ -269,11 +261,14 @@ def analytic_bounds(params, betas, v_b: float) -> dict[str, np.ndarray]:
     for a modal body, ``F_min_schelleng`` (R = 1/Re Y_xx(f0), the body's resistance at the
     fundamental) and ``F_min_woodhouse`` (the admittance formula over the harmonics up to f_c).
     """
-    fr, st = params.friction, params.string
+    from bowsim_core.friction import load_line_impedance
+
+    fr, st, ft = params.friction, params.string, params.features
     dmu = fr.mu_s - fr.mu_d
+    Z_c = load_line_impedance(st.Z0, st.Z_t if ft.torsion else None,
+                              params.hair.Z_bL0 if ft.hair_longitudinal else None)
     out = {"F_max_schelleng": f_max_schelleng(betas, st.Z0, v_b, dmu),
-           "F_max_hyperbolic": f_max_hyperbolic(betas, load_line_impedance(params), v_b, dmu,
-                                                fr.v0)}
+           "F_max_hyperbolic": f_max_hyperbolic(betas, Z_c, v_b, dmu, fr.v0)}
     if params.features.body != "rigid":
         Y = body_harmonic_admittance(params)
         out["F_min_schelleng"] = f_min_schelleng(betas, 1.0 / Y[0].real, st.Z0, v_b, dmu)

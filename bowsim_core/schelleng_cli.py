@@ -204,7 +204,7 @@ def _reproduce(args) -> int:
             return 0
     table = ["| map | configuration | seed says | Helmholtz | ALF | F_max slope | F_min slope "
              "| F_max vs rigid (±1 step) | baseline: changed labels |", "|---" * 9 + "|"]
-    for name in names:
+    for name in needed:  # the requested maps and the baselines they are compared with
         out = _map_dir(root, name, args)
         smap = maps[name]
         s = summarize(smap, maps["M1"] if name != "M1" else None)

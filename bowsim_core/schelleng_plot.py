@@ -39,13 +39,14 @@ MARKERS: dict[str, tuple[str, str, float, str]] = {
 _CURVES = {
     "F_max_schelleng": ("F_max Schelleng (Z0)", "k", "--"),
     "F_max_hyperbolic": ("F_max hyperbolic (Z_c)", "k", "-"),
-    "F_min_schelleng": ("F_min Schelleng (R_equiv)", "tab:gray", "--"),
+    "F_min_schelleng": ("F_min Schelleng (R = 1/Re Y_xx(f0))", "tab:gray", "--"),
     "F_min_woodhouse": ("F_min Woodhouse (Y_xx)", "tab:gray", "-"),
 }
 
 
-def _scatter(ax, smap: SchellengMap, cells=None, *, alpha=1.0, colour=None) -> None:
-    seen = set()
+def _scatter(ax, smap: SchellengMap, cells=None, *, alpha=1.0, colour=None,
+             legend=True) -> None:
+    seen = set() if legend else {m[3] for m in MARKERS.values()}
     for r in smap.rows:
         if cells is not None and (r["i"], r["j"]) not in cells:
             continue
@@ -161,7 +162,7 @@ def plot_compare(a: SchellengMap, b: SchellengMap, stem: str | os.PathLike, *,
     ax = axes[2]
     if same:
         ax.scatter(*zip(*same, strict=True), marker=".", s=8, c="lightgray", label="same label")
-    _scatter(ax, a, differ, alpha=0.25, colour="gray")
+    _scatter(ax, a, differ, alpha=0.25, colour="gray", legend=False)
     _scatter(ax, b, differ)
     _axes(ax, b, f"{names[1]} where it differs from {names[0]}: {len(differ)} of "
               f"{la.size} cells")

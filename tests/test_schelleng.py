@@ -4,13 +4,21 @@ and the map facts of spec §16 (items 15-19, 22) on reduced grids.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 
 import numpy as np
 import pytest
 
+from bowsim_core.classifier import classify_run
+from bowsim_core.cli import main as cli_main
+from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.params import ModelParams
+from bowsim_core.schelleng import MapConfig, load_map, run_cells, run_map
 from bowsim_core.schelleng_bounds import (
+    analytic_bounds,
+    body_harmonic_admittance,
     extract_bounds,
     f_max_hyperbolic,
     f_max_schelleng,
@@ -20,6 +28,7 @@ from bowsim_core.schelleng_bounds import (
     r_equivalent,
     woodhouse_sum,
 )
+from bowsim_core.simulator import simulate
 from bowsim_core.states import REGIME_CODE
 
 H, MS, AP = REGIME_CODE["helmholtz"], REGIME_CODE["multiple_slip"], REGIME_CODE["aperiodic"]
@@ -65,6 +74,22 @@ def test_woodhouse_reduces_to_schelleng_for_a_dashpot():
     assert r_equivalent(Y) == pytest.approx(R, rel=1e-4)
     assert f_min_woodhouse(0.02, Y, 0.55, VB, DMU) == pytest.approx(
         f_min_schelleng(0.02, R, 0.55, VB, DMU), rel=1e-4)
+
+
+def test_default_body_r_equivalent_and_woodhouse_f_min():
+    # spec §6.4/§15.2: R_equiv = 43 N s/m at 146.8 Hz; F_min = 0.87 N (β = 0.02), 0.14 N (0.05)
+    Y = body_harmonic_admittance(P)
+    assert Y.size == int(P.numerics.f_c // P.string.f0)
+    assert abs(r_equivalent(Y) - 43.0) <= 0.5
+    F = f_min_woodhouse(np.array([0.02, 0.05]), Y, P.string.Z0, VB, DMU)
+    assert abs(F[0] - 0.87) <= 0.005 and abs(F[1] - 0.14) <= 0.005
+    curves = analytic_bounds(P, np.array([0.02, 0.05]), VB)
+    assert np.array_equal(curves["F_min_woodhouse"], F)
+    assert set(curves) == {"F_max_schelleng", "F_max_hyperbolic", "F_min_schelleng",
+                           "F_min_woodhouse"}
+    rigid = ModelParams.from_dict({"features": {"body": "rigid"}})
+    assert set(analytic_bounds(rigid, np.array([0.02]), VB)) == {"F_max_schelleng",
+                                                                 "F_max_hyperbolic"}
 
 
 def test_woodhouse_sum_matches_direct_maximisation():
@@ -126,3 +151,100 @@ def test_extraction_slopes_follow_power_laws_and_beta_limit():
     assert exact.slope == pytest.approx(-1.3, rel=1e-12)
     assert exact.intercept == pytest.approx(math.log(0.7), rel=1e-12)
     assert math.isnan(fit_slope(BETAS[:1], [1.0]).slope)
+
+
+# --- sweeps: cells, storage, resume, engines, CLI ------------------------------------------
+TINY = MapConfig(ModelParams.from_dict({"features": {"body": "rigid"}}), (0.05, 0.1),
+                 (0.2, 0.4, 0.8), 0.05, 0.15, preset="")
+"""2 x 3 cells of 0.15 s runs (window 0.06 s, 8.8 periods): storage and engine mechanics."""
+
+
+@pytest.fixture(scope="module")
+def tiny_rows():
+    return run_map(TINY, None, workers=1, progress=False).rows
+
+
+def test_run_cells_equals_simulate_and_classify(tiny_rows):
+    # the batch reuses one Simulator per column; a cell must equal a fresh simulate() run
+    i, j = 1, 2
+    beta, F = TINY.betas[i], TINY.forces[j]
+    blk = simulate(TINY.params, TINY.duration, TINY.v_b, F, beta).internal
+    lab = classify_run(blk.bridge_force_x, blk.state, blk.sample_rate, P.string.f0, beta,
+                       TINY.v_b, P.numerics.f_c, Z0=P.string.Z0)
+    row = next(r for r in tiny_rows if (r["i"], r["j"]) == (i, j))
+    assert (row["regime"], row["q"], row["k"], row["d"], row["rho"]) == (
+        lab.regime, lab.q, lab.k, lab.d, lab.rho)
+    w = slice(lab.window_start, lab.window_end)
+    assert row["V_bEff_min"] == blk.effective_bow_velocity[w].min() == TINY.v_b  # no hair
+    assert row["F_eff_max"] == row["F_eff_min"] == F  # no dual polarisation
+    assert run_cells(TINY, [(1, 2)])[0] == row
+
+
+def test_interrupted_sweep_resumes_to_an_identical_table(tmp_path, tiny_rows):
+    full = tmp_path / "full"
+    run_map(TINY, full, workers=1, progress=False)
+    assert load_map(full).rows == tiny_rows
+    part = tmp_path / "part"
+    seen = []
+
+    def interrupt(row):
+        seen.append(row)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_map(TINY, part, workers=1, batch=1, progress=False, on_row=interrupt)
+    stored = load_map(part)
+    assert len(stored.rows) == 2 and not stored.complete
+    with open(part / "cells.csv", "a") as fh:  # a line cut short by the interruption
+        fh.write("1,2,0.1,0.8,multi")
+    with pytest.raises(ParameterError, match="already holds a sweep"):
+        run_map(TINY, part, workers=1, progress=False)
+    other = dataclasses.replace(TINY, duration=0.2)
+    with pytest.raises(ParameterError, match="different sweep"):
+        run_map(other, part, workers=1, progress=False, resume=True)
+    computed = []
+    resumed = run_map(TINY, part, workers=1, progress=False, resume=True,
+                      on_row=computed.append)
+    assert len(computed) == len(TINY.cells) - 2  # only the missing cells ran
+    assert resumed.rows == tiny_rows
+    assert (part / "map.csv").read_bytes() == (full / "map.csv").read_bytes()
+    meta = json.loads((part / "metadata.json").read_text())
+    assert meta["config"]["params"]["features"]["body"] == "rigid"
+    assert {"bowsim", "git_revision", "numpy", "numba"} <= set(meta["versions"])
+    # a damaged line that is not the last one is an error naming the line
+    lines = (part / "cells.csv").read_text().splitlines(keepends=True)
+    lines[2] = "0,1,zero\n"
+    (part / "cells.csv").write_text("".join(lines))
+    (part / "map.csv").unlink()
+    with pytest.raises(DataFileError, match=r"cells.csv:3"):
+        load_map(part)
+
+
+def test_dask_local_cluster_and_process_pool_equal_serial(tiny_rows):
+    assert run_map(TINY, None, workers=2, batch=1, progress=False).rows == tiny_rows
+    assert run_map(TINY, None, workers=1, dask_local=True, progress=False).rows == tiny_rows
+
+
+def test_cli_reproduce_writes_figures_and_summaries(tmp_path):
+    out = tmp_path / "maps"
+    args = ["schelleng", "--reproduce", "M2", "--n-beta", "2", "--n-force", "3",
+            "--duration", "0.15", "--out", str(out), "--workers", "1", "--no-progress"]
+    assert cli_main(args) == 0
+    for name in ("M1", "M2"):
+        for f in ("schelleng.png", "schelleng.svg", "summary.json", "summary.md", "map.csv"):
+            assert (out / name / f).stat().st_size > 0
+    assert (out / "M2" / "compare_M1.png").exists() and (out / "M2" / "compare_M1.svg").exists()
+    s = json.loads((out / "M2" / "summary.json").read_text())
+    smap = load_map(out / "M2")
+    assert s["helmholtz"] == smap.count("helmholtz") and s["n_cells"] == 6
+    assert len(s["columns"]) == 2 and "F_max_rigid" in s["columns"][0]
+    assert "| M2 |" in (out / "reproduce.md").read_text()
+    # a second call reuses the stored maps
+    assert cli_main(args) == 0
+    # the compare front end
+    assert cli_main(["schelleng", "--compare", str(out / "M1"), str(out / "M2"),
+                     "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "compare_M1.png").exists()
+    with pytest.raises(ParameterError, match="--reproduce"):
+        cli_main(["schelleng", "--reproduce", "M9", "--out", str(out)])
