@@ -301,3 +301,32 @@ def test_streaming_regime_change_and_bad_controls():
     assert labels[0].regime == "helmholtz" and labels[-1].regime == "stuck"
     with pytest.raises(ParameterError, match=r"beta\[3\]"):
         sc.push(n, F[:10], s[:10], np.array([0.1, 0.1, 0.1, 0.6] + [0.1] * 6), VB)
+
+
+def test_simulated_runs():
+    """Real runs (rigid body, 0.5 s): Helmholtz at 0.4 F_max,hyp (spec §16 items 8-14 set-up)
+    and not Helmholtz far above F_max; the streaming front end labels the steady part of the
+    same run Helmholtz too."""
+    from bowsim_core.params import ModelParams
+    from bowsim_core.schelleng_bounds import f_max_hyperbolic
+    from bowsim_core.simulator import simulate
+
+    p = ModelParams.from_dict({"features": {"body": "rigid"}})
+    beta = 0.1
+    fr = p.friction
+    F = 0.4 * f_max_hyperbolic(beta, p.string.Z_eff, VB, fr.mu_s - fr.mu_d, fr.v0)
+    blk = simulate(p, 0.5, VB, F, beta).internal
+    fs, f0, f_c = blk.sample_rate, p.string.f0, p.numerics.f_c
+    lab = classify_run(blk.bridge_force_x, blk.state, fs, f0, beta, VB, f_c, Z0=p.string.Z0)
+    assert lab.regime == "helmholtz"
+    assert abs(lab.q - 1) < 0.01 and abs(lab.k - 1) < 0.05 and 0.8 * beta <= lab.d <= 1.5 * beta
+    sc = StreamingClassifier(fs, f0, f_c, Z0=p.string.Z0)
+    labels = []
+    for a in range(0, blk.bridge_force_x.size, 882):
+        labels += sc.push(a, blk.bridge_force_x[a : a + 882], blk.state[a : a + 882],
+                          blk.beta[a : a + 882], blk.nominal_bow_velocity[a : a + 882])
+    steady = [lab for lab in labels if lab.window_start >= int(0.2 * fs)]
+    assert steady and all(lab.regime == "helmholtz" for lab in steady)
+    high = simulate(p, 0.5, VB, 2.5, beta).internal
+    lab = classify_run(high.bridge_force_x, high.state, fs, f0, beta, VB, f_c, Z0=p.string.Z0)
+    assert lab.regime != "helmholtz"
