@@ -8,13 +8,14 @@ have recognisable shapes; no simulator is needed.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from bowsim_nodes.qos import TOPICS
+from bowsim_nodes.recorder_node import offered_qos
 from rclpy.serialization import serialize_message
 
-from bowsim_core.mcap_io import McapRunWriter, OfferedQos
+from bowsim_core.mcap_io import McapRunWriter
 from bowsim_core.trace import helmholtz_velocity
 from bowsim_nodes import messages
 
@@ -136,9 +137,9 @@ def write_run(output, n_blocks: int = 30, skip: tuple[int, ...] = (), **kw):
     garbage in padding, so bytes are only comparable to these exact ones, §1.9).
     """
     w = McapRunWriter(output, **kw)
-    for topic, (type_name, _) in TOPICS.items():
-        if topic != "/diagnostics":
-            w.add_topic(topic, type_name, [OfferedQos()])
+    for topic, (type_name, qos) in TOPICS.items():
+        if topic != "/diagnostics":  # QoS as discovery reports the contract publishers
+            w.add_topic(topic, type_name, [replace(offered_qos(qos), history="unknown", depth=0)])
     sent = [(t, serialize_message(m)) for t, m in graph_messages(n_blocks, skip)]
     for i, (topic, data) in enumerate(sent):
         w.write(topic, data, publish_time=1_700_000_000_000_000_000 + i)

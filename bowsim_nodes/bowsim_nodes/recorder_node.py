@@ -159,8 +159,9 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-def spin_until_signal(executor, nodes, args=None) -> None:
-    """Spin ``nodes`` until SIGINT/SIGTERM, then shut down in order: executor, nodes, rclpy.
+def spin_until_signal(executor, nodes, until=None) -> None:
+    """Spin ``nodes`` until SIGINT/SIGTERM (or ``until()`` is true), then shut down in order:
+    executor, nodes, rclpy.
 
     rclpy's own signal handler shuts the context down from its signal thread while
     ``destroy_node`` runs in the main thread; tearing down publishers in that race segfaulted
@@ -177,7 +178,7 @@ def spin_until_signal(executor, nodes, args=None) -> None:
     for node in nodes:
         executor.add_node(node)
     try:
-        while not stop and rclpy.ok(context=executor.context):
+        while not stop and rclpy.ok(context=executor.context) and not (until and until()):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -1,0 +1,158 @@
+"""The ``replay`` node: republish a recorded run's topics, raw CDR bytes, with ``/clock``.
+
+Messages go out in ``log_time`` order (= sim time, ros-integration.md §1.6), paced by the wall
+clock at ``rate`` x real time (``rate: 0`` = as fast as possible, ``FAST_BATCH`` messages per
+timer tick), optionally looping. Before the messages of each new sim time it publishes
+``/clock`` with that time (the recorded ``/clock`` is not replayed), so consumers with
+``use_sim_time`` follow the recording, as ``ros2 bag play --clock`` does. Publishers use the
+recorded QoS (reliability and durability of the recorded publishers when they agree, so the
+latched ``/sim/config`` stays latched), ``publisher.publish(bytes)`` sends the bytes unchanged
+(§1.10).
+
+Parameters: ``input`` (the ``.mcap``), ``rate`` (>= 0, default 1), ``loop`` (bool),
+``topics`` (only these; default all), ``exclude_topics`` (e.g. ``/classifier/regime`` when
+replaying into a live classifier), ``clock`` (publish ``/clock``, default true).
+"""
+
+from __future__ import annotations
+
+import time
+
+import rclpy
+import yaml
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from bowsim_core.mcap_io import RunReader
+from bowsim_nodes.messages import clock_msg
+from bowsim_nodes.qos import CLOCK_QOS, CLOCK_TOPIC, TOPICS
+from bowsim_nodes.recorder_node import message_class, spin_until_signal
+
+#: Timer period of the pacing loop [s] (wall clock).
+TICK_S = 0.002
+#: Messages per tick at ``rate: 0`` (as fast as possible, still yielding to the executor).
+FAST_BATCH = 20
+#: Spinning continues this long after the last message before ``main`` exits [s].
+LINGER_S = 0.5
+#: Publisher depth for replayed topics without a contract entry.
+DEFAULT_DEPTH = 100
+
+
+def replay_qos(topic: str, offered_yaml: str) -> QoSProfile:
+    """QoS for republishing ``topic``: recorded reliability/durability, contract depth."""
+    try:
+        offered = yaml.safe_load(offered_yaml) or []
+    except yaml.YAMLError:
+        offered = []
+    if not offered and topic in TOPICS:  # nothing recorded: the contract QoS
+        return TOPICS[topic][1]
+    depth = TOPICS[topic][1].depth if topic in TOPICS else DEFAULT_DEPTH
+    rel = {str(q.get("reliability")) for q in offered if isinstance(q, dict)}
+    dur = {str(q.get("durability")) for q in offered if isinstance(q, dict)}
+    latched = dur == {"transient_local"}
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1 if latched else depth,
+        reliability=(ReliabilityPolicy.BEST_EFFORT if rel == {"best_effort"}
+                     else ReliabilityPolicy.RELIABLE),
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class ReplayNode(Node):
+    """Republish a recorded run (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("replay", **kwargs)
+        self.declare_parameter("input", "")
+        self.declare_parameter("rate", 1.0)
+        self.declare_parameter("loop", False)
+        self.declare_parameter("topics", [""])
+        self.declare_parameter("exclude_topics", [""])
+        self.declare_parameter("clock", True)
+        path = str(self.get_parameter("input").value)
+        self.rate = float(self.get_parameter("rate").value)
+        if not path:
+            raise ValueError("replay: parameter input (the .mcap to replay) is empty")
+        if not self.rate >= 0:
+            raise ValueError(f"replay: rate = {self.rate} is outside the allowed range [0, inf)")
+        self.loop = bool(self.get_parameter("loop").value)
+        self.reader = RunReader(path)
+        only = [t for t in self.get_parameter("topics").value if t]
+        exclude = {t for t in self.get_parameter("exclude_topics").value if t}
+        self.clock_on = bool(self.get_parameter("clock").value)
+        recorded = self.reader.topics
+        unknown = sorted(set(only) - set(recorded))
+        if unknown:
+            raise ValueError(f"replay: topics {unknown} are not in {path} "
+                             f"(it has {sorted(recorded)})")
+        self.topics = [t for t in (only or recorded) if t not in exclude and t != CLOCK_TOPIC]
+        self._pubs = {t: self.create_publisher(
+            message_class(recorded[t]), t,
+            replay_qos(t, self.reader.channel(t).metadata.get("offered_qos_profiles", "")))
+            for t in self.topics}
+        self._clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
+                           if self.clock_on else None)
+        self.published = {t: 0 for t in self.topics}
+        self.loops = 0
+        self.done = False
+        self.finished_at = 0.0
+        self._start()
+        self._timer = self.create_timer(TICK_S, self._tick,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"replaying {len(self.topics)} topics of {path} at {self.rate}x"
+                               f"{' in a loop' if self.loop else ''}")
+
+    def _start(self) -> None:
+        self._iter = self.reader.iter_raw(self.topics)
+        self._next = next(self._iter, None)
+        self._t0_log = self._next[1].log_time if self._next else 0
+        self._t0_wall = time.monotonic()
+        self._last_clock = -1
+
+    def _tick(self) -> None:
+        if self.done:
+            return
+        now = (time.monotonic() - self._t0_wall) * 1e9 * self.rate + self._t0_log
+        budget = FAST_BATCH if self.rate == 0 else None
+        while self._next is not None and (self.rate == 0 or self._next[1].log_time <= now):
+            topic, m = self._next
+            if self._clock_pub is not None and m.log_time > self._last_clock:
+                self._clock_pub.publish(clock_msg(m.log_time))
+                self._last_clock = m.log_time
+            self._pubs[topic].publish(bytes(m.data))
+            self.published[topic] += 1
+            self._next = next(self._iter, None)
+            if budget is not None:
+                budget -= 1
+                if budget == 0:
+                    break
+        if self._next is None:
+            if self.loop:
+                self.loops += 1
+                self._start()
+            else:
+                self.done = True
+                self.finished_at = time.monotonic()
+                self.get_logger().info(f"replay finished: {sum(self.published.values())} "
+                                       "messages")
+
+    def destroy_node(self) -> None:
+        """Close the file, then destroy the node."""
+        self.reader.close()
+        super().destroy_node()
+
+
+def main(args=None) -> None:
+    """``ros2 run bowsim_nodes replay --ros-args -p input:=run.mcap -p rate:=2.0``."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = ReplayNode()
+    # linger after the last message so reliable subscribers in other processes get it
+    spin_until_signal(SingleThreadedExecutor(), [node], until=lambda: node.done and (
+        time.monotonic() - node.finished_at > LINGER_S))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,154 @@
+"""Replay: republished bytes and stamps equal the recording; a recorded graph run replayed
+into a fresh classifier reproduces the recorded regime labels exactly."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytest.importorskip("rclpy")
+import rclpy  # noqa: E402
+from bowsim_nodes.qos import TOPICS  # noqa: E402
+from bowsim_nodes.recorder_node import RecorderNode, message_class  # noqa: E402
+from bowsim_nodes.replay_node import ReplayNode  # noqa: E402
+from domain_coordinator import domain_id  # noqa: E402
+from mcap_fixtures import write_run  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from bowsim_core import mcap_io  # noqa: E402
+
+pytestmark = pytest.mark.ros
+LABEL_FIELDS = ("window_start_sample", "window_end_sample", "regime", "regime_name",
+                "period_ratio", "slips_per_period", "slip_duty", "correlation", "raman_order",
+                "confidence")
+
+
+def spin_until(ex, pred, timeout=30.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not pred():
+        ex.spin_once(timeout_sec=0.01)
+    return pred()
+
+
+@pytest.fixture
+def ctx(monkeypatch):
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    c = rclpy.Context()
+    rclpy.init(context=c)
+    yield c
+    rclpy.try_shutdown(context=c)
+
+
+def _params(**kw):
+    return [Parameter(k, value=v) for k, v in kw.items()]
+
+
+def test_replay_reproduces_bytes_and_stamps(ctx, tmp_path):
+    src = tmp_path / "src.mcap"
+    _, sent = write_run(src, n_blocks=30)
+    out = tmp_path / "again.mcap"
+    topics = [t for t in TOPICS if t not in ("/clock", "/diagnostics")]
+    rec = RecorderNode(context=ctx, parameter_overrides=_params(output=str(out), topics=topics))
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(rec)
+    rep = None
+    try:
+        rep = ReplayNode(context=ctx, parameter_overrides=_params(input=str(src), rate=4.0))
+        ex.add_node(rep)
+        t0 = time.monotonic()
+        assert spin_until(ex, lambda: rep.done)
+        elapsed = time.monotonic() - t0
+        assert spin_until(ex, lambda: sum(s.messages for s in rec.writer.topics.values())
+                          == sum(rep.published.values()), timeout=10)
+    finally:
+        ex.shutdown()
+        rec.destroy_node()
+        if rep is not None:
+            rep.destroy_node()
+    # 30 blocks = 0.29 s of sim time at 4x is at least ~70 ms of wall time
+    assert elapsed >= 0.9 * 0.29 / 4
+    with mcap_io.RunReader(src) as a, mcap_io.RunReader(out) as b:
+        for topic in topics:
+            ra = [(m.log_time, m.data) for _, m in a.iter_raw([topic])]
+            rb = [(m.log_time, m.data) for _, m in b.iter_raw([topic])]
+            assert rb == ra, topic  # same CDR bytes, log_time = header stamp both times
+
+
+def test_replay_loop_and_filters(ctx, tmp_path):
+    src = tmp_path / "src.mcap"
+    write_run(src, n_blocks=12)
+    with pytest.raises(ValueError, match="not in"):
+        ReplayNode(context=ctx, parameter_overrides=_params(input=str(src), topics=["/nope"]))
+    rep = ReplayNode(context=ctx, parameter_overrides=_params(
+        input=str(src), rate=0.0, loop=True, topics=["/sim/bridge", "/sim/config"]))
+    sink = Node("sink", context=ctx)
+    got = []
+    sink.create_subscription(message_class(TOPICS["/sim/bridge"][0]), "/sim/bridge",
+                             lambda m: got.append(m.first_sample), TOPICS["/sim/bridge"][1])
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(rep)
+    ex.add_node(sink)
+    try:
+        assert spin_until(ex, lambda: rep.loops >= 2 and len(got) >= 24, timeout=20)
+    finally:
+        ex.shutdown()
+        rep.destroy_node()
+        sink.destroy_node()
+    assert set(rep.published) == {"/sim/bridge", "/sim/config"}
+    assert got[:13] == [441 * k for k in range(12)] + [0]  # loops restart the sample count
+
+
+@pytest.fixture(scope="module")
+def graph_run(tmp_path_factory):
+    """A real (short) recording of the graph: simulator, gesture, classifier, recorder."""
+    out = tmp_path_factory.mktemp("graph") / "graph.mcap"
+    with domain_id() as dom:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="OFF")
+        proc = subprocess.run(
+            [sys.executable, "-m", "bowsim_nodes.bringup", "--gesture", "crescendo_wedge.yaml",
+             "--mode", "fast", "--duration", "0.6", "--record", "on", "--",
+             "--ros-args", "-p", f"recorder:output:={out}"],
+            env=env, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return out
+
+
+def test_replay_into_classifier_reproduces_labels(ctx, graph_run):
+    with mcap_io.RunReader(graph_run) as r:
+        recorded = [tuple(m[f] for f in LABEL_FIELDS) for m in r.messages("/classifier/regime")]
+        last_sample = r.signals("/sim/bridge").n_samples
+    assert len(recorded) >= 40
+    from bowsim_nodes.classifier_node import ClassifierNode
+
+    clf = ClassifierNode(context=ctx, parameter_overrides=_params(use_sim_time=True))
+    sink = Node("sink", context=ctx)
+    got = []
+    sink.create_subscription(message_class(TOPICS["/classifier/regime"][0]),
+                             "/classifier/regime",
+                             lambda m: got.append(tuple(getattr(m, f) for f in LABEL_FIELDS)),
+                             TOPICS["/classifier/regime"][1])
+    rep = ReplayNode(context=ctx, parameter_overrides=_params(
+        input=str(graph_run), rate=0.0,
+        exclude_topics=["/classifier/regime", "/classifier/regime_change", "/diagnostics"]))
+    ex = SingleThreadedExecutor(context=ctx)
+    for n in (clf, sink, rep):
+        ex.add_node(n)
+    try:
+        assert spin_until(ex, lambda: rep.done, timeout=60)
+        spin_until(ex, lambda: False, timeout=0.5)
+    finally:
+        ex.shutdown()
+        for n in (rep, sink, clf):
+            n.destroy_node()
+    # every recorded label comes back identically and in order; the bringup stops at its
+    # duration with the last few labels still queued for the recorder, so the replay may
+    # add labels after the last recorded one (never before, never different)
+    assert got[:len(recorded)] == recorded
+    assert 0 <= len(got) - len(recorded) <= 3
+    assert all(lab[1] <= last_sample for lab in got)
