@@ -9,6 +9,7 @@ package_name = "bowsim_nodes"
 # executable name -> module:function (ros2 run bowsim_nodes <executable>)
 EXECUTABLES = {
     "recorder": "bowsim_nodes.recorder_node:main",
+    "replay": "bowsim_nodes.replay_node:main",
     "simulator": "bowsim_nodes.simulator_node:main",
     "gesture": "bowsim_nodes.gesture_node:main",
     "classifier": "bowsim_nodes.classifier_node:main",
