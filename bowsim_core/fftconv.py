@@ -21,8 +21,9 @@ filter by a small cost model (`choose_block`).
 Layout (all flat arrays, so that further waveguide lines — Y string, hair lines — are just more
 convolvers and channels):
 
-* ``hist[ch, 2*NH]``: double-written ring of the departures of channel ch, sample n at
-  ``n & (NH-1)`` and ``(n & (NH-1)) + NH``, so every window of length <= NH is contiguous;
+* ``hist``: per channel ch a double-written ring of its departures (flat, channel ch at
+  ``ch*2*NH``), sample n at ``n & (NH-1)`` and ``(n & (NH-1)) + NH``, so every window of
+  length <= NH is contiguous;
 * ``ci[c, :]``: integer table of convolver c (columns ``C_*`` below);
 * ``head``: reversed head taps; ``parts``: partition spectra (B+1 bins each, real and
   imaginary parts in two rows so that the spectral multiply-accumulate vectorises);
@@ -104,12 +105,12 @@ class ConvBank:
     parts: np.ndarray  # float64 [2, ...]: real and imaginary rows of the partition spectra
     fdl: np.ndarray  # float64 [2, ...] (state): segment spectra, real and imaginary rows
     outbuf: np.ndarray  # float64 (state)
-    hist: np.ndarray  # float64 [n_ch, 2*NH] (state)
+    hist: np.ndarray  # float64 [n_ch * 2*NH] (state): channel ch at ch*2*NH .. (ch+1)*2*NH
+    nh: int  # ring length NH (samples, a power of 2) of every channel history
 
-    @property
-    def nh(self) -> int:
-        """Ring length NH (samples) of every channel history."""
-        return self.hist.shape[1] // 2
+    def channel(self, ch: int) -> np.ndarray:
+        """View of the double-written ring of channel ch (length 2*NH)."""
+        return self.hist[ch * 2 * self.nh:(ch + 1) * 2 * self.nh]
 
 
 def build_bank(specs: list[tuple[int, int, np.ndarray]], n_ch: int,
@@ -166,26 +167,25 @@ def build_bank(specs: list[tuple[int, int, np.ndarray]], n_ch: int,
         parts=np.stack([allp.real, allp.imag]) if parts else np.zeros((2, 0)),
         fdl=np.zeros((2, fdl_pos)),
         outbuf=np.zeros(out_pos),
-        hist=np.zeros((n_ch, 2 * nh)),
+        hist=np.zeros(n_ch * 2 * nh),
+        nh=nh,
     )
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _push(hist, ch, n, value):
+def _push(hist, nh, ch, n, value):
     """Store departure ``value`` of channel ``ch`` at step n in the double-written ring."""
-    nh = hist.shape[1] // 2
-    k = n & (nh - 1)
-    hist[ch, k] = value
-    hist[ch, k + nh] = value
+    k = 2 * nh * ch + (n & (nh - 1))
+    hist[k] = value
+    hist[k + nh] = value
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
-def _segment_spectrum(ci, fdl, hist, c, m):
+def _segment_spectrum(ci, fdl, hist, nh, c, m):
     """FDL entry S_m = rfft(d[(m-1)B .. (m+1)B)) of convolver c (stored as re/im rows)."""
     ch, block = ci[c, C_CH], ci[c, C_BLOCK]
-    nh = hist.shape[1] // 2
-    start = ((m - 1) * block) & (nh - 1)
-    spec = np.fft.rfft(hist[ch, start:start + 2 * block])
+    start = 2 * nh * ch + (((m - 1) * block) & (nh - 1))
+    spec = np.fft.rfft(hist[start:start + 2 * block])
     size = ci[c, C_FDL_SIZE]
     base = ci[c, C_FDL_START] + (m % size) * (block + 1)
     for k in range(block + 1):
@@ -194,12 +194,12 @@ def _segment_spectrum(ci, fdl, hist, c, m):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
-def _block_update(ci, parts, fdl, outbuf, hist, c, n):
+def _block_update(ci, parts, fdl, outbuf, hist, nh, c, n):
     """At a block start n (n % B == 0): push S_{m0-1}, then the tail output of block m0."""
     block = ci[c, C_BLOCK]
     n_part = ci[c, C_N_PART]
     m0 = n // block
-    _segment_spectrum(ci, fdl, hist, c, m0 - 1)
+    _segment_spectrum(ci, fdl, hist, nh, c, m0 - 1)
     size = ci[c, C_FDL_SIZE]
     nb = block + 1
     acc_re = np.zeros(nb)
@@ -224,13 +224,13 @@ def _block_update(ci, parts, fdl, outbuf, hist, c, n):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
-def _prime(ci, fdl, hist):
+def _prime(ci, fdl, hist, nh):
     """Fill every FDL from the histories for t < 0 (after a reset), so step 0 is a block start."""
     for c in range(ci.shape[0]):
         if ci[c, C_N_PART] == 0:
             continue
         for p in range(2, ci[c, C_FDL_SIZE] + 1):
-            _segment_spectrum(ci, fdl, hist, c, -p)
+            _segment_spectrum(ci, fdl, hist, nh, c, -p)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
@@ -244,7 +244,7 @@ def _min_block(ci):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
-def _block_updates(ci, parts, fdl, outbuf, hist, n):
+def _block_updates(ci, parts, fdl, outbuf, hist, nh, n):
     """Run the block update of every convolver whose block starts at step n.
 
     Call it at the top of step n (before any `_arrival`) whenever n is a multiple of
@@ -253,25 +253,24 @@ def _block_updates(ci, parts, fdl, outbuf, hist, n):
     """
     for c in range(ci.shape[0]):
         if ci[c, C_N_PART] > 0 and (n & (ci[c, C_BLOCK] - 1)) == 0:
-            _block_update(ci, parts, fdl, outbuf, hist, c, n)
+            _block_update(ci, parts, fdl, outbuf, hist, nh, c, n)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _arrival(ci, head, outbuf, hist, c, n):
-    """Output of convolver c at step n (after `_block_updates` ran for this step)."""
-    y = 0.0
-    if ci[c, C_N_PART] > 0:
-        y = outbuf[ci[c, C_OUT_START] + (n & (ci[c, C_BLOCK] - 1))]
+def _arrival(ci, head, outbuf, hist, nh, c, n):
+    """Output of convolver c at step n (after `_block_updates` ran for this step).
+
+    Straight-line code on purpose: no array slices (reference-count traffic) and no branches
+    around the head loop (either made this 10-20x slower once inlined into the step loop).
+    A convolver without FFT partitions reads its all-zero block output.
+    """
+    y = outbuf[ci[c, C_OUT_START] + (n & (ci[c, C_BLOCK] - 1))]
     hl = ci[c, C_HEAD_LEN]
-    if hl > 0:
-        nh = hist.shape[1] // 2
-        lmax = ci[c, C_OFFSET] + hl - 1
-        start = (n - lmax) & (nh - 1)
-        ch, hs = ci[c, C_CH], ci[c, C_HEAD_START]
-        x = hist[ch, start:start + hl]  # 1-D contiguous slices: the loop vectorises
-        taps = head[hs:hs + hl]
-        acc = 0.0
-        for j in range(hl):
-            acc += taps[j] * x[j]
-        y += acc
-    return y
+    lmax = ci[c, C_OFFSET] + hl - 1
+    # unsigned indices: the loop vectorises without negative-index wraparound code
+    xs = np.uintp(2 * nh * ci[c, C_CH] + ((n - lmax) & (nh - 1)))
+    hs = np.uintp(ci[c, C_HEAD_START])
+    acc = 0.0
+    for j in range(np.uintp(hl)):
+        acc += head[hs + j] * hist[xs + j]
+    return y + acc

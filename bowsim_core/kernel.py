@@ -6,7 +6,7 @@ results to one long call.
 
 State layout (designed so that core II adds *lines*, not a rewrite):
 
-* **Channels** are departure histories (rows of ``hist``, see `bowsim_core.fftconv`): the
+* **Channels** are departure histories (rings in ``hist``, see `bowsim_core.fftconv`): the
   waves leaving a junction into a waveguide segment. Base model: ``CH_DB`` (X wave leaving the
   bow toward the bridge, d_B), ``CH_DF`` (toward the nut, d_F), ``CH_E`` (X wave leaving the
   modal bridge, e), ``CH_TB`` / ``CH_TF`` (torsion, t_B / t_F). Core II appends Y-string,
@@ -24,15 +24,13 @@ d_B leaving the bow reaches the bridge junction in the same step; every bridge s
 from __future__ import annotations
 
 import numba
-import numpy as np
 
 from bowsim_core import config
-from bowsim_core.body import body_step
 from bowsim_core.fftconv import _arrival, _block_updates, _min_block, _push
 from bowsim_core.friction import solve_contact
 from bowsim_core.states import FREE
 
-# --- channels (rows of hist) ---------------------------------------------------------------
+# --- channels (rings in hist) ---------------------------------------------------------------
 CH_DB = 0  # d_B^X: X wave leaving the bow toward the bridge (m/s)
 CH_DF = 1  # d_F^X: X wave leaving the bow toward the nut
 CH_E = 2  # e_X: X wave leaving the modal bridge (lumped, §4.3.5)
@@ -57,8 +55,10 @@ P_MU_S = 4
 P_MU_D = 5
 P_V0 = 6
 P_H = 7  # time step h = 1/f_s (s)
-P_ALPHA = 8  # one-pole control smoothing coefficient (0 = none)
-N_PV = 9
+P_ALPHA = 8  # one-pole control smoothing coefficient (1 = none)
+P_M00 = 9  # modal_1d junction gain M = 2 Z0 / (1 + 2 Z0 Gamma) (§6.2)
+P_G00 = 10  # modal_1d half-jump Gamma = (h/2) sum_k 1/m_k
+N_PV = 11
 
 # --- int flags -------------------------------------------------------------------------------
 F_TORSION = 0
@@ -77,22 +77,42 @@ N_CS = 3
 I_STATE = 0  # previous contact state
 N_IS = 1
 
-# --- output rows (SignalBlock float fields, in this order) -----------------------------------
-OUT_FIELDS = (
-    "bow_point_velocity", "torsion_velocity",
-    "probe_displacement_x", "probe_displacement_y", "probe_velocity_x", "probe_velocity_y",
-    "bridge_force_x", "bridge_force_y", "bridge_velocity_x", "bridge_velocity_y",
-    "friction_force", "sliding_velocity", "contact_velocity", "effective_force",
-    "effective_bow_velocity", "fluctuating_force", "match_velocity", "nominal_force",
-    "nominal_bow_velocity", "beta",
+# --- output rows written by the kernel (the other SignalBlock fields are derived in
+# bowsim_core.simulator: zeros for the Y signals without dual polarisation, F_eff = max(0, F),
+# V_bEff = v_b without the longitudinal hair, beta constant)
+KERNEL_FIELDS = (
+    "bow_point_velocity", "torsion_velocity", "probe_displacement_x", "probe_velocity_x",
+    "bridge_force_x", "bridge_velocity_x", "friction_force", "sliding_velocity",
+    "contact_velocity", "nominal_force", "nominal_bow_velocity",
 )
-(O_VTR, O_W, O_PDX, O_PDY, O_PVX, O_PVY, O_FBX, O_FBY, O_VBX, O_VBY, O_F, O_S, O_VC,
- O_FEFF, O_VBEFF, O_FFLUC, O_VMATCH, O_FNOM, O_VB, O_BETA) = range(len(OUT_FIELDS))
+(O_VTR, O_W, O_PDX, O_PVX, O_FBX, O_VBX, O_F, O_S, O_VC, O_FNOM,
+ O_VB) = range(len(KERNEL_FIELDS))
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, i_x):
+    """§6.2 trapezoidal junction, modal_1d, on split real/imaginary mode arrays.
+
+    The same equations as `bowsim_core.body.body_step` with cos = 1, sin = 0 (checked against
+    it in tests/test_kernel_naive.py), laid out so that the 51-mode loops vectorise:
+    V_pred = Re sum q_k, F = M00 (i_x - V_pred), V_B = V_pred + Gamma00 F,
+    q_k <- E_k (q_k + g_k F). Returns (F, V_B); q is updated in place.
+    """
+    v = 0.0
+    for k in range(qr.size):
+        v += qr[k]
+    F = M00 * (i_x - v)
+    for k in range(qr.size):
+        a = qr[k] + gr[k] * F
+        b = qi[k] + gi[k] * F
+        qr[k] = Er[k] * a - Ei[k] * b
+        qi[k] = Er[k] * b + Ei[k] * a
+    return F, v + G00 * F
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
-def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, roles, pv,
-            flags, cs, istate, q, E, g, cos_t, sin_t, M, Gamma, out, state_out):
+def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, nh, roles, pv,
+            flags, cs, istate, body, out, state_out):
     """Advance the model by ``v_b.size`` steps starting at global step ``n0`` (spec §10).
 
     Parameters
@@ -105,27 +125,25 @@ def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, r
         Force on the string at the bow (N) used while the contact is free (F_eff = 0); zero
         in normal runs, an impulse for the linear tests of spec §16 items 1-3.
     beta : float
-        Bow position (fraction of L), constant over the block (recorded only).
-    ci, head, parts, fdl, outbuf, hist :
-        Convolver tables and state (`bowsim_core.fftconv`).
+        Bow position (fraction of L), constant over the block (not used by the loop).
+    ci, head, parts, fdl, outbuf, hist, nh :
+        Convolver tables and state, and the ring length (`bowsim_core.fftconv`).
     roles : int64 array
         Convolver index of each role ``R_*`` (-1 if absent).
     pv, flags : arrays
         Parameters ``P_*`` and switches ``F_*``.
     cs, istate : arrays
         Carried state ``S_*`` and ``I_*`` (updated in place).
-    q, E, g, cos_t, sin_t, M, Gamma :
-        Modal body state and constants (`bowsim_core.body`); q is updated in place.
-    out : float64 array [len(OUT_FIELDS), N]
+    body : float64 array [6, n_modes]
+        modal_1d body: rows q_re, q_im (state, updated in place), E_re, E_im, g_re, g_im
+        (from ``bowsim_core.body.ModalBody``; M and Gamma are in pv).
+    out : float64 array [len(KERNEL_FIELDS), N]
         Output rows ``O_*`` (SI units, see `bowsim_core.simulator.SignalBlock`).
     state_out : uint8 array [N]
         Contact state per step (``bowsim_core.states``).
 
-    Returns
-    -------
-    int
-        -1 if every step stayed finite, else the block-relative index of the first step whose
-        history velocity or bridge force was not finite (the block stops there).
+    Non-finite values are not tested here (that would cost a branch per step); the caller
+    checks the outputs of every block.
     """
     Z0, Zt, Zc, Zeff = pv[P_Z0], pv[P_ZT], pv[P_ZC], pv[P_ZEFF]
     mu_s, mu_d, v0, h, alpha = pv[P_MU_S], pv[P_MU_D], pv[P_V0], pv[P_H], pv[P_ALPHA]
@@ -139,30 +157,28 @@ def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, r
     c_xb, c_xf, c_tb, c_tf = roles[R_XB], roles[R_XF], roles[R_TB], roles[R_TF]
     c_p = roles[R_PROBE]
     probe_finger = flags[F_PROBE_SIDE] != 0
+    qr, qi, Er, Ei, gr, gi = body[0], body[1], body[2], body[3], body[4], body[5]
+    M00, G00 = pv[P_M00], pv[P_G00]
     vb_s, F_s, y_probe = cs[S_VB], cs[S_F], cs[S_PROBE_X]
     prev = istate[I_STATE]
-    bad = -1
     b_min = _min_block(ci)
     for i in range(v_b.size):
         n = n0 + i
         if b_min > 0 and (n & (b_min - 1)) == 0:
-            _block_updates(ci, parts, fdl, outbuf, hist, n)
+            _block_updates(ci, parts, fdl, outbuf, hist, nh, n)
         # 1. controls (one-pole smoothing, §4.5; exact for constant controls)
         vb_s += alpha * (v_b[i] - vb_s)
         F_s += alpha * (F_nom[i] - F_s)
         # 2. arrivals at the bow (§4.1, §4.2)
-        a_B = _arrival(ci, head, outbuf, hist, c_xb, n)
-        a_F = _arrival(ci, head, outbuf, hist, c_xf, n)
+        a_B = _arrival(ci, head, outbuf, hist, nh, c_xb, n)
+        a_F = _arrival(ci, head, outbuf, hist, nh, c_xf, n)
         b_B = 0.0
         b_F = 0.0
         if torsion:
-            b_B = _arrival(ci, head, outbuf, hist, c_tb, n)
-            b_F = _arrival(ci, head, outbuf, hist, c_tf, n)
+            b_B = _arrival(ci, head, outbuf, hist, nh, c_tb, n)
+            b_F = _arrival(ci, head, outbuf, hist, nh, c_tf, n)
         # 4. X friction on the load line (L1); F_eff = F_nom without dual polarisation
         v_h = a_B + a_F + b_B + b_F
-        if not np.isfinite(v_h):
-            bad = i
-            break
         F_eff = max(0.0, F_s)
         s_h = v_h - vb_s
         f, s, st = solve_contact(s_h, Zc, F_eff, prev, mu_s, mu_d, v0, forward_slip)
@@ -173,27 +189,24 @@ def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, r
         # 5. departures
         d_B = a_F + f * inv2Z0
         d_F = a_B + f * inv2Z0
-        _push(hist, CH_DB, n, d_B)
-        _push(hist, CH_DF, n, d_F)
+        _push(hist, nh, CH_DB, n, d_B)
+        _push(hist, nh, CH_DF, n, d_F)
         w = 0.0
         if torsion:
-            _push(hist, CH_TB, n, b_F + f * inv2Zt)
-            _push(hist, CH_TF, n, b_B + f * inv2Zt)
+            _push(hist, nh, CH_TB, n, b_F + f * inv2Zt)
+            _push(hist, nh, CH_TF, n, b_B + f * inv2Zt)
             w = b_B + b_F + f * inv2Zt
         # 6. bridge junction (§6.2): trapezoidal modal update, or rigid F_br = 2 Z0 d_B
         if modal:
-            F_x, F_y, V_x, V_y = body_step(q, E, g, cos_t, sin_t, M, Gamma, d_B, 0.0)
-            _push(hist, CH_E, n, V_x - d_B)
+            F_x, V_x = _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, d_B)
+            _push(hist, nh, CH_E, n, V_x - d_B)
         else:
             F_x = 2.0 * Z0 * d_B
             V_x = 0.0
-        if not np.isfinite(F_x):
-            bad = i
-            break
         # probe velocity, delayed by D = |x_p - x_b|/c0 (see bowsim_core.simulator): the
         # outgoing wave over 2D plus the arrival at the bow; v_tr if the probe is at the bow
         if c_p >= 0:
-            v_p = _arrival(ci, head, outbuf, hist, c_p, n)
+            v_p = _arrival(ci, head, outbuf, hist, nh, c_p, n)
             v_p += a_F if probe_finger else a_B
         else:
             v_p = a_B + a_F + f * inv2Z0
@@ -202,26 +215,16 @@ def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, r
         out[O_VTR, i] = a_B + a_F + f * inv2Z0
         out[O_W, i] = w
         out[O_PDX, i] = y_probe
-        out[O_PDY, i] = 0.0
         out[O_PVX, i] = v_p
-        out[O_PVY, i] = 0.0
         out[O_FBX, i] = F_x
-        out[O_FBY, i] = 0.0
         out[O_VBX, i] = V_x
-        out[O_VBY, i] = 0.0
         out[O_F, i] = f
         out[O_S, i] = s
         out[O_VC, i] = v_h + f * inv2Zeff
-        out[O_FEFF, i] = F_eff
-        out[O_VBEFF, i] = vb_s
-        out[O_FFLUC, i] = 0.0
-        out[O_VMATCH, i] = 0.0
         out[O_FNOM, i] = F_s
         out[O_VB, i] = vb_s
-        out[O_BETA, i] = beta
         state_out[i] = st
     cs[S_VB] = vb_s
     cs[S_F] = F_s
     cs[S_PROBE_X] = y_probe
     istate[I_STATE] = prev
-    return bad

@@ -46,15 +46,22 @@ from bowsim_core.kernel import (
     F_PROBE_SIDE,
     F_TORSION,
     I_STATE,
+    KERNEL_FIELDS,
     N_CH_BASE,
     N_CS,
     N_FLAGS,
     N_IS,
     N_PV,
     N_ROLES_BASE,
-    OUT_FIELDS,
+    O_FBX,
+    O_FNOM,
+    O_VB,
+    O_VC,
+    O_VTR,
     P_ALPHA,
+    P_G00,
     P_H,
+    P_M00,
     P_MU_D,
     P_MU_S,
     P_V0,
@@ -76,6 +83,16 @@ from bowsim_core.reflection import design_one_way, string_filters
 from bowsim_core.states import STICK
 
 __all__ = ["SignalBlock", "Run", "Simulator", "simulate", "Decimator"]
+
+OUT_FIELDS = (
+    "bow_point_velocity", "torsion_velocity",
+    "probe_displacement_x", "probe_displacement_y", "probe_velocity_x", "probe_velocity_y",
+    "bridge_force_x", "bridge_force_y", "bridge_velocity_x", "bridge_velocity_y",
+    "friction_force", "sliding_velocity", "contact_velocity", "effective_force",
+    "effective_bow_velocity", "fluctuating_force", "match_velocity", "nominal_force",
+    "nominal_bow_velocity", "beta",
+)
+"""The float fields of `SignalBlock`, in order."""
 
 CONTROL_SMOOTHING_S = 2e-3
 """Time constant (s) of the one-pole smoothing of v_b and F (spec §4.5: 1-5 ms). Constant
@@ -298,13 +315,15 @@ class _Model:
             from bowsim_core.body import ModalBody
             from bowsim_core.data import load_body_table
 
-            self.body = ModalBody.from_table(load_body_table(params.body.table), self.fs, Z0,
-                                             feat.body)
+            body = ModalBody.from_table(load_body_table(params.body.table), self.fs, Z0,
+                                        feat.body)
+            self.body = np.stack([np.zeros(body.E.size), np.zeros(body.E.size), body.E.real,
+                                  body.E.imag, body.g.real, body.g.imag])
+            self.pv[P_M00], self.pv[P_G00] = body.M[0, 0], body.Gamma[0, 0]
         else:
-            self.body = None
+            self.body = np.zeros((6, 0))
         self.cs = np.zeros(N_CS)
         self.istate = np.zeros(N_IS, np.int64)
-        self.q = np.zeros(0, np.complex128)
 
     def _probe_filter(self):
         """The probe's one-way filter over 2|x_p - x_b| (module docstring), or None at the bow."""
@@ -346,38 +365,41 @@ class _Model:
         d_B, d_F = sawtooth_departures(n, self.fs, self.f0, v_b0, self.beta)
         idx = n & (nh - 1)
         for ch, val in ((CH_DB, d_B), (CH_DF, d_F), (CH_E, -d_B)):
-            b.hist[ch, idx] = val
-            b.hist[ch, idx + nh] = val
-        _prime(b.ci, b.fdl, b.hist)
+            ring = b.channel(ch)
+            ring[idx] = val
+            ring[idx + nh] = val
+        _prime(b.ci, b.fdl, b.hist, nh)
         self.cs[:] = 0.0
         self.cs[S_VB], self.cs[S_F] = v_b0, F0
         self.istate[I_STATE] = STICK
-        if self.body is not None:
-            self.q = np.zeros(self.body.E.size, np.complex128)
+        self.body[:2] = 0.0  # q = 0: the body starts at rest
 
     def run(self, n0: int, v_b, F, f_drive) -> SignalBlock:
         """Advance by len(v_b) steps from global step n0."""
         n = v_b.size
-        out = np.empty((len(OUT_FIELDS), n))
+        out = np.empty((len(KERNEL_FIELDS), n))
         st = np.empty(n, np.uint8)
-        b, body = self.bank, self.body
-        if body is None:
-            E = g = np.zeros(0, np.complex128)
-            cos_t = sin_t = np.zeros(0)
-            M = Gamma = np.zeros((2, 2))
-        else:
-            E, g, cos_t, sin_t, M, Gamma = body.E, body.g, body.cos_t, body.sin_t, body.M, \
-                body.Gamma
-        bad = _kernel(n0, v_b, F, f_drive, self.beta, b.ci, b.head, b.parts, b.fdl, b.outbuf,
-                      b.hist, self.roles, self.pv, self.flags, self.cs, self.istate, self.q, E,
-                      g, cos_t, sin_t, M, Gamma, out, st)
-        if bad >= 0:
+        b = self.bank
+        _kernel(n0, v_b, F, f_drive, self.beta, b.ci, b.head, b.parts, b.fdl, b.outbuf,
+                b.hist, b.nh, self.roles, self.pv, self.flags, self.cs, self.istate, self.body,
+                out, st)
+        finite = np.isfinite(out[O_FBX]) & np.isfinite(out[O_VC]) & np.isfinite(out[O_VTR])
+        if not finite.all():
+            bad = int(np.argmin(finite))
             raise FloatingPointError(
                 f"non-finite state at step {n0 + bad} (t = {(n0 + bad) / self.fs:.6f} s): the "
                 f"run diverged; check the parameters (beta = {self.beta}, "
                 f"v_b = {v_b[bad]}, F = {F[bad]})")
-        return SignalBlock(first_sample=n0, sample_rate=self.fs, state=st,
-                           **{name: out[r] for r, name in enumerate(OUT_FIELDS)})
+        fields_ = {name: out[r] for r, name in enumerate(KERNEL_FIELDS)}
+        zeros = np.zeros(n)
+        fields_.update(
+            probe_displacement_y=zeros, probe_velocity_y=zeros.copy(),
+            bridge_force_y=zeros.copy(), bridge_velocity_y=zeros.copy(),
+            fluctuating_force=zeros.copy(), match_velocity=zeros.copy(),
+            effective_force=np.maximum(out[O_FNOM], 0.0),  # F_eff = max(0, F_nom), §5.1
+            effective_bow_velocity=out[O_VB].copy(),  # V_bEff = v_b without the hair (§8)
+            beta=np.full(n, self.beta))
+        return SignalBlock(first_sample=n0, sample_rate=self.fs, state=st, **fields_)
 
 
 def _control(value, n: int, name: str) -> np.ndarray:
