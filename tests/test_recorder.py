@@ -95,15 +95,26 @@ def test_recorder_in_process(ctx, tmp_path):
 
 
 def _publish_blocks(node, ex, n):
+    """Publish ``n`` blocks (paced at 1 per ms, 10x real time) and wait until the recorder's
+    /diagnostics report them all."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    recorded = [0]
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == "bowsim/recorder":
+                recorded[0] = int({kv.key: kv.value for kv in st.values}["messages"])
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     pub = node.create_publisher(message_class(TOPICS["/sim/bridge"][0]), "/sim/bridge",
                                 TOPICS["/sim/bridge"][1])
     assert spin_until(ex, lambda: pub.get_subscription_count() > 0, timeout=20)
     time.sleep(0.3)  # let the reliable writer/reader handshake settle
     for k in range(n):
         pub.publish(messages.bridge_block(helmholtz_block(k * BLOCK)))
-        if k % 20 == 0:
-            ex.spin_once(timeout_sec=0.001)
-    spin_until(ex, lambda: False, timeout=1.0)
+        ex.spin_once(timeout_sec=0.001)
+    assert spin_until(ex, lambda: recorded[0] >= n, timeout=30), recorded
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL],
