@@ -10,6 +10,7 @@ package_name = "bowsim_nodes"
 EXECUTABLES = {
     "recorder": "bowsim_nodes.recorder_node:main",
     "replay": "bowsim_nodes.replay_node:main",
+    "rerun_bridge": "bowsim_nodes.rerun_bridge_node:main",
     "simulator": "bowsim_nodes.simulator_node:main",
     "gesture": "bowsim_nodes.gesture_node:main",
     "classifier": "bowsim_nodes.classifier_node:main",
