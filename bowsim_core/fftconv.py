@@ -57,10 +57,9 @@ N_COLS = 11
 # Cost model for `choose_block` (ns, measured with numba 0.68 / rocket-fft on the dev machine):
 # one direct tap, one complex multiply-add per FFT bin, and the fixed cost of one block update
 # (rfft + irfft of size 2B plus bookkeeping) for each block size B.
-_NS_PER_TAP = 0.16
-_NS_PER_CMAC = 0.5
-_NS_BLOCK = {16: 700.0, 32: 900.0, 64: 1500.0, 128: 2500.0, 256: 4300.0, 512: 8000.0,
-             1024: 16000.0}
+_NS_PER_TAP = 0.085
+_NS_PER_CMAC = 0.48
+_NS_BLOCK = {16: 1180.0, 32: 1040.0, 64: 1540.0, 128: 2420.0, 256: 5140.0, 512: 10800.0}
 
 
 def _layout(offset: int, length: int, block: int) -> tuple[int, int, int]:
