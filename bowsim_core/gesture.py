@@ -278,6 +278,8 @@ class ControlSanitizer:
             raise ValueError("force, velocity and beta must have the same length >= 1, got "
                              + ", ".join(str(v.size) for v in values.values()))
         violations: list[Violation] = []
+        if self._clean(values, control_rate):  # the common case, in a few array operations
+            return self._result(values, violations, True)
         # 1. non-finite samples: repaired with the previous good sample of the same quantity
         for qi, q in enumerate(QUANTITIES):
             x = values[q]
@@ -311,7 +313,20 @@ class ControlSanitizer:
                                             _slew_allowed(q, limit)))
         for v in violations:
             self.counts[v.rule] += 1
-        accepted = not violations or self.policy.mode == "clamp"
+        return self._result(values, violations, not violations or self.policy.mode == "clamp")
+
+    def _clean(self, values: dict, control_rate: float) -> bool:
+        """Whether a block breaks no rule at all."""
+        x = np.vstack([values[q] for q in QUANTITIES])
+        if not np.isfinite(x).all() or (x[0] < 0).any() or (x[2] <= BETA_OPEN_RANGE[0]).any() \
+                or (x[2] >= BETA_OPEN_RANGE[1]).any():
+            return False
+        ref = x[:, :1] if self._last is None else np.array(self._last)[:, None]
+        limit = np.array([self.policy.slew(q) for q in QUANTITIES]) / control_rate
+        return bool((np.abs(np.diff(x, axis=1, prepend=ref))
+                     <= (limit * (1 + 1e-12))[:, None]).all())
+
+    def _result(self, values: dict, violations: list, accepted: bool) -> SanitizeResult:
         message = None
         if violations:
             if self._burst_blocks == 0:

@@ -113,6 +113,7 @@ def test_mid_wedge_constant_gesture_is_helmholtz(executor, ros_context, spin):
     np.testing.assert_allclose(force, 0.4)
     np.testing.assert_allclose(beta, 0.1)
     assert n["probe"].changes and n["probe"].changes[-1].regime_name == "helmholtz"
+    assert n["classifier"].counters["gaps"] == 0  # nothing lost in fast mode
     assert n["probe"].configs and n["probe"].configs[-1].body == "rigid"
 
 

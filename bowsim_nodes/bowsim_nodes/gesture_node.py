@@ -120,7 +120,7 @@ class GestureNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        period = min(0.002, self.block / self.rate / 2)
+        period = min(0.005, self.block / self.rate / 2)  # wall: keeps ahead in both modes
         self.timer = self.create_timer(period, self._publish_ahead, clock=steady)
         self.diag_timer = self.create_timer(1.0, self._diagnostics, clock=steady)
         self.get_logger().info(f"gesture from {self.track.source} ({self.track.duration:.3f} s"

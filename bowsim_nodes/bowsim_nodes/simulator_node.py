@@ -295,6 +295,8 @@ class SimulatorNode(Node):
         if self.duration_s > 0 and self.n >= self.duration_s * self.fs:
             return
         if self.mode == "fast":
+            # One block per executor turn: an executor takes one message per subscription
+            # per turn, so a burst of blocks would overflow the in-process subscribers.
             if self._controls_ready():
                 self._step_block()
             return

@@ -1,0 +1,242 @@
+"""Benchmark of the ROS graph: real-time losses, overruns and latency; fast-mode throughput.
+
+* Real time (60 s, ``--soak`` for 10 min): the installed ``simulator`` (realtime mode),
+  ``gesture`` (live knobs) and ``classifier`` executables run as three processes under a
+  reserved ROS domain (localhost discovery). A probe node in this process flips the gesture's
+  ``force`` knob between two values every 0.5 s through the parameter service and times each
+  flip to the first ``/sim/contact`` block whose ``nominal_force`` shows it. At the end the
+  simulator is stopped (``duration_s``) and the block counts are read from ``/diagnostics``.
+* Fast mode: simulator, gesture and classifier composed in this process on one executor
+  (as the bringup does); the graph's sim-time rate is compared with the bare kernel's
+  (``Simulator.step`` in a loop, same model, same block size) measured just before.
+
+The last stdout line is one flat JSON object (keys in benchmarks/README.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bowsim_nodes"))
+BIN = ROOT / "ros_ws" / "install" / "bowsim_nodes" / "lib" / "bowsim_nodes"
+FORCES = (0.35, 0.45)  # N, both inside the wedge at beta = 0.1
+BETA = 0.1
+FLIP_S = 0.5
+
+
+def kernel_rate(seconds: float) -> float:
+    """Sim seconds per wall second of the bare streaming kernel (default model)."""
+    from bowsim_core.params import ModelParams
+    from bowsim_core.simulator import Decimator, Simulator
+
+    params = ModelParams()
+    sim = Simulator(params, beta=BETA)
+    dec = Decimator(params.numerics.fs, params.numerics.output_rate)
+    n = 441 * params.numerics.decimation
+    dec(sim.step(n, v_b=0.05, F=FORCES[0]))  # compile
+    blocks = int(seconds * params.numerics.fs / n)
+    t0 = time.perf_counter()
+    for _ in range(blocks):
+        dec(sim.step(n, v_b=0.05, F=FORCES[0]))
+    return blocks * n / params.numerics.fs / (time.perf_counter() - t0)
+
+
+def classifier_ms_per_block(seconds: float) -> float:
+    """Wall ms of ``StreamingClassifier.push`` per 441-sample block (one window per block)."""
+    from bowsim_core.classifier import StreamingClassifier
+    from bowsim_core.params import ModelParams
+    from bowsim_core.simulator import simulate
+
+    params = ModelParams()
+    out = simulate(params, seconds, 0.05, FORCES[0], BETA).output
+    sc = StreamingClassifier(out.sample_rate, params.string.f0, params.numerics.f_c)
+    blocks = len(out) // 441
+    t0 = time.perf_counter()
+    for k in range(blocks):
+        sl = slice(441 * k, 441 * (k + 1))
+        sc.push(441 * k, out.bridge_force_x[sl], out.state[sl], BETA, 0.05)
+    return (time.perf_counter() - t0) / blocks * 1e3
+
+
+def fast_graph_rate(seconds: float, whole_graph: bool = True) -> float:
+    """Sim seconds per wall second of simulator + gesture + classifier on one executor
+    (``whole_graph=False``: the simulator node alone, on its default controls)."""
+    import rclpy
+    from bowsim_nodes.classifier_node import ClassifierNode
+    from bowsim_nodes.gesture_node import GestureNode
+    from bowsim_nodes.simulator_node import SimulatorNode
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    sim = SimulatorNode(context=ctx, parameter_overrides=[
+        Parameter("mode", value="fast"), Parameter("duration_s", value=seconds),
+        Parameter("default_force", value=FORCES[0]), Parameter("default_beta", value=BETA),
+        Parameter("gesture_timeout_s", value=0.0)])
+    nodes = [sim]
+    if whole_graph:
+        nodes = [ClassifierNode(context=ctx), sim, GestureNode(context=ctx, parameter_overrides=[
+            Parameter("force", value=FORCES[0]), Parameter("beta", value=BETA),
+            Parameter("use_sim_time", value=True)])]
+    for node in nodes:
+        ex.add_node(node)
+    try:
+        while sim.counters["blocks"] < 2:  # past start-up and the first re-placement
+            ex.spin_once(timeout_sec=0.01)
+        t0, s0 = time.perf_counter(), sim.sim_time_s
+        while sim.sim_time_s < seconds:
+            ex.spin_once(timeout_sec=0.01)
+        return (sim.sim_time_s - s0) / (time.perf_counter() - t0)
+    finally:
+        ex.shutdown()
+        for node in reversed(nodes):
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def realtime_run(seconds: float) -> dict:
+    """Three processes in real time; returns the graph_rt_* figures."""
+    import rclpy
+    from bowsim_msgs.msg import ContactBlock
+    from diagnostic_msgs.msg import DiagnosticArray
+    from domain_coordinator import domain_id
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from bowsim_nodes import messages, qos
+
+    with domain_id() as did, tempfile.TemporaryDirectory() as logdir:
+        env = {**os.environ, "ROS_DOMAIN_ID": str(did),
+               "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
+        os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+        commands = {"simulator": ["-p", "mode:=realtime"],
+                    "gesture": ["-p", f"force:={FORCES[0]}", "-p", f"beta:={BETA}"],
+                    "classifier": []}
+        procs = {name: subprocess.Popen(
+            [str(BIN / name), "--ros-args", *args], env=env,
+            stdout=open(Path(logdir) / f"{name}.log", "w"), stderr=subprocess.STDOUT)  # noqa: SIM115
+            for name, args in commands.items()}
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=did)
+        node = Node("bench_probe", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        diag: dict[str, dict[str, str]] = {}
+        state = {"target": None, "old": FORCES[0], "t0": 0.0}
+        latencies: list[float] = []
+
+        def on_contact(msg: ContactBlock) -> None:
+            if state["target"] is None:
+                return
+            f = messages.view(msg.nominal_force)
+            step = state["target"] - state["old"]
+            if np.any(np.abs(f - state["old"]) > 0.01 * abs(step)):
+                latencies.append((time.monotonic() - state["t0"]) * 1e3)
+                state["old"], state["target"] = state["target"], None
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for s in msg.status:
+                diag[s.name] = {kv.key: kv.value for kv in s.values}
+
+        node.create_subscription(ContactBlock, qos.CONTACT_TOPIC, on_contact, qos.SIGNAL_QOS)
+        node.create_subscription(DiagnosticArray, qos.DIAGNOSTICS_TOPIC, on_diag,
+                                 qos.DIAGNOSTICS_QOS)
+        gesture = node.create_client(SetParameters, "/gesture/set_parameters")
+        simulator = node.create_client(SetParameters, "/simulator/set_parameters")
+
+        def spin_for(s: float) -> None:
+            end = time.monotonic() + s
+            while time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.005)
+
+        def set_param(client, name, value):
+            msg = Parameter(name, value=value).to_parameter_msg()
+            req = SetParameters.Request(parameters=[msg])
+            return client.call_async(req)
+
+        try:
+            end = time.monotonic() + 60.0
+            while time.monotonic() < end and not (
+                    gesture.service_is_ready() and simulator.service_is_ready()
+                    and "bowsim/classifier" in diag
+                    and int(diag["bowsim/classifier"]["blocks"]) > 10):
+                spin_for(0.05)
+            if "bowsim/classifier" not in diag:
+                raise RuntimeError("the graph did not come up")
+            t_end = time.monotonic() + seconds
+            k = 0
+            while time.monotonic() < t_end:
+                k += 1
+                state["old"] = FORCES[(k - 1) % 2]
+                state["t0"] = time.monotonic()
+                state["target"] = FORCES[k % 2]
+                set_param(gesture, "force", FORCES[k % 2])
+                spin_for(FLIP_S)
+            stop = float(diag["bowsim/simulator"]["sim_time_s"]) + 0.05
+            set_param(simulator, "duration_s", stop)
+            spin_for(3.0)  # two diagnostics periods after the last block
+            sim, cls = diag["bowsim/simulator"], diag["bowsim/classifier"]
+            return {
+                "graph_rt_duration_s": round(seconds, 1),
+                "graph_rt_blocks": int(sim["blocks"]),
+                "graph_rt_lost_blocks": int(sim["blocks"]) - int(cls["blocks"]),
+                "graph_rt_overruns": int(sim["overruns"]),
+                "graph_rt_latency_p50_ms": round(float(np.percentile(latencies, 50)), 2),
+                "graph_rt_latency_p99_ms": round(float(np.percentile(latencies, 99)), 2),
+                "graph_rt_latency_samples": len(latencies),
+            }
+        finally:
+            for proc in procs.values():
+                proc.send_signal(signal.SIGINT)
+            for proc in procs.values():
+                try:
+                    proc.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, default=60.0, help="real-time run length [s]")
+    parser.add_argument("--soak", action="store_true", help="10-minute real-time run instead")
+    parser.add_argument("--fast-seconds", type=float, default=5.0,
+                        help="sim time of the fast-mode graph run [s]")
+    args = parser.parse_args()
+    figures = {}
+    bare = kernel_rate(args.fast_seconds)
+    graph = fast_graph_rate(args.fast_seconds)
+    alone = fast_graph_rate(args.fast_seconds, whole_graph=False)
+    figures["graph_kernel_rt_factor"] = round(bare, 2)
+    figures["graph_kernel_ms_per_block"] = round(10.0 / bare, 3)
+    figures["graph_classifier_ms_per_block"] = round(classifier_ms_per_block(2.0), 3)
+    figures["graph_fast_rt_factor"] = round(graph, 2)
+    figures["graph_fast_fraction"] = round(graph / bare, 3)
+    figures["graph_fast_simulator_only_fraction"] = round(alone / bare, 3)
+    figures.update(realtime_run(600.0 if args.soak else args.seconds))
+    if args.soak:
+        figures = {k.replace("graph_rt_", "graph_soak_"): v for k, v in figures.items()}
+    print(json.dumps(figures))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
