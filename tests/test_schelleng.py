@@ -15,7 +15,7 @@ from bowsim_core.classifier import classify_run
 from bowsim_core.cli import main as cli_main
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.params import ModelParams
-from bowsim_core.schelleng import MapConfig, load_map, run_cells, run_map
+from bowsim_core.schelleng import MapConfig, beta_grid, load_map, run_cells, run_map
 from bowsim_core.schelleng_bounds import (
     analytic_bounds,
     body_harmonic_admittance,
@@ -248,3 +248,86 @@ def test_cli_reproduce_writes_figures_and_summaries(tmp_path):
     assert (tmp_path / "compare_M1.png").exists()
     with pytest.raises(ParameterError, match="--reproduce"):
         cli_main(["schelleng", "--reproduce", "M9", "--out", str(out)])
+
+
+# --- spec §16 items 15-19 and 22 on a reduced grid ----------------------------------------
+# Reduction: every other β and every other force of the seed's 20 x 20 grid (10 x 10 cells,
+# β_i for i = 0, 2, ..., 18 and F_j for j = 0, 2, ..., 18), with the full protocol otherwise
+# (1.0 s runs, v_b = 0.05 m/s, sawtooth start, last 0.4 s classified). Every cell is therefore
+# identical to the corresponding cell of the full map; what changes is the resolution of the
+# extracted bounds (one grid step is 25^(2/19) = 1.40 x in force) and the number of columns
+# in the fits.
+def reduced(preset: str) -> MapConfig:
+    full = MapConfig.from_preset(preset)
+    return MapConfig(full.params, full.betas[::2], full.forces[::2], full.v_b, full.duration,
+                     preset=preset)
+
+
+@pytest.fixture(scope="module")
+def maps():
+    return {p: run_map(reduced(p), None, progress=False) for p in ("M1", "M2")}
+
+
+def test_maps_are_finite_and_fully_labelled(maps):
+    for smap in maps.values():
+        assert smap.complete
+        for r in smap.rows:
+            assert r["regime"] != "unknown"
+            assert all(math.isfinite(r[c]) for c in ("q", "k", "d", "rho", "F_eff_max",
+                                                     "V_bEff_min", "V_bEff_max"))
+
+
+def test_item15_f_max_slope(maps):
+    for smap in maps.values():
+        s = smap.bounds().f_max_slope
+        assert s.n >= 3
+        assert -1.8 <= s.slope <= -0.7
+
+
+def test_item16_f_min_slope_modal(maps):
+    s = maps["M2"].bounds().f_min_slope
+    assert s.n >= 4
+    assert -3.0 <= s.slope <= -1.3
+
+
+def test_item17_f_max_rigid_close_to_modal(maps):
+    r, m = maps["M1"].bounds(), maps["M2"].bounds()
+    cols = [i for i in range(r.betas.size) if r.betas[i] <= 0.125
+            and math.isfinite(r.F_max[i]) and math.isfinite(m.F_max[i])]
+    assert len(cols) >= 3
+    within = sum(abs(int(r.j_hi[i]) - int(m.j_hi[i])) <= 1 for i in cols)
+    assert within >= 0.7 * len(cols)
+
+
+def test_item18_modal_f_min_not_below_rigid(maps):
+    r, m = maps["M1"].bounds(), maps["M2"].bounds()
+    assert np.all(m.j_lo >= r.j_lo - 1)
+    n_F = maps["M2"].forces.size
+    for smap, b in ((maps["M1"], r), (maps["M2"], m)):
+        no_h = ~np.any(smap.codes == H, axis=1)
+        assert np.all(b.j_lo[no_h] == n_F) and np.all(b.j_lo[~no_h] < n_F)
+    # the body adds a minimum force: at small β the modal band starts higher than the rigid one
+    small = r.betas <= 0.05
+    assert np.sum(m.j_lo[small]) > np.sum(r.j_lo[small])
+
+
+def test_item19_rigid_plain_string_bottom_row_is_helmholtz():
+    # rigid body, no stiffness, no torsion; F = 0.1 N, every seed-grid β >= 0.05, 1 s runs
+    p = ModelParams.from_dict({"features": {"body": "rigid", "torsion": False,
+                                            "bending_stiffness": False}})
+    b = beta_grid(20)
+    smap = run_map(MapConfig(p, tuple(b[b >= 0.05]), (0.1,), VB, 1.0), None, progress=False)
+    assert smap.count("helmholtz") >= 0.8 * len(smap.rows)
+
+
+def test_item22_longitudinal_hair_map_is_at_least_as_playable(maps):
+    cfg = reduced("M4")
+    try:
+        simulate(cfg.params, 0.01, VB, 0.5, 0.1)
+    except ParameterError as exc:
+        if "hair" not in str(exc):
+            raise
+        pytest.skip(f"longitudinal hair not in this kernel yet: {exc}")
+    m4, m2 = run_map(cfg, None, progress=False), maps["M2"]
+    assert m4.count("helmholtz") >= 0.9 * m2.count("helmholtz")
+    assert m4.count("alf") >= m2.count("alf")
