@@ -426,14 +426,17 @@ def ensure_analytics_disabled() -> None:
 
 
 def open_command(rrd_path: str | os.PathLike) -> str:
-    """The shell command that opens ``rrd_path`` in the Rerun viewer of the venv."""
-    return f"rerun {Path(rrd_path).resolve()}"
+    """The shell command that opens ``rrd_path`` in the Rerun viewer of this environment."""
+    venv_rerun = Path(sys.executable).parent / "rerun"
+    exe = str(venv_rerun) if venv_rerun.is_file() else "rerun"
+    return f"{exe} {Path(rrd_path).resolve()}"
 
 
 def print_open_command(rrd_path: str | os.PathLike) -> str:
     """Print (and return) the command that opens the ``.rrd`` in Rerun."""
     cmd = open_command(rrd_path)
-    print(f"open in Rerun:  {cmd}   (or: . tools/env.sh && {cmd})")
+    print(f"open in Rerun:  {cmd}")
+    print("                (no display here? add --web-viewer and open the printed URL)")
     return cmd
 
 
@@ -445,17 +448,26 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                         help="keep every N-th sample of the signal series (default 1: all)")
 
 
+def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
+               decimate: int = 1) -> ConversionReport:
+    """Convert a run to ``.rrd`` and print its regime timeline, the file paths and the command
+    that opens it in Rerun (what ``bowsim rrd`` and ``make demo`` show)."""
+    rep = mcap_to_rrd(mcap_path, rrd_path, decimate=decimate)
+    with RunReader(mcap_path) as reader:
+        print(format_regime_timeline(regime_timeline(reader)))
+    print(f"run:    {Path(mcap_path).resolve()}")
+    print(f"rerun:  {rep.rrd_path.resolve()} (recording {rep.recording_id}, {rep.samples} "
+          f"scalar samples, {rep.labels} regime labels, {rep.orbits} orbit strips)")
+    print_open_command(rep.rrd_path)
+    return rep
+
+
 def run(args: argparse.Namespace) -> int:
     """``bowsim rrd RUN.mcap -o RUN.rrd``."""
     ensure_analytics_disabled()
     try:
-        rep = mcap_to_rrd(args.run, args.output, decimate=args.decimate)
-        with RunReader(args.run) as reader:
-            print(format_regime_timeline(regime_timeline(reader)))
+        report_run(args.run, args.output, decimate=args.decimate)
     except (DataFileError, ValueError, OSError) as exc:
         print(f"bowsim rrd: {exc}", file=sys.stderr)
         return 1
-    print(f"{rep.rrd_path}: recording {rep.recording_id}, {rep.samples} scalar samples, "
-          f"{rep.labels} regime labels, {rep.orbits} orbit strips")
-    print_open_command(rep.rrd_path)
     return 0
