@@ -112,6 +112,21 @@ def trim(m: Motion, t_from: float, t_to: float) -> Motion:
                   m.position, m.source)
 
 
+def helmholtz_start(run_path: str | os.PathLike, duration: float, margin: float
+                    ) -> float | None:
+    """Start time [s] that centres ``duration`` in the longest Helmholtz span of the run's
+    regime labels (where a video of steady bowing belongs); None if no span is long enough."""
+    from bowsim_core.viz import regime_timeline
+
+    with RunReader(run_path) as r:
+        spans = [s for s in regime_timeline(r) if s.regime == "helmholtz"]
+    spans = [s for s in spans if s.end_s - s.start_s >= duration + 2 * margin]
+    if not spans:
+        return None
+    best = max(spans, key=lambda s: s.end_s - s.start_s)
+    return 0.5 * (best.start_s + best.end_s - duration)
+
+
 def estimate_period(v: np.ndarray, fs: float, fmin: float = PERIOD_FMIN,
                     fmax: float = PERIOD_FMAX) -> float:
     """Fundamental period [s] from the highest normalised-autocorrelation peak in
@@ -328,6 +343,7 @@ def format_metrics(metrics: dict, labels: tuple[str, str]) -> str:
         ("lag (other late)", f"{metrics['lag_s'] * 1e3:+.4f} ms "
                              f"(window +-{metrics['max_lag_s'] * 1e3:.3f} ms"
                              f"{', period-locked' if metrics['period_lock'] else ''})"),
+        ("placed at", f"{metrics['start_s']:.4f} s of {ref} time (before the lag)"),
         ("correlation", f"{metrics['correlation']:.4f}"),
         (f"period {ref}", f"{metrics['period_reference_s'] * 1e3:.4f} ms"),
         (f"period {oth}", f"{metrics['period_other_s'] * 1e3:.4f} ms"),
@@ -401,7 +417,8 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                              "displacement for two runs)")
     parser.add_argument("--start", type=float, default=None,
                         help="run time [s] where the other's first frame goes before the lag "
-                             "search (default: centred in the run)")
+                             "search (default for a trace: centred in the run's longest "
+                             "Helmholtz span, else in the run)")
     parser.add_argument("--max-lag", type=float, default=0.01, help="lag window +- [s]")
     parser.add_argument("--period-lock", action="store_true",
                         help="search the lag within +-P/2 only (P from the run)")
@@ -427,6 +444,8 @@ def run(args: argparse.Namespace) -> int:
                                       else tr.as_displacement(),
                                       label="video (SYNTHETIC)" if tr.synthetic else "video")
             ref = motion_from_run(args.run, q)
+            if args.start is None:
+                args.start = helmholtz_start(args.run, other.duration, args.max_lag)
         res = compare(ref, other, component=args.component, start=args.start,
                       max_lag=args.max_lag, period_lock=args.period_lock)
         if args.rrd:

@@ -155,6 +155,9 @@ def test_compare_cli_with_run_and_two_runs(tmp_path, capsys):
     trace.write_trace(tr_path, trace.synthetic_trace(duration=0.1, lag=0.002, rounding=0,
                                                      y_ratio=0.3, y_delay=7 / 44100,
                                                      frame_rate=10_000), unit="mm")
+    # default placement: centred in the longest Helmholtz span (labels end at 0.11-0.20 s)
+    assert compare.helmholtz_start(run, 0.05, 0.01) == pytest.approx(0.13)
+    assert compare.helmholtz_start(run, 0.2, 0.01) is None
     rrd = tmp_path / "cmp.rrd"
     assert main(["compare", str(run), str(tr_path), "--start", str(22 * P),
                  "--period-lock", "--json", "--rrd", str(rrd)]) == 0
