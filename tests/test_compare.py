@@ -140,10 +140,8 @@ def test_example_trace_is_the_documented_synthetic_file(tmp_path):
     np.testing.assert_allclose(ex.x, regenerated.x, rtol=1e-8, atol=1e-15)
 
 
-pytest.importorskip("rclpy")
-
-
 def test_compare_cli_with_run_and_two_runs(tmp_path, capsys):
+    pytest.importorskip("rclpy")  # the fixture run is serialised by rclpy
     from mcap_fixtures import write_run
 
     from bowsim_core.cli import main
