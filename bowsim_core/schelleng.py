@@ -79,8 +79,10 @@ _MAP_OFF = {"body": "rigid", "dual_polarization": False, "hair_longitudinal": Fa
             "stick_modes": False}
 
 COLUMNS = ("i", "j", "beta", "F", "regime", "code", "q", "k", "d", "rho", "m", "confidence",
-           "F_eff_max", "F_eff_min", "V_bEff_min", "V_bEff_max")
-"""Columns of the per-cell table; F_eff and V_bEff extremes are over the classified window."""
+           "F_eff_max", "F_eff_min", "V_bEff_min", "V_bEff_max", "F_br_max")
+"""Columns of the per-cell table (spec §15.1): grid indices, β, F [N], the §14 label and its
+features, and over the classified window the extremes of F_eff [N] and V_bEff [m/s] and the
+largest |F_br,X| [N] (a growth check)."""
 _INT_COLUMNS = {"i", "j", "code", "m"}
 _STR_COLUMNS = {"regime"}
 
@@ -206,7 +208,8 @@ def _run_cell(cfg: MapConfig, consts: dict, sim, i: int, j: int) -> dict:
             "q": lab.q, "k": lab.k, "d": lab.d, "rho": lab.rho, "m": lab.m,
             "confidence": lab.confidence, "F_eff_max": float(F_eff.max()),
             "F_eff_min": float(F_eff.min()), "V_bEff_min": float(V_bEff.min()),
-            "V_bEff_max": float(V_bEff.max())}
+            "V_bEff_max": float(V_bEff.max()),
+            "F_br_max": float(np.abs(blk.bridge_force_x[w]).max())}
 
 
 def run_cells(cfg: MapConfig, cells: Sequence[tuple[int, int]]) -> list[dict]:

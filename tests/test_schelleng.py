@@ -331,3 +331,22 @@ def test_item22_longitudinal_hair_map_is_at_least_as_playable(maps):
     m4, m2 = run_map(cfg, None, progress=False), maps["M2"]
     assert m4.count("helmholtz") >= 0.9 * m2.count("helmholtz")
     assert m4.count("alf") >= m2.count("alf")
+
+
+def test_item26_labels_do_not_depend_on_the_sample_rate():
+    # 5 x 5 sub-grid (every 4th β and F of the seed grid, from index 2), modal_1d body, at f_s
+    # and 2 f_s with f_c fixed in Hz. Reduction: 0.5 s runs (both rates alike).
+    base = MapConfig.from_preset("M2")
+    f_c = base.params.numerics.f_c
+    rows = {}
+    for fs in (88200.0, 176400.0):
+        params = dataclasses.replace(base.params, numerics=dataclasses.replace(
+            base.params.numerics, fs=fs, lowpass_cutoff_hz=f_c))
+        cfg = MapConfig(params, base.betas[2::4], base.forces[2::4], VB, 0.5, preset="M2")
+        rows[fs] = run_map(cfg, None, progress=False).rows
+    agree = sum(a["regime"] == b["regime"] for a, b in zip(rows[88200.0], rows[176400.0],
+                                                           strict=True))
+    assert agree >= 0.85 * 25
+    for a, b in zip(rows[88200.0], rows[176400.0], strict=True):
+        assert math.isfinite(a["F_br_max"]) and math.isfinite(b["F_br_max"])
+        assert b["F_br_max"] <= 1.5 * a["F_br_max"] and a["F_br_max"] <= 1.5 * b["F_br_max"]
