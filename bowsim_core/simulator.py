@@ -272,14 +272,7 @@ class _Model:
         s, fr, num, feat = params.string, params.friction, params.numerics, params.features
         self.fs = float(num.fs)
         self.f0 = float(s.f0)
-        self.modal = feat.body != "rigid"
-        if feat.body == "modal_2d" or feat.dual_polarization:
-            raise ParameterError("features.body", feat.body, "{'rigid', 'modal_1d'}",
-                                 "core II (dual polarisation, modal_2d, hair lines, stick "
-                                 "modes) is not implemented in this kernel yet")
-        if feat.hair_longitudinal or feat.stick_modes:
-            raise ParameterError("features.hair_longitudinal", feat.hair_longitudinal,
-                                 "{False}", "core II hair lines are not implemented yet")
+        self.modal = feat.body != "rigid"  # core II features use model2.FullModel
         self.filters = string_filters(params, beta)
         specs = [(CH_E if self.modal else CH_DB, self.filters["string_bridge"]),
                  (CH_DF, self.filters["string_finger"])]
@@ -442,7 +435,10 @@ class Simulator:
     """
 
     def __init__(self, params, beta: float, *, _block_override: int | None = None) -> None:
-        self._model = _Model(params, beta, _block_override)
+        from bowsim_core.model2 import FullModel, uses_full_model
+
+        model = FullModel if uses_full_model(params.features) else _Model  # core II: §7-9
+        self._model = model(params, beta, _block_override)
         self.params = params
         self.beta = self._model.beta
         self.fs = self._model.fs

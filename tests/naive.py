@@ -253,3 +253,234 @@ def kernel_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
             out[name][n] = v
         out["state"][n] = st
     return out
+
+
+# ============================================================================================
+# Physics core II (spec §7-10): per-sample reference of bowsim_core.kernel2 (every toggle)
+# ============================================================================================
+
+
+class _Line:
+    """One waveguide segment written the plain way: a dense reflection function and the full
+    departure history it reads (index H + n is step n; zeros before t = 0 unless set)."""
+
+    def __init__(self, filt, size):
+        self.r = filt.taps()
+        self.d = np.zeros(size)
+
+    def arrival(self, k):  # sum_{j >= 1} r[j] d[k - j]: d[k-1], d[k-2], ..., d[k-r.size+1]
+        return float(np.dot(self.r[1:], self.d[k - 1:k - self.r.size:-1]))
+
+
+class _Modes:
+    """Modal junction of spec §6.2 / §9.1 (trapezoidal, joint solve), mode by mode.
+
+    ``Z`` is the 2x2 impedance matrix (2 Z0 I at the bridge, diag(Z_bL0, Z_bt0) at the tip);
+    ``step(i)`` returns (F, V) for the 2-vector of inputs i (the waves arriving at the bridge,
+    or twice the waves arriving at the tip).
+    """
+
+    def __init__(self, f_hz, Q, m_kg, theta_rad, fs, Z):
+        h = 1.0 / fs
+        self.modes = []
+        for f, q_, m, t in zip(f_hz, Q, m_kg, theta_rad, strict=True):
+            w = 2 * math.pi * f
+            sig = w / (2 * q_)
+            wd = w * math.sqrt(1 - 1 / (4 * q_ * q_))
+            self.modes.append(dict(E=complex(math.exp(-sig * h) * math.cos(wd * h),
+                                             math.exp(-sig * h) * math.sin(wd * h)),
+                                   g=(h / m) * complex(1.0, sig / wd), c=math.cos(t),
+                                   s=math.sin(t), m=m, q=0j))
+        self.Gam = np.zeros((2, 2))
+        for md in self.modes:
+            u = np.array([md["c"], md["s"]])
+            self.Gam += 0.5 * h / md["m"] * np.outer(u, u)
+        self.Z = np.asarray(Z, dtype=float)
+
+    def step(self, i):
+        V_pred = np.array([sum(md["q"].real * md["c"] for md in self.modes),
+                           sum(md["q"].real * md["s"] for md in self.modes)])
+        F = np.linalg.solve(np.eye(2) + self.Z @ self.Gam, self.Z @ (np.asarray(i) - V_pred))
+        V = V_pred + self.Gam @ F
+        for md in self.modes:
+            md["q"] = md["E"] * (md["q"] + md["g"] * (F[0] * md["c"] + F[1] * md["s"]))
+        return F, V
+
+
+def kernel_full_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
+    """Slow reference of the full model (spec §10 with every toggle of §1.1).
+
+    Written independently of ``bowsim_core.kernel2``: each segment is a `_Line` (dense taps,
+    full history), the bridge and the stick-mode tip are `_Modes` (the §6.2 / §9.1 formulas
+    mode by mode with a 2x2 solve), the friction is ``solve_contact`` run as plain Python.
+    modal_1d uses the X-projected masses with theta = 0 (Y then sees a rigid bridge: V_Y = 0).
+
+    Returns a dict of arrays named like every ``SignalBlock`` float field plus ``state``.
+    """
+    from bowsim_core.data import load_body_table, load_stick_table
+    from bowsim_core.friction import solve_contact
+    from bowsim_core.reflection import design_one_way, hair_filters, string_filters
+
+    solve = solve_contact.py_func
+    s, fr, num, feat, hp = (params.string, params.friction, params.numerics, params.features,
+                            params.hair)
+    fs, h = num.fs, 1.0 / num.fs
+    n_steps = len(v_b)
+    f_drive = np.zeros(n_steps) if f_drive is None else np.asarray(f_drive, float)
+    modal, dual = feat.body != "rigid", feat.dual_polarization
+    hair_l, stick, torsion = feat.hair_longitudinal, feat.stick_modes, feat.torsion
+    filt = dict(string_filters(params, beta))
+    filt.update(hair_filters(params))
+    x_b, x_p = beta * s.L, num.probe_position
+    dist = abs(x_p - x_b)
+    probe_finger = x_p > x_b
+    if 2 * dist / s.c0 * fs >= 8:
+        stiff = (s.T, s.B, s.m_s) if feat.bending_stiffness else None
+        filt["probe"] = design_one_way(2 * dist, s.c0, s.Q, fs, num.f_c, s.c0 / (2 * s.L),
+                                       stiff)
+    H = max(f.end for f in filt.values()) + 1
+    size = H + n_steps
+
+    def line(name):
+        return _Line(filt[name], size)
+
+    XB, XF = line("string_bridge"), line("string_finger")  # XB reads e_X (modal) or d_B
+    vb0 = float(v_b[0])
+    for k in range(H):
+        t = (k - H) / fs
+        d_B0 = -_sawtooth_naive(t + 0.5 * beta / s.f0, s.f0, vb0, beta)
+        XB.d[k] = -d_B0 if modal else d_B0
+        XF.d[k] = _sawtooth_naive(t - 0.5 * beta / s.f0, s.f0, vb0, beta)
+    if torsion:
+        TB, TF = line("torsion_bridge"), line("torsion_finger")
+    P = line("probe") if "probe" in filt else None
+    if P is not None:  # the probe reads the X departures toward it, sawtooth before t = 0
+        P.d[:H] = XF.d[:H] if probe_finger else (-XB.d[:H] if modal else XB.d[:H])
+    if dual:
+        YB, YF = line("string_bridge"), line("string_finger")
+        PY = line("probe") if P is not None else None
+        CFR = line("hair_t_frog")
+        if stick:
+            CT_out, CT_back = line("hair_t_tip_out"), line("hair_t_tip_back")
+        else:
+            CT = line("hair_t_tip")
+    if hair_l:
+        UFR = line("hair_l_frog")
+        if stick:
+            UT_out, UT_back = line("hair_l_tip_out"), line("hair_l_tip_back")
+        else:
+            UT = line("hair_l_tip")
+    Z0, Zt, Zbt, ZbL = s.Z0, s.Z_t, hp.Z_bt0, hp.Z_bL0
+    if modal:
+        tab = load_body_table(params.body.table)
+        th, m_k = np.radians(tab.theta_deg), np.asarray(tab.m_kg, float)
+        f_k, Q_k = tab.f_hz, tab.Q
+        if feat.body == "modal_1d":
+            c = np.cos(th)
+            keep = np.abs(c) >= 1e-6
+            f_k, Q_k, m_k, th = f_k[keep], Q_k[keep], m_k[keep] / c[keep] ** 2, th[keep] * 0
+        bridge = _Modes(f_k, Q_k, m_k, th, fs, 2 * Z0 * np.eye(2))
+    if stick:
+        st_tab = load_stick_table(params.stick.table)
+        Qs = st_tab.Q if params.stick.Q is None else np.full(len(st_tab), params.stick.Q)
+        tip = _Modes(st_tab.f_hz, Qs, st_tab.m_kg, np.radians(st_tab.theta_deg), fs,
+                     np.diag([ZbL if hair_l else 0.0, Zbt if dual else 0.0]))
+    inv_c = 1 / Z0 + (1 / Zt if torsion else 0.0)
+    Zeff = 1 / inv_c
+    Zc = 1 / (inv_c + (1 / ZbL if hair_l else 0.0))
+    alpha = 1 - math.exp(-1 / (smoothing_s * fs)) if smoothing_s > 0 else 1.0
+    vb_s, F_s = vb0, float(F[0])
+    prev = STICK
+    y_x = y_y = 0.0
+    names = ("bow_point_velocity", "torsion_velocity", "probe_displacement_x",
+             "probe_displacement_y", "probe_velocity_x", "probe_velocity_y", "bridge_force_x",
+             "bridge_force_y", "bridge_velocity_x", "bridge_velocity_y", "friction_force",
+             "sliding_velocity", "contact_velocity", "effective_force",
+             "effective_bow_velocity", "fluctuating_force", "match_velocity", "nominal_force",
+             "nominal_bow_velocity", "beta")
+    out = {k: np.zeros(n_steps) for k in names}
+    out["state"] = np.zeros(n_steps, np.uint8)
+    for n in range(n_steps):
+        k = H + n
+        vb_s += alpha * (v_b[n] - vb_s)
+        F_s += alpha * (F[n] - F_s)
+        a_B, a_F = XB.arrival(k), XF.arrival(k)
+        b_B, b_F = (TB.arrival(k), TF.arrival(k)) if torsion else (0.0, 0.0)
+        # Y contact, Eq. (7)-(8)
+        F_fluc = V_match = a_BY = a_FY = d_BY = 0.0
+        if dual:
+            a_BY, a_FY = YB.arrival(k), YF.arrival(k)
+            c_fr = CFR.arrival(k)
+            c_tip = CT_back.arrival(k) if stick else CT.arrival(k)
+            V_Yh, V_bth = a_BY + a_FY, c_fr + c_tip
+            V_match = (Z0 * V_Yh + Zbt * V_bth) / (Z0 + Zbt)
+            F_fluc = 2 * Z0 * (V_match - V_Yh)
+            d_BY = a_FY + F_fluc / (2 * Z0)
+            YF.d[k] = a_BY + F_fluc / (2 * Z0)
+            if not modal:
+                YB.d[k] = d_BY
+            CFR.d[k] = c_tip - F_fluc / (2 * Zbt)
+            (CT_out if stick else CT).d[k] = c_fr - F_fluc / (2 * Zbt)
+        u_fr = u_tip = 0.0
+        if hair_l:
+            u_fr = UFR.arrival(k)
+            u_tip = UT_back.arrival(k) if stick else UT.arrival(k)
+        # X friction, load line (L1)
+        v_h = a_B + a_F + b_B + b_F
+        F_eff = max(0.0, F_s + F_fluc)
+        s_h = v_h - vb_s - (u_fr + u_tip)
+        f, s_, st = solve(s_h, Zc, F_eff, prev, fr.mu_s, fr.mu_d, fr.v0, feat.forward_slip)
+        if st == FREE:
+            f = f_drive[n]
+            s_ = s_h + f / (2 * Zc)
+        prev = st
+        d_B = a_F + f / (2 * Z0)
+        XF.d[k] = a_B + f / (2 * Z0)
+        if torsion:
+            TB.d[k] = b_F + f / (2 * Zt)
+            TF.d[k] = b_B + f / (2 * Zt)
+        V_bEff = vb_s
+        if hair_l:  # Eq. (9')-(10'): the hair takes -f
+            UFR.d[k] = u_tip - f / (2 * ZbL)
+            (UT_out if stick else UT).d[k] = u_fr - f / (2 * ZbL)
+            V_bEff = vb_s + u_fr + u_tip - f / (2 * ZbL)
+        # bridge
+        if modal:
+            Fb, Vb = bridge.step([d_B, d_BY])
+            XB.d[k] = Vb[0] - d_B
+            if dual:
+                YB.d[k] = Vb[1] - d_BY
+        else:
+            XB.d[k] = d_B
+            Fb, Vb = (2 * Z0 * d_B, 2 * Z0 * d_BY), (0.0, 0.0)
+        # stick-mode tip: the one-way legs, Eq. (11') trapezoidal
+        if stick:
+            uL = UT_out.arrival(k) if hair_l else 0.0
+            uT = CT_out.arrival(k) if dual else 0.0
+            _, U = tip.step([2 * uL, 2 * uT])
+            if hair_l:
+                UT_back.d[k] = U[0] - uL
+            if dual:
+                CT_back.d[k] = U[1] - uT
+        # probes
+        if P is not None:
+            v_px = P.arrival(k) + (a_F if probe_finger else a_B)
+            P.d[k] = XF.d[k] if probe_finger else d_B
+        else:
+            v_px = a_B + a_F + f / (2 * Z0)
+        v_py = 0.0
+        if dual:
+            if PY is not None:
+                v_py = PY.arrival(k) + (a_FY if probe_finger else a_BY)
+                PY.d[k] = YF.d[k] if probe_finger else d_BY
+            else:
+                v_py = V_match
+        y_x += h * v_px
+        y_y += h * v_py
+        vals = (a_B + a_F + f / (2 * Z0), (b_B + b_F + f / (2 * Zt)) if torsion else 0.0,
+                y_x, y_y, v_px, v_py, Fb[0], Fb[1], Vb[0], Vb[1], f, s_,
+                v_h + f / (2 * Zeff), F_eff, V_bEff, F_fluc, V_match, F_s, vb_s, beta)
+        for name, v in zip(names, vals, strict=True):
+            out[name][n] = v
+        out["state"][n] = st
+    return out

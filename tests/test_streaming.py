@@ -28,9 +28,17 @@ def _assert_same(a: SignalBlock, b: SignalBlock):
             assert x.dtype == y.dtype and np.array_equal(x, y), f.name
 
 
-@pytest.mark.parametrize("body", ["rigid", "modal_1d"])
+CORE2 = {  # physics core II (spec §7-9): every new output through both APIs
+    "dual-modal_2d-hair_l-stick": dict(body="modal_2d", dual_polarization=True,
+                                       hair_longitudinal=True, stick_modes=True),
+    "dual-rigid": dict(body="rigid", dual_polarization=True),
+    "hair_l-modal_1d": dict(body="modal_1d", hair_longitudinal=True),
+}
+
+
+@pytest.mark.parametrize("body", ["rigid", "modal_1d", *CORE2])
 def test_blocks_of_any_size_equal_offline(body):
-    params = _params(body)
+    params = _params(**CORE2[body]) if body in CORE2 else _params(body)
     n = 12000
     t = np.arange(n) / FS
     v_b = 0.05 + 0.01 * np.sin(2 * np.pi * 3 * t)
@@ -53,6 +61,11 @@ def test_blocks_of_any_size_equal_offline(body):
     _assert_same(SignalBlock.concatenate(blocks), run.internal)
     _assert_same(SignalBlock.concatenate(out_blocks), run.output)
     assert len(run.output) == n // 2 and run.output.sample_rate == 44100.0
+    if params.features.body == "modal_2d":  # the core II outputs are live, not zeros
+        for name in ("fluctuating_force", "match_velocity", "bridge_force_y",
+                     "bridge_velocity_y", "probe_velocity_y", "probe_displacement_y",
+                     "effective_bow_velocity"):
+            assert np.ptp(getattr(run.internal, name)) > 0, name
 
 
 def test_deterministic_and_reset():
@@ -110,8 +123,10 @@ def test_diagnostics_name_every_filter():
         assert f["block"] >= 1 and f["direct_taps"] + f["fft_partitions"] >= 1
 
 
-def test_non_finite_state_is_reported():
-    sim = Simulator(_params(), beta=0.1)
+@pytest.mark.parametrize("model", ["base", "core2"])
+def test_non_finite_state_is_reported(model):
+    params = _params() if model == "base" else _params(**CORE2["dual-modal_2d-hair_l-stick"])
+    sim = Simulator(params, beta=0.1)
     sim.step(10, 0.05, 0.5)
     sim._model.bank.hist[:] = np.nan  # corrupt the state: the next step must notice
     with pytest.raises(FloatingPointError, match="non-finite state at step 10"):
@@ -152,12 +167,6 @@ def test_simulator_rejects_bad_steps_and_time_varying_beta():
     with pytest.raises(ParameterError) as exc:
         Simulator(_params(), beta=0.5)
     assert exc.value.field == "beta"
-
-
-@pytest.mark.parametrize("feat", [dict(dual_polarization=True), dict(hair_longitudinal=True)])
-def test_core_two_features_are_rejected_clearly(feat):
-    with pytest.raises(ParameterError, match="not implemented"):
-        Simulator(_params("modal_1d", **feat), beta=0.1)
 
 
 def test_output_rate_needs_power_of_two_ratio():

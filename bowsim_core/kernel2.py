@@ -1,0 +1,298 @@
+"""The per-step loop of the full model (physics core II, spec §7-10), compiled with numba.
+
+This is the general §10 algorithm with every feature toggle of §1.1: the X string, torsion, the
+Y string (dual polarisation), the hair's transverse line and the bilateral Y contact
+(Eq. 7-8), the longitudinal hair inside the implicit load line (L1, Eq. 9'-10'), the rigid,
+modal_1d or modal_2d bridge (§6.2) and the bow-stick modes at the tip (Eq. 11', trapezoidal
+form of §9.1). The base model (no core II feature) runs the specialised loop of
+`bowsim_core.kernel` instead, so it pays nothing for the branches here; both loops share the
+convolver bank (`bowsim_core.fftconv`), the friction solve and the bridge junction, and are
+each checked against the per-sample references in ``tests/naive.py``.
+
+State layout (as in `bowsim_core.kernel`): departure histories are channels ``CH_*`` of the
+convolver bank, a convolver turns a channel into an arrival and the ``roles`` table maps each
+physical role ``R_*`` to its convolver (-1 if absent); scalars are ``pv`` (``P_*``), ``flags``
+(``F_*``), ``cs`` (``S_*``) and ``istate`` (``I_*``).
+
+Lumping (§4.3.5): the bridge-side round trip sits on the return leg (X and Y share it), so the
+bridge signals lead physical time by tau_B/2. The hair's tip segments are two one-way legs when
+the stick modes are on (contact -> tip on ``R_TIP_*``, tip -> contact on ``R_UTIP``/``R_CTIP``),
+and one round trip to a rigid tip otherwise; the frog is always rigid.
+"""
+
+from __future__ import annotations
+
+import numba
+
+from bowsim_core import config
+from bowsim_core.body import body_step
+from bowsim_core.fftconv import _arrival, _block_updates, _min_block, _push
+from bowsim_core.friction import solve_contact
+from bowsim_core.states import FREE
+
+# --- channels (departure histories) ---------------------------------------------------------
+CH_DB = 0  # d_B^X: X wave leaving the bow toward the bridge (m/s)
+CH_DF = 1  # d_F^X: toward the nut
+CH_E = 2  # e_X: X wave leaving the modal bridge
+CH_TB = 3  # t_B: torsional surface-velocity wave toward the bridge
+CH_TF = 4  # t_F: toward the nut
+CH_DBY = 5  # d_B^Y: Y wave leaving the bow toward the bridge (§7.3)
+CH_DFY = 6  # d_F^Y: toward the nut
+CH_EY = 7  # e_Y: Y wave leaving the modal bridge
+CH_CFR = 8  # c_fr^out: transverse hair wave leaving the contact toward the frog
+CH_CTIP = 9  # c_tip^out: toward the tip
+CH_UFR = 10  # u_fr^out: longitudinal hair wave leaving the contact toward the frog (§8)
+CH_UTIP = 11  # u_tip^out: toward the tip
+CH_BT = 12  # u_T^out: transverse wave leaving the stick-mode tip (§9.1)
+CH_BL = 13  # u_L^out: longitudinal wave leaving the stick-mode tip
+N_CH = 14
+
+# --- convolver roles ------------------------------------------------------------------------
+R_XB = 0  # a_B^X = r_B * d_B (rigid) or p_B * e_X (modal)
+R_XF = 1  # a_F^X = r_F * d_F
+R_TB = 2  # b_B
+R_TF = 3  # b_F
+R_PROBE = 4  # X probe: departure toward the probe over 2|x_p - x_b|
+R_YB = 5  # a_B^Y = r_B * d_B^Y (rigid) or p_B * e_Y (modal)
+R_YF = 6  # a_F^Y = r_F * d_F^Y
+R_PROBE_Y = 7  # Y probe, same filter as R_PROBE on the Y departures
+R_CFR = 8  # c_fr: frog round trip of c_fr^out
+R_CTIP = 9  # c_tip: tip round trip of c_tip^out (rigid tip) or tip -> contact leg of u_T^out
+R_UFR = 10  # u_fr: frog round trip of u_fr^out
+R_UTIP = 11  # u_tip: tip round trip of u_tip^out (rigid tip) or tip -> contact leg of u_L^out
+R_TIP_T = 12  # u_T^in at the tip: contact -> tip leg of c_tip^out (stick modes)
+R_TIP_L = 13  # u_L^in at the tip: contact -> tip leg of u_tip^out (stick modes)
+N_ROLES = 14
+
+# --- float parameters pv ---------------------------------------------------------------------
+P_Z0 = 0  # string impedance Z0 (N s/m)
+P_ZT = 1  # torsional impedance Z_t
+P_ZC = 2  # load-line impedance Z_c, Eq. (L1) (with Z_bL0 if the longitudinal hair is on)
+P_ZEFF = 3  # Z_eff, Eq. (T1)
+P_MU_S = 4
+P_MU_D = 5
+P_V0 = 6
+P_H = 7  # time step (s)
+P_ALPHA = 8  # one-pole control smoothing coefficient
+P_ZBT = 9  # transverse hair impedance Z_bt0 = sqrt(T_h mu_h)
+P_ZBL = 10  # longitudinal hair impedance Z_bL0
+N_PV = 11
+
+# --- int flags -------------------------------------------------------------------------------
+F_TORSION = 0
+F_MODAL = 1  # modal bridge (modal_1d or modal_2d, the body arrays say which)
+F_FORWARD_SLIP = 2
+F_PROBE_SIDE = 3  # probe on the finger side (1) or the bridge side (0)
+F_DUAL = 4  # Y string + transverse hair + Eq. (7)-(8)
+F_HAIR_L = 5  # longitudinal hair, Eq. (9')-(10')
+F_STICK = 6  # stick modes at the tip, Eq. (11')
+N_FLAGS = 7
+
+# --- carried float state cs ------------------------------------------------------------------
+S_VB = 0  # smoothed bow speed (m/s)
+S_F = 1  # smoothed nominal force (N)
+S_PROBE_X = 2  # probe displacement X (m)
+S_PROBE_Y = 3  # probe displacement Y (m)
+N_CS = 4
+
+I_STATE = 0  # previous contact state
+N_IS = 1
+
+# --- output rows: every float field of SignalBlock, in its order -----------------------------
+FULL_FIELDS = (
+    "bow_point_velocity", "torsion_velocity",
+    "probe_displacement_x", "probe_displacement_y", "probe_velocity_x", "probe_velocity_y",
+    "bridge_force_x", "bridge_force_y", "bridge_velocity_x", "bridge_velocity_y",
+    "friction_force", "sliding_velocity", "contact_velocity", "effective_force",
+    "effective_bow_velocity", "fluctuating_force", "match_velocity", "nominal_force",
+    "nominal_bow_velocity", "beta",
+)
+(O_VTR, O_W, O_PDX, O_PDY, O_PVX, O_PVY, O_FBX, O_FBY, O_VBX, O_VBY, O_F, O_S, O_VC,
+ O_FEFF, O_VBEFF, O_FFLUC, O_VMATCH, O_FNOM, O_VB, O_BETA) = range(len(FULL_FIELDS))
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, nh, roles,
+                 pv, flags, cs, istate, q, E, g, cos_t, sin_t, M, Gamma, z, Eb, gb, cos_b,
+                 sin_b, Mb, Gammab, out, state_out):
+    """Advance the full model by ``v_b.size`` steps from global step ``n0`` (spec §10).
+
+    Parameters
+    ----------
+    n0 : int
+        Global index of the first step of the block.
+    v_b, F_nom, f_drive : float64 arrays [N]
+        Bow speed (m/s), nominal force (N) before smoothing, and the X force at the bow (N)
+        used while the contact is free (F_eff = 0; impulse responses of linear tests).
+    beta : float
+        Bow position (fraction of L), recorded only.
+    ci, head, parts, fdl, outbuf, hist, nh :
+        Convolver bank (`bowsim_core.fftconv`).
+    roles, pv, flags, cs, istate :
+        Role table ``R_*``, parameters ``P_*``, switches ``F_*``, carried state ``S_*``/``I_*``.
+    q, E, g, cos_t, sin_t, M, Gamma :
+        Bridge body (`bowsim_core.body.ModalBody`, modal_1d or modal_2d); q updated in place.
+    z, Eb, gb, cos_b, sin_b, Mb, Gammab :
+        Stick-mode tip (`ModalBody.from_stick_table`, §9.1); z updated in place.
+    out : float64 array [len(FULL_FIELDS), N]
+        Output rows ``O_*`` in SI units.
+    state_out : uint8 array [N]
+        Contact state per step.
+    """
+    Z0, Zt, Zc, Zeff = pv[P_Z0], pv[P_ZT], pv[P_ZC], pv[P_ZEFF]
+    Zbt, ZbL = pv[P_ZBT], pv[P_ZBL]
+    mu_s, mu_d, v0, h, alpha = pv[P_MU_S], pv[P_MU_D], pv[P_V0], pv[P_H], pv[P_ALPHA]
+    inv2Z0 = 0.5 / Z0
+    inv2Zt = 0.5 / Zt
+    inv2Zc = 0.5 / Zc
+    inv2Zeff = 0.5 / Zeff
+    inv2Zbt = 0.5 / Zbt
+    inv2ZbL = 0.5 / ZbL
+    w_s = Z0 / (Z0 + Zbt)  # Eq. (7) weights
+    w_h = Zbt / (Z0 + Zbt)
+    torsion = flags[F_TORSION] != 0
+    modal = flags[F_MODAL] != 0
+    forward_slip = flags[F_FORWARD_SLIP] != 0
+    probe_finger = flags[F_PROBE_SIDE] != 0
+    dual = flags[F_DUAL] != 0
+    hair_l = flags[F_HAIR_L] != 0
+    stick = flags[F_STICK] != 0
+    c_xb, c_xf, c_tb, c_tf, c_p = roles[R_XB], roles[R_XF], roles[R_TB], roles[R_TF], \
+        roles[R_PROBE]
+    c_yb, c_yf, c_py = roles[R_YB], roles[R_YF], roles[R_PROBE_Y]
+    c_cfr, c_ctip, c_ufr, c_utip = roles[R_CFR], roles[R_CTIP], roles[R_UFR], roles[R_UTIP]
+    c_tip_t, c_tip_l = roles[R_TIP_T], roles[R_TIP_L]
+    vb_s, F_s, y_px, y_py = cs[S_VB], cs[S_F], cs[S_PROBE_X], cs[S_PROBE_Y]
+    prev = istate[I_STATE]
+    b_min = _min_block(ci)
+    for i in range(v_b.size):
+        n = n0 + i
+        if b_min > 0 and (n & (b_min - 1)) == 0:
+            _block_updates(ci, parts, fdl, outbuf, hist, nh, n)
+        # 1. controls
+        vb_s += alpha * (v_b[i] - vb_s)
+        F_s += alpha * (F_nom[i] - F_s)
+        # 2. arrivals at the bow
+        a_B = _arrival(ci, head, outbuf, hist, nh, c_xb, n)
+        a_F = _arrival(ci, head, outbuf, hist, nh, c_xf, n)
+        b_B = 0.0
+        b_F = 0.0
+        if torsion:
+            b_B = _arrival(ci, head, outbuf, hist, nh, c_tb, n)
+            b_F = _arrival(ci, head, outbuf, hist, nh, c_tf, n)
+        # 3. bilateral Y contact (§7.3, Eq. 7-8), solved before the X friction
+        a_BY = 0.0
+        a_FY = 0.0
+        d_BY = 0.0
+        F_fluc = 0.0
+        V_match = 0.0
+        if dual:
+            a_BY = _arrival(ci, head, outbuf, hist, nh, c_yb, n)
+            a_FY = _arrival(ci, head, outbuf, hist, nh, c_yf, n)
+            c_fr = _arrival(ci, head, outbuf, hist, nh, c_cfr, n)
+            c_tip = _arrival(ci, head, outbuf, hist, nh, c_ctip, n)
+            V_Yh = a_BY + a_FY
+            V_match = w_s * V_Yh + w_h * (c_fr + c_tip)  # (7)
+            F_fluc = 2.0 * Z0 * (V_match - V_Yh)  # (8), force of the hair on the string, +Y
+            d_BY = a_FY + F_fluc * inv2Z0
+            _push(hist, nh, CH_DBY, n, d_BY)
+            _push(hist, nh, CH_DFY, n, a_BY + F_fluc * inv2Z0)
+            _push(hist, nh, CH_CFR, n, c_tip - F_fluc * inv2Zbt)
+            _push(hist, nh, CH_CTIP, n, c_fr - F_fluc * inv2Zbt)
+        u_fr = 0.0
+        u_tip = 0.0
+        if hair_l:
+            u_fr = _arrival(ci, head, outbuf, hist, nh, c_ufr, n)
+            u_tip = _arrival(ci, head, outbuf, hist, nh, c_utip, n)
+        u_h = u_fr + u_tip
+        # 4. X friction on the load line (L1), F_eff = max(0, F_nom + F_fluc)
+        v_h = a_B + a_F + b_B + b_F
+        F_eff = max(0.0, F_s + F_fluc)
+        s_h = v_h - vb_s - u_h
+        f, s, st = solve_contact(s_h, Zc, F_eff, prev, mu_s, mu_d, v0, forward_slip)
+        if st == FREE:
+            f = f_drive[i]
+            s = s_h + f * inv2Zc
+        prev = st
+        # 5. X-side departures
+        d_B = a_F + f * inv2Z0
+        d_F = a_B + f * inv2Z0
+        _push(hist, nh, CH_DB, n, d_B)
+        _push(hist, nh, CH_DF, n, d_F)
+        w = 0.0
+        if torsion:
+            _push(hist, nh, CH_TB, n, b_F + f * inv2Zt)
+            _push(hist, nh, CH_TF, n, b_B + f * inv2Zt)
+            w = b_B + b_F + f * inv2Zt
+        V_bEff = vb_s
+        if hair_l:  # the hair takes the reaction -f (Eq. 9'-10')
+            _push(hist, nh, CH_UTIP, n, u_fr - f * inv2ZbL)
+            _push(hist, nh, CH_UFR, n, u_tip - f * inv2ZbL)
+            V_bEff = vb_s + u_h - f * inv2ZbL
+        # 6. bridge junction (§6.2), X and Y jointly
+        if modal:
+            F_x, F_y, V_x, V_y = body_step(q, E, g, cos_t, sin_t, M, Gamma, d_B, d_BY)
+            _push(hist, nh, CH_E, n, V_x - d_B)
+            if dual:
+                _push(hist, nh, CH_EY, n, V_y - d_BY)
+        else:
+            F_x = 2.0 * Z0 * d_B
+            F_y = 2.0 * Z0 * d_BY
+            V_x = 0.0
+            V_y = 0.0
+        # 7. stick-mode tip (Eq. 11', trapezoidal form): i = 2 u_in, u_out = U - u_in
+        if stick:
+            uL_in = 0.0
+            uT_in = 0.0
+            if hair_l:
+                uL_in = _arrival(ci, head, outbuf, hist, nh, c_tip_l, n)
+            if dual:
+                uT_in = _arrival(ci, head, outbuf, hist, nh, c_tip_t, n)
+            _, _, U_L, U_T = body_step(z, Eb, gb, cos_b, sin_b, Mb, Gammab, 2.0 * uL_in,
+                                       2.0 * uT_in)
+            if hair_l:
+                _push(hist, nh, CH_BL, n, U_L - uL_in)
+            if dual:
+                _push(hist, nh, CH_BT, n, U_T - uT_in)
+        # probes (see bowsim_core.simulator): the outgoing wave over 2D plus the arrival
+        if c_p >= 0:
+            v_px = _arrival(ci, head, outbuf, hist, nh, c_p, n)
+            v_px += a_F if probe_finger else a_B
+        else:
+            v_px = a_B + a_F + f * inv2Z0
+        y_px += h * v_px
+        v_py = 0.0
+        if dual:
+            if c_py >= 0:
+                v_py = _arrival(ci, head, outbuf, hist, nh, c_py, n)
+                v_py += a_FY if probe_finger else a_BY
+            else:
+                v_py = V_match
+        y_py += h * v_py
+        # 8. record (§12)
+        out[O_VTR, i] = a_B + a_F + f * inv2Z0
+        out[O_W, i] = w
+        out[O_PDX, i] = y_px
+        out[O_PDY, i] = y_py
+        out[O_PVX, i] = v_px
+        out[O_PVY, i] = v_py
+        out[O_FBX, i] = F_x
+        out[O_FBY, i] = F_y
+        out[O_VBX, i] = V_x
+        out[O_VBY, i] = V_y
+        out[O_F, i] = f
+        out[O_S, i] = s
+        out[O_VC, i] = v_h + f * inv2Zeff
+        out[O_FEFF, i] = F_eff
+        out[O_VBEFF, i] = V_bEff
+        out[O_FFLUC, i] = F_fluc
+        out[O_VMATCH, i] = V_match
+        out[O_FNOM, i] = F_s
+        out[O_VB, i] = vb_s
+        out[O_BETA, i] = beta
+        state_out[i] = st
+    cs[S_VB] = vb_s
+    cs[S_F] = F_s
+    cs[S_PROBE_X] = y_px
+    cs[S_PROBE_Y] = y_py
+    istate[I_STATE] = prev

@@ -1,0 +1,270 @@
+"""Filters, tables and state of the full model (physics core II) for one (params, beta).
+
+`bowsim_core.simulator.Simulator` uses :class:`FullModel` whenever a core II feature is on
+(dual polarisation, modal_2d, longitudinal hair, stick modes) and the base-model `_Model`
+otherwise; both present the same interface (``reset``, ``run``, ``diagnostics``) and give
+SignalBlocks with every field filled.
+
+Convolvers of the full model (channel -> role, spec §4.3.5, §7.2, §8, §9.1):
+
+* X string: string_bridge on e_X (modal) or d_B (rigid), string_finger on d_F; torsion;
+* Y string (dual): the same two filters on e_Y / d_B^Y and d_F^Y;
+* hair transverse (dual): hair_t_frog on c_fr^out; hair_t_tip on c_tip^out (rigid tip), or
+  with stick modes hair_t_tip_out (contact -> tip, on c_tip^out) and hair_t_tip_back (tip ->
+  contact, on the tip departures u_T^out);
+* hair longitudinal: hair_l_* likewise;
+* probes: the probe filter on the X and the Y departures toward the probe.
+
+The long low-Q hair kernels (3,600-8,700 taps) go through the partitioned FFT convolver like
+every other kernel (`bowsim_core.fftconv.choose_block` picks their block size).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bowsim_core.body import ModalBody
+from bowsim_core.data import load_body_table, load_stick_table
+from bowsim_core.fftconv import C_BLOCK, C_HEAD_LEN, C_N_PART, _prime, build_bank
+from bowsim_core.friction import load_line_impedance
+from bowsim_core.initial import sawtooth_departures
+from bowsim_core.kernel2 import (
+    CH_BL,
+    CH_BT,
+    CH_CFR,
+    CH_CTIP,
+    CH_DB,
+    CH_DBY,
+    CH_DF,
+    CH_DFY,
+    CH_E,
+    CH_EY,
+    CH_TB,
+    CH_TF,
+    CH_UFR,
+    CH_UTIP,
+    F_DUAL,
+    F_FORWARD_SLIP,
+    F_HAIR_L,
+    F_MODAL,
+    F_PROBE_SIDE,
+    F_STICK,
+    F_TORSION,
+    FULL_FIELDS,
+    I_STATE,
+    N_CH,
+    N_CS,
+    N_FLAGS,
+    N_IS,
+    N_PV,
+    N_ROLES,
+    O_FBX,
+    O_FFLUC,
+    O_VBEFF,
+    O_VTR,
+    P_ALPHA,
+    P_H,
+    P_MU_D,
+    P_MU_S,
+    P_V0,
+    P_Z0,
+    P_ZBL,
+    P_ZBT,
+    P_ZC,
+    P_ZEFF,
+    P_ZT,
+    R_CFR,
+    R_CTIP,
+    R_PROBE,
+    R_PROBE_Y,
+    R_TB,
+    R_TF,
+    R_TIP_L,
+    R_TIP_T,
+    R_UFR,
+    R_UTIP,
+    R_XB,
+    R_XF,
+    R_YB,
+    R_YF,
+    S_F,
+    S_VB,
+    _kernel_full,
+)
+from bowsim_core.params import validate_controls
+from bowsim_core.reflection import hair_filters, string_filters
+from bowsim_core.states import STICK
+
+__all__ = ["FullModel", "uses_full_model"]
+
+_EMPTY_C = np.zeros(0, np.complex128)
+_EMPTY_R = np.zeros(0)
+_EMPTY_2 = np.zeros((2, 2))
+
+
+def uses_full_model(features) -> bool:
+    """Whether a feature set needs the core II loop (any of dual, modal_2d, hair, stick)."""
+    return bool(features.dual_polarization or features.body == "modal_2d"
+                or features.hair_longitudinal or features.stick_modes)
+
+
+class FullModel:
+    """Everything `bowsim_core.kernel2._kernel_full` needs for one parameter set and beta.
+
+    :param params: `bowsim_core.params.ModelParams` (any legal feature combination, §1.1).
+    :param beta: bow position x_b/L in (0, 0.5).
+    :param block_override: force one FFT block size for every convolver (tests).
+    """
+
+    def __init__(self, params, beta: float, block_override: int | None = None) -> None:
+        from bowsim_core.simulator import _Model
+
+        validate_controls(beta=beta)
+        self.params, self.beta = params, float(beta)
+        s, fr, num, feat, hp = (params.string, params.friction, params.numerics,
+                                params.features, params.hair)
+        self.fs, self.f0 = float(num.fs), float(s.f0)
+        self.modal = feat.body != "rigid"
+        dual, hair_l, stick = feat.dual_polarization, feat.hair_longitudinal, feat.stick_modes
+        self.filters = fl = {**string_filters(params, beta), **hair_filters(params)}
+        roles = np.full(N_ROLES, -1, np.int64)
+        convs: list[tuple[int, object]] = []
+
+        def add(role, ch, filt):
+            roles[role] = len(convs)
+            convs.append((ch, filt))
+
+        add(R_XB, CH_E if self.modal else CH_DB, fl["string_bridge"])
+        add(R_XF, CH_DF, fl["string_finger"])
+        if feat.torsion:
+            add(R_TB, CH_TB, fl["torsion_bridge"])
+            add(R_TF, CH_TF, fl["torsion_finger"])
+        # the probe filter of the base model (same rule, same delay)
+        self.probe = _Model._probe_filter(self)
+        probe_finger = float(num.probe_position) > self.beta * s.L
+        if self.probe is not None:
+            add(R_PROBE, CH_DF if probe_finger else CH_DB, self.probe)
+        if dual:  # §7.1-7.2
+            add(R_YB, CH_EY if self.modal else CH_DBY, fl["string_bridge"])
+            add(R_YF, CH_DFY, fl["string_finger"])
+            if self.probe is not None:
+                add(R_PROBE_Y, CH_DFY if probe_finger else CH_DBY, self.probe)
+            add(R_CFR, CH_CFR, fl["hair_t_frog"])
+            if stick:
+                add(R_TIP_T, CH_CTIP, fl["hair_t_tip_out"])
+                add(R_CTIP, CH_BT, fl["hair_t_tip_back"])
+            else:
+                add(R_CTIP, CH_CTIP, fl["hair_t_tip"])
+        if hair_l:  # §8
+            add(R_UFR, CH_UFR, fl["hair_l_frog"])
+            if stick:
+                add(R_TIP_L, CH_UTIP, fl["hair_l_tip_out"])
+                add(R_UTIP, CH_BL, fl["hair_l_tip_back"])
+            else:
+                add(R_UTIP, CH_UTIP, fl["hair_l_tip"])
+        self.roles = roles
+        self._convs = convs
+        self.bank = build_bank([(ch, f.offset, f.kernel) for ch, f in convs], N_CH,
+                               block_override)
+        Z0, Zt = float(s.Z0), float(s.Z_t)
+        self.pv = np.zeros(N_PV)
+        self.pv[P_Z0], self.pv[P_ZT] = Z0, Zt
+        self.pv[P_ZEFF] = load_line_impedance(Z0, Zt if feat.torsion else None)  # (T1)
+        self.pv[P_ZC] = load_line_impedance(Z0, Zt if feat.torsion else None,
+                                            hp.Z_bL0 if hair_l else None)  # (L1)
+        self.pv[P_MU_S], self.pv[P_MU_D], self.pv[P_V0] = fr.mu_s, fr.mu_d, fr.v0
+        self.pv[P_H] = 1.0 / self.fs
+        self.pv[P_ALPHA] = _alpha(self.fs)
+        self.pv[P_ZBT], self.pv[P_ZBL] = hp.Z_bt0, hp.Z_bL0
+        self.flags = np.zeros(N_FLAGS, np.int64)
+        self.flags[F_TORSION] = int(bool(feat.torsion))
+        self.flags[F_MODAL] = int(self.modal)
+        self.flags[F_FORWARD_SLIP] = int(bool(feat.forward_slip))
+        self.flags[F_PROBE_SIDE] = int(probe_finger)
+        self.flags[F_DUAL] = int(dual)
+        self.flags[F_HAIR_L] = int(hair_l)
+        self.flags[F_STICK] = int(stick)
+        self.body = (ModalBody.from_table(load_body_table(params.body.table), self.fs, Z0,
+                                          feat.body) if self.modal else None)
+        self.stick = None
+        if stick:  # §9.1: drop the impedance of a hair line that is off
+            self.stick = ModalBody.from_stick_table(
+                load_stick_table(params.stick.table), self.fs, hp.Z_bL0 if hair_l else 0.0,
+                hp.Z_bt0 if dual else 0.0, params.stick.Q)
+        self.cs = np.zeros(N_CS)
+        self.istate = np.zeros(N_IS, np.int64)
+        self.q = _EMPTY_C
+        self.z = _EMPTY_C
+
+    def diagnostics(self) -> dict:
+        """Per-filter design diagnostics plus the convolver layout (spec §12)."""
+        feat = self.params.features
+        out = {"fs": self.fs, "f_c": float(self.params.numerics.f_c), "beta": self.beta,
+               "body": feat.body, "probe_delay_s": self.probe_delay_s, "filters": {},
+               "features": {"dual_polarization": feat.dual_polarization,
+                            "hair_longitudinal": feat.hair_longitudinal,
+                            "stick_modes": feat.stick_modes}}
+        for c, (_, filt) in enumerate(self._convs):
+            name = filt.diagnostics.name
+            if name in out["filters"]:
+                continue  # the Y string and Y probe reuse the X filters
+            d = filt.diagnostics.as_dict()
+            d.update(block=int(self.bank.ci[c, C_BLOCK]),
+                     direct_taps=int(self.bank.ci[c, C_HEAD_LEN]),
+                     fft_partitions=int(self.bank.ci[c, C_N_PART]))
+            out["filters"][name] = d
+        return out
+
+    def reset(self, v_b0: float, F0: float) -> None:
+        """§11 start: sawtooth X histories, everything else (Y, hair, modes) zero, stick."""
+        b = self.bank
+        b.hist[:] = 0.0
+        b.fdl[:] = 0.0
+        b.outbuf[:] = 0.0
+        nh = b.nh
+        n = np.arange(-nh, 0)
+        d_B, d_F = sawtooth_departures(n, self.fs, self.f0, v_b0, self.beta)
+        idx = n & (nh - 1)
+        for ch, val in ((CH_DB, d_B), (CH_DF, d_F), (CH_E, -d_B)):
+            ring = b.channel(ch)
+            ring[idx] = val
+            ring[idx + nh] = val
+        _prime(b.ci, b.fdl, b.hist, nh)
+        self.cs[:] = 0.0
+        self.cs[S_VB], self.cs[S_F] = v_b0, F0
+        self.istate[I_STATE] = STICK
+        self.q = self.body.new_state() if self.body is not None else _EMPTY_C
+        self.z = self.stick.new_state() if self.stick is not None else _EMPTY_C
+
+    def run(self, n0: int, v_b, F, f_drive):
+        """Advance by len(v_b) steps from global step n0; returns a SignalBlock."""
+        from bowsim_core.simulator import SignalBlock
+
+        n = v_b.size
+        out = np.empty((len(FULL_FIELDS), n))
+        st = np.empty(n, np.uint8)
+        b, bd, sk = self.bank, self.body, self.stick
+        body = ((bd.E, bd.g, bd.cos_t, bd.sin_t, bd.M, bd.Gamma) if bd is not None
+                else (_EMPTY_C, _EMPTY_C, _EMPTY_R, _EMPTY_R, _EMPTY_2, _EMPTY_2))
+        tip = ((sk.E, sk.g, sk.cos_t, sk.sin_t, sk.M, sk.Gamma) if sk is not None
+               else (_EMPTY_C, _EMPTY_C, _EMPTY_R, _EMPTY_R, _EMPTY_2, _EMPTY_2))
+        _kernel_full(n0, v_b, F, f_drive, self.beta, b.ci, b.head, b.parts, b.fdl, b.outbuf,
+                     b.hist, b.nh, self.roles, self.pv, self.flags, self.cs, self.istate,
+                     self.q, *body, self.z, *tip, out, st)
+        ok = np.isfinite(out[O_VTR] + out[O_FBX] + out[O_FFLUC] + out[O_VBEFF])
+        if not ok.all():
+            bad = int(np.argmin(ok))
+            raise FloatingPointError(
+                f"non-finite state at step {n0 + bad} (t = {(n0 + bad) / self.fs:.6f} s): the "
+                f"run diverged; check the parameters (beta = {self.beta}, "
+                f"v_b = {v_b[bad]}, F = {F[bad]})")
+        return SignalBlock(first_sample=n0, sample_rate=self.fs, state=st,
+                           **{name: out[r] for r, name in enumerate(FULL_FIELDS)})
+
+
+def _alpha(fs: float) -> float:
+    """One-pole smoothing coefficient of the controls (as the base model)."""
+    from bowsim_core.simulator import CONTROL_SMOOTHING_S
+
+    tau = CONTROL_SMOOTHING_S
+    return 1.0 - np.exp(-1.0 / (tau * fs)) if tau > 0 else 1.0
