@@ -192,11 +192,15 @@ def realtime_run(seconds: float) -> dict:
             set_param(simulator, "duration_s", stop)
             spin_for(3.0)  # two diagnostics periods after the last block
             sim, cls = diag["bowsim/simulator"], diag["bowsim/classifier"]
+            # expected at the classifier: every block from the first one it received (blocks
+            # published before it had discovered the simulator are start-up, not loss)
+            expected = int(sim["blocks"]) - int(cls["first_block_sample"]) // 441
             return {
                 "graph_rt_duration_s": round(seconds, 1),
                 "graph_rt_blocks": int(sim["blocks"]),
-                "graph_rt_lost_blocks": int(sim["blocks"]) - int(cls["blocks"]),
+                "graph_rt_lost_blocks": expected - int(cls["blocks"]),
                 "graph_rt_overruns": int(sim["overruns"]),
+                "graph_rt_late_blocks": int(sim["late_blocks"]),
                 "graph_rt_latency_p50_ms": round(float(np.percentile(latencies, 50)), 2),
                 "graph_rt_latency_p99_ms": round(float(np.percentile(latencies, 99)), 2),
                 "graph_rt_latency_samples": len(latencies),

@@ -43,6 +43,7 @@ class ClassifierNode(Node):
         self.config: RunConfig | None = None
         self._pending: dict[int, dict] = {}
         self._last_first = -1
+        self._first_first = -1  # first_sample of the first block classified in this run
         self._previous: str | None = None
         self.counters = collections.Counter()
         self.regimes = collections.Counter()
@@ -66,7 +67,7 @@ class ClassifierNode(Node):
                                       msg.lowpass_cutoff_hz, self.window_s, self.hop_s,
                                       Z0=string.get("Z0", 0.55))
         self._pending.clear()
-        self._last_first = -1
+        self._last_first = self._first_first = -1
         self._previous = None
         self.counters["configs"] += 1
 
@@ -97,6 +98,9 @@ class ClassifierNode(Node):
             self.get_logger().info(f"simulation restarted at sample {first}")
             self.sc.reset()
             self._previous = None
+            self._first_first = -1
+        if self._first_first < 0:
+            self._first_first = first
         self._last_first = first
         self.counters["blocks"] += 1
         for label in self.sc.push(first, force_x, state, beta, v_b):
@@ -127,6 +131,7 @@ class ClassifierNode(Node):
                   "restarts": c["restarts"], "unpaired_blocks": c["unpaired_blocks"],
                   "blocks_before_config": c["blocks_before_config"], "changes": c["changes"],
                   "current_regime": self._previous or "none",
+                  "first_block_sample": self._first_first, "last_block_sample": self._last_first,
                   "run_id": self.config.run_id if self.config else "none"}
         values.update({f"windows.{k}": v for k, v in sorted(self.regimes.items())})
         level = DiagnosticStatus.WARN if c["gaps"] or c["unpaired_blocks"] else \

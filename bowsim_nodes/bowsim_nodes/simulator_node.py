@@ -8,10 +8,11 @@ each block), the latched ``/sim/config`` and ``/diagnostics`` (1 Hz).
 
 Modes (``mode``, read-only):
 
-* ``realtime``: a wall timer paces the blocks; block k is computed when the wall clock reaches
-  its start and must be out before its end. A later block is an *overrun* (counted); a
-  simulator more than ``max_catchup`` blocks behind skips ahead in wall time (counted), never
-  in sim time, so the sample stream has no gaps.
+* ``realtime``: a wall timer paces the blocks. Block k belongs to the wall-clock slot
+  [k T, (k+1) T) (T = one block) and is computed ``realtime_lead_blocks`` slots early. A block
+  whose computation takes longer than T is an *overrun*; a block out after the end of its slot
+  is *late* (both counted). A simulator more than ``MAX_CATCHUP`` blocks behind skips ahead in
+  wall time (counted), never in sim time, so the sample stream has no gaps.
 * ``fast``: as fast as possible. While a gesture publisher exists the simulator waits (up to
   ``gesture_timeout_s`` of wall time per block) until the controls cover the next block, so a
   run is deterministic whatever the machine's speed.
@@ -155,6 +156,9 @@ class SimulatorNode(Node):
               0.0, 10.0),
             d(self, "default_velocity", 0.05, "bow speed before any gesture", "m/s", -5.0, 5.0),
             d(self, "default_beta", 0.1, "bow position before any gesture", "1", 1e-3, 0.499)]
+        self.realtime_lead = d(self, "realtime_lead_blocks", 2, "realtime mode: blocks "
+                               "computed ahead of the wall clock (absorbs timer jitter)", "",
+                               0, 100, read_only=True)
         self.gesture_timeout_s = d(self, "gesture_timeout_s", 2.0, "fast mode: longest wait "
                                    "for controls covering the next block", "s", 0.0, 3600.0)
         self.beta_tolerance = d(self, "beta_tolerance", 1e-3, "relative change of beta that "
@@ -303,13 +307,18 @@ class SimulatorNode(Node):
         now = time.monotonic()
         if self._anchor is None:
             self._anchor = now
-        due = int((now - self._anchor) / self.block_s) + 1
+        # block k belongs to the wall slot [k T, (k+1) T) and is computed lead blocks early
+        due = int((now - self._anchor) / self.block_s) + 1 + self.realtime_lead
         done = 0
         while self._blocks < due and done < MAX_CATCHUP:
+            t0 = time.monotonic()
             self._step_block()
             done += 1
-            if time.monotonic() > self._anchor + self._blocks * self.block_s:
-                self.counters["overruns"] += 1
+            t1 = time.monotonic()
+            if t1 - t0 > self.block_s:
+                self.counters["overruns"] += 1  # the model is slower than real time
+            if t1 > self._anchor + self._blocks * self.block_s:
+                self.counters["late_blocks"] += 1  # out after the end of its slot
         if self._blocks < due:  # hopelessly behind: skip ahead in wall time, not in sim time
             self.counters["skipped_ticks"] += due - self._blocks
             self._anchor += (due - self._blocks) * self.block_s
@@ -460,6 +469,7 @@ class SimulatorNode(Node):
         steps = np.array(self.step_ms) if self.step_ms else np.zeros(1)
         values = {"mode": self.mode, "run_id": self.run_id, "sim_time_s": f"{sim_s:.6f}",
                   "blocks": c["blocks"], "overruns": c["overruns"],
+                  "late_blocks": c["late_blocks"],
                   "skipped_ticks": c["skipped_ticks"],
                   "control_underruns": c["control_underruns"],
                   "controls_received": c["controls_received"],
