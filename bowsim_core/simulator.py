@@ -376,21 +376,22 @@ class _Model:
         _kernel(n0, v_b, F, f_drive, self.beta, b.ci, b.head, b.parts, b.fdl, b.outbuf,
                 b.hist, b.nh, self.roles, self.pv, self.flags, self.cs, self.istate, self.body,
                 out, st)
-        finite = np.isfinite(out[O_FBX]) & np.isfinite(out[O_VC]) & np.isfinite(out[O_VTR])
-        if not finite.all():
-            bad = int(np.argmin(finite))
+        chk = out[O_FBX] + out[O_VC]  # a non-finite value anywhere propagates into the sum
+        chk += out[O_VTR]
+        if not np.isfinite(chk).all():
+            bad = int(np.argmin(np.isfinite(chk)))
             raise FloatingPointError(
                 f"non-finite state at step {n0 + bad} (t = {(n0 + bad) / self.fs:.6f} s): the "
                 f"run diverged; check the parameters (beta = {self.beta}, "
                 f"v_b = {v_b[bad]}, F = {F[bad]})")
         fields_ = {name: out[r] for r, name in enumerate(KERNEL_FIELDS)}
         zeros = np.zeros(n)
+        zeros.setflags(write=False)  # one shared read-only array for the absent Y signals
         fields_.update(
-            probe_displacement_y=zeros, probe_velocity_y=zeros.copy(),
-            bridge_force_y=zeros.copy(), bridge_velocity_y=zeros.copy(),
-            fluctuating_force=zeros.copy(), match_velocity=zeros.copy(),
+            probe_displacement_y=zeros, probe_velocity_y=zeros, bridge_force_y=zeros,
+            bridge_velocity_y=zeros, fluctuating_force=zeros, match_velocity=zeros,
             effective_force=np.maximum(out[O_FNOM], 0.0),  # F_eff = max(0, F_nom), §5.1
-            effective_bow_velocity=out[O_VB].copy(),  # V_bEff = v_b without the hair (§8)
+            effective_bow_velocity=out[O_VB],  # V_bEff = v_b without the hair (§8)
             beta=np.full(n, self.beta))
         return SignalBlock(first_sample=n0, sample_rate=self.fs, state=st, **fields_)
 
