@@ -35,8 +35,8 @@ BETA = 0.1
 FLIP_S = 0.5
 
 
-def kernel_rate(seconds: float) -> float:
-    """Sim seconds per wall second of the bare streaming kernel (default model)."""
+def kernel_rate(seconds: float) -> tuple[float, float]:
+    """Sim seconds per wall second and per CPU second of the bare streaming kernel."""
     from bowsim_core.params import ModelParams
     from bowsim_core.simulator import Decimator, Simulator
 
@@ -46,14 +46,15 @@ def kernel_rate(seconds: float) -> float:
     n = 441 * params.numerics.decimation
     dec(sim.step(n, v_b=0.05, F=FORCES[0]))  # compile
     blocks = int(seconds * params.numerics.fs / n)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(blocks):
         dec(sim.step(n, v_b=0.05, F=FORCES[0]))
-    return blocks * n / params.numerics.fs / (time.perf_counter() - t0)
+    sim_s = blocks * n / params.numerics.fs
+    return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
 
 
 def classifier_ms_per_block(seconds: float) -> float:
-    """Wall ms of ``StreamingClassifier.push`` per 441-sample block (one window per block)."""
+    """CPU ms of ``StreamingClassifier.push`` per 441-sample block (one window per block)."""
     from bowsim_core.classifier import StreamingClassifier
     from bowsim_core.params import ModelParams
     from bowsim_core.simulator import simulate
@@ -62,16 +63,16 @@ def classifier_ms_per_block(seconds: float) -> float:
     out = simulate(params, seconds, 0.05, FORCES[0], BETA).output
     sc = StreamingClassifier(out.sample_rate, params.string.f0, params.numerics.f_c)
     blocks = len(out) // 441
-    t0 = time.perf_counter()
+    c0 = time.process_time()
     for k in range(blocks):
         sl = slice(441 * k, 441 * (k + 1))
         sc.push(441 * k, out.bridge_force_x[sl], out.state[sl], BETA, 0.05)
-    return (time.perf_counter() - t0) / blocks * 1e3
+    return (time.process_time() - c0) / blocks * 1e3
 
 
-def fast_graph_rate(seconds: float, whole_graph: bool = True) -> float:
-    """Sim seconds per wall second of simulator + gesture + classifier on one executor
-    (``whole_graph=False``: the simulator node alone, on its default controls)."""
+def fast_graph_rate(seconds: float, whole_graph: bool = True) -> tuple[float, float]:
+    """Sim seconds per wall and per CPU second of simulator + gesture + classifier on one
+    executor (``whole_graph=False``: the simulator node alone, on its default controls)."""
     import rclpy
     from bowsim_nodes.classifier_node import ClassifierNode
     from bowsim_nodes.gesture_node import GestureNode
@@ -97,10 +98,11 @@ def fast_graph_rate(seconds: float, whole_graph: bool = True) -> float:
     try:
         while sim.counters["blocks"] < 2:  # past start-up and the first re-placement
             ex.spin_once(timeout_sec=0.01)
-        t0, s0 = time.perf_counter(), sim.sim_time_s
+        t0, c0, s0 = time.perf_counter(), time.process_time(), sim.sim_time_s
         while sim.sim_time_s < seconds:
             ex.spin_once(timeout_sec=0.01)
-        return (sim.sim_time_s - s0) / (time.perf_counter() - t0)
+        sim_s = sim.sim_time_s - s0
+        return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
     finally:
         ex.shutdown()
         for node in reversed(nodes):
@@ -226,15 +228,18 @@ def main() -> int:
                         help="sim time of the fast-mode graph run [s]")
     args = parser.parse_args()
     figures = {}
-    bare = kernel_rate(args.fast_seconds)
-    graph = fast_graph_rate(args.fast_seconds)
-    alone = fast_graph_rate(args.fast_seconds, whole_graph=False)
+    figures["graph_load_average_1min"] = round(os.getloadavg()[0], 2)
+    bare, bare_cpu = kernel_rate(args.fast_seconds)
+    graph, graph_cpu = fast_graph_rate(args.fast_seconds)
+    alone, alone_cpu = fast_graph_rate(args.fast_seconds, whole_graph=False)
     figures["graph_kernel_rt_factor"] = round(bare, 2)
-    figures["graph_kernel_ms_per_block"] = round(10.0 / bare, 3)
+    figures["graph_kernel_ms_per_block"] = round(10.0 / bare_cpu, 3)
     figures["graph_classifier_ms_per_block"] = round(classifier_ms_per_block(2.0), 3)
     figures["graph_fast_rt_factor"] = round(graph, 2)
     figures["graph_fast_fraction"] = round(graph / bare, 3)
+    figures["graph_fast_fraction_cpu"] = round(graph_cpu / bare_cpu, 3)
     figures["graph_fast_simulator_only_fraction"] = round(alone / bare, 3)
+    figures["graph_fast_simulator_only_fraction_cpu"] = round(alone_cpu / bare_cpu, 3)
     figures.update(realtime_run(600.0 if args.soak else args.seconds))
     if args.soak:
         figures = {k.replace("graph_rt_", "graph_soak_"): v for k, v in figures.items()}
