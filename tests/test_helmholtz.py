@@ -97,3 +97,19 @@ def test_bridge_force_fundamental_amplitude(case):  # item 14
     a1 = 2.0 * abs(np.sum(x * np.exp(-2j * np.pi * n / tau))) / x.size
     ideal = 2 * case["p"].string.Z0 * V_B / (np.pi * beta)
     assert abs(a1 / ideal - 1) < 0.08, a1 / ideal
+
+
+def test_probe_sees_the_helmholtz_corner(case):
+    """At x_p the ideal Helmholtz velocity is v_b x_p/(beta L) for a fraction 1 - x_p/L of the
+    period and -v_b (L - x_p)/(beta L) for the rest [L: Euphonics §9.3.1]; the displacement
+    swings by the plateau velocity times its duration."""
+    p, blk, sl, beta = case["p"], case["blk"], case["sl"], case["beta"]
+    x_p, L = p.numerics.probe_position, p.string.L
+    v = blk.probe_velocity_x[sl]
+    up = v > 0
+    assert abs(up.mean() - (1 - x_p / L)) < 0.03
+    v_up = V_B * x_p / (beta * L)
+    assert abs(np.median(v[up]) / v_up - 1) < 0.1
+    assert abs(np.median(v[~up]) / (-V_B * (L - x_p) / (beta * L)) - 1) < 0.1
+    swing = np.ptp(blk.probe_displacement_x[sl])
+    assert abs(swing / (v_up * (1 - x_p / L) / p.string.f0) - 1) < 0.15
