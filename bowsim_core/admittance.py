@@ -516,17 +516,23 @@ def _weighted_fit(G: np.ndarray, y: np.ndarray, w: np.ndarray,
     M = np.vstack([Gw.real, Gw.imag])
     b = np.concatenate([(y * w).real, (y * w).imag])
     scale = np.linalg.norm(M, axis=0)   # unit columns: amplitudes span decades
-    # Reduce to the K x K triangle: R of [M b] holds R, Q^T b and the out-of-span residual
-    K = M.shape[1]
-    Ra = np.linalg.qr(np.column_stack([M / scale, b]), mode="r")
-    R, qb, rest = Ra[:K, :K], Ra[:K, K], Ra[K, K]
+    Ms = M / scale
+    # Reduce to K x K through the Gram matrix R^T R = Ms^T Ms (Cholesky; the unit-column basis
+    # is well conditioned, cond ~ 10 for the default table): ||Ms x - b||^2 = ||R x - c||^2 +
+    # ||b||^2 - ||c||^2 with c = R^-T Ms^T b.
+    try:
+        R = np.linalg.cholesky(Ms.T @ Ms).T
+    except np.linalg.LinAlgError:
+        raise ParameterError("modes", "a singular basis", "distinct modes (f_k, Q_k): two "
+                             "columns G'_k coincide on the fitted band") from None
+    c = np.linalg.solve(R.T, Ms.T @ b)
     if nonnegative:
-        xs, _ = nnls(R, qb, maxiter=50 * R.shape[1])
+        xs, _ = nnls(R, c, maxiter=50 * R.shape[1])
     else:
-        xs = np.linalg.lstsq(R, qb, rcond=None)[0]
-    rss = float(np.sum((R @ xs - qb) ** 2) + rest**2)
+        xs = np.linalg.solve(R, c)
+    rss = float(np.sum((R @ xs - c) ** 2) + max(b @ b - c @ c, 0.0))
     dof = max(M.shape[0] - M.shape[1], 1)
-    R_inv = np.linalg.pinv(R)
+    R_inv = np.linalg.inv(R)
     cov = (R_inv @ R_inv.T) * (rss / dof)
     return xs / scale, np.sqrt(np.diag(cov)) / scale
 

@@ -239,6 +239,7 @@ def test_unknown_format_and_missing_file(tmp_path):
     ({"band": (500.0, 100.0)}, "0 <= f_lo < f_hi"),
     ({"band": (100.0, 100.4)}, "a band with at least 3 points for 2 modes"),
     ({"fixture_cutoff_hz": -1.0}, "fixture_cutoff_hz = -1.0"),
+    ({"f_k": [100.0, 100.0]}, "distinct modes"),
 ])
 def test_bad_fit_arguments_are_refused(measured, kwargs, words):
     args = {"f_k": [100.0, 200.0], "Q_k": [30.0, 30.0]} | kwargs
@@ -260,7 +261,9 @@ def test_mode_list_errors(tmp_path):
 # --- plots and the command ------------------------------------------------------------------------
 
 def test_plots_are_written(fit, measured, tmp_path):
-    adm.plot_admittance(tmp_path / "fit.png", fit.table, measured.band(20, 8000))
+    sub = measured.band(20, 8000)
+    sub = adm.FRF(sub.f_hz[::4], sub.Y_xx[::4], sub.Y_yy[::4], sub.Y_xy[::4])  # 2 Hz lines
+    adm.plot_admittance(tmp_path / "fit.png", fit.table, sub)
     adm.plot_admittance(tmp_path / "table.svg", fit.table)
     png = (tmp_path / "fit.png").read_bytes()
     svg = (tmp_path / "table.svg").read_text()
