@@ -102,7 +102,8 @@ def test_bridge_force_fundamental_amplitude(case):  # item 14
 def test_probe_sees_the_helmholtz_corner(case):
     """At x_p the ideal Helmholtz velocity is v_b x_p/(beta L) for a fraction 1 - x_p/L of the
     period and -v_b (L - x_p)/(beta L) for the rest [L: Euphonics §9.3.1]; the displacement
-    swings by the plateau velocity times its duration."""
+    (the running integral of the velocity) swings by the plateau velocity times its duration.
+    """
     p, blk, sl, beta = case["p"], case["blk"], case["sl"], case["beta"]
     x_p, L = p.numerics.probe_position, p.string.L
     v = blk.probe_velocity_x[sl]
@@ -111,5 +112,7 @@ def test_probe_sees_the_helmholtz_corner(case):
     v_up = V_B * x_p / (beta * L)
     assert abs(np.median(v[up]) / v_up - 1) < 0.1
     assert abs(np.median(v[~up]) / (-V_B * (L - x_p) / (beta * L)) - 1) < 0.1
-    swing = np.ptp(blk.probe_displacement_x[sl])
-    assert abs(swing / (v_up * (1 - x_p / L) / p.string.f0) - 1) < 0.15
+    n_tau = int(round(case["tau"]))
+    swing = np.ptp(blk.probe_displacement_x[-n_tau:])  # over the last period
+    tau = case["tau"] / p.numerics.fs  # the simulated period (s)
+    assert abs(swing / (np.mean(v[up]) * up.mean() * tau) - 1) < 0.05
