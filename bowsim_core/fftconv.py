@@ -29,6 +29,11 @@ convolvers and channels):
   imaginary parts in two rows so that the spectral multiply-accumulate vectorises);
 * state: ``fdl`` (frequency-domain delay line of segment spectra) and ``outbuf`` (the tail
   output of the current block).
+
+`_arrival` and `_push` are inlined into the step loops of `bowsim_core.kernel` and
+`bowsim_core.kernel2`. numba's on-disk cache does not track that dependency: after editing
+this module, delete ``bowsim_core/__pycache__/kernel*.nb[ic]`` or the step loops keep the old
+code.
 """
 
 from __future__ import annotations
