@@ -18,6 +18,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "recover": ("bowsim_core.mcap_io", "rewrite a damaged .mcap run keeping every complete chunk"),
     "rrd": ("bowsim_core.viz", "convert a recorded .mcap run to a Rerun .rrd (bowsim layout)"),
     "schelleng": ("bowsim_core.schelleng_cli", "Schelleng-map sweeps, figures, seed maps M1-M5"),
+    "seed-case": ("bowsim_core.seed_cases", "the seed's reference cases: dual polarisation, hair"),
 }
 
 

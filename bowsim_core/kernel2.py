@@ -23,9 +23,9 @@ and one round trip to a rigid tip otherwise; the frog is always rigid.
 from __future__ import annotations
 
 import numba
+import numpy as np
 
 from bowsim_core import config
-from bowsim_core.body import body_step
 from bowsim_core.fftconv import _arrival, _block_updates, _min_block, _push
 from bowsim_core.friction import solve_contact
 from bowsim_core.states import FREE
@@ -110,11 +110,60 @@ FULL_FIELDS = (
 (O_VTR, O_W, O_PDX, O_PDY, O_PVX, O_PVY, O_FBX, O_FBY, O_VBX, O_VBY, O_F, O_S, O_VC,
  O_FEFF, O_VBEFF, O_FFLUC, O_VMATCH, O_FNOM, O_VB, O_BETA) = range(len(FULL_FIELDS))
 
+# --- rows of a modal junction array (bridge body or stick tip), see `modal_arrays` ----------
+M_QR, M_QI, M_ER, M_EI, M_GR, M_GI, M_COS, M_SIN = range(8)
+N_MODAL_ROWS = 8
+
+
+def modal_arrays(body):
+    """Pack a `bowsim_core.body.ModalBody` for `_modes_step`: (modes [8, K], mats [4, 2]).
+
+    ``modes`` rows: q_re, q_im (state, zero), E_re, E_im, g_re, g_im, cos, sin; ``mats`` rows
+    0-1 the junction matrix M and rows 2-3 the half-jump matrix Gamma. None gives empty arrays.
+    """
+    if body is None:
+        return np.zeros((N_MODAL_ROWS, 0)), np.zeros((4, 2))
+    modes = np.zeros((N_MODAL_ROWS, body.E.size))
+    modes[M_ER], modes[M_EI] = body.E.real, body.E.imag
+    modes[M_GR], modes[M_GI] = body.g.real, body.g.imag
+    modes[M_COS], modes[M_SIN] = body.cos_t, body.sin_t
+    return modes, np.vstack([body.M, body.Gamma])
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _modes_step(modes, mats, i_x, i_y):
+    """One step of the trapezoidal, jointly solved modal junction (§6.2, §9.1).
+
+    The equations of `bowsim_core.body.body_step` on split real/imaginary rows (so the mode
+    loops vectorise): V_pred = (Re sum q cos, Re sum q sin), F = M (i - V_pred),
+    V = V_pred + Gamma F, q <- E (q + g (F_x cos + F_y sin)). Returns (F_x, F_y, V_x, V_y);
+    the state rows of ``modes`` are updated in place.
+    """
+    qr, qi = modes[M_QR], modes[M_QI]
+    Er, Ei, gr, gi = modes[M_ER], modes[M_EI], modes[M_GR], modes[M_GI]
+    c, s = modes[M_COS], modes[M_SIN]
+    vx = 0.0
+    vy = 0.0
+    for k in range(qr.size):
+        vx += qr[k] * c[k]
+        vy += qr[k] * s[k]
+    dx = i_x - vx
+    dy = i_y - vy
+    F_x = mats[0, 0] * dx + mats[0, 1] * dy
+    F_y = mats[1, 0] * dx + mats[1, 1] * dy
+    for k in range(qr.size):
+        F_k = F_x * c[k] + F_y * s[k]
+        a = qr[k] + gr[k] * F_k
+        b = qi[k] + gi[k] * F_k
+        qr[k] = Er[k] * a - Ei[k] * b
+        qi[k] = Er[k] * b + Ei[k] * a
+    return (F_x, F_y, vx + mats[2, 0] * F_x + mats[2, 1] * F_y,
+            vy + mats[3, 0] * F_x + mats[3, 1] * F_y)
+
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
 def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, nh, roles,
-                 pv, flags, cs, istate, q, E, g, cos_t, sin_t, M, Gamma, z, Eb, gb, cos_b,
-                 sin_b, Mb, Gammab, out, state_out):
+                 pv, flags, cs, istate, body, body_m, tip, tip_m, out, state_out):
     """Advance the full model by ``v_b.size`` steps from global step ``n0`` (spec §10).
 
     Parameters
@@ -130,10 +179,10 @@ def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hi
         Convolver bank (`bowsim_core.fftconv`).
     roles, pv, flags, cs, istate :
         Role table ``R_*``, parameters ``P_*``, switches ``F_*``, carried state ``S_*``/``I_*``.
-    q, E, g, cos_t, sin_t, M, Gamma :
-        Bridge body (`bowsim_core.body.ModalBody`, modal_1d or modal_2d); q updated in place.
-    z, Eb, gb, cos_b, sin_b, Mb, Gammab :
-        Stick-mode tip (`ModalBody.from_stick_table`, §9.1); z updated in place.
+    body, body_m : float64 arrays
+        Bridge body (modal_1d or modal_2d) packed by `modal_arrays`; its q rows are updated.
+    tip, tip_m : float64 arrays
+        Stick-mode tip (`ModalBody.from_stick_table`, §9.1) packed likewise.
     out : float64 array [len(FULL_FIELDS), N]
         Output rows ``O_*`` in SI units.
     state_out : uint8 array [N]
@@ -231,7 +280,7 @@ def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hi
             V_bEff = vb_s + u_h - f * inv2ZbL
         # 6. bridge junction (§6.2), X and Y jointly
         if modal:
-            F_x, F_y, V_x, V_y = body_step(q, E, g, cos_t, sin_t, M, Gamma, d_B, d_BY)
+            F_x, F_y, V_x, V_y = _modes_step(body, body_m, d_B, d_BY)
             _push(hist, nh, CH_E, n, V_x - d_B)
             if dual:
                 _push(hist, nh, CH_EY, n, V_y - d_BY)
@@ -248,8 +297,7 @@ def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hi
                 uL_in = _arrival(ci, head, outbuf, hist, nh, c_tip_l, n)
             if dual:
                 uT_in = _arrival(ci, head, outbuf, hist, nh, c_tip_t, n)
-            _, _, U_L, U_T = body_step(z, Eb, gb, cos_b, sin_b, Mb, Gammab, 2.0 * uL_in,
-                                       2.0 * uT_in)
+            _, _, U_L, U_T = _modes_step(tip, tip_m, 2.0 * uL_in, 2.0 * uT_in)
             if hair_l:
                 _push(hist, nh, CH_BL, n, U_L - uL_in)
             if dual:

@@ -52,6 +52,8 @@ from bowsim_core.kernel2 import (
     F_TORSION,
     FULL_FIELDS,
     I_STATE,
+    M_QI,
+    M_QR,
     N_CH,
     N_CS,
     N_FLAGS,
@@ -90,17 +92,13 @@ from bowsim_core.kernel2 import (
     S_F,
     S_VB,
     _kernel_full,
+    modal_arrays,
 )
 from bowsim_core.params import validate_controls
 from bowsim_core.reflection import hair_filters, string_filters
 from bowsim_core.states import STICK
 
 __all__ = ["FullModel", "uses_full_model"]
-
-_EMPTY_C = np.zeros(0, np.complex128)
-_EMPTY_R = np.zeros(0)
-_EMPTY_2 = np.zeros((2, 2))
-
 
 def uses_full_model(features) -> bool:
     """Whether a feature set needs the core II loop (any of dual, modal_2d, hair, stick)."""
@@ -193,8 +191,8 @@ class FullModel:
                 hp.Z_bt0 if dual else 0.0, params.stick.Q)
         self.cs = np.zeros(N_CS)
         self.istate = np.zeros(N_IS, np.int64)
-        self.q = _EMPTY_C
-        self.z = _EMPTY_C
+        self._body, self._body_m = modal_arrays(self.body)
+        self._tip, self._tip_m = modal_arrays(self.stick)
 
     def diagnostics(self) -> dict:
         """Per-filter design diagnostics plus the convolver layout (spec §12)."""
@@ -233,8 +231,8 @@ class FullModel:
         self.cs[:] = 0.0
         self.cs[S_VB], self.cs[S_F] = v_b0, F0
         self.istate[I_STATE] = STICK
-        self.q = self.body.new_state() if self.body is not None else _EMPTY_C
-        self.z = self.stick.new_state() if self.stick is not None else _EMPTY_C
+        self._body[M_QR:M_QI + 1] = 0.0  # modal velocities q and z at rest
+        self._tip[M_QR:M_QI + 1] = 0.0
 
     def run(self, n0: int, v_b, F, f_drive):
         """Advance by len(v_b) steps from global step n0; returns a SignalBlock."""
@@ -243,14 +241,10 @@ class FullModel:
         n = v_b.size
         out = np.empty((len(FULL_FIELDS), n))
         st = np.empty(n, np.uint8)
-        b, bd, sk = self.bank, self.body, self.stick
-        body = ((bd.E, bd.g, bd.cos_t, bd.sin_t, bd.M, bd.Gamma) if bd is not None
-                else (_EMPTY_C, _EMPTY_C, _EMPTY_R, _EMPTY_R, _EMPTY_2, _EMPTY_2))
-        tip = ((sk.E, sk.g, sk.cos_t, sk.sin_t, sk.M, sk.Gamma) if sk is not None
-               else (_EMPTY_C, _EMPTY_C, _EMPTY_R, _EMPTY_R, _EMPTY_2, _EMPTY_2))
+        b = self.bank
         _kernel_full(n0, v_b, F, f_drive, self.beta, b.ci, b.head, b.parts, b.fdl, b.outbuf,
                      b.hist, b.nh, self.roles, self.pv, self.flags, self.cs, self.istate,
-                     self.q, *body, self.z, *tip, out, st)
+                     self._body, self._body_m, self._tip, self._tip_m, out, st)
         ok = np.isfinite(out[O_VTR] + out[O_FBX] + out[O_FFLUC] + out[O_VBEFF])
         if not ok.all():
             bad = int(np.argmin(ok))

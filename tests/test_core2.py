@@ -315,3 +315,30 @@ def test_every_toggle_combination_runs_or_is_refused(monkeypatch):
             assert not np.any(blk.fluctuating_force) and not np.any(blk.bridge_force_y), c
         ran += 1
     assert ran == 18 * 2 ** 3 and refused > 0  # 18 body/dual/hair/stick choices x 8
+
+
+# ---------------------------------------------------------------------------------------------
+# bowsim seed-case (the documented commands of the two reference cases)
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case,keys", [
+    ("dual", ("F_fluc_percent_of_F_nom", "Y_over_X_velocity_amplitude")),
+    ("hair", ("V_bEff_min_m_s", "V_bEff_max_m_s", "dominant_above_1kHz_hz")),
+])
+def test_seed_case_command_prints_its_figures(case, keys, capsys, tmp_path):
+    from bowsim_core.cli import main
+
+    png = tmp_path / "case.png"
+    assert main(["seed-case", case, "--duration", "0.2", "--plot", str(png)]) == 0
+    text = capsys.readouterr().out
+    for key in keys + ("seed", "regime"):
+        assert key in text, key
+    assert png.stat().st_size > 1000
+
+
+def test_seed_case_rejects_a_bad_duration():
+    from bowsim_core.cli import main
+
+    with pytest.raises(ParameterError, match="--duration"):
+        main(["seed-case", "dual", "--duration", "nan"])
