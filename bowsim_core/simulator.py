@@ -152,14 +152,17 @@ class SignalBlock:
 # ---------------------------------------------------------------------------------------------
 
 HALFBAND_TAPS = 55
-"""Half-band FIR length (4k+3): Kaiser-windowed sinc at f_s/4, Kaiser beta 7.86 (about 80 dB
-stop-band); pass band to 0.41 f_out/... i.e. 18 kHz at 88.2 -> 44.1 kHz, alias-free there."""
+"""Half-band FIR length (4k+3): Kaiser-windowed sinc at f_s/4, Kaiser beta 7.86. At
+88.2 -> 44.1 kHz: pass-band ripple 0.0014 dB to 18 kHz (-0.7 dB at 20 kHz), at least 76 dB
+of rejection from 26.1 kHz up, so everything below 18 kHz is alias-free (the model's low-pass
+ends at 1.4 f_c = 18.5 kHz)."""
 HALFBAND_DELAY = (HALFBAND_TAPS - 1) // 2
 """Group delay of one stage in input samples (27)."""
 
 
 def halfband_taps() -> np.ndarray:
-    """Taps of the 2:1 decimation filter (every even offset from the centre is 0 but 0)."""
+    """Taps of the 2:1 decimation filter (half-band: the taps at even offsets from the centre,
+    except the centre, vanish to rounding)."""
     j = np.arange(HALFBAND_TAPS) - HALFBAND_DELAY
     h = 0.5 * np.sinc(0.5 * j) * np.kaiser(HALFBAND_TAPS, 7.86)
     return h / h.sum()
