@@ -245,7 +245,9 @@ def test_sim_time_follows_the_simulator(executor, ros_context, spin):
     spin(executor, lambda: watcher.get_clock().now().nanoseconds == probe.clock[-1], 2.0)
     assert watcher.get_clock().ros_time_is_active
     assert watcher.get_clock().now().nanoseconds == probe.clock[-1]  # on /clock, not the wall
-    assert probe.clock == sorted(probe.clock) and len(probe.clock) == len(probe.contact)
+    # /clock: 0 at the start, then the end of every block
+    assert probe.clock == [0] + [messages.sample_time_ns(m.first_sample + 441, FS_OUT)
+                                 for m in probe.contact]
     for m in probe.labels:
         assert messages.time_ns(m.header.stamp) == messages.sample_time_ns(
             m.window_end_sample, FS_OUT)

@@ -60,12 +60,17 @@ class ClassifierNode(Node):
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_config(self, msg: RunConfig) -> None:
-        params = yaml.safe_load(msg.parameters_yaml) or {}
-        string = params.get("string", {})
         self.config = msg
-        self.sc = StreamingClassifier(msg.output_sample_rate, string.get("f0", 146.8),
-                                      msg.lowpass_cutoff_hz, self.window_s, self.hop_s,
-                                      Z0=string.get("Z0", 0.55))
+        try:
+            params = yaml.safe_load(msg.parameters_yaml) or {}
+            string = params.get("string", {})
+            self.sc = StreamingClassifier(msg.output_sample_rate, string.get("f0", 146.8),
+                                          msg.lowpass_cutoff_hz, self.window_s, self.hop_s,
+                                          Z0=string.get("Z0", 0.55))
+        except (yaml.YAMLError, AttributeError, TypeError, ValueError) as exc:
+            self.sc = None
+            self.counters["bad_configs"] += 1
+            self.get_logger().error(f"cannot classify run {msg.run_id!r}: {exc}")
         self._pending.clear()
         self._last_first = self._first_first = -1
         self._previous = None
@@ -103,7 +108,15 @@ class ClassifierNode(Node):
             self._first_first = first
         self._last_first = first
         self.counters["blocks"] += 1
-        for label in self.sc.push(first, force_x, state, beta, v_b):
+        try:
+            labels = self.sc.push(first, force_x, state, beta, v_b)
+        except ValueError as exc:  # e.g. a foreign publisher's beta outside (0, 0.5)
+            self.counters["rejected_blocks"] += 1
+            self.get_logger().warning(f"block at sample {first} not classified: {exc}",
+                                      throttle_duration_sec=1.0)
+            self.sc.reset()
+            return
+        for label in labels:
             if label.regime == "unknown" and label.window_end < label.window_start:
                 continue  # a restart, handled above
             if label.regime == "unknown":
@@ -129,6 +142,7 @@ class ClassifierNode(Node):
         c = self.counters
         values = {"blocks": c["blocks"], "gaps": c["gaps"], "gap_samples": c["gap_samples"],
                   "restarts": c["restarts"], "unpaired_blocks": c["unpaired_blocks"],
+                  "rejected_blocks": c["rejected_blocks"], "bad_configs": c["bad_configs"],
                   "blocks_before_config": c["blocks_before_config"], "changes": c["changes"],
                   "current_regime": self._previous or "none",
                   "first_block_sample": self._first_first, "last_block_sample": self._last_first,

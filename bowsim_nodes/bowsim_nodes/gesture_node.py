@@ -140,6 +140,7 @@ class GestureNode(Node):
         script = changed.get("script", self._script)
         knobs = {k: changed.get(k, self._knobs[k]) for k in KNOBS}
         values = {n: changed.get(n, self.get_parameter(n).value) for n in POLICY_PARAMS}
+        self._pending = None
         try:
             policy = policy_from(values)
             if ("script" in changed or (not script and changed.keys() & set(KNOBS))

@@ -249,6 +249,8 @@ class SimulatorNode(Node):
         self._starved = False  # fast mode: gave up waiting for the gesture
         self.counters["restarts." + why] += 1
         self.pub_config.publish(self._run_config())
+        if self.publish_clock:  # sim time back to 0: gestures following /clock restart now
+            self.pub_clock.publish(messages.clock_msg(0))
 
     def _run_config(self) -> RunConfig:
         p, f = self.params, self.params.features
@@ -352,16 +354,20 @@ class SimulatorNode(Node):
         t = (n0 + np.arange(self.n_step)) / self.fs
         force, velocity, beta = self.buffer.sample(t)
         if abs(beta[0] - self.sim.beta) > self.beta_tolerance * self.sim.beta:
-            self.sim = self._simulator(float(beta[0]))
-            self.counters["beta_changes"] += 1
+            try:
+                self.sim = self._simulator(float(beta[0]))
+                self.counters["beta_changes"] += 1
+            except (ValueError, ArithmeticError) as exc:  # the old bow position stays
+                self.counters["beta_refused"] += 1
+                self.get_logger().error(f"cannot re-place the bow at beta = {beta[0]:.6g}: "
+                                        f"{exc}", throttle_duration_sec=1.0)
         try:
             blk = self.sim.step(self.n_step, v_b=velocity, F=force)
-        except (ParameterError, ValueError, FloatingPointError) as exc:
-            self._fail(f"model step failed: {exc}")
+            blk = dataclasses.replace(blk, first_sample=n0)
+            out = self._exact_controls(blk, self.decimator(blk))
+        except Exception as exc:  # the node must survive a failing model step
+            self._fail(f"model step failed ({type(exc).__name__}: {exc})")
             return
-        blk = dataclasses.replace(blk, first_sample=n0)
-        out = self.decimator(blk)
-        out = self._exact_controls(blk, out)
         bad = [f.name for f in dataclasses.fields(out)
                if isinstance(getattr(out, f.name), np.ndarray)
                and not np.isfinite(getattr(out, f.name)).all()]
@@ -399,7 +405,8 @@ class SimulatorNode(Node):
 
     def _fail(self, why: str) -> None:
         self.counters["non_finite_resets"] += 1
-        self.get_logger().error(f"{why}; nothing published, restarting from the sawtooth")
+        self.get_logger().error(f"{why}; nothing published, restarting from the sawtooth",
+                                throttle_duration_sec=1.0)
         self._restart("non_finite")
 
     # -- reset and parameters ----------------------------------------------------------------
@@ -477,6 +484,7 @@ class SimulatorNode(Node):
                   "rejected_blocks": self.sanitizer.rejected_blocks,
                   "clamped_blocks": self.sanitizer.clamped_blocks,
                   "beta": f"{self.sim.beta:.6g}", "beta_changes": c["beta_changes"],
+                  "beta_refused": c["beta_refused"],
                   "non_finite_resets": c["non_finite_resets"],
                   "step_ms_mean": f"{steps.mean():.3f}", "step_ms_max": f"{steps.max():.3f}",
                   "wall_s": f"{wall:.3f}"}
