@@ -28,6 +28,7 @@ confidence 1 means every condition holds with at least its full tolerance to spa
   distance past its bound over that condition's tolerance (0.1 for q and k, the Helmholtz
   interval's distance from β for d), each clipped to [0, 1];
 * ``stuck``: 1 (no slip sample is an exact statement);
+* ``decayed`` because the bow is off the string (> 98 % free samples): (free − 0.98) / 0.02;
 * ``continuous_slip``: (d − 0.98) / 0.02; ``decayed``: 1 − RMS / RMS_threshold;
 * ``aperiodic`` without an accepted period: 1 − max(r_max, 0) (the best correlation peak);
   with a period that fits no rule: the smallest distance of (q, k) to any rule's region over
@@ -43,7 +44,7 @@ import math
 import numpy as np
 
 from bowsim_core.errors import ParameterError
-from bowsim_core.states import REGIME_CODE, STICK
+from bowsim_core.states import FREE, REGIME_CODE, STICK
 
 __all__ = [
     "Label",
@@ -244,7 +245,8 @@ def classify_window(bridge_force_x, state, fs: float, f0: float, beta: float, v_
         Bridge force F_br,X [N] at ``fs``.
     state : array_like of int, shape (N,)
         Contact state per sample (``bowsim_core.states``: stick, slip-, slip+, free). Free
-        samples (F_eff = 0) count as non-stick.
+        samples (F_eff = 0) count as non-stick; a window more than 98 % free (the bow off
+        the string) is ``decayed`` (free decay), before the other rules.
     fs : float
         Sample rate of the signals [Hz].
     f0 : float
@@ -280,6 +282,10 @@ def _classify(F, s, N0, beta, v_b, f0_over_fc, Z0, start) -> Label:
     nonstick = int(np.count_nonzero(s != STICK))
     d = nonstick / n
     # step 1: trivial states
+    free = int(np.count_nonzero(s == FREE)) / n
+    if free > CONTINUOUS_SLIP_DUTY:  # the bow is off the string: free decay, not slip
+        return _label("decayed", start, end, d=d,
+                      conf=(free - CONTINUOUS_SLIP_DUTY) / (1.0 - CONTINUOUS_SLIP_DUTY))
     if nonstick == 0:
         return _label("stuck", start, end, d=0.0, conf=1.0)
     if d > CONTINUOUS_SLIP_DUTY:

@@ -19,7 +19,7 @@ from bowsim_core.classifier import (
     classify_window,
 )
 from bowsim_core.errors import ParameterError
-from bowsim_core.states import REGIME_CODE, SLIP_BACKWARD, STICK
+from bowsim_core.states import FREE, REGIME_CODE, SLIP_BACKWARD, STICK
 
 FS = 88200.0
 F0 = 146.8
@@ -147,6 +147,9 @@ def test_stuck_decayed_continuous_slip():
     assert classify(0.06 * F, s, beta).regime == "helmholtz"
     cont = classify(F, np.full(W, SLIP_BACKWARD, np.uint8), beta)
     assert cont.regime == "continuous_slip" and cont.d == 1.0
+    # bow lifted (F_eff = 0 throughout): the string decays freely, it is not slipping
+    lifted = classify(F, np.full(W, FREE, np.uint8), beta)
+    assert lifted.regime == "decayed" and lifted.d == 1.0 and lifted.confidence == 1.0
 
 
 def naive_slip_episodes(state):
