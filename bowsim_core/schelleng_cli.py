@@ -226,9 +226,10 @@ def _reproduce(args) -> int:
         table.append(f"| {name} | {PRESETS[name][0]} | {SEED_STATEMENTS[name]} | "
                      f"{s['helmholtz']} | {s['alf']} | {_fmt(s['f_max_slope'], '.2f')} | "
                      f"{_fmt(s['f_min_slope'], '.2f')} | {rig} | {changed or '—'} |")
-    (root / "reproduce.md").write_text("\n".join(table) + "\n")
+    report = root / ("reproduce.md" if args.forward_slip == "on" else "reproduce_fs_off.md")
+    report.write_text("\n".join(table) + "\n")
     print("\n".join(table))
-    print(f"wrote {root / 'reproduce.md'} and per-map figures and summaries under {root}")
+    print(f"wrote {report} and per-map figures and summaries under {root}")
     return 0
 
 
