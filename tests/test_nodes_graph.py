@@ -349,3 +349,80 @@ def test_params_file_is_read_by_the_nodes(executor, ros_context):
         gesture.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+class ControlsProbe(Node):
+    def __init__(self, **kwargs):
+        super().__init__("controls_probe", **kwargs)
+        self.msgs: list[BowControl] = []
+        self.create_subscription(BowControl, qos.CONTROLS_TOPIC, self.msgs.append,
+                                 qos.CONTROLS_QOS)
+        self.clock = self.create_publisher(ClockMsg, qos.CLOCK_TOPIC, qos.CLOCK_QOS)
+
+
+def test_gesture_publishes_script_ahead_of_sim_time_and_knobs_at_once(executor, ros_context,
+                                                                      spin, tmp_path):
+    script = tmp_path / "g.yaml"
+    script.write_text("start: {force: 0.2, velocity: 0.05, beta: 0.1}\nsegments:\n"
+                      "  - ramp: {duration: 0.05, force: 0.7}\n")
+    gesture = GestureNode(context=ros_context, parameter_overrides=p(script=str(script),
+                                                                      lead_s=0.02))
+    probe = ControlsProbe(context=ros_context)
+    executor.add_node(gesture)
+    executor.add_node(probe)
+    assert spin(executor, lambda: len(probe.msgs) >= 3, 5.0)
+    spin(executor, lambda: False, 0.1)
+    assert len(probe.msgs) == 3  # sim time 0 + lead 20 ms: samples 0..29, no further
+    probe.clock.publish(messages.clock_msg(40_000_000))  # the simulator advanced to 40 ms
+    assert spin(executor, lambda: len(probe.msgs) >= 7, 5.0)
+    firsts = [m.first_sample for m in probe.msgs]
+    assert firsts[:7] == list(range(0, 70, 10))
+    force = np.concatenate([messages.view(m.force) for m in probe.msgs[:5]])
+    np.testing.assert_allclose(force, 0.2 + 0.5 * np.arange(1, 51) / 50)
+    for m in probe.msgs:
+        assert messages.time_ns(m.header.stamp) == m.first_sample * 1_000_000
+        assert m.header.frame_id == "script:g.yaml" and m.control_rate == 1000.0
+    # knobs: a change goes out at once, stamped at the simulator's current sim time
+    assert gesture.set_parameters([Parameter("script", value="")])[0].successful
+    assert gesture.set_parameters([Parameter("force", value=0.9)])[0].successful
+
+    def changed():
+        return [m for m in probe.msgs if messages.view(m.force)[0] == 0.9]
+
+    assert spin(executor, lambda: bool(changed()), 2.0)
+    first = changed()[0]
+    assert messages.time_ns(first.header.stamp) == 40_000_000
+    np.testing.assert_allclose(messages.view(first.force), 0.9)
+    assert first.header.frame_id == "live:knobs"
+
+
+def run_script_fast(executor, ctx, spin, script: Path) -> np.ndarray:
+    n = graph(executor, ctx, classifier=False, sim={"duration_s": 0.25},
+              gesture={"script": str(script), "use_sim_time": True})
+    run_until(executor, spin, n["simulator"], 0.25)
+    spin(executor, lambda: len(n["probe"].bridge) >= 25, 2.0)
+    return np.concatenate([messages.view(m.force_x) for m in n["probe"].bridge])
+
+
+def test_fast_mode_is_deterministic(spin, tmp_path, monkeypatch):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    script = tmp_path / "g.yaml"
+    script.write_text("start: {force: 0.2, velocity: 0.05, beta: 0.1}\nsegments:\n"
+                      "  - crescendo: {duration: 0.2, force: 0.6}\n  - bow_change: {}\n")
+    runs = []
+    for _ in range(2):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        try:
+            runs.append(run_script_fast(ex, ctx, spin, script))
+        finally:
+            for node in list(ex.get_nodes()):
+                node.destroy_node()
+            ex.shutdown()
+            rclpy.try_shutdown(context=ctx)
+    assert runs[0].size == 25 * 441
+    np.testing.assert_array_equal(runs[0], runs[1])
