@@ -1,8 +1,8 @@
 """Speed of the full model (physics core II, spec §7-9) and the cost of each core II feature.
 
 Prints one flat JSON object as its last line (keys documented in benchmarks/README.md):
-full_rtf, full_ns_per_sample, full_rtf_beta_<beta>, cost_ns_per_sample_<feature>,
-core2_load_avg_1min.
+full_rtf, full_rtf_cpu, full_ns_per_sample, full_rtf_beta_<beta>,
+cost_ns_per_sample_<feature>, core2_load_avg_1min.
 """
 
 from __future__ import annotations
@@ -57,11 +57,11 @@ def _sim(features: dict, beta: float):
     return sim
 
 
-def _time(sim, n: int) -> float:
+def _time(sim, n: int, clock=time.perf_counter) -> float:
     sim.reset()
-    t = time.perf_counter()
+    t = clock()
     sim.step(n, 0.05, 0.5)
-    return time.perf_counter() - t
+    return clock() - t
 
 
 def main() -> int:
@@ -69,15 +69,17 @@ def main() -> int:
 
     fs = 88200.0
     figures = {}
-    ns = {}
+    ns, cpu = {}, {}
     n = int(SIM_S * fs)
     for beta in BETAS:
         sim = _sim(ALL_ON, beta)
         best = min(_time(sim, n) for _ in range(REPEATS))
+        cpu[beta] = min(_time(sim, n, time.process_time) for _ in range(REPEATS))
         ns[beta] = best / n * 1e9
         figures[f"full_rtf_beta_{beta}"] = round(SIM_S / best, 2)
     worst = max(ns, key=ns.get)
     figures["full_rtf"] = figures[f"full_rtf_beta_{worst}"]
+    figures["full_rtf_cpu"] = round(SIM_S / max(cpu.values()), 2)
     figures["full_ns_per_sample"] = round(ns[worst], 1)
     # per-feature breakdown: interleaved timings, best of COST_REPEATS each
     sims = {k: _sim(v, COST_BETA) for k, v in COST_CONFIGS.items()}
