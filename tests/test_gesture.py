@@ -128,10 +128,11 @@ def test_constant_track_validates():
 def test_shipped_scripts_load():
     names = sorted(p.name for p in CONFIG.glob("*.yaml") if not p.name.endswith("params.yaml"))
     assert {"seed_beta0037_F0544.yaml", "seed_beta002_F211.yaml", "crescendo_wedge.yaml",
-            "beta_sweep.yaml", "player_synthetic.yaml"} <= set(names)
+            "beta_sweep.yaml", "beta_staircase.yaml", "player_synthetic.yaml"} <= set(names)
     for name in names:
         track = load_gesture(CONFIG / name)
         assert len(track) >= 1 and np.all(np.isfinite(track.force))
+        assert track.violations == {}, name  # shipped examples respect the default limits
     seed = load_gesture(CONFIG / "seed_beta0037_F0544.yaml")
     assert np.all(seed.beta == 0.037) and np.all(seed.force == 0.544)
     wedge = load_gesture(CONFIG / "crescendo_wedge.yaml")
