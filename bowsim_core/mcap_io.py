@@ -494,13 +494,19 @@ class McapRunWriter:
         self._finished = False
 
     def add_topic(self, topic: str, type_name: str,
-                  offered_qos: Sequence[OfferedQos] = (), type_hash: str | None = None) -> int:
+                  offered_qos: Sequence[OfferedQos] = (), type_hash: str | None = None,
+                  stamp_is_sim_time: bool = True) -> int:
         """Register a channel (and its schema once per type); returns the channel id.
 
         :param topic: fully qualified topic name (leading ``/``).
         :param type_name: ``pkg/msg/Type``.
         :param offered_qos: QoS of the publishers seen in discovery.
         :param type_hash: ``RIHS01_...``; read from the share directory if not given.
+        :param stamp_is_sim_time: ``log_time`` is the message's header stamp (the bowsim data
+            contract). False for topics stamped by other clocks (``/diagnostics`` comes with
+            wall-clock stamps from nodes without ``use_sim_time``): their ``log_time`` is the
+            latest sim time written so far. Types without a leading header/stamp always
+            get the latter.
         """
         if not topic.startswith("/"):
             raise ValueError(f"topic = {topic!r} must be fully qualified (start with '/')")
@@ -516,7 +522,7 @@ class McapRunWriter:
             metadata={"offered_qos_profiles": offered_qos_yaml(offered_qos),
                       "topic_type_hash": type_hash or topic_type_hash(type_name)})
         self._channels[topic] = cid
-        self._stamped[topic] = _stamp_first(type_name)
+        self._stamped[topic] = stamp_is_sim_time and _stamp_first(type_name)
         blk = _block_fields(type_name)
         self._block[topic] = (CdrDecoder(type_name), *blk) if blk else None
         self.topics[topic] = TopicStats(type_name)
@@ -539,7 +545,8 @@ class McapRunWriter:
             publish_time=time.time_ns() if publish_time is None else publish_time, sequence=0)
         st.messages += 1
         st.last_log_time = log_time
-        self._last_log_time = max(self._last_log_time, log_time)
+        if self._stamped[topic]:
+            self._last_log_time = max(self._last_log_time, log_time)
         return log_time
 
     @staticmethod

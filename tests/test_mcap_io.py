@@ -227,6 +227,27 @@ def test_strictly_increasing_log_time_on_equal_stamps():
         w.write("/clock", serialize_message(messages.clock_msg(9)))
 
 
+def test_wall_clock_stamped_topic_is_logged_at_sim_time():
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from bowsim_nodes import messages
+
+    buf = io.BytesIO()
+    w = mcap_io.McapRunWriter(buf)
+    w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+    w.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", stamp_is_sim_time=False)
+    diag = DiagnosticArray()
+    diag.header.stamp = messages.time_msg(1_797_000_000 * 10**9)  # a wall-clock stamp
+    w.write("/clock", serialize_message(messages.clock_msg(250_000_000)))
+    assert w.write("/diagnostics", serialize_message(diag)) == 250_000_000
+    assert w.write("/diagnostics", serialize_message(diag)) == 250_000_001
+    w.write("/clock", serialize_message(messages.clock_msg(260_000_000)))
+    w.finish()
+    buf.seek(0)
+    st = mcap_io.RunReader(buf).summary.statistics
+    assert (st.message_start_time, st.message_end_time) == (250_000_000, 260_000_000)
+
+
 def _chunks_with_end_offsets(data: bytes):
     f = io.BytesIO(data)
     out = []

@@ -5,7 +5,8 @@ channel is registered when its first message arrives, with ``offered_qos_profile
 ``topic_type_hash`` from discovery (``get_publishers_info_by_topic``, §1.3); so nothing sent
 before registration is lost. Topics of the bowsim contract are subscribed at start-up;
 any other requested topic as soon as discovery shows a publisher. ``log_time`` is the sim
-time in the header stamp, ``publish_time`` the wall clock at receipt (§1.6); the writer is
+time in the header stamp (for ``/diagnostics`` and other topics not stamped with sim time:
+the latest sim time recorded), ``publish_time`` the wall clock at receipt (§1.6); the writer is
 :class:`bowsim_core.mcap_io.McapRunWriter`. ``destroy_node`` finalises the file, and ``main``
 turns SIGINT and SIGTERM into an orderly shutdown (:func:`spin_until_signal`), so both leave a
 valid file; after ``kill -9`` use ``bowsim recover``.
@@ -35,6 +36,9 @@ from bowsim_core.mcap_io import CdrDecoder, McapRunWriter, OfferedQos, provenanc
 from bowsim_nodes.messages import diagnostic_status, time_msg
 from bowsim_nodes.qos import CONFIG_TOPIC, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, TOPICS
 
+#: Contract topics whose header stamp is sim time (docs/architecture.md); the others (e.g.
+#: /diagnostics, stamped by each node's clock) are logged at the latest sim time instead.
+SIM_STAMPED = frozenset(TOPICS) - {DIAGNOSTICS_TOPIC}
 #: Subscription depth for recording: absorbs bursts of a fast-mode simulator (§2.4, §2.11).
 RECORD_DEPTH = 1000
 
@@ -127,7 +131,8 @@ class RecorderNode(Node):
         type_hash = str(infos[0].topic_type_hash) if infos else None
         self.writer.add_topic(topic, self._types[topic],
                               [offered_qos(i.qos_profile) for i in infos],
-                              type_hash if type_hash and type_hash.startswith("RIHS01_") else None)
+                              type_hash if type_hash and type_hash.startswith("RIHS01_") else None,
+                              stamp_is_sim_time=topic in SIM_STAMPED)
 
     def _on_message(self, topic: str, data: bytes) -> None:
         if topic not in self.writer.topics:

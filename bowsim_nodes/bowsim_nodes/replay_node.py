@@ -1,8 +1,8 @@
 """The ``replay`` node: republish a recorded run's topics, raw CDR bytes, with ``/clock``.
 
 Messages go out in ``log_time`` order (= sim time, ros-integration.md §1.6), paced by the wall
-clock at ``rate`` x real time (``rate: 0`` = as fast as possible, ``FAST_BATCH`` messages per
-timer tick), optionally looping. Before the messages of each new sim time it publishes
+clock at ``rate`` x real time (``rate: 0`` = as fast as possible, one message per executor
+turn), optionally looping. Before the messages of each new sim time it publishes
 ``/clock`` with that time (the recorded ``/clock`` is not replayed), so consumers with
 ``use_sim_time`` follow the recording, as ``ros2 bag play --clock`` does. Publishers use the
 recorded QoS (reliability and durability of the recorded publishers when they agree, so the
@@ -32,10 +32,11 @@ from bowsim_nodes.messages import clock_msg
 from bowsim_nodes.qos import CLOCK_QOS, CLOCK_TOPIC, TOPICS
 from bowsim_nodes.recorder_node import message_class, spin_until_signal
 
-#: Timer period of the pacing loop [s] (wall clock).
+#: Timer period of the pacing loop at ``rate > 0`` [s] (wall clock).
 TICK_S = 0.002
-#: Messages per tick at ``rate: 0`` (as fast as possible, still yielding to the executor).
-FAST_BATCH = 20
+#: Messages per tick at ``rate: 0`` (zero-period timer): one per executor turn, since bursts
+#: overflow in-process KEEP_LAST subscribers.
+FAST_BATCH = 1
 #: Spinning continues this long after the last message before ``main`` exits [s].
 LINGER_S = 0.5
 #: Publisher depth for replayed topics without a contract entry.
@@ -100,7 +101,7 @@ class ReplayNode(Node):
         self.done = False
         self.finished_at = 0.0
         self._start()
-        self._timer = self.create_timer(TICK_S, self._tick,
+        self._timer = self.create_timer(TICK_S if self.rate > 0 else 0.0, self._tick,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"replaying {len(self.topics)} topics of {path} at {self.rate}x"
                                f"{' in a loop' if self.loop else ''}")
