@@ -4,13 +4,16 @@ One call advances the model by a block of N steps. All state lives in arrays own
 caller (`bowsim_core.simulator`), so a run cut into blocks of any sizes gives bit-identical
 results to one long call.
 
-State layout (designed so that core II adds *lines*, not a rewrite):
+This loop is the base model only (X string, torsion, rigid or modal_1d bridge). The full
+model (physics core II: Y string, hair lines, modal_2d, stick modes) runs the general loop of
+`bowsim_core.kernel2` with the same state layout, extended by more channels and roles.
+
+State layout:
 
 * **Channels** are departure histories (rings in ``hist``, see `bowsim_core.fftconv`): the
   waves leaving a junction into a waveguide segment. Base model: ``CH_DB`` (X wave leaving the
   bow toward the bridge, d_B), ``CH_DF`` (toward the nut, d_F), ``CH_E`` (X wave leaving the
-  modal bridge, e), ``CH_TB`` / ``CH_TF`` (torsion, t_B / t_F). Core II appends Y-string,
-  hair-transverse and hair-longitudinal channels (``N_CH_BASE`` onwards).
+  modal bridge, e), ``CH_TB`` / ``CH_TF`` (torsion, t_B / t_F).
 * **Convolvers** turn a channel into an arrival with one reflection function each; the
   ``roles`` table maps a physical role (``R_*``) to a convolver index, -1 if absent.
 * **Scalars**: ``pv`` (float parameters, ``P_*``), ``flags`` (``F_*``), ``cs`` (carried float
@@ -62,7 +65,7 @@ N_PV = 11
 
 # --- int flags -------------------------------------------------------------------------------
 F_TORSION = 0
-F_MODAL = 1  # body is modal (1-D here; 2-D with core II)
+F_MODAL = 1  # body is modal_1d (modal_2d runs in bowsim_core.kernel2)
 F_FORWARD_SLIP = 2
 F_PROBE_SIDE = 3  # probe on the bridge side (0: add a_B) or the finger side (1: add a_F)
 N_FLAGS = 4
