@@ -10,7 +10,7 @@ import itertools
 import numpy as np
 import pytest
 
-from bowsim_core.data import load_body_table
+from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.errors import ParameterError
 from bowsim_core.fftconv import _arrival, _block_updates, _min_block, _push, build_bank
 from bowsim_core.params import Features, ModelParams
@@ -342,3 +342,18 @@ def test_seed_case_rejects_a_bad_duration():
 
     with pytest.raises(ParameterError, match="--duration"):
         main(["seed-case", "dual", "--duration", "nan"])
+
+
+@pytest.mark.parametrize("Q", [10.0, 30.0])
+def test_stick_mode_q_is_selectable(Q):
+    """§9.2: StickParams.Q (10 in play, 30 free) sets every stick mode's pole radius."""
+    p = _params("modal_2d", hair_longitudinal=True, stick_modes=True)
+    p = dataclasses.replace(p, stick=dataclasses.replace(p.stick, Q=Q))
+    sim = Simulator(p, 0.1)
+    tip = sim._model.stick
+    w = 2 * np.pi * np.asarray(load_stick_table().f_hz)
+    np.testing.assert_allclose(np.abs(tip.E), np.exp(-w / (2 * Q) / FS), rtol=1e-12)
+    blk = sim.step(2000, 0.05, 0.4)
+    other = dataclasses.replace(p, stick=dataclasses.replace(p.stick, Q=40.0 - Q))
+    assert not np.array_equal(blk.effective_bow_velocity,
+                              Simulator(other, 0.1).step(2000, 0.05, 0.4).effective_bow_velocity)
