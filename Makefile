@@ -34,7 +34,7 @@ test: lint
 	$(IN_ENV) python -m pytest
 
 demo: setup
-	$(IN_ENV) python -m bowsim_core.demo
+	$(IN_ENV) python tools/demo.py
 
 bench: setup
 	$(IN_ENV) python benchmarks/run.py

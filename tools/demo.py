@@ -1,0 +1,53 @@
+"""`make demo`: the end-to-end bowsim experiment, from a bow gesture to an MCAP and a Rerun file.
+
+1. Runs the node graph in one process (``python -m bowsim_nodes.bringup``: gesture, simulator,
+   classifier and recorder on one executor) in fast mode with the shipped gesture
+   ``crescendo_wedge.yaml``: two crescendos across the Schelleng wedge, at beta = 0.1 and 0.05.
+2. The recorder writes every topic to ``runs/demo.mcap`` (rosbag2's MCAP conventions).
+3. Converts the run to ``runs/demo.rrd`` with the project's Rerun blueprint, prints the regime
+   timeline the classifier published, the file paths, and the command that opens the result.
+4. Compares the run with the shipped (synthetic) high-speed-video trace.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = ROOT / "runs"
+GESTURE = "crescendo_wedge.yaml"
+DURATION_S = 5.8  # sim time covered by the gesture script
+EXAMPLE_TRACE = ROOT / "bowsim_core" / "data" / "example_trace_synthetic.csv"
+
+
+def main() -> int:
+    from bowsim_core.cli import main as bowsim
+    from bowsim_core.viz import ensure_analytics_disabled, report_run
+
+    RUNS.mkdir(exist_ok=True)
+    mcap, rrd = RUNS / "demo.mcap", RUNS / "demo.rrd"
+    mcap.unlink(missing_ok=True)
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="OFF")  # one process: no discovery
+    cmd = [sys.executable, "-m", "bowsim_nodes.bringup", "--gesture", GESTURE, "--mode", "fast",
+           "--duration", str(DURATION_S), "--record", "on",
+           "--", "--ros-args", "-p", f"recorder:output:={mcap}"]
+    print("bowsim demo: " + " ".join(cmd[1:]), flush=True)
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, env=env, cwd=ROOT)
+    if proc.returncode != 0 or not mcap.exists():
+        print(f"bowsim demo: the graph run failed (exit {proc.returncode}); see its log above",
+              file=sys.stderr)
+        return 1
+    print(f"bowsim demo: graph run took {time.monotonic() - t0:.1f} s wall", flush=True)
+    ensure_analytics_disabled()
+    report_run(mcap, rrd)
+    print("\nbowsim demo: comparison with the shipped SYNTHETIC high-speed-video trace", flush=True)
+    return bowsim(["compare", str(mcap), str(EXAMPLE_TRACE), "--period-lock"])
+
+
+if __name__ == "__main__":
+    sys.exit(main())
