@@ -230,7 +230,10 @@ def test_non_finite_state_is_reported_and_reset(executor, ros_context, spin, mon
     assert spin(executor, lambda: len(probe.contact) >= before + 3, 5.0)
     for m in probe.contact:
         assert np.isfinite(messages.view(m.friction_force)).all()
-    assert [m.first_sample for m in probe.contact[before:before + 2]] == [0, 441]  # restarted
+    firsts = [m.first_sample for m in probe.contact]
+    restart = firsts.index(0, 1)  # the poisoned block was not published; the run restarted
+    assert firsts[:restart] == list(range(0, 441 * restart, 441))
+    assert firsts[restart:restart + 2] == [0, 441]
     assert len(probe.configs) >= 2  # config republished on reset
 
 
