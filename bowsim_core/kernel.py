@@ -74,7 +74,8 @@ N_FLAGS = 4
 S_VB = 0  # smoothed bow speed (m/s)
 S_F = 1  # smoothed nominal force (N)
 S_PROBE_X = 2  # probe displacement X (m), the running integral of the probe velocity
-N_CS = 3
+S_VPRED = 3  # modal_1d V_pred = Re sum_k q_k for the next step (m/s)
+N_CS = 4
 
 # --- carried int state istate ----------------------------------------------------------------
 I_STATE = 0  # previous contact state
@@ -93,24 +94,25 @@ KERNEL_FIELDS = (
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, i_x):
+def _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, i_x, v_pred):
     """§6.2 trapezoidal junction, modal_1d, on split real/imaginary mode arrays.
 
     The same equations as `bowsim_core.body.body_step` with cos = 1, sin = 0 (checked against
-    it in tests/test_kernel_naive.py), laid out so that the 51-mode loops vectorise:
-    V_pred = Re sum q_k, F = M00 (i_x - V_pred), V_B = V_pred + Gamma00 F,
-    q_k <- E_k (q_k + g_k F). Returns (F, V_B); q is updated in place.
+    it in tests/test_kernel_naive.py): F = M00 (i_x - V_pred), V_B = V_pred + Gamma00 F,
+    q_k <- E_k (q_k + g_k F). V_pred = Re sum_k q_k of the updated modes is accumulated in the
+    update loop and returned for the next step, so the step's critical path is two
+    multiply-adds and the 51-mode loop vectorises off it. Returns (F, V_B, V_pred_next); q is
+    updated in place.
     """
-    v = 0.0
-    for k in range(qr.size):
-        v += qr[k]
-    F = M00 * (i_x - v)
+    F = M00 * (i_x - v_pred)
+    v_next = 0.0
     for k in range(qr.size):
         a = qr[k] + gr[k] * F
         b = qi[k] + gi[k] * F
         qr[k] = Er[k] * a - Ei[k] * b
         qi[k] = Er[k] * b + Ei[k] * a
-    return F, v + G00 * F
+        v_next += qr[k]
+    return F, v_pred + G00 * F, v_next
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
@@ -162,7 +164,7 @@ def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, n
     probe_finger = flags[F_PROBE_SIDE] != 0
     qr, qi, Er, Ei, gr, gi = body[0], body[1], body[2], body[3], body[4], body[5]
     M00, G00 = pv[P_M00], pv[P_G00]
-    vb_s, F_s, y_probe = cs[S_VB], cs[S_F], cs[S_PROBE_X]
+    vb_s, F_s, y_probe, v_pred = cs[S_VB], cs[S_F], cs[S_PROBE_X], cs[S_VPRED]
     prev = istate[I_STATE]
     b_min = _min_block(ci)
     for i in range(v_b.size):
@@ -201,7 +203,7 @@ def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, n
             w = b_B + b_F + f * inv2Zt
         # 6. bridge junction (§6.2): trapezoidal modal update, or rigid F_br = 2 Z0 d_B
         if modal:
-            F_x, V_x = _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, d_B)
+            F_x, V_x, v_pred = _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, d_B, v_pred)
             _push(hist, nh, CH_E, n, V_x - d_B)
         else:
             F_x = 2.0 * Z0 * d_B
@@ -230,4 +232,5 @@ def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, n
     cs[S_VB] = vb_s
     cs[S_F] = F_s
     cs[S_PROBE_X] = y_probe
+    cs[S_VPRED] = v_pred
     istate[I_STATE] = prev
