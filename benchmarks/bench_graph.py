@@ -110,36 +110,111 @@ def fast_graph_rate(seconds: float, whole_graph: bool = True) -> tuple[float, fl
         rclpy.try_shutdown(context=ctx)
 
 
-def realtime_run(seconds: float) -> dict:
-    """Three processes in real time; returns the graph_rt_* figures."""
-    import rclpy
-    from bowsim_msgs.msg import ContactBlock
-    from diagnostic_msgs.msg import DiagnosticArray
-    from domain_coordinator import domain_id
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
+class ProcessGraph:
+    """The installed simulator, gesture and classifier as three processes under a reserved
+    domain (localhost discovery), with a probe node in this process that collects
+    ``/diagnostics`` and sets parameters."""
 
-    from bowsim_nodes import messages, qos
+    def __init__(self, simulator_args: list[str]) -> None:
+        self.commands = {"simulator": simulator_args,
+                         "gesture": ["-p", f"force:={FORCES[0]}", "-p", f"beta:={BETA}"],
+                         "classifier": []}
 
-    with domain_id() as did, tempfile.TemporaryDirectory() as logdir:
+    def __enter__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from domain_coordinator import domain_id
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        from bowsim_nodes import qos
+
+        self._domain = domain_id()
+        did = self._domain.__enter__()
+        self._logdir = tempfile.TemporaryDirectory()
         env = {**os.environ, "ROS_DOMAIN_ID": str(did),
                "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
         os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-        commands = {"simulator": ["-p", "mode:=realtime"],
-                    "gesture": ["-p", f"force:={FORCES[0]}", "-p", f"beta:={BETA}"],
-                    "classifier": []}
-        procs = {name: subprocess.Popen(
+        self.procs = {name: subprocess.Popen(
             [str(BIN / name), "--ros-args", *args], env=env,
-            stdout=open(Path(logdir) / f"{name}.log", "w"), stderr=subprocess.STDOUT)  # noqa: SIM115
-            for name, args in commands.items()}
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=did)
-        node = Node("bench_probe", context=ctx)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        diag: dict[str, dict[str, str]] = {}
+            stdout=open(Path(self._logdir.name) / f"{name}.log", "w"),  # noqa: SIM115
+            stderr=subprocess.STDOUT) for name, args in self.commands.items()}
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=did)
+        self.node = Node("bench_probe", context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.diag: dict[str, dict[str, str]] = {}
+        self.node.create_subscription(DiagnosticArray, qos.DIAGNOSTICS_TOPIC, self._on_diag,
+                                      qos.DIAGNOSTICS_QOS)
+        self.clients = {name: self.node.create_client(SetParameters, f"/{name}/set_parameters")
+                        for name in ("gesture", "simulator")}
+        return self
+
+    def _on_diag(self, msg) -> None:
+        for status in msg.status:
+            self.diag[status.name] = {kv.key: kv.value for kv in status.values}
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.005)
+
+    def wait_up(self, blocks: int = 10, timeout: float = 60.0) -> None:
+        """Until both parameter services exist and the classifier has seen ``blocks``."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            cls = self.diag.get("bowsim/classifier", {})
+            if all(c.service_is_ready() for c in self.clients.values()) \
+                    and int(cls.get("blocks", 0)) > blocks:
+                return
+            self.spin_for(0.05)
+        raise RuntimeError("the graph did not come up")
+
+    def set_param(self, node: str, name: str, value) -> None:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        msg = Parameter(name, value=value).to_parameter_msg()
+        self.clients[node].call_async(SetParameters.Request(parameters=[msg]))
+
+    def lost_blocks(self) -> int:
+        """Blocks published from the classifier's first block on, minus those it classified
+        (blocks published before it had discovered the simulator are start-up, not loss)."""
+        sim, cls = self.diag["bowsim/simulator"], self.diag["bowsim/classifier"]
+        return int(sim["blocks"]) - int(cls["first_block_sample"]) // 441 - int(cls["blocks"])
+
+    def stop_simulator(self) -> None:
+        """Stop stepping, then wait for two diagnostics periods so the counts are final."""
+        self.set_param("simulator", "duration_s",
+                       float(self.diag["bowsim/simulator"]["sim_time_s"]) + 0.05)
+        self.spin_for(3.0)
+
+    def __exit__(self, *exc) -> None:
+        import rclpy
+
+        for proc in self.procs.values():
+            proc.send_signal(signal.SIGINT)
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        self._logdir.cleanup()
+        self._domain.__exit__(*exc)
+
+
+def realtime_run(seconds: float) -> dict:
+    """Three processes in real time, knob flips timed; returns the graph_rt_* figures."""
+    from bowsim_msgs.msg import ContactBlock
+
+    from bowsim_nodes import messages, qos
+
+    with ProcessGraph(["-p", "mode:=realtime"]) as g:
         state = {"target": None, "old": FORCES[0], "t0": 0.0}
         latencies: list[float] = []
 
@@ -147,77 +222,61 @@ def realtime_run(seconds: float) -> dict:
             if state["target"] is None:
                 return
             f = messages.view(msg.nominal_force)
-            step = state["target"] - state["old"]
-            if np.any(np.abs(f - state["old"]) > 0.01 * abs(step)):
+            if np.any(np.abs(f - state["old"]) > 0.01 * abs(state["target"] - state["old"])):
                 latencies.append((time.monotonic() - state["t0"]) * 1e3)
                 state["old"], state["target"] = state["target"], None
 
-        def on_diag(msg: DiagnosticArray) -> None:
-            for s in msg.status:
-                diag[s.name] = {kv.key: kv.value for kv in s.values}
+        g.node.create_subscription(ContactBlock, qos.CONTACT_TOPIC, on_contact, qos.SIGNAL_QOS)
+        g.wait_up()
+        g.set_param("gesture", "force", FORCES[0])  # warm-up flip (no-op), not timed
+        g.spin_for(FLIP_S)
+        t_end = time.monotonic() + seconds
+        k = 0
+        while time.monotonic() < t_end:
+            k += 1
+            state["old"], state["target"] = FORCES[(k - 1) % 2], FORCES[k % 2]
+            state["t0"] = time.monotonic()
+            g.set_param("gesture", "force", FORCES[k % 2])
+            g.spin_for(FLIP_S)
+        g.stop_simulator()
+        sim = g.diag["bowsim/simulator"]
+        return {
+            "graph_rt_duration_s": round(seconds, 1),
+            "graph_rt_blocks": int(sim["blocks"]),
+            "graph_rt_lost_blocks": g.lost_blocks(),
+            "graph_rt_overruns": int(sim["overruns"]),
+            "graph_rt_late_blocks": int(sim["late_blocks"]),
+            "graph_rt_latency_p50_ms": round(float(np.percentile(latencies, 50)), 2),
+            "graph_rt_latency_p99_ms": round(float(np.percentile(latencies, 99)), 2),
+            "graph_rt_latency_samples": len(latencies),
+        }
 
-        node.create_subscription(ContactBlock, qos.CONTACT_TOPIC, on_contact, qos.SIGNAL_QOS)
-        node.create_subscription(DiagnosticArray, qos.DIAGNOSTICS_TOPIC, on_diag,
-                                 qos.DIAGNOSTICS_QOS)
-        gesture = node.create_client(SetParameters, "/gesture/set_parameters")
-        simulator = node.create_client(SetParameters, "/simulator/set_parameters")
 
-        def spin_for(s: float) -> None:
-            end = time.monotonic() + s
-            while time.monotonic() < end:
-                ex.spin_once(timeout_sec=0.005)
+def fast_multiprocess_rate(seconds: float) -> dict:
+    """Three processes, the simulator in fast mode: its sim-time rate and the blocks the
+    classifier (another process, no back-pressure) lost."""
+    from rosgraph_msgs.msg import Clock
 
-        def set_param(client, name, value):
-            msg = Parameter(name, value=value).to_parameter_msg()
-            req = SetParameters.Request(parameters=[msg])
-            return client.call_async(req)
+    from bowsim_nodes import messages, qos
 
-        try:
-            end = time.monotonic() + 60.0
-            while time.monotonic() < end and not (
-                    gesture.service_is_ready() and simulator.service_is_ready()
-                    and "bowsim/classifier" in diag
-                    and int(diag["bowsim/classifier"]["blocks"]) > 10):
-                spin_for(0.05)
-            if "bowsim/classifier" not in diag:
-                raise RuntimeError("the graph did not come up")
-            t_end = time.monotonic() + seconds
-            k = 0
-            while time.monotonic() < t_end:
-                k += 1
-                state["old"] = FORCES[(k - 1) % 2]
-                state["t0"] = time.monotonic()
-                state["target"] = FORCES[k % 2]
-                set_param(gesture, "force", FORCES[k % 2])
-                spin_for(FLIP_S)
-            stop = float(diag["bowsim/simulator"]["sim_time_s"]) + 0.05
-            set_param(simulator, "duration_s", stop)
-            spin_for(3.0)  # two diagnostics periods after the last block
-            sim, cls = diag["bowsim/simulator"], diag["bowsim/classifier"]
-            # expected at the classifier: every block from the first one it received (blocks
-            # published before it had discovered the simulator are start-up, not loss)
-            expected = int(sim["blocks"]) - int(cls["first_block_sample"]) // 441
-            return {
-                "graph_rt_duration_s": round(seconds, 1),
-                "graph_rt_blocks": int(sim["blocks"]),
-                "graph_rt_lost_blocks": expected - int(cls["blocks"]),
-                "graph_rt_overruns": int(sim["overruns"]),
-                "graph_rt_late_blocks": int(sim["late_blocks"]),
-                "graph_rt_latency_p50_ms": round(float(np.percentile(latencies, 50)), 2),
-                "graph_rt_latency_p99_ms": round(float(np.percentile(latencies, 99)), 2),
-                "graph_rt_latency_samples": len(latencies),
-            }
-        finally:
-            for proc in procs.values():
-                proc.send_signal(signal.SIGINT)
-            for proc in procs.values():
-                try:
-                    proc.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-            ex.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
+    with ProcessGraph(["-p", "mode:=fast", "-p", f"duration_s:={seconds + 1.0}"]) as g:
+        ticks: list[tuple[float, int]] = []
+        g.node.create_subscription(
+            Clock, qos.CLOCK_TOPIC,
+            lambda m: ticks.append((time.perf_counter(), messages.time_ns(m.clock))),
+            qos.CLOCK_QOS)
+        g.wait_up(blocks=2)
+        while not ticks or ticks[-1][1] < (seconds + 1.0) * 1e9:
+            g.spin_for(0.1)
+            if g.procs["simulator"].poll() is not None:
+                raise RuntimeError("the simulator exited")
+        g.stop_simulator()
+        # the rate over the middle of the run (past start-up, before the end)
+        t = np.array(ticks, dtype=float)
+        mid = t[(t[:, 1] >= 0.5e9) & (t[:, 1] <= (seconds + 0.5) * 1e9)]
+        rate = (mid[-1, 1] - mid[0, 1]) / 1e9 / (mid[-1, 0] - mid[0, 0])
+        return {"graph_fast_mp_rt_factor": round(float(rate), 2),
+                "graph_fast_mp_lost_blocks": g.lost_blocks()}
 
 
 def main() -> int:
@@ -240,6 +299,9 @@ def main() -> int:
     figures["graph_fast_fraction_cpu"] = round(graph_cpu / bare_cpu, 3)
     figures["graph_fast_simulator_only_fraction"] = round(alone / bare, 3)
     figures["graph_fast_simulator_only_fraction_cpu"] = round(alone_cpu / bare_cpu, 3)
+    multi = fast_multiprocess_rate(args.fast_seconds)
+    figures.update(multi)
+    figures["graph_fast_mp_fraction"] = round(multi["graph_fast_mp_rt_factor"] / bare, 3)
     figures.update(realtime_run(600.0 if args.soak else args.seconds))
     if args.soak:
         figures = {k.replace("graph_rt_", "graph_soak_"): v for k, v in figures.items()}
