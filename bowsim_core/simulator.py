@@ -137,6 +137,8 @@ class SignalBlock:
     @classmethod
     def concatenate(cls, blocks: list[SignalBlock]) -> SignalBlock:
         """Join consecutive blocks (first_sample of each must follow the previous one)."""
+        if not blocks:
+            raise ValueError("SignalBlock.concatenate needs at least one block")
         for a, b in zip(blocks, blocks[1:], strict=False):
             if b.first_sample != a.first_sample + len(a):
                 raise ValueError(f"blocks are not consecutive: {a.first_sample}+{len(a)} "
@@ -415,6 +417,8 @@ def _check_beta(beta, current: float, n: int) -> None:
         return
     b = np.asarray(beta, dtype=np.float64)
     validate_controls(beta=b)
+    if b.ndim and b.shape != (n,):
+        raise ParameterError("beta", f"array of shape {b.shape}", f"a scalar or shape ({n},)")
     if np.any(b != current):
         bad = float(b.flat[int(np.argmax(b != current))])
         raise ParameterError(

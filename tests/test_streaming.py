@@ -164,6 +164,8 @@ def test_simulator_rejects_bad_steps_and_time_varying_beta():
         sim.step(3, 0.05, 0.5, f_drive=np.array([0.0, np.nan, 0.0]))
     assert exc.value.field == "f_drive"
     sim.step(3, 0.05, 0.5, beta=np.full(3, 0.1))  # a constant beta array is fine
+    with pytest.raises(ParameterError, match="shape"):
+        sim.step(3, 0.05, 0.5, beta=np.full(4, 0.1))
     with pytest.raises(ParameterError) as exc:
         Simulator(_params(), beta=0.5)
     assert exc.value.field == "beta"
