@@ -30,6 +30,11 @@ PASSIVITY_LOG_G_FACTOR = 0.02
 """Designs with ln G > PASSIVITY_LOG_G_FACTOR x pi / Q_line are rejected (§4.3.2 step 4)."""
 N_MIN = 8
 """Short-segment threshold in samples (§4.3.4)."""
+HAIR_ENERGY_WINDOW = 1e-6
+"""[E] Shorter truncation of the low-Q hair kernels allowed by §4.3.2 step 2: keep the taps that
+hold all but this fraction of sum r^2 at each end (3-5x fewer taps than the 1e-5 peak rule).
+The first five loop modes of both hair lines keep their frequencies and Q's (checked in
+tests/test_core2.py against the 1e-5 peak design)."""
 LOWPASS_FRACTION_OF_NYQUIST = 0.3
 """Default low-pass cutoff f_c = 0.3 x f_s/2 (§3.1)."""
 LOWPASS_TAPER_LO = 0.6

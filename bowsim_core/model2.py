@@ -15,14 +15,16 @@ Convolvers of the full model (channel -> role, spec §4.3.5, §7.2, §8, §9.1):
 * hair longitudinal: hair_l_* likewise;
 * probes: the probe filter on the X and the Y departures toward the probe.
 
-The long low-Q hair kernels (3,600-8,700 taps) go through the partitioned FFT convolver like
-every other kernel (`bowsim_core.fftconv.choose_block` picks their block size).
+The low-Q hair kernels are cut by the energy window ``config.HAIR_ENERGY_WINDOW`` (§4.3.2 step 2;
+the transverse ones from 3,600-8,700 to 1,000-2,200 taps) and go through the partitioned FFT
+convolver like every other kernel (`bowsim_core.fftconv.choose_block` picks their block size).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from bowsim_core import config
 from bowsim_core.body import ModalBody
 from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.fftconv import C_BLOCK, C_HEAD_LEN, C_N_PART, _prime, build_bank
@@ -124,7 +126,8 @@ class FullModel:
         self.fs, self.f0 = float(num.fs), float(s.f0)
         self.modal = feat.body != "rigid"
         dual, hair_l, stick = feat.dual_polarization, feat.hair_longitudinal, feat.stick_modes
-        self.filters = fl = {**string_filters(params, beta), **hair_filters(params)}
+        self.filters = fl = {**string_filters(params, beta),
+                             **hair_filters(params, config.HAIR_ENERGY_WINDOW)}
         roles = np.full(N_ROLES, -1, np.int64)
         convs: list[tuple[int, object]] = []
 

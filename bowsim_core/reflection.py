@@ -188,8 +188,12 @@ def wavenumber(omega, c: float, stiffness: tuple[float, float, float] | None = N
 
 
 def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line, length_m,
-            reason="", lp_power=1.0):
-    """Core of §4.3.1-4.3.2 for a propagation path of length ``path_m`` (2l or one way)."""
+            reason="", lp_power=1.0, energy_window=None):
+    """Core of §4.3.1-4.3.2 for a propagation path of length ``path_m`` (2l or one way).
+
+    ``energy_window`` (e.g. 1e-6) shortens the step-2 truncation further to the taps that
+    keep all but that fraction of sum r^2 at each end (allowed by §4.3.2 for low-Q lines).
+    """
     tau = path_m / c
     N = int(n_fft) if n_fft is not None else fft_length(tau * fs, Q)
     f = np.arange(N // 2 + 1) * (fs / N)
@@ -202,6 +206,11 @@ def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line,
     # step 2: truncate to 1..n_end (n < N/2) at 1e-5 of the peak over all N samples
     above = np.nonzero(np.abs(r[1:N // 2]) > config.TRUNCATION_REL * np.max(np.abs(r)))[0] + 1
     offset, n_end = int(above[0]), int(above[-1])
+    if energy_window is not None:
+        e = r[offset:n_end + 1] ** 2
+        lo = int(np.searchsorted(np.cumsum(e), energy_window * energy))
+        hi = e.size - 1 - int(np.searchsorted(np.cumsum(e[::-1]), energy_window * energy))
+        offset, n_end = offset + lo, offset + hi
     kernel = r[offset:n_end + 1].copy()
     # step 3: DTFT magnitude at f_ref equals the design value
     if f_ref is not None:
@@ -237,7 +246,8 @@ def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line,
 def design_segment(length_m: float, c: float, Q: float, sigma: float, fs: float,
                    f_c: float | None, f_ref: float | None,
                    stiffness: tuple[float, float, float] | None = None, name: str = "",
-                   n_fft: int | None = None, q_line: float | None = None) -> ReflectionFilter:
+                   n_fft: int | None = None, q_line: float | None = None,
+                   energy_window: float | None = None) -> ReflectionFilter:
     """Design the round-trip reflection function of one segment (§4.3.1-4.3.2).
 
     Parameters
@@ -273,7 +283,7 @@ def design_segment(length_m: float, c: float, Q: float, sigma: float, fs: float,
         ``diagnostics.reason`` says why (use :func:`design_line` to apply §4.3.4).
     """
     return _design(name, 2.0 * length_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line,
-                   length_m)
+                   length_m, energy_window=energy_window)
 
 
 def design_one_way(distance_m: float, c: float, Q: float, fs: float, f_c: float | None,
@@ -304,8 +314,8 @@ def _pure_delay(name, length_m, tau, sigma, fs, why):
 def design_line(length_a: float, length_b: float, c: float, Q: float, fs: float,
                 f_c: float | None, f_ref: float | None, sigma_a: float = -1.0,
                 sigma_b: float = -1.0, stiffness: tuple[float, float, float] | None = None,
-                names: tuple[str, str] = ("a", "b"),
-                n_fft: int | None = None) -> tuple[ReflectionFilter, ReflectionFilter]:
+                names: tuple[str, str] = ("a", "b"), n_fft: int | None = None,
+                energy_window: float | None = None) -> tuple[ReflectionFilter, ReflectionFilter]:
     """Design both segments either side of a junction, applying the §4.3.4 short-segment rule.
 
     The rule fires for a segment j if tau_j f_s < N_min, E_nc > 1e-3 or the passivity test
@@ -335,7 +345,7 @@ def design_line(length_a: float, length_b: float, c: float, Q: float, fs: float,
     designs, whys = [], []
     for j in range(2):
         filt, why = _segment_or_why(lengths[j], c, Q, sigmas[j], fs, f_c, f_ref, stiffness,
-                                    names[j], N)
+                                    names[j], N, energy_window)
         designs.append(filt)
         whys.append(why)
     short = [bool(w) for w in whys]
@@ -348,18 +358,20 @@ def design_line(length_a: float, length_b: float, c: float, Q: float, fs: float,
     short_filt, l_p, Q_p, why_p = _shorten(names[j], lengths[j], sigmas[j], whys[j], c, Q, fs,
                                            names[p], lengths[p])
     partner = _checked(_design(names[p], 2.0 * l_p, c, Q_p, sigmas[p], fs, f_c, f_ref,
-                               stiffness, N, Q, l_p, why_p))
+                               stiffness, N, Q, l_p, why_p, energy_window=energy_window))
     out = [None, None]
     out[j], out[p] = short_filt, partner
     return out[0], out[1]
 
 
-def _segment_or_why(length, c, Q, sigma, fs, f_c, f_ref, stiffness, name, N):
+def _segment_or_why(length, c, Q, sigma, fs, f_c, f_ref, stiffness, name, N,
+                    energy_window=None):
     """Design a round-trip segment, or say why §4.3.4 must replace it: (filter or None, why)."""
     tau_s = 2.0 * length / c * fs
     if tau_s < config.N_MIN:
         return None, f"tau f_s = {tau_s:.3f} < N_min = {config.N_MIN}"
-    filt = design_segment(length, c, Q, sigma, fs, f_c, f_ref, stiffness, name, N)
+    filt = design_segment(length, c, Q, sigma, fs, f_c, f_ref, stiffness, name, N,
+                          energy_window=energy_window)
     return filt, (filt.diagnostics.reason if filt.diagnostics.rejected else "")
 
 
@@ -417,7 +429,7 @@ def string_filters(params, beta: float) -> dict[str, ReflectionFilter]:
     return out
 
 
-def hair_filters(params) -> dict[str, ReflectionFilter]:
+def hair_filters(params, energy_window: float | None = None) -> dict[str, ReflectionFilter]:
     """Reflection functions of the bow-hair lines (§4.3, §4.3.5, §7.2, §8), for core II.
 
     The contact divides the ribbon into a frog segment (bow_beta L_h) and a tip segment.
@@ -427,6 +439,15 @@ def hair_filters(params) -> dict[str, ReflectionFilter]:
     one-way legs are its partner (each over l_tip', with Q'). If the unfiltered out leg fails
     §4.3.2 (the longitudinal line at 44.1 kHz), sqrt(H_LP) is put on each leg instead [E], which
     keeps the round trip's single low-pass; the reason is in the diagnostics.
+
+    Parameters
+    ----------
+    params : bowsim_core.params.ModelParams
+        Model parameters (hair, numerics and features are used).
+    energy_window : float or None
+        If given, truncate each kernel further to the taps that keep all but this fraction of
+        sum r^2 at each end (the shorter truncation §4.3.2 step 2 allows for the low-Q hair
+        lines; the simulator uses ``config.HAIR_ENERGY_WINDOW``). None: the 1e-5 peak rule.
 
     Returns
     -------
@@ -450,14 +471,15 @@ def hair_filters(params) -> dict[str, ReflectionFilter]:
             # frog rigid (round trip); tip as two one-way legs, which absorb the §4.3.4
             # correction if the frog segment is too short (longitudinal line at 44.1 kHz)
             name = f"{prefix}_frog"
-            frog, why = _segment_or_why(l_fr, c, Q, -1.0, fs, f_c, f_ref, None, name, None)
+            frog, why = _segment_or_why(l_fr, c, Q, -1.0, fs, f_c, f_ref, None, name, None,
+                                        energy_window)
             l_leg, Q_leg, why_p = l_tip, Q, ""
             if why:
                 frog, l_leg, Q_leg, why_p = _shorten(name, l_fr, -1.0, why, c, Q, fs,
                                                      f"{prefix}_tip", l_tip)
             out[name] = frog
             legs = [_design(f"{prefix}_tip_{leg}", l_leg, c, Q_leg, 1.0, fs, lp, f_ref, None,
-                            None, Q, l_leg, why_p)
+                            None, Q, l_leg, why_p, energy_window=energy_window)
                     for leg, lp in (("out", None), ("back", f_c))]  # low-pass on return only
             if legs[0].diagnostics.rejected:
                 # [E] fallback (e.g. longitudinal line at 44.1 kHz, where the unfiltered out
@@ -466,14 +488,15 @@ def hair_filters(params) -> dict[str, ReflectionFilter]:
                                               "legs: unfiltered out leg had "
                                               + legs[0].diagnostics.reason) if x)
                 legs = [_design(f"{prefix}_tip_{leg}", l_leg, c, Q_leg, 1.0, fs, f_c, f_ref,
-                                None, None, Q, l_leg, why_s, lp_power=0.5)
+                                None, None, Q, l_leg, why_s, lp_power=0.5,
+                                energy_window=energy_window)
                         for leg in ("out", "back")]
                 log.warning("reflection %s_tip: %s", prefix, why_s)
             out[f"{prefix}_tip_out"], out[f"{prefix}_tip_back"] = map(_checked, legs)
         else:
             out[f"{prefix}_frog"], out[f"{prefix}_tip"] = design_line(
                 l_fr, l_tip, c, Q, fs, f_c, f_ref, -1.0, -1.0, None,
-                (f"{prefix}_frog", f"{prefix}_tip"))
+                (f"{prefix}_frog", f"{prefix}_tip"), energy_window=energy_window)
     return out
 
 

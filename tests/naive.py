@@ -317,6 +317,7 @@ def kernel_full_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
 
     Returns a dict of arrays named like every ``SignalBlock`` float field plus ``state``.
     """
+    from bowsim_core import config
     from bowsim_core.data import load_body_table, load_stick_table
     from bowsim_core.friction import solve_contact
     from bowsim_core.reflection import design_one_way, hair_filters, string_filters
@@ -330,7 +331,7 @@ def kernel_full_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     modal, dual = feat.body != "rigid", feat.dual_polarization
     hair_l, stick, torsion = feat.hair_longitudinal, feat.stick_modes, feat.torsion
     filt = dict(string_filters(params, beta))
-    filt.update(hair_filters(params))
+    filt.update(hair_filters(params, config.HAIR_ENERGY_WINDOW))
     x_b, x_p = beta * s.L, num.probe_position
     dist = abs(x_p - x_b)
     probe_finger = x_p > x_b

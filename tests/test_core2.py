@@ -10,6 +10,7 @@ import itertools
 import numpy as np
 import pytest
 
+from bowsim_core import config
 from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.errors import ParameterError
 from bowsim_core.fftconv import _arrival, _block_updates, _min_block, _push, build_bank
@@ -126,18 +127,14 @@ def test_hair_longitudinal_fundamental():  # item 7
     target = p.hair.c_L / (2 * p.hair.L_h)  # 1769 Hz
     f_n, Q = _peak_fit(u, FS, 0.5 * target, 1.5 * target, 1 << 18)
     assert abs(f_n / target - 1.0) < 0.01, f_n
-    assert abs(Q / p.hair.Q_L - 1.0) < 0.2, Q
+    assert abs(Q / p.hair.Q_L - 1.0) < 0.1, Q
 
 
-def _hair_t_impulse(params, n):
-    """Simulated impulse response of the free transverse hair line: the production hair_t
-    filters in the production convolver bank, closed by a transparent contact driven by a
-    unit force impulse (departures c_out = c_in(other side) + F/(2 Z_bt0)); returns the
-    contact velocity c_fr + c_tip + F/(2 Z_bt0)."""
-    fl = hair_filters(params)
-    bank = build_bank([(0, fl["hair_t_frog"].offset, fl["hair_t_frog"].kernel),
-                       (1, fl["hair_t_tip"].offset, fl["hair_t_tip"].kernel)], 2)
-    Z = params.hair.Z_bt0
+def _line_impulse(frog, tip, Z, n):
+    """Simulated impulse response of a free hair line: its two filters in the production
+    convolver bank, closed by a transparent contact driven by a unit force impulse
+    (departures c_out = c_in(other side) + F/(2Z)); returns the contact velocity."""
+    bank = build_bank([(0, frog.offset, frog.kernel), (1, tip.offset, tip.kernel)], 2)
     v = np.zeros(n)
     b_min = _min_block(bank.ci)
     args = (bank.ci, bank.head, bank.outbuf, bank.hist, bank.nh)
@@ -154,11 +151,33 @@ def _hair_t_impulse(params, n):
 
 def test_hair_transverse_fundamental():  # item 6
     p = _params("modal_2d")
-    v = _hair_t_impulse(p, 44100)
+    fl = Simulator(p, 0.1)._model.filters  # the filters the simulator runs
+    v = _line_impulse(fl["hair_t_frog"], fl["hair_t_tip"], p.hair.Z_bt0, 44100)
     target = p.hair.c_h / (2 * p.hair.L_h)  # 67.9 Hz
     f_n, Q = _peak_fit(v, FS, 0.5 * target, 1.5 * target, 1 << 20)
     assert abs(f_n / target - 1.0) < 0.01, f_n
-    assert abs(Q / p.hair.Q_t - 1.0) < 0.2, Q
+    assert abs(Q / p.hair.Q_t - 1.0) < 0.1, Q
+
+
+@pytest.mark.parametrize("prefix,n", [("hair_t", 44100), ("hair_l", 8820)])
+def test_hair_energy_window_keeps_the_loop_modes(prefix, n):
+    """§4.3.2 step 2: the shorter (energy-window) hair kernels the simulator uses keep the
+    frequencies and Q's of the line's first modes of the 1e-5 peak design (modes 1, 2, 4, 5:
+    at bow_beta = 0.31 the contact sits near a node of mode 3, |sin(3 pi 0.31)| = 0.22)."""
+    p = _params("modal_2d", hair_longitudinal=True)
+    full = hair_filters(p)
+    short = hair_filters(p, config.HAIR_ENERGY_WINDOW)
+    names = (f"{prefix}_frog", f"{prefix}_tip")
+    assert sum(full[k].kernel.size for k in names) > 3 * sum(short[k].kernel.size
+                                                              for k in names)
+    c = p.hair.c_h if prefix == "hair_t" else p.hair.c_L
+    f1 = c / (2 * p.hair.L_h)
+    v_full = _line_impulse(*(full[k] for k in names), 1.0, n)
+    v_short = _line_impulse(*(short[k] for k in names), 1.0, n)
+    for m in (1, 2, 4, 5):
+        fa, qa = _peak_fit(v_full, FS, (m - 0.2) * f1, (m + 0.2) * f1, 1 << 20)
+        fb, qb = _peak_fit(v_short, FS, (m - 0.2) * f1, (m + 0.2) * f1, 1 << 20)
+        assert abs(fb / fa - 1) < 1e-3 and abs(qb / qa - 1) < 0.02, (m, fa, fb, qa, qb)
 
 
 # ---------------------------------------------------------------------------------------------
