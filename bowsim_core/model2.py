@@ -15,6 +15,11 @@ Convolvers of the full model (channel -> role, spec §4.3.5, §7.2, §8, §9.1):
 * hair longitudinal: hair_l_* likewise;
 * probes: the probe filter on the X and the Y departures toward the probe.
 
+With ``modal_1d`` and dual polarisation the body acts along X only (X-projected masses), so the
+Y string sees a rigid bridge (V_Y = 0, F_br,Y = 2 Z0 d_B^Y). Without dual polarisation the Y
+outputs, F_fluc and V_match are zero and F_eff = max(0, F_nom); without the longitudinal hair
+V_bEff = v_b.
+
 The low-Q hair kernels are cut by the energy window ``config.HAIR_ENERGY_WINDOW`` (§4.3.2 step 2;
 the transverse ones from 3,600-8,700 to 1,000-2,200 taps) and go through the partitioned FFT
 convolver like every other kernel (`bowsim_core.fftconv.choose_block` picks their block size).
