@@ -116,7 +116,7 @@ def _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, i_x, v_pred):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
-def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, nh, roles, pv,
+def _kernel(n0, v_b, F_nom, f_drive, ci, head, parts, fdl, outbuf, hist, nh, roles, pv,
             flags, cs, istate, body, out, state_out):
     """Advance the model by ``v_b.size`` steps starting at global step ``n0`` (spec §10).
 
@@ -129,8 +129,6 @@ def _kernel(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, n
     f_drive : float64 array [N]
         Force on the string at the bow (N) used while the contact is free (F_eff = 0); zero
         in normal runs, an impulse for the linear tests of spec §16 items 1-3.
-    beta : float
-        Bow position (fraction of L), constant over the block (not used by the loop).
     ci, head, parts, fdl, outbuf, hist, nh :
         Convolver tables and state, and the ring length (`bowsim_core.fftconv`).
     roles : int64 array

@@ -378,7 +378,7 @@ class _Model:
         out = np.empty((len(KERNEL_FIELDS), n))
         st = np.empty(n, np.uint8)
         b = self.bank
-        _kernel(n0, v_b, F, f_drive, self.beta, b.ci, b.head, b.parts, b.fdl, b.outbuf,
+        _kernel(n0, v_b, F, f_drive, b.ci, b.head, b.parts, b.fdl, b.outbuf,
                 b.hist, b.nh, self.roles, self.pv, self.flags, self.cs, self.istate, self.body,
                 out, st)
         chk = out[O_FBX] + out[O_VC]  # a non-finite value anywhere propagates into the sum
