@@ -116,3 +116,15 @@ def test_probe_sees_the_helmholtz_corner(case):
     swing = np.ptp(blk.probe_displacement_x[-n_tau:])  # over the last period
     tau = case["tau"] / p.numerics.fs  # the simulated period (s)
     assert abs(swing / (np.mean(v[up]) * up.mean() * tau) - 1) < 0.05
+
+
+@pytest.mark.parametrize("F,release", [(0.3, 270), (0.4, 272), (0.45, 274), (0.5, 278)])
+def test_first_release_after_sawtooth_start(F, release):
+    """§11: the first slip starts near (1 - beta) P0 / 2 = 270.4 samples (rigid, beta = 0.1),
+    later as mu_s F approaches the corner jump 2 Z_c v_b / beta; an independent
+    implementation released at samples 270, 272, 274 and 278 [P]."""
+    p = ModelParams()
+    p = dataclasses.replace(p, features=dataclasses.replace(p.features, body="rigid"))
+    st = simulate(p, 400 / p.numerics.fs, V_B, F, 0.1).internal.state
+    assert np.all(st[:260] == STICK)
+    assert abs(int(np.argmax(st != STICK)) - release) <= 2
