@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT))
 
 BETAS = (0.02, 0.1, 0.2)
 SIM_S = 2.0  # simulated seconds per timing
-REPEATS = 3  # best of REPEATS per beta (the machine is shared)
+REPEATS = 5  # best of REPEATS per beta (the machine is shared)
 
 _JIT_SNIPPET = """
 import time
