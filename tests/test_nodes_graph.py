@@ -335,23 +335,30 @@ def test_bringup_and_launch_share_arguments():
         bringup.parse_features("torsion=maybe")
 
 
-def test_params_file_is_read_by_the_nodes(executor, ros_context):
+def test_params_files_are_read_by_the_nodes(tmp_path):
     import rclpy
     from rclpy.context import Context
 
-    ctx = Context()
-    rclpy.init(context=ctx, args=["--ros-args", "--params-file",
-                                  str(ROOT / "bowsim_nodes/config/experiment_params.yaml")])
-    try:
-        gesture = GestureNode(context=ctx)
-        assert gesture.lead_s == 0.1 and gesture.block == 10
-        sim = SimulatorNode(context=ctx, parameter_overrides=p(mode="fast"))
-        assert sim.get_parameter("features.body").value == "modal_1d"
-        assert sim.get_parameter("numerics.probe_position").value == 0.138
-        sim.destroy_node()
-        gesture.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=ctx)
+    own = tmp_path / "p.yaml"
+    own.write_text("/**/simulator:\n  ros__parameters:\n    numerics: {probe_position: 0.2}\n"
+                   "    features: {body: rigid}\n/**/gesture:\n  ros__parameters:\n"
+                   "    lead_s: 0.05\n")
+    shipped = ROOT / "bowsim_nodes/config/experiment_params.yaml"
+    for path in (own, shipped):
+        ctx = Context()
+        rclpy.init(context=ctx, args=["--ros-args", "--params-file", str(path)])
+        try:
+            gesture = GestureNode(context=ctx)
+            sim = SimulatorNode(context=ctx, namespace="/exp1",
+                                parameter_overrides=p(mode="fast"))
+            if path == own:  # /**/ keys match in any namespace
+                assert gesture.lead_s == 0.05
+                assert sim.params.numerics.probe_position == 0.2
+                assert sim.params.features.body == "rigid"
+            sim.destroy_node()
+            gesture.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=ctx)
 
 
 class ControlsProbe(Node):

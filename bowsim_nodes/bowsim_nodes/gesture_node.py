@@ -100,7 +100,7 @@ class GestureNode(Node):
         self.block = descriptors.declare(self, "samples_per_message", 10,
                                          "control samples per BowControl message", "", 1,
                                          10_000, read_only=True)
-        self.lead_s = descriptors.declare(self, "lead_s", 0.1, "how far ahead of the "
+        self.lead_s = descriptors.declare(self, "lead_s", 0.3, "how far ahead of the "
                                           "simulator's sim time controls are published", "s",
                                           0.0, 1.0)
         declare_policy(self)

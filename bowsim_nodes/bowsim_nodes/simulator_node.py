@@ -105,6 +105,8 @@ READ_ONLY = ("numerics.fs", "numerics.output_rate")
 NULLS = {"stick.Q": 0.0, "stick.table": "", "body.table": "", "numerics.lowpass_cutoff_hz": 0.0}
 MAX_CATCHUP = 5
 """Realtime mode: blocks computed in one timer tick at most before skipping ahead."""
+WATCHDOG_S = 0.02
+"""Period of the timer that wakes a sleeping step timer (timeouts, new duration_s) [s]."""
 SIM_CACHE = 8
 """Models kept per bow position (rebuilding costs the reflection-function design)."""
 
@@ -210,6 +212,7 @@ class SimulatorNode(Node):
         self.block_s = self.block_size / self.params.numerics.output_rate
         period = self.block_s if self.mode == "realtime" else 0.0
         self.timer = self.create_timer(period, self._tick, clock=steady)
+        self.wake_timer = self.create_timer(WATCHDOG_S, self._wake, clock=steady)
         self.diag_timer = self.create_timer(1.0, self._diagnostics, clock=steady)
         self._wall0 = time.monotonic()
         self.get_logger().info(
@@ -294,21 +297,28 @@ class SimulatorNode(Node):
             self._starved = False
             self.buffer.insert(messages.time_ns(msg.header.stamp) / 1e9, msg.control_rate,
                                result.force, result.velocity, result.beta)
+            self._wake()
 
     # -- stepping ----------------------------------------------------------------------------
 
+    def _finished(self) -> bool:
+        return self.duration_s > 0 and self.n >= self.duration_s * self.fs
+
     def _tick(self) -> None:
-        if self.duration_s > 0 and self.n >= self.duration_s * self.fs:
+        if self._finished():
+            self._sleep()
             return
         if self.mode == "fast":
             # One block per executor turn: an executor takes one message per subscription
             # per turn, so a burst of blocks would overflow the in-process subscribers.
             if self._controls_ready():
                 self._step_block()
+            else:
+                self._sleep()  # until the next control block or the watchdog
             return
         now = time.monotonic()
-        if self._anchor is None:
-            self._anchor = now
+        if self._anchor is None:  # (re)start the pacing at the current block
+            self._anchor = now - self._blocks * self.block_s
         # block k belongs to the wall slot [k T, (k+1) T) and is computed lead blocks early
         due = int((now - self._anchor) / self.block_s) + 1 + self.realtime_lead
         done = 0
@@ -324,6 +334,16 @@ class SimulatorNode(Node):
         if self._blocks < due:  # hopelessly behind: skip ahead in wall time, not in sim time
             self.counters["skipped_ticks"] += due - self._blocks
             self._anchor += (due - self._blocks) * self.block_s
+
+    def _sleep(self) -> None:
+        """Stop the step timer (no busy loop while waiting or finished)."""
+        self.timer.cancel()
+        self._anchor = None
+
+    def _wake(self) -> None:
+        """Restart the step timer if it sleeps and there may be work (also the watchdog)."""
+        if self.timer.is_canceled() and not self._finished():
+            self.timer.reset()
 
     def _controls_ready(self) -> bool:
         """Fast mode: wait for controls covering the next block while a gesture is there.

@@ -22,7 +22,7 @@
   ros__parameters:
     control_rate: 1000.0         # [Hz]
     samples_per_message: 10
-    lead_s: 0.1                  # publish this far ahead of the simulator's sim time [s]
+    lead_s: 0.3                  # publish this far ahead of the simulator's sim time [s]
     bad_input: clamp
 /**/classifier:
   ros__parameters:
