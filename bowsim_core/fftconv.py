@@ -31,9 +31,9 @@ convolvers and channels):
   output of the current block).
 
 `_arrival` and `_push` are inlined into the step loops of `bowsim_core.kernel` and
-`bowsim_core.kernel2`. numba's on-disk cache does not track that dependency: after editing
-this module, delete ``bowsim_core/__pycache__/kernel*.nb[ic]`` or the step loops keep the old
-code.
+`bowsim_core.kernel2`. numba's on-disk cache does not track that dependency by itself;
+`bowsim_core` keys the cache directory on the source of all its modules (see
+`bowsim_core._key_numba_cache_on_sources`), so an edit here recompiles the step loops.
 """
 
 from __future__ import annotations
