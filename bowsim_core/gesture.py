@@ -944,6 +944,10 @@ def _smooth(x: np.ndarray, tau: float, rate: float) -> np.ndarray:
 
 # --- consumer side: timestamped control samples to per-sample values -----------------------
 
+MAX_BUFFERED = 1_000_000
+"""Largest number of control samples a ControlBuffer holds (1000 s at 1 kHz)."""
+
+
 class ControlBuffer:
     """Control samples on the sim-time axis, read back at any sample times.
 
@@ -973,12 +977,17 @@ class ControlBuffer:
         return float(self._t[-1]) if self._t.size else -math.inf
 
     def insert(self, t0: float, control_rate: float, force, velocity, beta) -> None:
-        """Add a block: sample i at ``t0 + i / control_rate`` [s]."""
+        """Add a block: sample i at ``t0 + i / control_rate`` [s].
+
+        At most ``MAX_BUFFERED`` samples are kept (the oldest go first), so a source that
+        floods a consumer which is not reading cannot exhaust memory.
+        """
         n = np.asarray(force).size
         t = float(t0) + np.arange(n) / float(control_rate)
         keep = self._t < t[0]
-        self._t = np.concatenate((self._t[keep], t))
-        self._x = np.concatenate((self._x[:, keep], np.vstack((force, velocity, beta))), axis=1)
+        self._t = np.concatenate((self._t[keep], t))[-MAX_BUFFERED:]
+        self._x = np.concatenate((self._x[:, keep], np.vstack((force, velocity, beta))),
+                                 axis=1)[:, -MAX_BUFFERED:]
 
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(F, v_b, β) at times ``t`` [s]."""

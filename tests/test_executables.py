@@ -68,7 +68,7 @@ def test_installed_executables_find_each_other_and_exit_cleanly(domain, tmp_path
             topics = {t for t, _ in node.get_topic_names_and_types()}
             return set(COMMANDS) <= names and TOPICS <= topics and len(labels) >= 3
 
-        end = time.monotonic() + 45.0
+        end = time.monotonic() + 90.0  # a cold numba cache compiles the kernel first
         while time.monotonic() < end and not seen():
             executor.spin_once(timeout_sec=0.05)
             dead = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
