@@ -42,6 +42,7 @@ import dataclasses
 import math
 
 import numpy as np
+import scipy.fft
 
 from bowsim_core.errors import ParameterError
 from bowsim_core.states import FREE, REGIME_CODE, STICK
@@ -169,9 +170,9 @@ def _autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
     r(τ) = Σ x[n] x[n+τ] / √(Σ x²[n] · Σ x²[n+τ]), both energies over the overlap.
     """
     n = x.size
-    nfft = 1 << int(2 * n - 1).bit_length()
-    spec = np.fft.rfft(x, nfft)
-    acf = np.fft.irfft(spec.real**2 + spec.imag**2, nfft)[: max_lag + 1]
+    nfft = scipy.fft.next_fast_len(n + max_lag + 1, real=True)  # no wrap-around up to max_lag
+    spec = scipy.fft.rfft(x, nfft)
+    acf = scipy.fft.irfft(spec.real**2 + spec.imag**2, nfft)[: max_lag + 1]
     c = np.concatenate(([0.0], np.cumsum(x * x)))
     tau = np.arange(max_lag + 1)
     e_head = c[n - tau]  # Σ_{n=0}^{N-1-τ} x²
