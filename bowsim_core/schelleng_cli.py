@@ -61,7 +61,9 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                         help="base model parameters (the preset sets the feature toggles)")
     parser.add_argument("--out", type=Path,
                         help="output directory (default schelleng_out/<preset>[_fs_off])")
-    parser.add_argument("--workers", type=int, help="processes (default: every core)")
+    parser.add_argument("--workers", type=int,
+                        help="local processes or LocalCluster workers (default: every core; "
+                             "an external --scheduler has its own workers)")
     engine = parser.add_mutually_exclusive_group()
     engine.add_argument("--scheduler", metavar="URL",
                         help="run on an existing Dask scheduler, e.g. tcp://HOST:8786")
