@@ -9,6 +9,7 @@ from __future__ import annotations
 import ast
 import collections
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -76,7 +77,7 @@ def graph(executor, ctx, sim=None, gesture=None, classifier=True):
     if classifier:
         nodes["classifier"] = ClassifierNode(context=ctx)
     nodes["simulator"] = SimulatorNode(context=ctx, parameter_overrides=p(
-        mode="fast", **{"features.body": "rigid", **(sim or {})}))
+        **{"mode": "fast", "features.body": "rigid", **(sim or {})}))
     if gesture is not None:
         nodes["gesture"] = GestureNode(context=ctx, parameter_overrides=p(**gesture))
     for node in nodes.values():
@@ -436,3 +437,32 @@ def test_fast_mode_is_deterministic(spin, tmp_path, monkeypatch):
             rclpy.try_shutdown(context=ctx)
     assert runs[0].size == 25 * 441
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_realtime_paces_and_applies_live_controls_in_the_next_block(executor, ros_context,
+                                                                     spin):
+    n = graph(executor, ros_context, classifier=False,
+              sim={"mode": "realtime", "default_force": 0.5, "default_beta": 0.1})
+    sim, probe = n["simulator"], n["probe"]
+    assert spin(executor, lambda: len(probe.contact) >= 5, 10.0)
+    wall0, sim0 = time.monotonic(), sim.sim_time_s
+    spin(executor, lambda: False, 0.3)
+    rate = (sim.sim_time_s - sim0) / (time.monotonic() - wall0)
+    assert 0.5 < rate < 1.5, rate  # paced by the wall clock, not free-running
+    t_ns = probe.clock[-1]
+    probe.controls.publish(messages.bow_control(t_ns, 0, 1000.0, [0.45], [0.05], [0.1], "live"))
+    first = round(t_ns * FS_OUT / 1e9)
+
+    def changed():
+        return [m for m in probe.contact if (messages.view(m.nominal_force) < 0.5).any()]
+
+    assert spin(executor, lambda: bool(changed()), 5.0)
+    m = changed()[0]
+    # applied from the next block computed (the simulator runs up to lead + 1 blocks ahead
+    # of what the probe has seen), never in the past
+    assert first <= m.first_sample <= first + 441 * (sim.realtime_lead + 2)
+    f = messages.view(m.nominal_force)  # 13.5 output samples of half-band delay, then 2 ms
+    assert f[13] == 0.5 and f[14] < 0.5 and abs(f[-1] - 0.45) < 1e-3  # smoothing to 0.45
+    for earlier in probe.contact:
+        if earlier.first_sample < m.first_sample:
+            np.testing.assert_allclose(messages.view(earlier.nominal_force), 0.5)

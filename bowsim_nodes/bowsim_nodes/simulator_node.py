@@ -9,7 +9,9 @@ each block), the latched ``/sim/config`` and ``/diagnostics`` (1 Hz).
 Modes (``mode``, read-only):
 
 * ``realtime``: a wall timer paces the blocks. Block k belongs to the wall-clock slot
-  [k T, (k+1) T) (T = one block) and is computed ``realtime_lead_blocks`` slots early. A block
+  [k T, (k+1) T) (T = one block) and is computed ``realtime_lead_blocks`` slots early (one
+  more when a live control change arrives for the next block, which is then computed at
+  once). A block
   whose computation takes longer than T is an *overrun*; a block out after the end of its slot
   is *late* (both counted). A simulator more than ``MAX_CATCHUP`` blocks behind skips ahead in
   wall time (counted), never in sim time, so the sample stream has no gaps.
@@ -295,9 +297,16 @@ class SimulatorNode(Node):
         if result.accepted:
             self._seen_controls = True
             self._starved = False
-            self.buffer.insert(messages.time_ns(msg.header.stamp) / 1e9, msg.control_rate,
-                               result.force, result.velocity, result.beta)
+            t0 = messages.time_ns(msg.header.stamp) / 1e9
+            self.buffer.insert(t0, msg.control_rate, result.force, result.velocity, result.beta)
             self._wake()
+            if self.mode == "realtime" and t0 <= self.sim_time_s and self._anchor is not None:
+                # a live change for the next block: compute it now rather than at the next
+                # tick (at most one block beyond the usual lead), to cut the latency
+                due = int((time.monotonic() - self._anchor) / self.block_s) + 2 \
+                    + self.realtime_lead
+                if self._blocks < due and not self._finished():
+                    self._step_block()
 
     # -- stepping ----------------------------------------------------------------------------
 
