@@ -75,8 +75,8 @@ PRESETS: dict[str, tuple[str, dict]] = {
 """The seed's maps (spec §15.1): name -> (description, Features overrides). Torsion and
 bending stiffness are on in every map; features not named keep their off state."""
 
-_MAP_OFF = {"body": "rigid", "dual_polarization": False, "hair_longitudinal": False,
-            "stick_modes": False}
+_MAP_OFF = {"body": "rigid", "dual_polarization": False, "hair_transverse": None,
+            "hair_longitudinal": False, "stick_modes": False}
 
 COLUMNS = ("i", "j", "beta", "F", "regime", "code", "q", "k", "d", "rho", "m", "confidence",
            "F_eff_max", "F_eff_min", "V_bEff_min", "V_bEff_max", "F_br_max")
@@ -147,8 +147,11 @@ class MapConfig:
             raise ParameterError("forces", self.forces, "values >= 0 N")
         if not (math.isfinite(self.v_b) and self.v_b > 0):
             raise ParameterError("v_b", self.v_b, "(0, inf) m/s")
-        if not (math.isfinite(self.duration) and self.duration > 0):
-            raise ParameterError("duration", self.duration, "(0, inf) s")
+        # the classified window (the last 0.4 of the run) must hold 4.5 + 1 nominal periods
+        shortest = (classifier.LAG_MAX + 1.0) / (classifier.RUN_WINDOW_FRACTION
+                                                 * self.params.string.f0)
+        if not (math.isfinite(self.duration) and self.duration >= shortest):
+            raise ParameterError("duration", self.duration, f"[{shortest:.3g}, inf) s")
 
     @classmethod
     def from_preset(cls, name: str, *, forward_slip: bool = True, n_beta: int = 20,

@@ -350,3 +350,26 @@ def test_item26_labels_do_not_depend_on_the_sample_rate():
     for a, b in zip(rows[88200.0], rows[176400.0], strict=True):
         assert math.isfinite(a["F_br_max"]) and math.isfinite(b["F_br_max"])
         assert b["F_br_max"] <= 1.5 * a["F_br_max"] and a["F_br_max"] <= 1.5 * b["F_br_max"]
+
+
+def test_map_config_validation():
+    with pytest.raises(ParameterError, match="preset"):
+        MapConfig.from_preset("M7")
+    with pytest.raises(ParameterError, match="duration"):
+        MapConfig.from_preset("M1", duration=0.05)  # window shorter than 5.5 periods
+    with pytest.raises(ParameterError, match="betas"):
+        MapConfig(P, (0.1, 0.05), (0.5,))
+    with pytest.raises(ParameterError, match="betas"):
+        MapConfig(P, (0.1, 0.6), (0.5,))
+    with pytest.raises(ParameterError, match="forces"):
+        MapConfig(P, (0.1,), (-0.5,))
+    with pytest.raises(ParameterError, match="n_beta"):
+        MapConfig.from_preset("M1", n_beta=0)
+    m5 = MapConfig.from_preset("M5", forward_slip=False).params.features
+    assert (m5.body, m5.dual_polarization, m5.hair_longitudinal, m5.stick_modes,
+            m5.torsion, m5.bending_stiffness, m5.forward_slip) == (
+        "modal_2d", True, True, True, True, True, False)
+    with pytest.raises(ParameterError, match="workers"):
+        run_map(TINY, None, workers=0, progress=False)
+    with pytest.raises(ParameterError, match="scheduler"):
+        run_map(TINY, None, scheduler="tcp://127.0.0.1:1", dask_local=True, progress=False)
