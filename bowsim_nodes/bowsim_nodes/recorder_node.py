@@ -8,7 +8,7 @@ any other requested topic as soon as discovery shows a publisher. ``log_time`` i
 time in the header stamp (for ``/diagnostics`` and other topics not stamped with sim time:
 the latest sim time recorded), ``publish_time`` the wall clock at receipt (§1.6); the writer is
 :class:`bowsim_core.mcap_io.McapRunWriter`. ``destroy_node`` finalises the file, and ``main``
-turns SIGINT and SIGTERM into an orderly shutdown (:func:`spin_until_signal`), so both leave a
+turns SIGINT and SIGTERM into an orderly shutdown (:func:`bowsim_nodes.spin.run`), so both leave a
 valid file; after ``kill -9`` use ``bowsim recover``.
 
 Parameters: ``output`` (path; default ``bowsim_run_<UTC time>.mcap``), ``topics`` (default
@@ -20,19 +20,17 @@ EventsExecutor, §2.1).
 from __future__ import annotations
 
 import importlib
-import signal
 import time
 from pathlib import Path
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from bowsim_core.mcap_io import CdrDecoder, McapRunWriter, OfferedQos, provenance_from_run_config
+from bowsim_nodes import spin
 from bowsim_nodes.messages import diagnostic_status, time_msg
 from bowsim_nodes.qos import CONFIG_TOPIC, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, TOPICS
 
@@ -164,49 +162,16 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-def spin_until_signal(executor, nodes, until=None) -> None:
-    """Spin ``nodes`` until SIGINT/SIGTERM (or ``until()`` is true), then shut down in order:
-    executor, nodes, rclpy.
-
-    rclpy's own signal handler shuts the context down from its signal thread while
-    ``destroy_node`` runs in the main thread; tearing down publishers in that race segfaulted
-    about 1 in 12 times here (rclpy 7.1.6). So rclpy is initialised without signal handlers
-    (``SignalHandlerOptions.NO``) and a Python handler only sets a flag that the spin loop
-    checks every 0.1 s; the context stays valid until the nodes are destroyed.
-    """
-    stop: list[int] = []
-
-    def request_stop(signum, _frame) -> None:
-        stop.append(signum)
-
-    previous = {s: signal.signal(s, request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    for node in nodes:
-        executor.add_node(node)
-    try:
-        while not stop and rclpy.ok(context=executor.context) and not (until and until()):
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown(context=executor.context)
-        for s, h in previous.items():
-            signal.signal(s, h)
-
-
-def main(args=None) -> None:
+def main(args=None) -> int:
     """``ros2 run bowsim_nodes recorder --ros-args -p output:=run.mcap``."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = RecorderNode()
-    if node.get_parameter("events_executor").value:
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
-    else:
-        executor = SingleThreadedExecutor()
-    spin_until_signal(executor, [node])
+    def executor_for(nodes):
+        if nodes[0].get_parameter("events_executor").value:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        return SingleThreadedExecutor()
+
+    return spin.run([RecorderNode], args, executor_for=executor_for)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -18,19 +18,17 @@ from __future__ import annotations
 
 import time
 
-import rclpy
 import yaml
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from bowsim_core.mcap_io import RunReader
+from bowsim_nodes import spin
 from bowsim_nodes.messages import clock_msg
 from bowsim_nodes.qos import CLOCK_QOS, CLOCK_TOPIC, TOPICS
-from bowsim_nodes.recorder_node import message_class, spin_until_signal
+from bowsim_nodes.recorder_node import message_class
 
 #: Timer period of the pacing loop at ``rate > 0`` [s] (wall clock).
 TICK_S = 0.002
@@ -146,14 +144,18 @@ class ReplayNode(Node):
         super().destroy_node()
 
 
-def main(args=None) -> None:
+def main(args=None) -> int:
     """``ros2 run bowsim_nodes replay --ros-args -p input:=run.mcap -p rate:=2.0``."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = ReplayNode()
+    made: list[ReplayNode] = []
+
+    def replay_node() -> ReplayNode:
+        made.append(ReplayNode())
+        return made[0]
+
     # linger after the last message so reliable subscribers in other processes get it
-    spin_until_signal(SingleThreadedExecutor(), [node], until=lambda: node.done and (
-        time.monotonic() - node.finished_at > LINGER_S))
+    return spin.run([replay_node], args, until=lambda: bool(made) and made[0].done and (
+        time.monotonic() - made[0].finished_at > LINGER_S))
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

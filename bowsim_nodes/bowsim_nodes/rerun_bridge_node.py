@@ -19,16 +19,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-import rclpy
 import rerun as rr
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 
 from bowsim_core import viz
 from bowsim_core.mcap_io import CdrDecoder
+from bowsim_nodes import spin
 from bowsim_nodes.qos import TOPICS
-from bowsim_nodes.recorder_node import message_class, spin_until_signal
+from bowsim_nodes.recorder_node import message_class
 
 #: Topics shown live (the MCAP keeps everything).
 BRIDGED = (viz.STRING, viz.BRIDGE, viz.CONTACT, viz.CONTROLS, viz.REGIME, viz.REGIME_CHANGE,
@@ -58,7 +56,7 @@ class RerunBridgeNode(Node):
         self.received[topic] += 1
 
 
-def main(args=None) -> None:
+def main(args=None) -> int:
     """Entry point: Rerun flags first, ROS arguments after ``--ros-args``."""
     argv = list(sys.argv[1:] if args is None else args)
     ros_args: list[str] = []
@@ -72,18 +70,12 @@ def main(args=None) -> None:
     opts = parser.parse_args(argv)
     viz.ensure_analytics_disabled()
     rec = rr.script_setup(opts, viz.APPLICATION_ID, default_blueprint=viz.blueprint())
-    rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     try:
-        node = RerunBridgeNode(rec, decimate=opts.decimate)
-    except ValueError as exc:
-        print(f"rerun_bridge: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        raise SystemExit(2) from exc
-    try:
-        spin_until_signal(SingleThreadedExecutor(), [node])
+        return spin.run([lambda: RerunBridgeNode(rec, decimate=opts.decimate)],
+                        [sys.argv[0], *ros_args])
     finally:
         rr.script_teardown(opts)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -1,34 +1,47 @@
 """The Jazzy main idiom, once, for every bowsim entry point (ros-integration.md §2.7).
 
-``rclpy.init`` → create the nodes → spin one SingleThreadedExecutor → on Ctrl-C or SIGTERM
-(both arrive as ``ExternalShutdownException`` with rclpy's default signal handlers) shut the
+``rclpy.init`` → create the nodes → spin one executor → on Ctrl-C or SIGTERM shut the
 executor down, destroy the nodes in reverse order (files are flushed in ``destroy_node``) and
 ``rclpy.try_shutdown()``. The process then exits 0 without a traceback.
+
+rclpy's own signal handler shuts the context down from its signal thread while
+``destroy_node`` runs in the main thread; tearing down publishers in that race segfaulted about
+1 in 12 times here (rclpy 7.1.6). So rclpy is initialised without signal handlers
+(``SignalHandlerOptions.NO``) and a Python handler only sets a flag that the spin loop checks
+every 0.1 s; the context stays valid until the nodes are destroyed.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 
 def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
-        until: Callable[[], bool] | None = None) -> int:
+        until: Callable[[], bool] | None = None,
+        executor_for: Callable[[list[Node]], Executor] | None = None) -> int:
     """Create the nodes from ``factories`` and spin them together until shutdown.
 
     :param factories: callables returning a Node each (a class, or a ``functools.partial``).
     :param args: command-line arguments for ``rclpy.init`` (``--ros-args ...``).
     :param until: optional predicate checked between callbacks; spinning stops when it is true.
+    :param executor_for: builds the executor from the created nodes (default: a
+        SingleThreadedExecutor, §2.1).
     :returns: the process exit code: 0, or 1 when a node refused its configuration.
     """
-    rclpy.init(args=args)
+    stop: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
-    executor = SingleThreadedExecutor()
+    executor: Executor | None = None
     try:
         for factory in factories:
             try:
@@ -36,21 +49,19 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
             except (ParameterException, ValueError) as exc:  # bad config: one clear line
                 print(f"bowsim: {exc}", file=sys.stderr)
                 return 1
-            executor.add_node(nodes[-1])
-        if until is None:
-            executor.spin()
-        else:
-            while rclpy.ok() and not until():
-                executor.spin_once(timeout_sec=0.1)
+        executor = executor_for(nodes) if executor_for else SingleThreadedExecutor()
+        for node in nodes:
+            executor.add_node(node)
+        while not stop and rclpy.ok() and not (until and until()):
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:
-        # a signal can shut the context down while a message is being taken
-        if rclpy.ok():
-            raise
     finally:
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         for node in reversed(nodes):
             node.destroy_node()
         rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return 0
