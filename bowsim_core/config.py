@@ -51,3 +51,37 @@ OUTPUT_RATE_DEFAULT = 44100.0
 MODAL_1D_COS_MIN = 1e-6
 """modal_1d: modes with |cos theta| below this have no X projection and are dropped
 (their X-projected mass m/cos^2 theta is infinite)."""
+
+# --- time-varying beta (spec §4.5, recommended method; bowsim_core.moving) ------------------
+FRAC_DELAY_TAPS = 8
+"""Taps of the band-limited fractional-delay kernel that reads arrivals from, and writes
+departures into, the delay lines at the moving bow (a Kaiser-windowed sinc)."""
+FRAC_DELAY_PHASES = 256
+"""Phases of the fractional-delay table (linear interpolation between adjacent phases)."""
+FRAC_DELAY_KAISER = 6.0
+"""Kaiser window parameter of the fractional-delay kernel."""
+MOVING_CONTROL_PERIOD = 256
+"""Control period (steps) of the moving-beta end filters: redesigned at the period start if
+the smoothed beta moved, and cross-faded over one period (344.5 Hz at 88.2 kHz; §4.5 asks
+for <= 1 kHz)."""
+MOVING_BETA_QUANTUM = 1e-5
+"""End filters are designed at beta rounded to this step (0.003 samples of delay at 88.2 kHz)
+and cached, so a run that returns to a bow position reuses its designs."""
+MOVING_FFT_LENGTH = 4096
+"""FFT length of the end-filter designs (their bulk delay is removed, so they are short)."""
+MOVING_HOLD_X_NUT = 0.45
+"""[E] Delay (one way, as a fraction of the string's one-way delay L/c0) that the X string's
+nut-end filter keeps instead of the delay line: room for the dispersive precursor of the
+finger-side reflection function (up to 0.4 of the round trip; the filter must stay causal).
+The bow's fractional positions still move at the physical rate on this side."""
+MOVING_KAPPA_X_BRIDGE = 0.5
+"""[E] Fraction of the bridge-side one-way delay carried by the X delay line (the rest, with
+the precursor, stays in the bridge-end filter and follows beta at control rate)."""
+MOVING_HOLD_X_BRIDGE_MIN = 6.0
+"""[E] Least one-way delay (samples) kept in the X bridge-end filter (its low-pass pulse)."""
+MOVING_HOLD_T_NUT = 12.0
+"""[E] One-way delay (samples) kept in the torsional nut-end filter (low-pass pulse and
+Lorentzian tail; torsion is not dispersive)."""
+MOVING_MIN_LINE_DELAY = 4.0
+"""Least fractional line delay (samples) at the bow: half the fractional-delay kernel, so
+that reads only use computed samples and writes only land in the future."""

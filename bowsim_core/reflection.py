@@ -188,17 +188,21 @@ def wavenumber(omega, c: float, stiffness: tuple[float, float, float] | None = N
 
 
 def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line, length_m,
-            reason="", lp_power=1.0, energy_window=None):
+            reason="", lp_power=1.0, energy_window=None, advance_s=0.0):
     """Core of §4.3.1-4.3.2 for a propagation path of length ``path_m`` (2l or one way).
 
     ``energy_window`` (e.g. 1e-6) shortens the step-2 truncation further to the taps that
     keep all but that fraction of sum r^2 at each end (allowed by §4.3.2 for low-Q lines).
+    ``advance_s`` removes a pure delay from the design (R exp(+i omega advance_s)): the end
+    filters of the moving-beta path (§4.5), whose delay lines carry that part.
     """
     tau = path_m / c
     N = int(n_fft) if n_fft is not None else fft_length(tau * fs, Q)
     f = np.arange(N // 2 + 1) * (fs / N)
     w = 2.0 * np.pi * f
     R = sigma * np.exp(-1j * wavenumber(w, c, stiffness) * path_m - w * tau / (2.0 * Q))
+    if advance_s:
+        R *= np.exp(1j * w * advance_s)
     R *= lowpass(f, f_c) ** lp_power
     r = np.fft.irfft(R, N)
     energy = float(np.dot(r, r))

@@ -381,24 +381,31 @@ class _Model:
         _kernel(n0, v_b, F, f_drive, b.ci, b.head, b.parts, b.fdl, b.outbuf,
                 b.hist, b.nh, self.roles, self.pv, self.flags, self.cs, self.istate, self.body,
                 out, st)
-        chk = out[O_FBX] + out[O_VC]  # a non-finite value anywhere propagates into the sum
-        chk += out[O_VTR]
-        if not np.isfinite(chk).all():
-            bad = int(np.argmin(np.isfinite(chk)))
-            raise FloatingPointError(
-                f"non-finite state at step {n0 + bad} (t = {(n0 + bad) / self.fs:.6f} s): the "
-                f"run diverged; check the parameters (beta = {self.beta}, "
-                f"v_b = {v_b[bad]}, F = {F[bad]})")
-        fields_ = {name: out[r] for r, name in enumerate(KERNEL_FIELDS)}
-        zeros = np.zeros(n)
-        zeros.setflags(write=False)  # one shared read-only array for the absent Y signals
-        fields_.update(
-            probe_displacement_y=zeros, probe_velocity_y=zeros, bridge_force_y=zeros,
-            bridge_velocity_y=zeros, fluctuating_force=zeros, match_velocity=zeros,
-            effective_force=np.maximum(out[O_FNOM], 0.0),  # F_eff = max(0, F_nom), §5.1
-            effective_bow_velocity=out[O_VB],  # V_bEff = v_b without the hair (§8)
-            beta=np.full(n, self.beta))
-        return SignalBlock(first_sample=n0, sample_rate=self.fs, state=st, **fields_)
+        return _signal_block(n0, self.fs, out, st, v_b, F, np.full(n, self.beta),
+                             f"beta = {self.beta}")
+
+
+def _signal_block(n0: int, fs: float, out, st, v_b, F, beta, beta_note: str) -> SignalBlock:
+    """Check a base-kernel block for non-finite state and wrap its rows as a SignalBlock."""
+    n = v_b.size
+    chk = out[O_FBX] + out[O_VC]  # a non-finite value anywhere propagates into the sum
+    chk += out[O_VTR]
+    if not np.isfinite(chk).all():
+        bad = int(np.argmin(np.isfinite(chk)))
+        raise FloatingPointError(
+            f"non-finite state at step {n0 + bad} (t = {(n0 + bad) / fs:.6f} s): the "
+            f"run diverged; check the parameters ({beta_note}, "
+            f"v_b = {v_b[bad]}, F = {F[bad]})")
+    fields_ = {name: out[r] for r, name in enumerate(KERNEL_FIELDS)}
+    zeros = np.zeros(n)
+    zeros.setflags(write=False)  # one shared read-only array for the absent Y signals
+    fields_.update(
+        probe_displacement_y=zeros, probe_velocity_y=zeros, bridge_force_y=zeros,
+        bridge_velocity_y=zeros, fluctuating_force=zeros, match_velocity=zeros,
+        effective_force=np.maximum(out[O_FNOM], 0.0),  # F_eff = max(0, F_nom), §5.1
+        effective_bow_velocity=out[O_VB],  # V_bEff = v_b without the hair (§8)
+        beta=beta)
+    return SignalBlock(first_sample=n0, sample_rate=fs, state=st, **fields_)
 
 
 def _control(value, n: int, name: str) -> np.ndarray:
@@ -411,20 +418,40 @@ def _control(value, n: int, name: str) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
-def _check_beta(beta, current: float, n: int) -> None:
-    """Reject a β different from the one the filters were designed for (spec §4.5, not done)."""
+def _beta_control(beta, n: int) -> np.ndarray | None:
+    """Validate an optional bow position (scalar or length-n array) and broadcast it."""
     if beta is None:
-        return
+        return None
     b = np.asarray(beta, dtype=np.float64)
-    validate_controls(beta=b)
     if b.ndim and b.shape != (n,):
         raise ParameterError("beta", f"array of shape {b.shape}", f"a scalar or shape ({n},)")
-    if np.any(b != current):
-        bad = float(b.flat[int(np.argmax(b != current))])
-        raise ParameterError(
-            "beta", bad, f"{{{current}}} (the beta this simulator was built for)",
-            "time-varying beta (spec §4.5, movable fractional bow junction) is not "
-            "implemented; build a new Simulator for a new bow position")
+    validate_controls(beta=b)
+    return np.full(n, float(b)) if b.ndim == 0 else np.ascontiguousarray(b)
+
+
+class _MovingRun:
+    """Adapter giving `bowsim_core.moving.MovingModel` the `_Model` interface."""
+
+    def __init__(self, fixed) -> None:
+        from bowsim_core.moving import MovingModel
+
+        self.model = MovingModel(fixed)
+        self.fs = fixed.fs
+        self.target = fixed.beta  # the last commanded (raw) beta
+
+    def reset(self, v_b0: float, F0: float) -> None:
+        self.model.reset(v_b0, F0)
+
+    def diagnostics(self) -> dict:
+        return self.model.diagnostics()
+
+    def run(self, n0: int, v_b, F, f_drive, beta=None) -> SignalBlock:
+        if beta is None:
+            beta = np.full(v_b.size, self.target)
+        elif beta.size:
+            self.target = float(beta[-1])
+        out, st, bs = self.model.run(n0, v_b, F, f_drive, beta)
+        return _signal_block(n0, self.fs, out, st, v_b, F, bs, "moving beta")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -436,26 +463,53 @@ class Simulator:
     """Streaming simulator: advances block by block, keeping the state between calls.
 
     :param params: `bowsim_core.params.ModelParams`.
-    :param beta: bow position x_b/L in (0, 0.5), fixed for this simulator.
+    :param beta: initial bow position x_b/L in (0, 0.5).
+    :param moving_beta: use the moving-bow path (spec §4.5) from the start even while beta
+        is constant (comparisons and tests); by default the simulator runs the fixed-beta
+        reflection-function path and switches to the moving-bow path, for good, at the first
+        sample whose beta differs from the current one (base model only; core II feature sets
+        refuse a moving bow). The switch rebuilds the delay lines from the departure
+        histories (`bowsim_core.moving.MovingModel.take_over`). The switch happens at the
+        same sample however a run is cut into blocks, so streaming equals offline.
 
     The §11 sawtooth start is laid down at the first `step` after construction or `reset`,
     for the bow speed and force of that step's first sample.
     """
 
-    def __init__(self, params, beta: float, *, _block_override: int | None = None) -> None:
+    def __init__(self, params, beta: float, *, moving_beta: bool = False,
+                 _block_override: int | None = None) -> None:
         from bowsim_core.model2 import FullModel, uses_full_model
 
-        model = FullModel if uses_full_model(params.features) else _Model  # core II: §7-9
-        self._model = model(params, beta, _block_override)
+        self._core2 = uses_full_model(params.features)
+        model = FullModel if self._core2 else _Model  # core II: §7-9
+        self._fixed = model(params, beta, _block_override)
         self.params = params
-        self.beta = self._model.beta
-        self.fs = self._model.fs
+        self.fs = self._fixed.fs
+        self._moving_always = bool(moving_beta)
+        if self._moving_always:
+            self._refuse_core2(beta)
         self.reset()
 
+    def _refuse_core2(self, beta) -> None:
+        if self._core2:
+            raise ParameterError(
+                "beta", beta, f"{{{self._fixed.beta}}} with these features",
+                "a moving bow (spec §4.5) is implemented for the base model only (X string, "
+                "torsion, rigid or modal_1d bridge); dual polarisation, modal_2d, the hair "
+                "lines and stick modes need a fixed beta")
+
     def reset(self) -> None:
-        """Back to the §11 sawtooth start (laid down at the next step) and step 0."""
+        """Back to the §11 sawtooth start (laid down at the next step) and step 0, on the
+        fixed-beta path at the constructor's beta (unless ``moving_beta``)."""
         self.n = 0
         self._started = False
+        self._model = _MovingRun(self._fixed) if self._moving_always else self._fixed
+        self.beta = self._fixed.beta
+
+    @property
+    def moving(self) -> bool:
+        """Whether the simulator runs the moving-bow path (spec §4.5)."""
+        return isinstance(self._model, _MovingRun)
 
     @property
     def diagnostics(self) -> dict:
@@ -468,7 +522,8 @@ class Simulator:
         :param n: number of steps at f_s (>= 0).
         :param v_b: bow speed (m/s), scalar or length-n array.
         :param F: nominal normal force (N), scalar or length-n array.
-        :param beta: optional; must equal the simulator's beta (time-varying beta raises).
+        :param beta: optional bow position in (0, 0.5), scalar or length-n array (per
+            sample, smoothed by the same one-pole as v_b and F); None keeps the last one.
         :param f_drive: optional force on the string at the bow (N, scalar or array), applied
             only while the bow is lifted (F = 0): impulse responses for linear tests.
         :returns: the `SignalBlock` of the n steps at f_s.
@@ -482,14 +537,31 @@ class Simulator:
         fd = _control(0.0 if f_drive is None else f_drive, n, "f_drive")
         if not np.all(np.isfinite(fd)):
             raise ParameterError("f_drive", "non-finite value", "finite forces")
-        _check_beta(beta, self.beta, n)
+        b = _beta_control(beta, n)
+        if not self.moving:
+            if b is None or not np.any(b != self.beta):
+                return self._advance(n, v, Fa, fd)
+            k = int(np.argmax(b != self.beta))  # the first sample with a new beta
+            self._refuse_core2(float(b[k]))
+            head = self._advance(k, v[:k], Fa[:k], fd[:k]) if k else None
+            self._model = _MovingRun(self._fixed)
+            if self._started:
+                self._model.model.take_over(self._fixed, self.n)
+            tail = self._advance(n - k, v[k:], Fa[k:], fd[k:], b[k:])
+            return SignalBlock.concatenate([head, tail]) if head is not None else tail
+        return self._advance(n, v, Fa, fd, b)
+
+    def _advance(self, n, v, Fa, fd, b=None) -> SignalBlock:
+        args = (v, Fa, fd) if b is None else (v, Fa, fd, b)
         if n == 0:
-            return self._model.run(self.n, v, Fa, fd)
+            return self._model.run(self.n, *args)
         if not self._started:
             self._model.reset(float(v[0]), float(Fa[0]))
             self._started = True
-        blk = self._model.run(self.n, v, Fa, fd)
+        blk = self._model.run(self.n, *args)
         self.n += n
+        if self.moving:
+            self.beta = self._model.target
         return blk
 
 
@@ -531,7 +603,8 @@ def simulate(params, duration: float, v_b, F, beta, *, f_drive=None) -> Run:
     :param duration: run length (s); rounded to whole steps at f_s.
     :param v_b: bow speed (m/s), scalar or array at f_s of the run's length.
     :param F: nominal normal force (N), scalar or array at f_s.
-    :param beta: bow position x_b/L in (0, 0.5) (scalar or a constant array).
+    :param beta: bow position x_b/L in (0, 0.5): a scalar, or an array at f_s (a varying one
+        runs the moving-bow path of spec §4.5 from its first differing sample).
     :param f_drive: optional force at the bow while F = 0 (see `Simulator.step`).
     :returns: a `Run`.
     """

@@ -1,0 +1,306 @@
+"""Time-varying bow position, spec §4.5 recommended method (base model only).
+
+One bidirectional delay line per wave type (X string, torsion) spans the string from bridge
+to nut; the bow junction sits at a movable fractional position and reads its arrivals and
+writes its departures with a band-limited fractional-delay kernel
+(`frac_delay_table`: an 8-tap Kaiser-windowed sinc, 256 phases); the frequency-dependent
+parts of the segment reflection functions (constant-Q loss, dispersion, low-pass) are
+lumped in end filters (§4.3.5), redesigned at control rate and cross-faded over one control
+period (`bowsim_core.kernel_mb`). Waves then stay where they are on the string while the bow
+moves; the smoothed beta (one-pole, ``CONTROL_SMOOTHING_S``) moves the read/write positions
+every step. Fixed-beta runs never come here (`bowsim_core.simulator.Simulator` switches at the
+first sample whose beta differs from the current one).
+
+Delay split [E] (constants in `bowsim_core.config`): the end filters must stay causal, but a
+segment's dispersive and low-pass precursor arrives up to ~0.45 of its round trip early, so
+each end filter keeps part of the segment's delay:
+
+* X nut end: a fixed one-way delay ``MOVING_HOLD_X_NUT`` x L f_s/c0 (135 samples at
+  88.2 kHz); the X line delay to the nut, (1 - beta) L f_s/c0 - that, follows beta at the
+  physical rate;
+* X bridge end: max(``MOVING_HOLD_X_BRIDGE_MIN``, (1 - ``MOVING_KAPPA_X_BRIDGE``) beta L
+  f_s/c0); this share of the bridge-side geometry follows beta only through the control-rate
+  redesign (cross-faded);
+* torsion: the bridge-side segment (2.3-29 samples) is a pure fractional delay (§4.3.4 form,
+  no loss, no low-pass; its loss goes to the nut-end filter, which then carries the whole
+  line's constant-Q loss); the nut end keeps ``MOVING_HOLD_T_NUT`` samples.
+
+Every fractional line delay must be >= 4 samples (half the kernel): beta >= 0.034 without
+torsion and >= 0.044 with it at 88.2 kHz (`MovingModel.beta_min`); smaller beta raises
+ParameterError. The bridge signals lead physical time by the one-way delay kept in the
+bridge-end filter (>= 6 samples) instead of tau_B/2. The probe reports the bow-point velocity
+(``diagnostics["probe_delay_s"] = 0``): the fixed-beta probe filter assumes a fixed bow.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bowsim_core import config
+from bowsim_core.errors import ParameterError
+from bowsim_core.initial import sawtooth_departures
+from bowsim_core.kernel import (
+    CH_DB,
+    CH_DF,
+    CH_TB,
+    CH_TF,
+    F_MODAL,
+    F_TORSION,
+    I_STATE,
+    KERNEL_FIELDS,
+    N_CS,
+    N_IS,
+    P_ALPHA,
+    S_F,
+    S_VB,
+)
+from bowsim_core.kernel_mb import (
+    G_HTF,
+    G_HXB_MIN,
+    G_HXF,
+    G_KAPPA,
+    G_LT,
+    G_LX,
+    N_ENDS,
+    N_GP,
+    _kernel_mb,
+    _preroll,
+    _smooth,
+    line_delays,
+)
+from bowsim_core.reflection import _design
+from bowsim_core.states import STICK
+
+__all__ = ["frac_delay_table", "end_filters", "MovingModel"]
+
+
+def frac_delay_table(taps: int = config.FRAC_DELAY_TAPS,
+                     phases: int = config.FRAC_DELAY_PHASES,
+                     kaiser: float = config.FRAC_DELAY_KAISER) -> np.ndarray:
+    """Band-limited fractional-delay kernels, shape (phases + 1, taps).
+
+    Row j holds the taps for the fractional position phi = j/phases: the value at step
+    i + phi is sum_t tab[j, t] x[i - taps/2 + 1 + t]. Each row is a Kaiser-windowed sinc
+    normalised to unit DC gain (so the kernel neither adds nor removes loss at low
+    frequencies, where the string's loss per round trip is only pi/Q).
+    """
+    half = taps // 2
+    phi = np.arange(phases + 1)[:, None] / phases
+    x = np.arange(taps)[None, :] - (half - 1) - phi  # distance of each tap from the point
+    win = np.i0(kaiser * np.sqrt(np.clip(1.0 - (x / half) ** 2, 0.0, None))) / np.i0(kaiser)
+    tab = np.sinc(x) * win
+    return np.ascontiguousarray(tab / tab.sum(axis=1, keepdims=True))
+
+
+def _geometry(params) -> np.ndarray:
+    s, num = params.string, params.numerics
+    gp = np.zeros(N_GP)
+    gp[G_LX] = s.L * num.fs / s.c0
+    gp[G_LT] = s.L * num.fs / s.c_t
+    gp[G_HXF] = config.MOVING_HOLD_X_NUT * gp[G_LX]
+    gp[G_KAPPA] = config.MOVING_KAPPA_X_BRIDGE
+    gp[G_HXB_MIN] = config.MOVING_HOLD_X_BRIDGE_MIN
+    gp[G_HTF] = config.MOVING_HOLD_T_NUT
+    return gp
+
+
+def beta_range(params) -> tuple[float, float]:
+    """Admissible [beta_min, beta_max) of the moving-bow path (every line delay >= 4 samples)."""
+    gp = _geometry(params)
+    d = config.MOVING_MIN_LINE_DELAY
+    lo = max(d + gp[G_HXB_MIN], d / gp[G_KAPPA]) / gp[G_LX]
+    hi = 1.0 - (d + gp[G_HXF]) / gp[G_LX]
+    if params.features.torsion:
+        lo = max(lo, (d + 1.0) / (2.0 * gp[G_LT]))  # the direct round-trip read
+        hi = min(hi, 1.0 - (d + gp[G_HTF]) / gp[G_LT])
+    return lo * (1.0 + 1e-9), min(hi, 0.5)
+
+
+def end_filters(params, beta: float) -> list:
+    """End filters of the moving-bow lines at ``beta`` (module docstring), in slot order.
+
+    Each is the segment's reflection function (§4.3.1-4.3.2, same checks) with the delay the
+    line carries removed: X bridge end (sigma = -1 rigid, +1 modal), X nut end and, if torsion
+    is on, the torsional nut end (whole-line loss, Q' = Q_t l_F / L).
+
+    :raises ParameterError: if a design fails §4.3.2 at this beta.
+    """
+    s, num, feat = params.string, params.numerics, params.features
+    fs, f_c, N = num.fs, num.f_c, config.MOVING_FFT_LENGTH
+    dxb, dxf, _, dtf = line_delays(float(beta), _geometry(params))
+    l_B, l_F = beta * s.L, (1.0 - beta) * s.L
+    stiff = (s.T, s.B, s.m_s) if feat.bending_stiffness else None
+    sigma_B = -1.0 if feat.body == "rigid" else 1.0
+    f_ref = s.c0 / (2.0 * s.L)
+    out = [
+        _design("string_bridge_end", 2.0 * l_B, s.c0, s.Q, sigma_B, fs, f_c, f_ref, stiff, N,
+                None, l_B, advance_s=2.0 * dxb / fs),
+        _design("string_nut_end", 2.0 * l_F, s.c0, s.Q, -1.0, fs, f_c, f_ref, stiff, N, None,
+                l_F, advance_s=2.0 * dxf / fs),
+    ]
+    if feat.torsion:
+        out.append(_design("torsion_nut_end", 2.0 * l_F, s.c_t, s.Q_t * l_F / s.L, -1.0, fs,
+                           f_c, s.c_t / (2.0 * s.L), None, N, s.Q_t, l_F,
+                           advance_s=2.0 * dtf / fs))
+    for f in out:
+        if f.diagnostics.rejected:
+            raise ParameterError("beta", float(beta), "the moving-bow range",
+                                 f"end filter {f.diagnostics.name}: {f.diagnostics.reason}")
+    return out
+
+
+class MovingModel:
+    """The base model with a moving bow: line state, end filters and the control loop.
+
+    :param base: the fixed-beta `bowsim_core.simulator._Model` of the same parameters (its
+        scalar parameters, flags and body tables are shared).
+    """
+
+    def __init__(self, base) -> None:
+        self.params, self.fs, self.f0 = base.params, base.fs, base.f0
+        self.beta0 = base.beta
+        self.pv, self.flags = base.pv, base.flags
+        self.body = base.body.copy()
+        self.torsion = bool(self.flags[F_TORSION])
+        self.modal = bool(self.flags[F_MODAL])
+        self.gp = _geometry(self.params)
+        self.tab = frac_delay_table()
+        self.beta_min, self.beta_max = beta_range(self.params)
+        reach = config.FRAC_DELAY_TAPS + 8
+        nr = 1 << int(np.ceil(np.log2(max(self.gp[G_LX], self.gp[G_LT]) + reach)))
+        nt = 1 << int(np.ceil(np.log2(2.0 * 0.5 * self.gp[G_LT] + reach)))
+        nu = config.MOVING_FFT_LENGTH  # every end filter ends before N/2
+        self.rail = np.zeros((N_ENDS, nr))
+        self.fo = np.zeros((N_ENDS, nr))
+        self.thist = np.zeros((1, nt))
+        self.uh = np.zeros((N_ENDS, 2 * nu))
+        self.fk = np.zeros((N_ENDS, 2, nu // 2))
+        self.fi = np.zeros((N_ENDS, 2, 2), np.int64)
+        self.fade = np.zeros(3, np.int64)
+        self.cs = np.zeros(N_CS)
+        self.istate = np.zeros(N_IS, np.int64)
+        self.beta_s = self.beta0  # smoothed beta (carried)
+        self.design_beta = None
+        self.filters = []
+        self._cache: dict[float, list] = {}
+
+    # --- end filters ----------------------------------------------------------------------
+    def _designed(self, beta_q: float) -> list:
+        if beta_q not in self._cache:
+            self._cache[beta_q] = end_filters(self.params, beta_q)
+        return self._cache[beta_q]
+
+    def _install(self, which: int, filters: list) -> None:
+        for s, f in enumerate(filters):
+            self.fk[s, which, :] = 0.0
+            self.fk[s, which, :f.kernel.size] = f.kernel[::-1]
+            self.fi[s, which] = (f.offset, f.kernel.size)
+
+    def _quantize(self, beta: float) -> float:
+        q = config.MOVING_BETA_QUANTUM
+        return float(min(max(round(beta / q) * q, self.beta_min), self.beta_max - q))
+
+    def _control(self, n: int, beta: float) -> None:
+        """Control-rate update at the period start n: finish the last fade, start a new one
+        if the (quantised) smoothed beta moved."""
+        if self.fade[0]:
+            self.fk[:, 0] = self.fk[:, 1]
+            self.fi[:, 0] = self.fi[:, 1]
+            self.fade[0] = 0
+        bq = self._quantize(beta)
+        if bq != self.design_beta:
+            self.filters = self._designed(bq)
+            self._install(1, self.filters)
+            self.fade[:] = (1, n, config.MOVING_CONTROL_PERIOD)
+            self.design_beta = bq
+
+    def _start_lines(self, beta: float) -> None:
+        for a in (self.rail, self.fo, self.thist, self.uh):
+            a[:] = 0.0
+        self.design_beta = self._quantize(beta)
+        self.filters = self._designed(self.design_beta)
+        self._install(0, self.filters)
+        self._install(1, self.filters)
+        self.fade[:] = 0
+        self.beta_s = float(beta)
+
+    def _lay(self, n0: int, beta: float, d_B, d_F, t_B, t_F) -> None:
+        _preroll(n0, beta, d_B, d_F, t_B, t_F, self.torsion, self.modal, self.rail, self.uh,
+                 self.fo, self.thist, self.fk, self.fi, self.fade, self.gp, self.tab,
+                 self.body, self.pv)
+
+    # --- state ----------------------------------------------------------------------------
+    def reset(self, v_b0: float, F0: float) -> None:
+        """§11 start at beta0: the sawtooth departures of steps < 0 laid into the lines
+        (modal bridge at rest, e = -d_B), everything else zero, stick."""
+        self._start_lines(self.beta0)
+        p = self.uh.shape[1] // 2 + self.rail.shape[1]
+        n = np.arange(-p, 0)
+        d_B, d_F = sawtooth_departures(n, self.fs, self.f0, v_b0, self.beta0)
+        z = np.zeros(p)
+        self._lay(-p, self.beta0, d_B, d_F, z, z)
+        self.cs[:] = 0.0
+        self.cs[S_VB], self.cs[S_F] = v_b0, F0
+        self.istate[I_STATE] = STICK
+        self.body[:2] = 0.0
+
+    def take_over(self, fixed, n: int) -> None:
+        """Continue a fixed-beta run at step n: the lines are rebuilt from the departures of
+        the last NH steps in the fixed model's rings (bridge passive while laying them), and
+        the controls, contact state and body modes are copied. The body then sees the last
+        bridge-side one-way delay of departures a second time: a small transient."""
+        self._start_lines(fixed.beta)
+        bank = fixed.bank
+        nh = bank.nh
+        steps = np.arange(n - nh, n)
+        idx = steps & (nh - 1)
+        ch = [bank.channel(c)[idx] for c in (CH_DB, CH_DF, CH_TB, CH_TF)]
+        self._lay(n - nh, fixed.beta, *ch)
+        self.cs[:] = fixed.cs
+        self.istate[:] = fixed.istate
+        self.body[:2] = fixed.body[:2]
+
+    # --- stepping -------------------------------------------------------------------------
+    def run(self, n0: int, v_b, F, f_drive, beta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance by len(v_b) steps from global step n0 with raw bow positions ``beta``.
+
+        Returns (kernel output rows, states, smoothed beta per step).
+        """
+        n = v_b.size
+        bs = np.empty(n)
+        last = _smooth(beta, self.beta_s, self.pv[P_ALPHA], bs)
+        if n and (bs.min() < self.beta_min or bs.max() >= self.beta_max):
+            bad = int(np.argmin(bs) if bs.min() < self.beta_min else np.argmax(bs))
+            raise ParameterError(
+                "beta", float(beta[bad]), f"[{self.beta_min:.4g}, {self.beta_max:.4g})",
+                "the moving-bow path (spec §4.5) needs every fractional line delay >= "
+                f"{config.MOVING_MIN_LINE_DELAY:g} samples (smoothed beta {bs[bad]:.6g} at "
+                f"step {n0 + bad})")
+        self.beta_s = last
+        out = np.empty((len(KERNEL_FIELDS), n))
+        st = np.empty(n, np.uint8)
+        period = config.MOVING_CONTROL_PERIOD
+        pos = 0
+        while pos < n:
+            g = n0 + pos
+            if g % period == 0:
+                self._control(g, float(bs[pos]))
+            end = min(n, pos + period - g % period)
+            _kernel_mb(g, v_b[pos:end], F[pos:end], bs[pos:end], f_drive[pos:end], self.rail,
+                       self.uh, self.fo, self.thist, self.fk, self.fi, self.fade, self.gp,
+                       self.tab, self.pv, self.flags, self.cs, self.istate, self.body,
+                       out[:, pos:end], st[pos:end])
+            pos = end
+        return out, st, bs
+
+    def diagnostics(self) -> dict:
+        """End-filter design diagnostics at the current design beta, and the line layout."""
+        return {"fs": self.fs, "f_c": float(self.params.numerics.f_c), "beta": self.beta_s,
+                "body": self.params.features.body, "probe_delay_s": 0.0,
+                "moving_beta": {"design_beta": self.design_beta, "beta_min": self.beta_min,
+                                "beta_max": self.beta_max,
+                                "control_period": config.MOVING_CONTROL_PERIOD,
+                                "kernel_taps": config.FRAC_DELAY_TAPS,
+                                "kernel_phases": config.FRAC_DELAY_PHASES,
+                                "designs_cached": len(self._cache)},
+                "filters": {f.diagnostics.name: f.diagnostics.as_dict() for f in self.filters}}
