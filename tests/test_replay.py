@@ -146,9 +146,7 @@ def test_replay_into_classifier_reproduces_labels(ctx, graph_run):
         ex.shutdown()
         for n in (rep, sink, clf):
             n.destroy_node()
-    # every recorded label comes back identically and in order; the bringup stops at its
-    # duration with the last few labels still queued for the recorder, so the replay may
-    # add labels after the last recorded one (never before, never different)
-    assert got[:len(recorded)] == recorded
-    assert 0 <= len(got) - len(recorded) <= 3
+    # every recorded label comes back identically and in order (the bringup drains the graph
+    # after its duration, so the recording holds the labels of every block)
+    assert got == recorded
     assert all(lab[1] <= last_sample for lab in got)

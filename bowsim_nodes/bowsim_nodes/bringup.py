@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import functools
 import sys
+import time
 
 from rclpy.parameter import Parameter
 
@@ -95,6 +96,10 @@ def factories(args: argparse.Namespace) -> list:
         Parameter(k, value=v) for k, v in params[name].items()]) for name, cls in classes]
 
 
+DRAIN_S = 0.5
+"""Wall time the graph keeps spinning after the simulator stopped at --duration [s]."""
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m bowsim_nodes.bringup`` and ``ros2 run bowsim_nodes bringup``."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -117,8 +122,16 @@ def main(argv: list[str] | None = None) -> int:
     made = factories(args)
     simulator: list = []
 
+    finished_at: list[float] = []
+
     def done() -> bool:
-        return args.duration > 0 and bool(simulator) and simulator[0].sim_time_s >= args.duration
+        """True once the simulator has stopped at --duration and the rest of the graph has had
+        DRAIN_S of wall time to take the last blocks (classifier labels, recorder)."""
+        if not (args.duration > 0 and simulator and simulator[0].sim_time_s >= args.duration):
+            return False
+        if not finished_at:
+            finished_at.append(time.monotonic())
+        return time.monotonic() - finished_at[0] > DRAIN_S
 
     def track(factory):
         def make():
