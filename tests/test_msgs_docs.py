@@ -106,3 +106,22 @@ def test_topic_pages_match_overview():
         assert overview[topic] == (page.name, typ), topic
         if typ.startswith("bowsim_msgs/"):
             assert typ.split("/")[-1] in msgs, f"{topic}: unknown message {typ}"
+
+
+def test_topic_pages_match_the_nodes_qos_table():
+    """Type and QoS on every topic page equal what the nodes use (bowsim_nodes.qos.TOPICS)."""
+    pytest.importorskip("rclpy")
+    from bowsim_nodes.qos import TOPICS
+
+    pages = {}
+    for page in (DOCS / "topics").glob("*.md"):
+        text = page.read_text()
+        topic = re.search(r"^# `([^`]+)`", text, re.M).group(1)
+        typ = re.search(r"^\| type \| `([^`]+)` \|", text, re.M).group(1)
+        qos = re.search(r"^\| QoS \| (KEEP_LAST) (\d+), (RELIABLE|BEST_EFFORT), "
+                        r"(VOLATILE|TRANSIENT_LOCAL)", text, re.M)
+        assert qos, f"{page.name}: QoS must read 'KEEP_LAST <depth>, <reliability>, <durability>'"
+        pages[topic] = (typ, qos.group(1), int(qos.group(2)), qos.group(3), qos.group(4))
+    used = {topic: (typ, p.history.name, p.depth, p.reliability.name, p.durability.name)
+            for topic, (typ, p) in TOPICS.items()}
+    assert pages == used
