@@ -74,11 +74,13 @@ MOVING_HOLD_X_NUT = 0.45
 nut-end filter keeps instead of the delay line: room for the dispersive precursor of the
 finger-side reflection function (up to 0.4 of the round trip; the filter must stay causal).
 The bow's fractional positions still move at the physical rate on this side."""
-MOVING_KAPPA_X_BRIDGE = 0.5
-"""[E] Fraction of the bridge-side one-way delay carried by the X delay line (the rest, with
-the precursor, stays in the bridge-end filter and follows beta at control rate)."""
-MOVING_HOLD_X_BRIDGE_MIN = 6.0
-"""[E] Least one-way delay (samples) kept in the X bridge-end filter (its low-pass pulse)."""
+MOVING_KAPPA_X_BRIDGE = 0.62
+MOVING_HOLD_X_BRIDGE_MIN = 7.0
+"""[E] The X bridge-end filter keeps MOVING_HOLD_X_BRIDGE_MIN samples (its low-pass pulse)
+plus (1 - MOVING_KAPPA_X_BRIDGE) of the bridge-side one-way delay (its dispersive precursor:
+the largest causal split found by scanning beta = 0.04-0.45 kept 6.5 + 0.36 D_B samples with
+E_nc <= 1e-3); the X line carries the rest, which follows beta at the physical rate, while
+the kept share follows it through the control-rate redesign (cross-faded)."""
 MOVING_HOLD_T_NUT = 12.0
 """[E] One-way delay (samples) kept in the torsional nut-end filter (low-pass pulse and
 Lorentzian tail; torsion is not dispersive)."""

@@ -80,7 +80,7 @@ G_LX = 0  # one-way X delay of the whole string, L f_s / c0
 G_LT = 1  # one-way torsional delay, L f_s / c_t
 G_HXF = 2  # one-way delay kept in the X nut-end filter
 G_KAPPA = 3  # fraction of the X bridge-side delay carried by the line
-G_HXB_MIN = 4  # least one-way delay kept in the X bridge-end filter
+G_HXB_MIN = 4  # one-way delay kept in the X bridge-end filter at beta = 0
 G_HTF = 5  # one-way delay kept in the torsional nut-end filter
 N_GP = 6
 
@@ -101,7 +101,7 @@ def line_delays(beta, gp):
     torsional bridge-side round trip, D_TF the torsional line delay to the nut end.
     """
     d_b = beta * gp[G_LX]
-    hold_b = max(gp[G_HXB_MIN], (1.0 - gp[G_KAPPA]) * d_b)
+    hold_b = gp[G_HXB_MIN] + (1.0 - gp[G_KAPPA]) * d_b
     return (d_b - hold_b, (1.0 - beta) * gp[G_LX] - gp[G_HXF], 2.0 * beta * gp[G_LT],
             (1.0 - beta) * gp[G_LT] - gp[G_HTF])
 
@@ -216,7 +216,7 @@ def _preroll(n0, beta, d_B, d_F, t_B, t_F, torsion, passive, rail, uh, fo, thist
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
 def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade, gp, tab,
-               pv, flags, cs, istate, body, out, state_out):
+               pv, flags, cs, istate, body, out, state_out, i_out):
     """Advance the moving-bow model by ``v_b.size`` steps from global step n0 (spec §10).
 
     Parameters are those of `bowsim_core.kernel._kernel`, plus ``beta`` (the smoothed bow
@@ -224,7 +224,8 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
     [3, 2, max_len], reversed taps; old and new) with ``fi`` (int64 [3, 2, 2]: offset,
     length), ``fade`` (int64 [3]: fading flag, step at which the fade starts, its length),
     ``gp`` (geometry, ``G_*``) and the fractional-delay table ``tab`` (phases + 1, taps).
-    The probe reports the bow-point velocity v_tr (no probe filter with a moving bow).
+    Step i is written to column ``i_out + i`` of ``out`` and ``state_out``. The probe reports
+    the bow-point velocity v_tr (no probe filter with a moving bow).
     """
     Z0, Zt, Zc, Zeff = pv[P_Z0], pv[P_ZT], pv[P_ZC], pv[P_ZEFF]
     mu_s, mu_d, v0, h, alpha = pv[P_MU_S], pv[P_MU_D], pv[P_V0], pv[P_H], pv[P_ALPHA]
@@ -273,18 +274,19 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
         v_tr = a_B + a_F + f * inv2Z0
         y_probe += h * v_tr
         # 8. record (§12)
-        out[O_VTR, i] = v_tr
-        out[O_W, i] = (b_B + b_F + f * inv2Zt) if torsion else 0.0
-        out[O_PDX, i] = y_probe
-        out[O_PVX, i] = v_tr
-        out[O_FBX, i] = F_x
-        out[O_VBX, i] = V_x
-        out[O_F, i] = f
-        out[O_S, i] = s
-        out[O_VC, i] = v_h + f * inv2Zeff
-        out[O_FNOM, i] = F_s
-        out[O_VB, i] = vb_s
-        state_out[i] = st
+        c = i_out + i
+        out[O_VTR, c] = v_tr
+        out[O_W, c] = (b_B + b_F + f * inv2Zt) if torsion else 0.0
+        out[O_PDX, c] = y_probe
+        out[O_PVX, c] = v_tr
+        out[O_FBX, c] = F_x
+        out[O_VBX, c] = V_x
+        out[O_F, c] = f
+        out[O_S, c] = s
+        out[O_VC, c] = v_h + f * inv2Zeff
+        out[O_FNOM, c] = F_s
+        out[O_VB, c] = vb_s
+        state_out[c] = st
     cs[S_VB] = vb_s
     cs[S_F] = F_s
     cs[S_PROBE_X] = y_probe

@@ -18,17 +18,17 @@ each end filter keeps part of the segment's delay:
 * X nut end: a fixed one-way delay ``MOVING_HOLD_X_NUT`` x L f_s/c0 (135 samples at
   88.2 kHz); the X line delay to the nut, (1 - beta) L f_s/c0 - that, follows beta at the
   physical rate;
-* X bridge end: max(``MOVING_HOLD_X_BRIDGE_MIN``, (1 - ``MOVING_KAPPA_X_BRIDGE``) beta L
-  f_s/c0); this share of the bridge-side geometry follows beta only through the control-rate
-  redesign (cross-faded);
+* X bridge end: ``MOVING_HOLD_X_BRIDGE_MIN`` + (1 - ``MOVING_KAPPA_X_BRIDGE``) beta L f_s/c0
+  (7 + 0.38 D_B samples); this share of the bridge-side geometry follows beta only through
+  the control-rate redesign (cross-faded);
 * torsion: the bridge-side segment (2.3-29 samples) is a pure fractional delay (§4.3.4 form,
   no loss, no low-pass; its loss goes to the nut-end filter, which then carries the whole
   line's constant-Q loss); the nut end keeps ``MOVING_HOLD_T_NUT`` samples.
 
-Every fractional line delay must be >= 4 samples (half the kernel): beta >= 0.034 without
-torsion and >= 0.044 with it at 88.2 kHz (`MovingModel.beta_min`); smaller beta raises
-ParameterError. The bridge signals lead physical time by the one-way delay kept in the
-bridge-end filter (>= 6 samples) instead of tau_B/2. The probe reports the bow-point velocity
+Every fractional line delay must be >= 4 samples (half the kernel): beta >= 0.059 at
+88.2 kHz (`beta_range`; the X bridge side sets it); smaller beta raises ParameterError. The
+bridge signals lead physical time by the one-way delay kept in the bridge-end filter
+(7 + 0.38 D_B samples) instead of tau_B/2. The probe reports the bow-point velocity
 (``diagnostics["probe_delay_s"] = 0``): the fixed-beta probe filter assumes a fixed bow.
 """
 
@@ -108,7 +108,7 @@ def beta_range(params) -> tuple[float, float]:
     """Admissible [beta_min, beta_max) of the moving-bow path (every line delay >= 4 samples)."""
     gp = _geometry(params)
     d = config.MOVING_MIN_LINE_DELAY
-    lo = max(d + gp[G_HXB_MIN], d / gp[G_KAPPA]) / gp[G_LX]
+    lo = (d + gp[G_HXB_MIN]) / (gp[G_KAPPA] * gp[G_LX])
     hi = 1.0 - (d + gp[G_HXF]) / gp[G_LX]
     if params.features.torsion:
         lo = max(lo, (d + 1.0) / (2.0 * gp[G_LT]))  # the direct round-trip read
@@ -261,22 +261,26 @@ class MovingModel:
         self.body[:2] = fixed.body[:2]
 
     # --- stepping -------------------------------------------------------------------------
+    def check_beta(self, beta: np.ndarray) -> None:
+        """Refuse raw bow positions outside `beta_range` (then the smoothed ones, convex
+        combinations of them and of the current one, stay inside too)."""
+        bad = (beta < self.beta_min) | (beta >= self.beta_max)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ParameterError(
+                f"beta[{i}]", float(beta[i]), f"[{self.beta_min:.4g}, {self.beta_max:.4g})",
+                "the moving-bow path (spec §4.5) needs every fractional line delay >= "
+                f"{config.MOVING_MIN_LINE_DELAY:g} samples (half the fractional-delay kernel)")
+
     def run(self, n0: int, v_b, F, f_drive, beta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Advance by len(v_b) steps from global step n0 with raw bow positions ``beta``.
+        """Advance by len(v_b) steps from global step n0 with raw bow positions ``beta``
+        (checked by `check_beta`).
 
         Returns (kernel output rows, states, smoothed beta per step).
         """
         n = v_b.size
         bs = np.empty(n)
-        last = _smooth(beta, self.beta_s, self.pv[P_ALPHA], bs)
-        if n and (bs.min() < self.beta_min or bs.max() >= self.beta_max):
-            bad = int(np.argmin(bs) if bs.min() < self.beta_min else np.argmax(bs))
-            raise ParameterError(
-                "beta", float(beta[bad]), f"[{self.beta_min:.4g}, {self.beta_max:.4g})",
-                "the moving-bow path (spec §4.5) needs every fractional line delay >= "
-                f"{config.MOVING_MIN_LINE_DELAY:g} samples (smoothed beta {bs[bad]:.6g} at "
-                f"step {n0 + bad})")
-        self.beta_s = last
+        self.beta_s = _smooth(beta, self.beta_s, self.pv[P_ALPHA], bs)
         out = np.empty((len(KERNEL_FIELDS), n))
         st = np.empty(n, np.uint8)
         period = config.MOVING_CONTROL_PERIOD
@@ -288,8 +292,8 @@ class MovingModel:
             end = min(n, pos + period - g % period)
             _kernel_mb(g, v_b[pos:end], F[pos:end], bs[pos:end], f_drive[pos:end], self.rail,
                        self.uh, self.fo, self.thist, self.fk, self.fi, self.fade, self.gp,
-                       self.tab, self.pv, self.flags, self.cs, self.istate, self.body,
-                       out[:, pos:end], st[pos:end])
+                       self.tab, self.pv, self.flags, self.cs, self.istate, self.body, out,
+                       st, pos)
             pos = end
         return out, st, bs
 

@@ -543,12 +543,16 @@ class Simulator:
                 return self._advance(n, v, Fa, fd)
             k = int(np.argmax(b != self.beta))  # the first sample with a new beta
             self._refuse_core2(float(b[k]))
+            moving = _MovingRun(self._fixed)
+            moving.model.check_beta(b)  # before anything advances
             head = self._advance(k, v[:k], Fa[:k], fd[:k]) if k else None
-            self._model = _MovingRun(self._fixed)
+            self._model = moving
             if self._started:
                 self._model.model.take_over(self._fixed, self.n)
             tail = self._advance(n - k, v[k:], Fa[k:], fd[k:], b[k:])
             return SignalBlock.concatenate([head, tail]) if head is not None else tail
+        if b is not None:
+            self._model.model.check_beta(b)
         return self._advance(n, v, Fa, fd, b)
 
     def _advance(self, n, v, Fa, fd, b=None) -> SignalBlock:

@@ -485,3 +485,164 @@ def kernel_full_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
             out[name][n] = v
         out["state"][n] = st
     return out
+
+
+# ============================================================================================
+# Moving bow (spec §4.5): per-sample reference of bowsim_core.kernel_mb / bowsim_core.moving
+# ============================================================================================
+
+
+def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
+    """Slow reference of the moving-bow base model (X string, torsion, rigid or modal_1d).
+
+    Written the plain way: every line, end-filter input and end-filter output is a dense
+    array over the whole run (index B0 + n is step n, with P pre-roll steps of §11 sawtooth
+    departures before t = 0), the fractional positions are recomputed from the spec's
+    geometry each step, the fractional-delay weights are the 8-tap table interpolated between
+    phases, every end filter is a direct dot product with the dense design of
+    ``bowsim_core.moving.end_filters`` (shared, as ``kernel_naive`` shares the string
+    filters), the control rate and the cross-fade are written out per step, the bridge is
+    `_Modes` with the X-projected masses and theta = 0, and the friction is ``solve_contact``
+    run as plain Python. ``beta`` is the raw bow position per step (smoothed here).
+
+    Returns a dict of arrays named like ``SignalBlock`` fields (X signals) plus ``state``
+    and ``beta`` (smoothed).
+    """
+    from bowsim_core import config
+    from bowsim_core.data import load_body_table
+    from bowsim_core.friction import solve_contact
+    from bowsim_core.moving import beta_range, end_filters, frac_delay_table
+
+    solve = solve_contact.py_func
+    s, fr, num, feat = params.string, params.friction, params.numerics, params.features
+    fs, h = num.fs, 1.0 / num.fs
+    n_steps = len(v_b)
+    beta = np.asarray(beta, float)
+    f_drive = np.zeros(n_steps) if f_drive is None else np.asarray(f_drive, float)
+    modal, torsion = feat.body != "rigid", feat.torsion
+    tab = frac_delay_table()
+    nph = tab.shape[0] - 1
+    LX, LT = s.L * fs / s.c0, s.L * fs / s.c_t
+    lo, hi = beta_range(params)
+    M, q = config.MOVING_CONTROL_PERIOD, config.MOVING_BETA_QUANTUM
+
+    def delays(b):  # one-way line delays to the virtual ends; 2 D_TB (module kernel_mb)
+        hold_b = config.MOVING_HOLD_X_BRIDGE_MIN + (1 - config.MOVING_KAPPA_X_BRIDGE) * b * LX
+        return (b * LX - hold_b, (1 - b) * LX - config.MOVING_HOLD_X_NUT * LX, 2 * b * LT,
+                (1 - b) * LT - config.MOVING_HOLD_T_NUT)
+
+    def weights(p):  # taps at floor(p) - 3 .. floor(p) + 4 for the fractional step p
+        fl = math.floor(p)
+        x = (p - fl) * nph
+        j = min(int(x), nph - 1)
+        return int(fl) - 3, tab[j] + (x - j) * (tab[j + 1] - tab[j])
+
+    P = 6000
+    B0 = P + config.MOVING_FFT_LENGTH  # array index of step 0 (room for the filters' reach)
+    N = B0 + n_steps + 1000
+    TB, TN, TTN = np.zeros(N), np.zeros(N), np.zeros(N)  # waves arriving at the ends
+    uB, uN, uTN = np.zeros(N), np.zeros(N), np.zeros(N)  # end-filter inputs
+    FB, FN, FTN = np.zeros(N), np.zeros(N), np.zeros(N)  # end-filter outputs
+    tB = np.zeros(N)  # torsional departures toward the bridge
+
+    def read(arr, p):
+        i0, w = weights(p + B0)
+        return float(np.dot(w, arr[i0:i0 + 8]))
+
+    def splat(arr, p, v):
+        i0, w = weights(p + B0)
+        arr[i0:i0 + 8] += w * v
+
+    def quant(b):
+        return min(max(round(b / q) * q, lo), hi - q)
+
+    def taps(b):
+        return [f.taps() for f in end_filters(params, b)]
+
+    def fir(r, u, k):  # sum_{j >= 1} r[j] u[k - j]
+        return float(np.dot(r[1:], u[k - 1:k - r.size:-1]))
+
+    ends = [(uB, FB), (uN, FN)] + ([(uTN, FTN)] if torsion else [])
+    body = None
+    if modal:
+        tab_b = load_body_table(params.body.table)
+        c = np.cos(np.radians(tab_b.theta_deg))
+        keep = np.abs(c) >= 1e-6
+        body = _Modes(tab_b.f_hz[keep], tab_b.Q[keep], tab_b.m_kg[keep] / c[keep] ** 2,
+                      np.zeros(int(keep.sum())), fs, 2 * s.Z0 * np.eye(2))
+
+    def lines(n, b, d_B, d_F, t_B, t_F, live, fade):
+        k = B0 + n
+        dxb, dxf, _, dtf = delays(b)
+        splat(TB, n + dxb, d_B)
+        splat(TN, n + dxf, d_F)
+        if torsion:
+            splat(TTN, n + dtf, t_F)
+            tB[k] = t_B
+        i_x = TB[k]
+        if modal and live:
+            Fb, Vb = body.step([i_x, 0.0])
+            F_x, V_x, uB[k] = Fb[0], Vb[0], Vb[0] - i_x
+        else:  # rigid (sigma = -1 in the filter) or the modal bridge at rest (e = -i)
+            F_x, V_x, uB[k] = 2 * s.Z0 * i_x, 0.0, (-i_x if modal else i_x)
+        uN[k], uTN[k] = TN[k], TTN[k]
+        old, new, start = fade
+        w = min(1.0, (n + 1 - start) / M)
+        for e, (u, y) in enumerate(ends):
+            y_new = fir(new[e], u, k + 1)
+            y[k + 1] = y_new if w >= 1.0 else fir(old[e], u, k + 1) + w * (
+                y_new - fir(old[e], u, k + 1))
+        return F_x, V_x
+
+    b0 = float(beta[0])
+    vb0 = float(v_b[0])
+    design = quant(b0)
+    cur = taps(design)
+    fade = (cur, cur, -(10 ** 9))
+    for i in range(P):  # §11: sawtooth departures for t < 0
+        t = (i - P) / fs
+        d_B = -_sawtooth_naive(t + 0.5 * b0 / s.f0, s.f0, vb0, b0)
+        d_F = _sawtooth_naive(t - 0.5 * b0 / s.f0, s.f0, vb0, b0)
+        lines(i - P, b0, d_B, d_F, 0.0, 0.0, False, fade)
+    Z0, Zt = s.Z0, s.Z_t
+    Zc = 1 / (1 / Z0 + 1 / Zt) if torsion else Z0
+    alpha = 1 - math.exp(-1 / (smoothing_s * fs)) if smoothing_s > 0 else 1.0
+    vb_s, F_s, b_s = vb0, float(F[0]), b0
+    prev = STICK
+    y = 0.0
+    names = ("bow_point_velocity", "torsion_velocity", "probe_displacement_x",
+             "bridge_force_x", "bridge_velocity_x", "friction_force", "sliding_velocity",
+             "contact_velocity", "beta")
+    out = {k: np.zeros(n_steps) for k in names}
+    out["state"] = np.zeros(n_steps, np.uint8)
+    for n in range(n_steps):
+        vb_s += alpha * (v_b[n] - vb_s)
+        F_s += alpha * (F[n] - F_s)
+        b_s += alpha * (beta[n] - b_s)
+        if n % M == 0:  # control rate: redesign if the quantised beta moved, fade one period
+            fade = (fade[1], fade[1], fade[2])
+            if quant(b_s) != design:
+                design = quant(b_s)
+                fade = (fade[1], taps(design), n)
+        dxb, dxf, dtb2, dtf = delays(b_s)
+        a_B = read(FB, n - dxb)
+        a_F = read(FN, n - dxf)
+        b_B = -read(tB, n - dtb2) if torsion else 0.0
+        b_F = read(FTN, n - dtf) if torsion else 0.0
+        v_h = a_B + a_F + b_B + b_F
+        f, s_, st = solve(v_h - vb_s, Zc, max(0.0, F_s), prev, fr.mu_s, fr.mu_d, fr.v0,
+                          feat.forward_slip)
+        if st == FREE:
+            f = f_drive[n]
+            s_ = v_h - vb_s + f / (2 * Zc)
+        prev = st
+        g = f / (2 * Z0)
+        F_x, V_x = lines(n, b_s, a_F + g, a_B + g, b_F + f / (2 * Zt), b_B + f / (2 * Zt),
+                         True, fade)
+        y += h * (a_B + a_F + g)
+        vals = (a_B + a_F + g, (b_B + b_F + f / (2 * Zt)) if torsion else 0.0, y, F_x, V_x, f,
+                s_, v_h + f / (2 * Zc), b_s)
+        for name, v in zip(names, vals, strict=True):
+            out[name][n] = v
+        out["state"][n] = st
+    return out

@@ -1,0 +1,233 @@
+"""Time-varying bow position (spec §4.5 recommended method, `bowsim_core.moving`).
+
+The moving-bow path (delay lines, fractional bow junction, control-rate end filters) against
+the fixed-beta reflection-function path, a slow sweep, the linear string, the naive
+reference, streaming, fast changes and bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from bowsim_core.classifier import classify_run
+from bowsim_core.errors import ParameterError
+from bowsim_core.moving import beta_range, frac_delay_table
+from bowsim_core.params import ModelParams
+from bowsim_core.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator, simulate
+from bowsim_core.states import FREE, STICK
+from tests.naive import moving_naive
+from tests.test_linear_string import pole_fit
+
+V_B = 0.05
+FS = 88200.0
+
+
+def _params(body="modal_1d", **feat):
+    p = ModelParams()
+    return dataclasses.replace(p, features=dataclasses.replace(p.features, body=body, **feat))
+
+
+def _force(p, beta, frac=0.4):
+    s, fr = p.string, p.friction
+    return frac * 2 * s.Z_eff / (fr.mu_s - fr.mu_d) * (V_B / beta + fr.v0)  # §15.2 F_max
+
+
+def _metrics(p, blk, beta):
+    """(regime, f1 (Hz), slip duty, |bridge-force fundamental| (N)) over the last whole
+    periods of the classifier window, as in tests/test_helmholtz.py."""
+    fs, f0 = p.numerics.fs, p.string.f0
+    lab = classify_run(blk.bridge_force_x, blk.state, fs, f0, beta, V_B, p.numerics.f_c)
+    tau = lab.q * fs / f0
+    n_win = int(round(int((lab.window_end - lab.window_start) // tau) * tau))
+    sl = slice(blk.state.size - n_win, blk.state.size)
+    x = blk.bridge_force_x[sl]
+    a1 = 2.0 * abs(np.sum(x * np.exp(-2j * np.pi * np.arange(x.size) / tau))) / x.size
+    return lab.regime, fs / tau, float(np.mean(blk.state[sl] != STICK)), a1
+
+
+@pytest.mark.parametrize("body,beta", [("modal_1d", 0.1), ("rigid", 0.07)])
+def test_constant_beta_reproduces_the_fixed_path(body, beta):
+    """(1) Same regime, f1 within 0.2 %, slip duty within 5 %, |F_br fundamental| within 3 %
+    (measured: 0.01 %, 0.6 %, 0.2 %). Not bit-identical: the moving path splits each round
+    trip into fractional line delays and an end filter."""
+    p = _params(body)
+    F = _force(p, beta)
+    n = int(0.6 * FS)
+    fixed = _metrics(p, simulate(p, n / FS, V_B, F, beta).internal, beta)
+    sim = Simulator(p, beta, moving_beta=True)
+    moving = _metrics(p, sim.step(n, V_B, F), beta)
+    assert sim.moving
+    assert fixed[0] == moving[0] == "helmholtz"
+    assert abs(moving[1] / fixed[1] - 1) < 2e-3, (fixed, moving)
+    assert abs(moving[2] / fixed[2] - 1) < 0.05, (fixed, moving)
+    assert abs(moving[3] / fixed[3] - 1) < 0.03, (fixed, moving)
+
+
+def test_slow_sweep_stays_helmholtz_and_duty_tracks_beta():
+    """(2) beta 0.08 -> 0.12 over 1 s at F = 0.4 F_max(0.1): one slip per period throughout;
+    in every 0.1 s window the period stays within 0.5 % of the mean f1 of fixed-beta runs at
+    0.08 ... 0.12 (which themselves span 0.45 %), the slip duty matches those runs
+    (interpolated at the window's beta) within 10 %, and the duty grows with beta. At this
+    force the fixed-beta duty / beta itself goes from 1.23 to 1.07 and f1 moves by 0.4 %, so
+    the comparison is with the fixed path, not with duty = beta; the fixed path's own 0.1 s
+    windows at constant beta = 0.09 scatter by 7 % in duty."""
+    p = _params()
+    F = _force(p, 0.1)
+    n = int(1.2 * FS)
+    beta = np.full(n, 0.08)
+    a0 = int(0.2 * FS)
+    beta[a0:] = np.linspace(0.08, 0.12, n - a0)
+    blk = simulate(p, n / FS, V_B, F, beta).internal
+    grid = np.array([0.08, 0.09, 0.1, 0.11, 0.12])
+    ref = np.array([_metrics(p, simulate(p, 0.6, V_B, F, b).internal, b)[1:3] for b in grid])
+    st = blk.state
+    w = int(0.1 * FS)
+    duties = []
+    for a in range(a0, n - w + 1, w):
+        seg = slice(a, a + w)
+        starts = np.flatnonzero((st[seg][1:] != STICK) & (st[seg][:-1] == STICK))
+        periods = np.diff(starts)
+        b_mid = float(np.mean(blk.beta[seg]))
+        f_ref, d_ref = np.interp(b_mid, grid, ref[:, 0]), np.interp(b_mid, grid, ref[:, 1])
+        assert np.all(np.abs(periods * f_ref / FS - 1) < 0.02), (a, periods)  # one slip each
+        assert abs(FS / np.mean(periods) / np.mean(ref[:, 0]) - 1) < 5e-3, (a, b_mid)
+        duties.append(np.mean(st[seg] != STICK))
+        assert abs(duties[-1] / d_ref - 1) < 0.1, (a, b_mid, duties[-1], d_ref)
+    assert duties[-1] > 1.15 * duties[0]
+    # the one-pole smoother lags a ramp of slope 0.04/s by its time constant
+    assert blk.beta[-1] == pytest.approx(0.12 - 0.04 * CONTROL_SMOOTHING_S, abs=1e-6)
+
+
+def test_linear_string_with_the_moving_machinery():
+    """(3) Rigid bridge, bow lifted, f_drive impulse at beta = 0.09 on the moving path:
+    partials n <= 10 within 0.1 % of n f0 sqrt(1 + b n^2), Q within 10 % of 500."""
+    p = _params("rigid")
+    s = p.string
+    n = int(4.0 * FS)
+    fd = np.zeros(n)
+    fd[0] = 1.0
+    sim = Simulator(p, 0.09, moving_beta=True)
+    blk = sim.step(n, 0.0, 0.0, f_drive=fd)
+    assert np.all(blk.state == FREE)
+    b = np.pi ** 2 * s.B / (s.T * s.L ** 2)
+    for k in range(1, 11):
+        f_pred = k * s.f0 * np.sqrt(1 + b * k * k)
+        f_k, Q = pole_fit(blk.bridge_force_x, FS, f_pred, 1 << 21)
+        assert abs(f_k / f_pred - 1) < 1e-3, (k, f_k, f_pred)
+        assert abs(Q / s.Q - 1) < 0.1, (k, Q)
+
+
+@pytest.mark.parametrize("body", ["modal_1d", "rigid"])
+def test_jitted_equals_naive(body):
+    """(4) A 2000-step run with beta moving 0.1 -> 0.13 (redesigns and cross-fades every
+    control period) and a force change, against tests.naive.moving_naive to 1e-12."""
+    p = _params(body)
+    n = 2000
+    beta = np.linspace(0.1, 0.13, n)
+    F = np.where(np.arange(n) < 900, 0.5, 0.3)
+    v_b = np.full(n, V_B)
+    ref = moving_naive(p, beta, v_b, F, smoothing_s=CONTROL_SMOOTHING_S)
+    blk = Simulator(p, 0.1, moving_beta=True).step(n, v_b, F, beta=beta)
+    assert np.any(blk.state != STICK) and np.any(blk.state == STICK)
+    np.testing.assert_array_equal(blk.state, ref["state"])
+    for name in ("bow_point_velocity", "torsion_velocity", "probe_displacement_x",
+                 "bridge_force_x", "bridge_velocity_x", "friction_force", "sliding_velocity",
+                 "contact_velocity", "beta"):
+        np.testing.assert_allclose(getattr(blk, name), ref[name], rtol=0, atol=1e-12,
+                                   err_msg=name)
+
+
+def _assert_same(a: SignalBlock, b: SignalBlock):
+    for f in dataclasses.fields(SignalBlock):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and np.array_equal(x, y), f.name
+        else:
+            assert x == y, f.name
+
+
+@pytest.mark.parametrize("start", [0, 1500])
+def test_streaming_equals_offline(start):
+    """(5) Bit-identical for any cut into blocks, whether beta moves from the first sample or
+    the simulator switches from the fixed path mid-run (start = 1500)."""
+    p = _params()
+    n = 12000
+    t = np.arange(n) / FS
+    beta = np.full(n, 0.1)
+    beta[start:] = 0.1 + 0.02 * np.sin(2 * np.pi * 8 * t[start:])
+    F = 0.5 + 0.1 * np.sin(2 * np.pi * 5 * t)
+    run = simulate(p, n / FS, V_B, F, beta)
+    sim = Simulator(p, beta=0.1)
+    sizes = [1, 7, 0, 64, 333, 1000, 2, 4096, 127]
+    blocks, pos, i = [], 0, 0
+    while pos < n:
+        k = min(sizes[i % len(sizes)], n - pos)
+        blk = sim.step(k, V_B, F[pos:pos + k], beta=beta[pos:pos + k])
+        if k:
+            blocks.append(blk)
+        pos += k
+        i += 1
+    assert sim.moving
+    _assert_same(SignalBlock.concatenate(blocks), run.internal)
+    assert np.ptp(run.internal.beta) > 0.03
+    again = simulate(p, n / FS, V_B, F, beta)  # deterministic
+    _assert_same(again.internal, run.internal)
+
+
+def test_fast_beta_change_stays_bounded():
+    """(6) beta 0.065 -> 0.2 in 50 ms with the bow on: finite, bounded, and after the change
+    the bow-point velocity and bridge force stay at the fixed-beta-0.2 level."""
+    p = _params()
+    n = int(0.3 * FS)
+    beta = np.full(n, 0.065)
+    a, b = int(0.05 * FS), int(0.1 * FS)
+    beta[a:b] = np.linspace(0.065, 0.2, b - a)
+    beta[b:] = 0.2
+    F = 0.6
+    blk = simulate(p, n / FS, V_B, F, beta).internal
+    ref = simulate(p, n / FS, V_B, F, 0.2).internal
+    for name in ("bow_point_velocity", "bridge_force_x"):
+        x, r = getattr(blk, name), getattr(ref, name)
+        assert np.all(np.isfinite(x))
+        tail = slice(n - int(0.1 * FS), n)
+        assert np.max(np.abs(x)) < 3 * np.max(np.abs(r)), name
+        assert np.std(x[tail]) < 1.5 * np.std(r[tail]), name
+    # bow lifted during and after the change: the free string only decays
+    blk = simulate(p, n / FS, V_B, np.where(np.arange(n) < a, F, 0.0), beta).internal
+    e = np.convolve(blk.bow_point_velocity ** 2, np.ones(2000) / 2000, "valid")
+    assert np.all(np.isfinite(e)) and e[-1] < e[b]
+
+
+@pytest.mark.parametrize("beta,match", [
+    (lambda n: np.r_[np.full(n - 1, 0.1), 0.6], "beta\\[2"),
+    (lambda n: np.r_[0.1, np.nan, np.full(n - 2, 0.1)], "beta\\[1\\]"),
+    (lambda n: np.r_[0.1, 0.0, np.full(n - 2, 0.1)], "beta\\[1\\]"),
+    (lambda n: np.full(n + 1, 0.1), "shape"),
+    (lambda n: np.linspace(0.1, 0.03, n), "moving-bow path"),  # beta_min = 0.059
+])
+def test_bad_beta_arrays_are_refused(beta, match):
+    """(7) Out of (0, 0.5), NaN, wrong length, or below the moving path's beta_min: clear
+    ParameterErrors naming beta; the refused step does not advance the simulator."""
+    n = 3000
+    sim = Simulator(_params(), 0.1)
+    with pytest.raises(ParameterError, match=match) as exc:
+        sim.step(n, V_B, 0.5, beta=beta(n))
+    assert exc.value.field.startswith("beta")
+    assert sim.n == 0 and not sim.moving
+
+
+def test_beta_range_and_core2_refusal():
+    lo, hi = beta_range(_params())
+    assert 0.05 < lo < 0.065 and hi == 0.5
+    with pytest.raises(ParameterError, match="base model only"):
+        Simulator(_params(dual_polarization=True), 0.1).step(10, V_B, 0.5,
+                                                             beta=np.linspace(0.1, 0.11, 10))
+    with pytest.raises(ParameterError, match="base model only"):
+        Simulator(_params("modal_2d", dual_polarization=True), 0.1, moving_beta=True)
+    tab = frac_delay_table()
+    assert tab.shape == (257, 8)
+    np.testing.assert_allclose(tab.sum(axis=1), 1.0, atol=1e-15)
+    np.testing.assert_allclose(tab[0], np.eye(8)[3], atol=1e-15)  # phase 0: the sample itself
+    np.testing.assert_allclose(tab[-1], np.eye(8)[4], atol=1e-15)
