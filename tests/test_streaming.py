@@ -152,20 +152,22 @@ def test_simulate_rejects_bad_controls(kwargs, field):
     assert str(exc.value.value) in str(exc.value) or field in str(exc.value)
 
 
-def test_simulator_rejects_bad_steps_and_time_varying_beta():
+def test_simulator_rejects_bad_steps_and_switches_to_moving_beta():
     sim = Simulator(_params(), beta=0.1)
     with pytest.raises(ParameterError, match="n = -1"):
         sim.step(-1, 0.05, 0.5)
-    with pytest.raises(ParameterError, match="time-varying beta"):
-        sim.step(4, 0.05, 0.5, beta=0.11)
-    with pytest.raises(ParameterError, match="time-varying beta"):
-        sim.step(3, 0.05, 0.5, beta=np.array([0.1, 0.1, 0.12]))
     with pytest.raises(ParameterError) as exc:
         sim.step(3, 0.05, 0.5, f_drive=np.array([0.0, np.nan, 0.0]))
     assert exc.value.field == "f_drive"
-    sim.step(3, 0.05, 0.5, beta=np.full(3, 0.1))  # a constant beta array is fine
+    sim.step(3, 0.05, 0.5, beta=np.full(3, 0.1))  # a constant beta array: the fixed path
+    assert not sim.moving
     with pytest.raises(ParameterError, match="shape"):
         sim.step(3, 0.05, 0.5, beta=np.full(4, 0.1))
+    # a new beta: the moving-bow path of spec §4.5 from that sample on (tests/test_moving_beta)
+    blk = sim.step(3, 0.05, 0.5, beta=np.array([0.1, 0.1, 0.12]))
+    assert sim.moving and sim.beta == 0.12 and blk.beta[1] == 0.1 and blk.beta[2] > 0.1
+    sim.step(4, 0.05, 0.5)  # no beta: the last one is kept
+    assert sim.beta == 0.12
     with pytest.raises(ParameterError) as exc:
         Simulator(_params(), beta=0.5)
     assert exc.value.field == "beta"
