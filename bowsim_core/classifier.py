@@ -52,6 +52,7 @@ __all__ = [
     "StreamingClassifier",
     "classify_run",
     "classify_window",
+    "min_window",
     "RUN_WINDOW_FRACTION",
 ]
 
@@ -269,12 +270,18 @@ def classify_window(bridge_force_x, state, fs: float, f0: float, beta: float, v_
     """
     F, s = _check_signals(bridge_force_x, state)
     fs, f0, beta, v_b, f_c, Z0 = _check_rates(fs, f0, beta, v_b, f_c, Z0)
-    N0 = fs / f0
-    lag_hi = int(math.floor(LAG_MAX * N0))
-    if F.size < lag_hi + 2 + int(N0):
-        raise ParameterError("window length", F.size, f">= {lag_hi + 2 + int(N0)} samples "
+    need = min_window(fs, f0)
+    if F.size < need:
+        raise ParameterError("window length", F.size, f">= {need} samples "
                              f"(4.5 + 1 nominal periods at fs = {fs:g} Hz)")
-    return _classify(F, s, N0, beta, abs(v_b), f0 / f_c, Z0, int(window_start))
+    return _classify(F, s, fs / f0, beta, abs(v_b), f0 / f_c, Z0, int(window_start))
+
+
+def min_window(fs: float, f0: float) -> int:
+    """Shortest window [samples] the classifier accepts: the largest lag 4.5 N0 plus one
+    nominal period N0 = fs/f0 of overlap (and the two neighbours of the peak)."""
+    N0 = fs / f0
+    return int(math.floor(LAG_MAX * N0)) + 2 + int(N0)
 
 
 def _classify(F, s, N0, beta, v_b, f0_over_fc, Z0, start) -> Label:
@@ -413,8 +420,7 @@ class StreamingClassifier:
                                               "(0, inf) s") * self.fs))
         self.hop = int(round(_check_scalar("hop_s", hop_s, 0.0, math.inf, "(0, inf) s")
                              * self.fs))
-        N0 = self.fs / self.f0
-        need = int(math.floor(LAG_MAX * N0)) + 2 + int(N0)
+        need = min_window(self.fs, self.f0)
         if self.window < need:
             raise ParameterError("window_s", window_s, f">= {need / self.fs:.4g} s "
                                  "(4.5 + 1 nominal periods)")

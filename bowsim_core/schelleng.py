@@ -57,6 +57,7 @@ __all__ = [
     "load_map",
     "run_cells",
     "run_map",
+    "shortest_duration",
 ]
 
 FORMAT = "bowsim-schelleng-1"
@@ -105,6 +106,12 @@ def _log_grid(name: str, n: int, lo: float, hi: float) -> np.ndarray:
     return lo * (hi / lo) ** (np.arange(n) / (n - 1))
 
 
+def shortest_duration(params: ModelParams) -> float:
+    """Shortest run [s] whose classified window (its last 0.4) the classifier accepts."""
+    need = classifier.min_window(params.numerics.fs, params.string.f0)
+    return (math.ceil(need / classifier.RUN_WINDOW_FRACTION) + 1) / params.numerics.fs
+
+
 @dataclasses.dataclass(frozen=True)
 class MapConfig:
     """One Schelleng map: a model, a β × F grid and the run protocol (spec §15.1).
@@ -147,9 +154,7 @@ class MapConfig:
             raise ParameterError("forces", self.forces, "values >= 0 N")
         if not (math.isfinite(self.v_b) and self.v_b > 0):
             raise ParameterError("v_b", self.v_b, "(0, inf) m/s")
-        # the classified window (the last 0.4 of the run) must hold 4.5 + 1 nominal periods
-        shortest = (classifier.LAG_MAX + 1.0) / (classifier.RUN_WINDOW_FRACTION
-                                                 * self.params.string.f0)
+        shortest = shortest_duration(self.params)
         if not (math.isfinite(self.duration) and self.duration >= shortest):
             raise ParameterError("duration", self.duration, f"[{shortest:.3g}, inf) s")
 
@@ -355,13 +360,24 @@ def _jsonable(obj):
 
 # --- engines ------------------------------------------------------------------------------
 def _local_engine(cfg: MapConfig, batches: list, workers: int) -> Iterable[list[dict]]:
+    """Run the batches here (one worker) or on a pool of fresh worker processes.
+
+    The pool uses the forkserver (or spawn) start method, not fork: its workers load the
+    kernels from numba's cache exactly as Dask workers do, so the local pool and Dask give
+    bit-identical tables even when this process compiled its kernels itself (a freshly
+    compiled kernel and the same kernel loaded from the cache can differ in the last bits).
+    The warm-up run below fills the cache before the workers start.
+    """
     if workers == 1:
         for b in batches:
             yield run_cells(cfg, b)
         return
-    run_cells(dataclasses.replace(cfg, duration=min(cfg.duration, 0.1)), [(0, 0)])  # JIT warm
+    warm = dataclasses.replace(cfg, duration=shortest_duration(cfg.params))
+    run_cells(warm, [batches[0][0]])
     methods = multiprocessing.get_all_start_methods()
-    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload(["bowsim_core.schelleng", "bowsim_core.simulator"])
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futures = [pool.submit(run_cells, cfg, b) for b in batches]
         try:

@@ -221,9 +221,16 @@ def test_interrupted_sweep_resumes_to_an_identical_table(tmp_path, tiny_rows):
         load_map(part)
 
 
-def test_dask_local_cluster_and_process_pool_equal_serial(tiny_rows):
-    assert run_map(TINY, None, workers=2, batch=1, progress=False).rows == tiny_rows
-    assert run_map(TINY, None, workers=1, dask_local=True, progress=False).rows == tiny_rows
+def test_dask_local_cluster_equals_local_process_pool(tiny_rows):
+    pool = run_map(TINY, None, workers=2, batch=1, progress=False).rows
+    dask = run_map(TINY, None, workers=1, dask_local=True, progress=False).rows
+    assert dask == pool  # bit for bit: both run on fresh worker processes
+    # in-process (serial) cells equal them too, except that a kernel this process compiled
+    # itself (cold numba cache) may differ from the cached one in the last bits
+    for a, b in zip(pool, tiny_rows, strict=True):
+        assert a["regime"] == b["regime"]
+        assert a["q"] == pytest.approx(b["q"], rel=1e-9)
+        assert a["F_br_max"] == pytest.approx(b["F_br_max"], rel=1e-9)
 
 
 def test_cli_reproduce_writes_figures_and_summaries(tmp_path):
