@@ -47,9 +47,9 @@ def main(argv: list[str]) -> int:
     except (ImportError, NotImplementedError, ParameterError) as exc:
         out["map_full_wall_s"] = None
         out["map_full_null_reason"] = f"{type(exc).__name__}: {exc}"
-    # throughput against worker count on a 2-column strip of the base map (1 s runs)
+    # throughput against worker count on a 4-column strip of the base map (1 s runs)
     strip = MapConfig.from_preset("M2", n_beta=20, n_force=20, duration=1.0)
-    strip = MapConfig(strip.params, strip.betas[8:10], strip.forces[: 4 if quick else 16],
+    strip = MapConfig(strip.params, strip.betas[8:12], strip.forces[:: 5 if quick else 1],
                       strip.v_b, 1.0, preset="M2")
     for w in range(1, cores + 1):
         t0 = time.perf_counter()

@@ -372,13 +372,14 @@ def _local_engine(cfg: MapConfig, batches: list, workers: int) -> Iterable[list[
         for b in batches:
             yield run_cells(cfg, b)
         return
-    warm = dataclasses.replace(cfg, duration=shortest_duration(cfg.params))
-    run_cells(warm, [batches[0][0]])
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     if ctx.get_start_method() == "forkserver":
         ctx.set_forkserver_preload(["bowsim_core.schelleng", "bowsim_core.simulator"])
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        pool.submit(os.getpid)  # start the workers (imports) while this process warms up
+        run_cells(dataclasses.replace(cfg, duration=shortest_duration(cfg.params)),
+                  [batches[0][0]])
         futures = [pool.submit(run_cells, cfg, b) for b in batches]
         try:
             for fut in as_completed(futures):
