@@ -64,9 +64,15 @@ MOVING_CONTROL_PERIOD = 256
 """Control period (steps) of the moving-beta end filters: redesigned at the period start if
 the smoothed beta moved, and cross-faded over one period (344.5 Hz at 88.2 kHz; §4.5 asks
 for <= 1 kHz)."""
-MOVING_BETA_QUANTUM = 1e-5
-"""End filters are designed at beta rounded to this step (0.003 samples of delay at 88.2 kHz)
-and cached, so a run that returns to a bow position reuses its designs."""
+MOVING_BETA_QUANTUM = 2e-4
+"""[E] The X bridge-end filter is designed at the smoothed beta rounded to this step and
+cached (a run that returns to a bow position reuses its designs). Its kept delay then moves in
+cross-faded steps of 0.05 samples at 88.2 kHz and is off by at most 0.023 samples (0.004 % of
+the period) between steps; the delay lines follow beta exactly every step."""
+MOVING_BETA_QUANTUM_NUT = 5e-4
+"""[E] The same for the nut-end filters, whose kept delay does not depend on beta: a step
+changes only the loss and dispersion of a 0.35 mm longer or shorter finger side (phase error
+< 0.04 rad at 13 kHz)."""
 MOVING_FFT_LENGTH = 4096
 """FFT length of the end-filter designs (their bulk delay is removed, so they are short)."""
 MOVING_HOLD_X_NUT = 0.45

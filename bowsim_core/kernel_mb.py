@@ -22,7 +22,7 @@ Each wave type has one bidirectional delay line from bridge to nut, stored as ti
 
 End filters (spec §4.3.5 lumping): the segment reflection functions with the part of their
 delay that the lines carry removed (`bowsim_core.moving.end_filters`), applied by direct
-sums. They are redesigned at control rate and the output cross-fades from the old to the new
+sums. They are redesigned at control rate and each output cross-fades from the old to the new
 filter over one control period (``fk[s, 0]`` old, ``fk[s, 1]`` new).
 
 Timing: with every line delay D >= 4 samples (half the kernel), a read at n - D only touches
@@ -187,11 +187,11 @@ def _lines(n, beta, d_B, d_F, t_B, t_F, torsion, jmode, rail, uh, fo, thist, fk,
         rail[2, k] = 0.0
     # end-filter outputs at step n + 1, cross-faded over the control period (§4.5)
     k1 = n + 1
-    w = 1.0
-    if fade[0] != 0:
-        w = min(1.0, (k1 - fade[1]) / fade[2])
     n_end = N_ENDS if torsion else 2
     for s in range(n_end):
+        w = 1.0
+        if fade[s, 0] != 0:
+            w = min(1.0, (k1 - fade[s, 1]) / fade[s, 2])
         y = _fir(fk, fi, s, 1, uh, nu, k1)
         if w < 1.0:
             y0 = _fir(fk, fi, s, 0, uh, nu, k1)
@@ -222,7 +222,8 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
     Parameters are those of `bowsim_core.kernel._kernel`, plus ``beta`` (the smoothed bow
     position per step), the line state (module docstring), the end filters ``fk`` (float64
     [3, 2, max_len], reversed taps; old and new) with ``fi`` (int64 [3, 2, 2]: offset,
-    length), ``fade`` (int64 [3]: fading flag, step at which the fade starts, its length),
+    length), ``fade`` (int64 [3, 3]: per end, fading flag, step at which the fade starts and
+    its length),
     ``gp`` (geometry, ``G_*``) and the fractional-delay table ``tab`` (phases + 1, taps).
     Step i is written to column ``i_out + i`` of ``out`` and ``state_out``. The probe reports
     the bow-point velocity v_tr (no probe filter with a moving bow).

@@ -55,6 +55,8 @@ from bowsim_core.kernel import (
     S_VB,
 )
 from bowsim_core.kernel_mb import (
+    E_XB,
+    E_XN,
     G_HTF,
     G_HXB_MIN,
     G_HXF,
@@ -71,7 +73,7 @@ from bowsim_core.kernel_mb import (
 from bowsim_core.reflection import _design
 from bowsim_core.states import STICK
 
-__all__ = ["frac_delay_table", "end_filters", "MovingModel"]
+__all__ = ["frac_delay_table", "end_filter", "beta_range", "MovingModel"]
 
 
 def frac_delay_table(taps: int = config.FRAC_DELAY_TAPS,
@@ -116,37 +118,45 @@ def beta_range(params) -> tuple[float, float]:
     return lo * (1.0 + 1e-9), min(hi, 0.5)
 
 
-def end_filters(params, beta: float) -> list:
-    """End filters of the moving-bow lines at ``beta`` (module docstring), in slot order.
+END_NAMES = ("string_bridge_end", "string_nut_end", "torsion_nut_end")
+"""Names of the end filters, in slot order (``bowsim_core.kernel_mb.E_*``)."""
 
-    Each is the segment's reflection function (§4.3.1-4.3.2, same checks) with the delay the
-    line carries removed: X bridge end (sigma = -1 rigid, +1 modal), X nut end and, if torsion
-    is on, the torsional nut end (whole-line loss, Q' = Q_t l_F / L).
 
-    :raises ParameterError: if a design fails §4.3.2 at this beta.
+def end_filter(params, beta: float, slot: int):
+    """End filter ``slot`` of the moving-bow lines at ``beta`` (module docstring).
+
+    The segment's reflection function (§4.3.1-4.3.2, same checks) with the delay the line
+    carries removed: slot 0 the X bridge end (sigma = -1 rigid, +1 modal), 1 the X nut end,
+    2 the torsional nut end (whole-line loss, Q' = Q_t l_F / L).
+
+    :raises ParameterError: if the design fails §4.3.2 at this beta.
     """
     s, num, feat = params.string, params.numerics, params.features
     fs, f_c, N = num.fs, num.f_c, config.MOVING_FFT_LENGTH
     dxb, dxf, _, dtf = line_delays(float(beta), _geometry(params))
     l_B, l_F = beta * s.L, (1.0 - beta) * s.L
     stiff = (s.T, s.B, s.m_s) if feat.bending_stiffness else None
-    sigma_B = -1.0 if feat.body == "rigid" else 1.0
     f_ref = s.c0 / (2.0 * s.L)
-    out = [
-        _design("string_bridge_end", 2.0 * l_B, s.c0, s.Q, sigma_B, fs, f_c, f_ref, stiff, N,
-                None, l_B, advance_s=2.0 * dxb / fs),
-        _design("string_nut_end", 2.0 * l_F, s.c0, s.Q, -1.0, fs, f_c, f_ref, stiff, N, None,
-                l_F, advance_s=2.0 * dxf / fs),
-    ]
-    if feat.torsion:
-        out.append(_design("torsion_nut_end", 2.0 * l_F, s.c_t, s.Q_t * l_F / s.L, -1.0, fs,
-                           f_c, s.c_t / (2.0 * s.L), None, N, s.Q_t, l_F,
-                           advance_s=2.0 * dtf / fs))
-    for f in out:
-        if f.diagnostics.rejected:
-            raise ParameterError("beta", float(beta), "the moving-bow range",
-                                 f"end filter {f.diagnostics.name}: {f.diagnostics.reason}")
-    return out
+    name = END_NAMES[slot]
+    if slot == E_XB:
+        sigma_B = -1.0 if feat.body == "rigid" else 1.0
+        f = _design(name, 2.0 * l_B, s.c0, s.Q, sigma_B, fs, f_c, f_ref, stiff, N, None, l_B,
+                    advance_s=2.0 * dxb / fs)
+    elif slot == E_XN:
+        f = _design(name, 2.0 * l_F, s.c0, s.Q, -1.0, fs, f_c, f_ref, stiff, N, None, l_F,
+                    advance_s=2.0 * dxf / fs)
+    else:
+        f = _design(name, 2.0 * l_F, s.c_t, s.Q_t * l_F / s.L, -1.0, fs, f_c,
+                    s.c_t / (2.0 * s.L), None, N, s.Q_t, l_F, advance_s=2.0 * dtf / fs)
+    if f.diagnostics.rejected:
+        raise ParameterError("beta", float(beta), "the moving-bow range",
+                             f"end filter {name}: {f.diagnostics.reason}")
+    return f
+
+
+def quantum(slot: int) -> float:
+    """Design step in beta of end filter ``slot`` (``config.MOVING_BETA_QUANTUM*``)."""
+    return config.MOVING_BETA_QUANTUM if slot == E_XB else config.MOVING_BETA_QUANTUM_NUT
 
 
 class MovingModel:
@@ -176,51 +186,54 @@ class MovingModel:
         self.uh = np.zeros((N_ENDS, 2 * nu))
         self.fk = np.zeros((N_ENDS, 2, nu // 2))
         self.fi = np.zeros((N_ENDS, 2, 2), np.int64)
-        self.fade = np.zeros(3, np.int64)
+        self.fade = np.zeros((N_ENDS, 3), np.int64)
         self.cs = np.zeros(N_CS)
         self.istate = np.zeros(N_IS, np.int64)
         self.beta_s = self.beta0  # smoothed beta (carried)
-        self.design_beta = None
-        self.filters = []
-        self._cache: dict[float, list] = {}
+        self.n_ends = N_ENDS if self.torsion else 2
+        self.design_beta = [None] * self.n_ends
+        self.filters = [None] * self.n_ends
+        self._cache: dict[tuple[int, float], object] = {}
 
     # --- end filters ----------------------------------------------------------------------
-    def _designed(self, beta_q: float) -> list:
-        if beta_q not in self._cache:
-            self._cache[beta_q] = end_filters(self.params, beta_q)
-        return self._cache[beta_q]
+    def _designed(self, slot: int, beta_q: float):
+        key = (slot, beta_q)
+        if key not in self._cache:
+            self._cache[key] = end_filter(self.params, beta_q, slot)
+        return self._cache[key]
 
-    def _install(self, which: int, filters: list) -> None:
-        for s, f in enumerate(filters):
-            self.fk[s, which, :] = 0.0
-            self.fk[s, which, :f.kernel.size] = f.kernel[::-1]
-            self.fi[s, which] = (f.offset, f.kernel.size)
+    def _install(self, slot: int, which: int, f) -> None:
+        self.fk[slot, which, :] = 0.0
+        self.fk[slot, which, :f.kernel.size] = f.kernel[::-1]
+        self.fi[slot, which] = (f.offset, f.kernel.size)
 
-    def _quantize(self, beta: float) -> float:
-        q = config.MOVING_BETA_QUANTUM
+    def _quantize(self, slot: int, beta: float) -> float:
+        q = quantum(slot)
         return float(min(max(round(beta / q) * q, self.beta_min), self.beta_max - q))
 
     def _control(self, n: int, beta: float) -> None:
-        """Control-rate update at the period start n: finish the last fade, start a new one
-        if the (quantised) smoothed beta moved."""
-        if self.fade[0]:
-            self.fk[:, 0] = self.fk[:, 1]
-            self.fi[:, 0] = self.fi[:, 1]
-            self.fade[0] = 0
-        bq = self._quantize(beta)
-        if bq != self.design_beta:
-            self.filters = self._designed(bq)
-            self._install(1, self.filters)
-            self.fade[:] = (1, n, config.MOVING_CONTROL_PERIOD)
-            self.design_beta = bq
+        """Control-rate update at the period start n, per end: finish the last fade, start a
+        new one if the smoothed beta, quantised for that end, moved."""
+        for slot in range(self.n_ends):
+            if self.fade[slot, 0]:
+                self.fk[slot, 0] = self.fk[slot, 1]
+                self.fi[slot, 0] = self.fi[slot, 1]
+                self.fade[slot, 0] = 0
+            bq = self._quantize(slot, beta)
+            if bq != self.design_beta[slot]:
+                self.filters[slot] = self._designed(slot, bq)
+                self._install(slot, 1, self.filters[slot])
+                self.fade[slot] = (1, n, config.MOVING_CONTROL_PERIOD)
+                self.design_beta[slot] = bq
 
     def _start_lines(self, beta: float) -> None:
         for a in (self.rail, self.fo, self.thist, self.uh):
             a[:] = 0.0
-        self.design_beta = self._quantize(beta)
-        self.filters = self._designed(self.design_beta)
-        self._install(0, self.filters)
-        self._install(1, self.filters)
+        for slot in range(self.n_ends):
+            self.design_beta[slot] = self._quantize(slot, beta)
+            self.filters[slot] = self._designed(slot, self.design_beta[slot])
+            self._install(slot, 0, self.filters[slot])
+            self._install(slot, 1, self.filters[slot])
         self.fade[:] = 0
         self.beta_s = float(beta)
 
@@ -301,7 +314,8 @@ class MovingModel:
         """End-filter design diagnostics at the current design beta, and the line layout."""
         return {"fs": self.fs, "f_c": float(self.params.numerics.f_c), "beta": self.beta_s,
                 "body": self.params.features.body, "probe_delay_s": 0.0,
-                "moving_beta": {"design_beta": self.design_beta, "beta_min": self.beta_min,
+                "moving_beta": {"design_beta": list(self.design_beta),
+                                "beta_min": self.beta_min,
                                 "beta_max": self.beta_max,
                                 "control_period": config.MOVING_CONTROL_PERIOD,
                                 "kernel_taps": config.FRAC_DELAY_TAPS,

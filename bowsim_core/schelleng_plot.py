@@ -46,18 +46,17 @@ _CURVES = {
 
 def _scatter(ax, smap: SchellengMap, cells=None, *, alpha=1.0, colour=None,
              legend=True) -> None:
+    """One scatter call per regime, in the order of MARKERS (so legends are ordered alike)."""
     seen = set() if legend else {m[3] for m in MARKERS.values()}
-    for r in smap.rows:
-        if cells is not None and (r["i"], r["j"]) not in cells:
+    for regime, (marker, c, size, text) in MARKERS.items():
+        pts = [(r["beta"], r["F"]) for r in smap.rows if r["regime"] == regime
+               and (cells is None or (r["i"], r["j"]) in cells)]
+        if not pts:
             continue
-        if r["regime"] not in MARKERS:
-            continue
-        marker, c, size, text = MARKERS[r["regime"]]
-        label = text if text not in seen else None
-        seen.add(text)
         kw = {"edgecolors": "none"} if marker not in "x+" else {}
-        ax.scatter(r["beta"], r["F"], marker=marker, s=size, c=colour or c, alpha=alpha,
-                   label=label, **kw)
+        ax.scatter(*zip(*pts, strict=True), marker=marker, s=size, c=colour or c, alpha=alpha,
+                   label=text if text not in seen else None, **kw)
+        seen.add(text)
 
 
 def _axes(ax, smap: SchellengMap, title: str) -> None:

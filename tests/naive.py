@@ -500,8 +500,8 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     departures before t = 0), the fractional positions are recomputed from the spec's
     geometry each step, the fractional-delay weights are the 8-tap table interpolated between
     phases, every end filter is a direct dot product with the dense design of
-    ``bowsim_core.moving.end_filters`` (shared, as ``kernel_naive`` shares the string
-    filters), the control rate and the cross-fade are written out per step, the bridge is
+    ``bowsim_core.moving.end_filter`` (shared, as ``kernel_naive`` shares the string
+    filters), the control rate and the cross-fades are written out per step and end, the bridge is
     `_Modes` with the X-projected masses and theta = 0, and the friction is ``solve_contact``
     run as plain Python. ``beta`` is the raw bow position per step (smoothed here).
 
@@ -511,7 +511,7 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     from bowsim_core import config
     from bowsim_core.data import load_body_table
     from bowsim_core.friction import solve_contact
-    from bowsim_core.moving import beta_range, end_filters, frac_delay_table
+    from bowsim_core.moving import beta_range, end_filter, frac_delay_table
 
     solve = solve_contact.py_func
     s, fr, num, feat = params.string, params.friction, params.numerics, params.features
@@ -524,7 +524,9 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     nph = tab.shape[0] - 1
     LX, LT = s.L * fs / s.c0, s.L * fs / s.c_t
     lo, hi = beta_range(params)
-    M, q = config.MOVING_CONTROL_PERIOD, config.MOVING_BETA_QUANTUM
+    M = config.MOVING_CONTROL_PERIOD
+    quanta = (config.MOVING_BETA_QUANTUM, config.MOVING_BETA_QUANTUM_NUT,
+              config.MOVING_BETA_QUANTUM_NUT)  # X bridge end, X nut end, torsional nut end
 
     def delays(b):  # one-way line delays to the virtual ends; 2 D_TB (module kernel_mb)
         hold_b = config.MOVING_HOLD_X_BRIDGE_MIN + (1 - config.MOVING_KAPPA_X_BRIDGE) * b * LX
@@ -553,11 +555,9 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
         i0, w = weights(p + B0)
         arr[i0:i0 + 8] += w * v
 
-    def quant(b):
+    def quant(b, e):
+        q = quanta[e]
         return min(max(round(b / q) * q, lo), hi - q)
-
-    def taps(b):
-        return [f.taps() for f in end_filters(params, b)]
 
     def fir(r, u, k):  # sum_{j >= 1} r[j] u[k - j]
         return float(np.dot(r[1:], u[k - 1:k - r.size:-1]))
@@ -571,7 +571,7 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
         body = _Modes(tab_b.f_hz[keep], tab_b.Q[keep], tab_b.m_kg[keep] / c[keep] ** 2,
                       np.zeros(int(keep.sum())), fs, 2 * s.Z0 * np.eye(2))
 
-    def lines(n, b, d_B, d_F, t_B, t_F, live, fade):
+    def lines(n, b, d_B, d_F, t_B, t_F, live, fades):
         k = B0 + n
         dxb, dxf, _, dtf = delays(b)
         splat(TB, n + dxb, d_B)
@@ -586,24 +586,25 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
         else:  # rigid (sigma = -1 in the filter) or the modal bridge at rest (e = -i)
             F_x, V_x, uB[k] = 2 * s.Z0 * i_x, 0.0, (-i_x if modal else i_x)
         uN[k], uTN[k] = TN[k], TTN[k]
-        old, new, start = fade
-        w = min(1.0, (n + 1 - start) / M)
-        for e, (u, y) in enumerate(ends):
-            y_new = fir(new[e], u, k + 1)
-            y[k + 1] = y_new if w >= 1.0 else fir(old[e], u, k + 1) + w * (
-                y_new - fir(old[e], u, k + 1))
+        for (u, y), (old, new, start) in zip(ends, fades, strict=True):
+            w = min(1.0, (n + 1 - start) / M)
+            y_new = fir(new, u, k + 1)
+            y[k + 1] = y_new if w >= 1.0 else fir(old, u, k + 1) + w * (
+                y_new - fir(old, u, k + 1))
         return F_x, V_x
 
     b0 = float(beta[0])
     vb0 = float(v_b[0])
-    design = quant(b0)
-    cur = taps(design)
-    fade = (cur, cur, -(10 ** 9))
+    design = [quant(b0, e) for e in range(len(ends))]
+    fades = []  # per end: (old taps, new taps, step at which the fade started)
+    for e in range(len(ends)):
+        r = end_filter(params, design[e], e).taps()
+        fades.append((r, r, -(10 ** 9)))
     for i in range(P):  # §11: sawtooth departures for t < 0
         t = (i - P) / fs
         d_B = -_sawtooth_naive(t + 0.5 * b0 / s.f0, s.f0, vb0, b0)
         d_F = _sawtooth_naive(t - 0.5 * b0 / s.f0, s.f0, vb0, b0)
-        lines(i - P, b0, d_B, d_F, 0.0, 0.0, False, fade)
+        lines(i - P, b0, d_B, d_F, 0.0, 0.0, False, fades)
     Z0, Zt = s.Z0, s.Z_t
     Zc = 1 / (1 / Z0 + 1 / Zt) if torsion else Z0
     alpha = 1 - math.exp(-1 / (smoothing_s * fs)) if smoothing_s > 0 else 1.0
@@ -619,11 +620,13 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
         vb_s += alpha * (v_b[n] - vb_s)
         F_s += alpha * (F[n] - F_s)
         b_s += alpha * (beta[n] - b_s)
-        if n % M == 0:  # control rate: redesign if the quantised beta moved, fade one period
-            fade = (fade[1], fade[1], fade[2])
-            if quant(b_s) != design:
-                design = quant(b_s)
-                fade = (fade[1], taps(design), n)
+        if n % M == 0:  # control rate: redesign an end whose quantised beta moved, fade it
+            for e in range(len(ends)):
+                old, new, start = fades[e]
+                fades[e] = (new, new, start)
+                if quant(b_s, e) != design[e]:
+                    design[e] = quant(b_s, e)
+                    fades[e] = (new, end_filter(params, design[e], e).taps(), n)
         dxb, dxf, dtb2, dtf = delays(b_s)
         a_B = read(FB, n - dxb)
         a_F = read(FN, n - dxf)
@@ -638,7 +641,7 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
         prev = st
         g = f / (2 * Z0)
         F_x, V_x = lines(n, b_s, a_F + g, a_B + g, b_F + f / (2 * Zt), b_B + f / (2 * Zt),
-                         True, fade)
+                         True, fades)
         y += h * (a_B + a_F + g)
         vals = (a_B + a_F + g, (b_B + b_F + f / (2 * Zt)) if torsion else 0.0, y, F_x, V_x, f,
                 s_, v_h + f / (2 * Zc), b_s)

@@ -26,10 +26,11 @@ value and the allowed range), then applied in post-set: it restarts the simulati
 §11 sawtooth (a new configuration is a new run). A reset (service ``/simulator/reset`` or
 setting the parameter ``reset`` to true) also restarts from the sawtooth at sample 0.
 
-The bow position β of a Simulator is fixed (time-varying β, spec §4.5, is not implemented in
-the core): when the gesture's β moves by more than ``beta_tolerance`` (relative) the node
-re-places the bow, i.e. switches to a model built for the new β, which starts from the §11
-sawtooth while the sample count runs on (counted as ``beta_changes``).
+The gesture's β goes to the model per sample: once it moves by more than ``beta_tolerance``
+(relative) the Simulator switches to its moving-bow path (spec §4.5: the bow slides along the
+string, the waves stay put) and keeps it until a restart; blocks with such a move count as
+``beta_changes``. A β the model refuses (below the moving path's β_min, or a core II feature
+set) keeps the old bow position for that block (``beta_refused``).
 
 Robustness: incoming controls pass the bad-input policy (clamp or reject, counted, logged once
 per burst); a block with a non-finite value is never published: the error is reported and the
@@ -166,7 +167,7 @@ class SimulatorNode(Node):
         self.gesture_timeout_s = d(self, "gesture_timeout_s", 2.0, "fast mode: longest wait "
                                    "for controls covering the next block", "s", 0.0, 3600.0)
         self.beta_tolerance = d(self, "beta_tolerance", 1e-3, "relative change of beta that "
-                                "re-places the bow (new model from the sawtooth)", "1",
+                                "moves the bow (switches to the moving-bow model)", "1",
                                 0.0, 1.0)
         d(self, "reset", False, "set to true to restart from the sawtooth at sample 0")
         declare_policy(self)
@@ -382,16 +383,20 @@ class SimulatorNode(Node):
         n0 = self.n
         t = (n0 + np.arange(self.n_step)) / self.fs
         force, velocity, beta = self.buffer.sample(t)
-        if abs(beta[0] - self.sim.beta) > self.beta_tolerance * self.sim.beta:
-            try:
-                self.sim = self._simulator(float(beta[0]))
-                self.counters["beta_changes"] += 1
-            except (ValueError, ArithmeticError) as exc:  # the old bow position stays
-                self.counters["beta_refused"] += 1
-                self.get_logger().error(f"cannot re-place the bow at beta = {beta[0]:.6g}: "
-                                        f"{exc}", throttle_duration_sec=1.0)
+        moved = np.abs(beta - self.sim.beta) > self.beta_tolerance * self.sim.beta
+        b = beta if self.sim.moving or moved.any() else None  # per-sample beta, spec §4.5
+        if moved.any():
+            self.counters["beta_changes"] += 1
         try:
-            blk = self.sim.step(self.n_step, v_b=velocity, F=force)
+            blk = self.sim.step(self.n_step, v_b=velocity, F=force, beta=b)
+        except ParameterError as exc:  # a bow position the model refuses: the old one stays
+            self.counters["beta_refused"] += 1
+            self.get_logger().error(f"cannot move the bow to beta = {beta[-1]:.6g}: {exc}",
+                                    throttle_duration_sec=1.0)
+            blk = None
+        try:
+            if blk is None:
+                blk = self.sim.step(self.n_step, v_b=velocity, F=force)
             blk = dataclasses.replace(blk, first_sample=n0)
             out = self._exact_controls(blk, self.decimator(blk))
         except Exception as exc:  # the node must survive a failing model step
