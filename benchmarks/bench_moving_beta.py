@@ -4,7 +4,7 @@ Base model (X string + torsion + stiffness + modal_1d), v_b = 0.05 m/s, F = 0.5 
 in 441-sample blocks (10 ms at 44.1 kHz output, as the ROS node does). Prints one flat JSON
 object as its last line (keys documented in benchmarks/README.md): moving_beta_rtf,
 moving_beta_rtf_cpu, moving_beta_rtf_constant, moving_beta_design_ms_<end filter>,
-load_average_1min.
+moving_beta_load_avg_1min.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ def main() -> int:
     t = np.arange(n) / fs
     # triangle 0.08 -> 0.12 -> 0.08 over 2 s: the end filters are redesigned every period
     sweep = 0.08 + 0.04 * (1.0 - np.abs(1.0 - t))
-    figures = {"load_average_1min": round(os.getloadavg()[0], 2)}
+    figures = {"moving_beta_load_avg_1min": round(os.getloadavg()[0], 2)}
     wall, cpu = _time(params, sweep)
     figures["moving_beta_rtf"] = round(SIM_S / wall, 2)
     figures["moving_beta_rtf_cpu"] = round(SIM_S / cpu, 2)
