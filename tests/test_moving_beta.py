@@ -7,6 +7,7 @@ reference, streaming, fast changes and bad input."""
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 
 import numpy as np
 import pytest
@@ -231,3 +232,28 @@ def test_beta_range_and_core2_refusal():
     np.testing.assert_allclose(tab.sum(axis=1), 1.0, atol=1e-15)
     np.testing.assert_allclose(tab[0], np.eye(8)[3], atol=1e-15)  # phase 0: the sample itself
     np.testing.assert_allclose(tab[-1], np.eye(8)[4], atol=1e-15)
+
+
+@pytest.mark.ros
+@pytest.mark.skipif(importlib.util.find_spec("rclpy") is None, reason="needs rclpy")
+def test_simulator_node_slides_the_bow(executor, ros_context, spin, tmp_path):
+    """The ROS simulator node passes the gesture's beta per sample: a ramp 0.1 -> 0.12 moves
+    the bow on the moving path (no restart, nothing refused) and the motion stays Helmholtz."""
+    from bowsim_nodes import messages
+    from tests.test_nodes_graph import graph, run_until, steady_labels
+
+    script = tmp_path / "slide.yaml"
+    script.write_text("start: {force: 0.4, velocity: 0.05, beta: 0.1}\nsegments:\n"
+                      "  - hold: {duration: 0.1}\n  - ramp: {duration: 0.4, beta: 0.12}\n")
+    n = graph(executor, ros_context, sim={"duration_s": 0.6},
+              gesture={"script": str(script), "use_sim_time": True})
+    sim = n["simulator"]
+    run_until(executor, spin, sim, 0.6)
+    spin(executor, lambda: len(n["probe"].labels) >= 50, 5.0)
+    beta = np.concatenate([messages.view(m.beta) for m in n["probe"].contact])
+    assert beta[0] == 0.1 and abs(beta[-1] - 0.12) < 1e-4 and np.all(np.diff(beta) >= 0)
+    assert sim.sim.moving and sim.counters["beta_changes"] > 0
+    assert sim.counters["beta_refused"] == 0 and sim.counters["non_finite_resets"] == 0
+    assert [k for k in sim.counters if k.startswith("restarts.")] == ["restarts.start"]
+    counts = steady_labels(n["probe"].labels)
+    assert counts["helmholtz"] >= 0.9 * sum(counts.values()), counts
