@@ -359,21 +359,32 @@ def _jsonable(obj):
 
 
 # --- engines ------------------------------------------------------------------------------
+def _start_method() -> str:
+    """forkserver (else spawn) when the children can re-import ``__main__`` (a module, a script
+    file, or an interactive session), else fork (e.g. a script piped into ``python -``)."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    methods = multiprocessing.get_all_start_methods()
+    if getattr(getattr(main, "__spec__", None), "name", None) or path is None or \
+            os.path.isfile(path):
+        return "forkserver" if "forkserver" in methods else "spawn"
+    return "fork" if "fork" in methods else "spawn"
+
+
 def _local_engine(cfg: MapConfig, batches: list, workers: int) -> Iterable[list[dict]]:
     """Run the batches here (one worker) or on a pool of fresh worker processes.
 
-    The pool uses the forkserver (or spawn) start method, not fork: its workers load the
-    kernels from numba's cache exactly as Dask workers do, so the local pool and Dask give
-    bit-identical tables even when this process compiled its kernels itself (a freshly
-    compiled kernel and the same kernel loaded from the cache can differ in the last bits).
-    The warm-up run below fills the cache before the workers start.
+    The pool uses the forkserver (or spawn) start method where it can (``_start_method``):
+    its workers load the kernels from numba's cache exactly as Dask workers do, so the local
+    pool and Dask give bit-identical tables even when this process compiled its kernels
+    itself (a freshly compiled kernel and the same kernel loaded from the cache can differ in
+    the last bits). The warm-up run below fills the cache before the workers load it.
     """
     if workers == 1:
         for b in batches:
             yield run_cells(cfg, b)
         return
-    methods = multiprocessing.get_all_start_methods()
-    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    ctx = multiprocessing.get_context(_start_method())
     if ctx.get_start_method() == "forkserver":
         ctx.set_forkserver_preload(["bowsim_core.schelleng", "bowsim_core.simulator"])
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:

@@ -341,15 +341,15 @@ def test_item22_longitudinal_hair_map_is_at_least_as_playable(maps):
 
 
 def test_item26_labels_do_not_depend_on_the_sample_rate():
-    # 5 x 5 sub-grid (every 4th β and F of the seed grid, from index 2), modal_1d body, at f_s
-    # and 2 f_s with f_c fixed in Hz. Reduction: 0.5 s runs (both rates alike).
+    # 5 x 5 sub-grid (every 4th β and F of the seed grid, from index 2), modal_1d body, 1 s
+    # runs, at f_s and 2 f_s with f_c fixed in Hz.
     base = MapConfig.from_preset("M2")
     f_c = base.params.numerics.f_c
     rows = {}
     for fs in (88200.0, 176400.0):
         params = dataclasses.replace(base.params, numerics=dataclasses.replace(
             base.params.numerics, fs=fs, lowpass_cutoff_hz=f_c))
-        cfg = MapConfig(params, base.betas[2::4], base.forces[2::4], VB, 0.5, preset="M2")
+        cfg = MapConfig(params, base.betas[2::4], base.forces[2::4], VB, 1.0, preset="M2")
         rows[fs] = run_map(cfg, None, progress=False).rows
     agree = sum(a["regime"] == b["regime"] for a, b in zip(rows[88200.0], rows[176400.0],
                                                            strict=True))
