@@ -51,8 +51,9 @@ def _metrics(p, blk, beta):
 @pytest.mark.parametrize("body,beta", [("modal_1d", 0.1), ("rigid", 0.07)])
 def test_constant_beta_reproduces_the_fixed_path(body, beta):
     """(1) Same regime, f1 within 0.2 %, slip duty within 5 %, |F_br fundamental| within 3 %
-    (measured: 0.01 %, 0.6 %, 0.2 %). Not bit-identical: the moving path splits each round
-    trip into fractional line delays and an end filter."""
+    of the fixed-beta path, 0.6 s runs at F = 0.4 F_max (measured: f1 -0.009 % / -0.0003 %,
+    duty -0.01 % / -0.43 %, amplitude +0.19 % / -0.15 %). Not bit-identical: the moving path
+    splits each round trip into fractional line delays and an end filter."""
     p = _params(body)
     F = _force(p, beta)
     n = int(0.6 * FS)
@@ -103,7 +104,9 @@ def test_slow_sweep_stays_helmholtz_and_duty_tracks_beta():
 
 def test_linear_string_with_the_moving_machinery():
     """(3) Rigid bridge, bow lifted, f_drive impulse at beta = 0.09 on the moving path:
-    partials n <= 10 within 0.1 % of n f0 sqrt(1 + b n^2), Q within 10 % of 500."""
+    partials n <= 10 within 0.1 % of n f0 sqrt(1 + b n^2), Q within 10 % of 500 (measured:
+    +0.002 ... +0.012 %, Q = 466-491; the fractional-delay kernels the waves pass at the bow
+    add a little loss that grows with frequency)."""
     p = _params("rigid")
     s = p.string
     n = int(4.0 * FS)
