@@ -21,7 +21,7 @@ Each wave type has one bidirectional delay line from bridge to nut, stored as ti
   sit in the nut-end filter, which carries the whole line's constant-Q loss.
 
 End filters (spec §4.3.5 lumping): the segment reflection functions with the part of their
-delay that the lines carry removed (`bowsim_core.moving.end_filters`), applied by direct
+delay that the lines carry removed (`bowsim_core.moving.end_filter`), applied by direct
 sums. They are redesigned at control rate and each output cross-fades from the old to the new
 filter over one control period (``fk[s, 0]`` old, ``fk[s, 1]`` new).
 

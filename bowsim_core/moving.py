@@ -5,11 +5,13 @@ to nut; the bow junction sits at a movable fractional position and reads its arr
 writes its departures with a band-limited fractional-delay kernel
 (`frac_delay_table`: an 8-tap Kaiser-windowed sinc, 256 phases); the frequency-dependent
 parts of the segment reflection functions (constant-Q loss, dispersion, low-pass) are
-lumped in end filters (§4.3.5), redesigned at control rate and cross-faded over one control
-period (`bowsim_core.kernel_mb`). Waves then stay where they are on the string while the bow
-moves; the smoothed beta (one-pole, ``CONTROL_SMOOTHING_S``) moves the read/write positions
-every step. Fixed-beta runs never come here (`bowsim_core.simulator.Simulator` switches at the
-first sample whose beta differs from the current one).
+lumped in end filters (§4.3.5), redesigned at control rate (every 256 steps, 344.5 Hz, if the
+smoothed beta moved by a design step: 2e-4 for the bridge end, 5e-4 for the nut ends; designs
+are cached) and cross-faded over one control period (`bowsim_core.kernel_mb`). Waves then
+stay where they are on the string while the bow moves; the smoothed beta (one-pole,
+``CONTROL_SMOOTHING_S``) moves the read/write positions every step. Fixed-beta runs never
+come here (`bowsim_core.simulator.Simulator` switches at the first sample whose beta differs
+from the current one).
 
 Delay split [E] (constants in `bowsim_core.config`): the end filters must stay causal, but a
 segment's dispersive and low-pass precursor arrives up to ~0.45 of its round trip early, so
