@@ -263,7 +263,10 @@ class MovingModel:
         """Continue a fixed-beta run at step n: the lines are rebuilt from the departures of
         the last NH steps in the fixed model's rings (bridge passive while laying them), and
         the controls, contact state and body modes are copied. The body then sees the last
-        bridge-side one-way delay of departures a second time: a small transient."""
+        bridge-side line delay of departures a second time, and the bridge signals' lead over
+        physical time changes from tau_B/2 to the bridge-end filter's kept delay (11.6
+        samples earlier at beta = 0.1), so F_br jumps once at the switch; the contact states
+        stay those of the fixed path (checked over 20 ms at beta = 0.1)."""
         self._start_lines(fixed.beta)
         bank = fixed.bank
         nh = bank.nh
