@@ -23,6 +23,7 @@ from tests.test_linear_string import pole_fit
 
 V_B = 0.05
 FS = 88200.0
+FS_OUT = 44100.0
 
 
 def _params(body="modal_1d", **feat):
@@ -256,7 +257,33 @@ def test_simulator_node_slides_the_bow(executor, ros_context, spin, tmp_path):
     beta = np.concatenate([messages.view(m.beta) for m in n["probe"].contact])
     assert beta[0] == 0.1 and abs(beta[-1] - 0.12) < 1e-4 and np.all(np.diff(beta) >= 0)
     assert sim.sim.moving and sim.counters["beta_changes"] > 0
-    assert sim.counters["beta_refused"] == 0 and sim.counters["non_finite_resets"] == 0
+    assert sim.counters["beta_replaced"] == sim.counters["beta_refused"] == 0
+    assert sim.counters["non_finite_resets"] == 0
     assert [k for k in sim.counters if k.startswith("restarts.")] == ["restarts.start"]
     counts = steady_labels(n["probe"].labels)
     assert counts["helmholtz"] >= 0.9 * sum(counts.values()), counts
+
+
+@pytest.mark.ros
+@pytest.mark.skipif(importlib.util.find_spec("rclpy") is None, reason="needs rclpy")
+def test_simulator_node_re_places_the_bow_where_it_cannot_slide(executor, ros_context, spin,
+                                                                 tmp_path):
+    """At the run's start (gesture beta 0.03 != default_beta 0.1) and below the moving path's
+    beta_min the node re-places the bow (fixed-beta model from the sawtooth); above it, the bow
+    slides."""
+    from bowsim_nodes import messages
+    from tests.test_nodes_graph import graph, run_until
+
+    script = tmp_path / "steps.yaml"
+    script.write_text("start: {force: 0.3, velocity: 0.05, beta: 0.03}\nsegments:\n"
+                      "  - hold: {duration: 0.1}\n  - constant: {duration: 0.1, beta: 0.05}\n"
+                      "  - ramp: {duration: 0.1, beta: 0.08}\n")
+    n = graph(executor, ros_context, classifier=False, sim={"duration_s": 0.35},
+              gesture={"script": str(script), "use_sim_time": True})
+    sim = n["simulator"]
+    run_until(executor, spin, sim, 0.35)
+    spin(executor, lambda: len(n["probe"].contact) >= 35, 5.0)
+    beta = np.concatenate([messages.view(m.beta) for m in n["probe"].contact])
+    assert beta[0] == 0.03 and beta[int(0.15 * FS_OUT)] == 0.05 and abs(beta[-1] - 0.08) < 1e-9
+    assert sim.counters["beta_replaced"] >= 2 and sim.counters["beta_refused"] == 0
+    assert sim.sim.moving and sim.counters["non_finite_resets"] == 0

@@ -26,11 +26,13 @@ value and the allowed range), then applied in post-set: it restarts the simulati
 §11 sawtooth (a new configuration is a new run). A reset (service ``/simulator/reset`` or
 setting the parameter ``reset`` to true) also restarts from the sawtooth at sample 0.
 
-The gesture's β goes to the model per sample: once it moves by more than ``beta_tolerance``
-(relative) the Simulator switches to its moving-bow path (spec §4.5: the bow slides along the
-string, the waves stay put) and keeps it until a restart; blocks with such a move count as
-``beta_changes``. A β the model refuses (below the moving path's β_min, or a core II feature
-set) keeps the old bow position for that block (``beta_refused``).
+Bow position: when the gesture's β moves by more than ``beta_tolerance`` (relative) during a
+run, the β of every sample goes to the model, which switches to its moving-bow path (spec
+§4.5: the bow slides along the string, the waves stay put) until the next restart; blocks
+with such a move count as ``beta_changes``. At a run's start, and where the moving path
+refuses the β (below its β_min = 0.059, or a core II feature set), the node re-places the
+bow instead: a model built for the block's first β, starting from the §11 sawtooth while the
+sample count runs on (``beta_replaced``; ``beta_refused`` if even that fails).
 
 Robustness: incoming controls pass the bad-input policy (clamp or reject, counted, logged once
 per burst); a block with a non-finite value is never published: the error is reported and the
@@ -384,16 +386,23 @@ class SimulatorNode(Node):
         t = (n0 + np.arange(self.n_step)) / self.fs
         force, velocity, beta = self.buffer.sample(t)
         moved = np.abs(beta - self.sim.beta) > self.beta_tolerance * self.sim.beta
-        b = beta if self.sim.moving or moved.any() else None  # per-sample beta, spec §4.5
+        blk = None
+        if self.sim.moving or (moved.any() and n0 > 0):  # slide the bow (spec §4.5)
+            try:
+                blk = self.sim.step(self.n_step, v_b=velocity, F=force, beta=beta)
+            except ParameterError as exc:  # below the moving path's beta_min, or core II
+                self.get_logger().warning(f"cannot slide the bow to beta = {beta[-1]:.6g} "
+                                          f"({exc}); re-placing it", throttle_duration_sec=1.0)
         if moved.any():
             self.counters["beta_changes"] += 1
-        try:
-            blk = self.sim.step(self.n_step, v_b=velocity, F=force, beta=b)
-        except ParameterError as exc:  # a bow position the model refuses: the old one stays
-            self.counters["beta_refused"] += 1
-            self.get_logger().error(f"cannot move the bow to beta = {beta[-1]:.6g}: {exc}",
-                                    throttle_duration_sec=1.0)
-            blk = None
+            if blk is None:  # a run's start or a refused slide: re-place the bow
+                try:
+                    self.sim = self._simulator(float(beta[0]))
+                    self.counters["beta_replaced"] += 1
+                except (ValueError, ArithmeticError) as exc:  # the old bow position stays
+                    self.counters["beta_refused"] += 1
+                    self.get_logger().error(f"cannot re-place the bow at beta = "
+                                            f"{beta[0]:.6g}: {exc}", throttle_duration_sec=1.0)
         try:
             if blk is None:
                 blk = self.sim.step(self.n_step, v_b=velocity, F=force)
@@ -518,7 +527,7 @@ class SimulatorNode(Node):
                   "rejected_blocks": self.sanitizer.rejected_blocks,
                   "clamped_blocks": self.sanitizer.clamped_blocks,
                   "beta": f"{self.sim.beta:.6g}", "beta_changes": c["beta_changes"],
-                  "beta_refused": c["beta_refused"],
+                  "beta_replaced": c["beta_replaced"], "beta_refused": c["beta_refused"],
                   "non_finite_resets": c["non_finite_resets"],
                   "step_ms_mean": f"{steps.mean():.3f}", "step_ms_max": f"{steps.max():.3f}",
                   "wall_s": f"{wall:.3f}"}
