@@ -81,6 +81,7 @@ from bowsim_core.kernel import (
 from bowsim_core.params import validate_controls
 from bowsim_core.reflection import design_one_way, string_filters
 from bowsim_core.states import STICK
+from bowsim_core.warmup import ensure_compiled
 
 __all__ = ["SignalBlock", "Run", "Simulator", "simulate", "Decimator"]
 
@@ -480,6 +481,7 @@ class Simulator:
                  _block_override: int | None = None) -> None:
         from bowsim_core.model2 import FullModel, uses_full_model
 
+        ensure_compiled()  # kernels from numba's cache, bit-identical in every process
         self._core2 = uses_full_model(params.features)
         model = FullModel if self._core2 else _Model  # core II: §7-9
         self._fixed = model(params, beta, _block_override)
