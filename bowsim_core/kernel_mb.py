@@ -148,7 +148,7 @@ def _fir(fk, fi, s, which, uh, nu, k):
     return acc
 
 
-@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+@numba.njit(cache=True, fastmath=config.FASTMATH)
 def _lines(n, beta, d_B, d_F, t_B, t_F, torsion, jmode, rail, uh, fo, thist, fk, fi, fade,
            gp, tab, body, pv, v_pred):
     """Write the bow's departures at step n, run both ends, compute the end outputs at n+1.
