@@ -1,9 +1,9 @@
 # Bow-position sweep at constant force F = 0.5 N and v_b = 0.05 m/s: beta from 0.02 (below the
 # minimum force there) to 0.2 (near the maximum force, F_max,hyp = 0.59 N), log-spaced.
-# NOTE: the current core builds one model per bow position (time-varying beta, spec §4.5, is
-# not implemented), so the simulator re-places the bow, restarting the string from the §11
-# sawtooth, whenever beta has moved by its beta_tolerance. A continuous sweep is then a fast
-# series of restarts; for regime labels per bow position use beta_staircase.yaml.
+# The bow slides along the string (moving-bow path, spec §4.5) from beta = 0.059 on; below
+# that the moving path refuses and the simulator re-places the bow at each beta_tolerance
+# step instead (a restart from the §11 sawtooth, counted as beta_replaced in /diagnostics).
+# For regime labels per bow position see also beta_staircase.yaml.
 start: {force: 0.5, velocity: 0.05, beta: 0.02}
 segments:
   - hold: {duration: 0.3}

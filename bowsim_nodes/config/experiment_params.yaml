@@ -5,7 +5,7 @@
 /**/simulator:
   ros__parameters:
     block_size: 441              # output samples per block (10 ms at 44.1 kHz)
-    beta_tolerance: 0.001        # relative beta change that re-places the bow
+    beta_tolerance: 0.001        # relative beta change that moves the bow (moving-bow path)
     default_force: 0.5           # controls before any gesture arrives [N, m/s, 1]
     default_velocity: 0.05
     default_beta: 0.1
