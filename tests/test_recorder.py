@@ -16,6 +16,7 @@ pytest.importorskip("rclpy")
 import rclpy  # noqa: E402
 from bowsim_nodes.qos import TOPICS  # noqa: E402
 from bowsim_nodes.recorder_node import RecorderNode, message_class  # noqa: E402
+from conftest import spin_until  # noqa: E402
 from domain_coordinator import domain_id  # noqa: E402
 from mcap_fixtures import BLOCK, graph_messages, helmholtz_block, run_config_msg  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -28,20 +29,11 @@ from bowsim_nodes import messages  # noqa: E402
 pytestmark = pytest.mark.ros
 
 
-def spin_until(ex, pred, timeout=10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not pred():
-        ex.spin_once(timeout_sec=0.01)
-    return pred()
 
 
 @pytest.fixture
-def ctx(monkeypatch):
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
-    c = rclpy.Context()
-    rclpy.init(context=c)
-    yield c
-    rclpy.try_shutdown(context=c)
+def ctx(ros_context):
+    return ros_context
 
 
 def _publishers(node):
@@ -59,14 +51,14 @@ def test_recorder_in_process(ctx, tmp_path):
     ex.add_node(src)
     ex.add_node(rec)
     try:
-        assert spin_until(ex, lambda: pubs["/sim/bridge"].get_subscription_count() > 0)
+        assert spin_until(ex, lambda: pubs["/sim/bridge"].get_subscription_count() > 0, 10.0)
         msgs = [m for m in graph_messages(40) if m[0] != "/sim/config"]
         sent: dict[str, int] = {}
         for topic, msg in msgs:  # paced: the publishers keep only 10..100 messages (KEEP_LAST)
             pubs[topic].publish(msg)
             sent[topic] = sent.get(topic, 0) + 1
             assert spin_until(ex, lambda t=topic: t in rec.writer.topics
-                              and rec.writer.topics[t].messages == sent[t])
+                              and rec.writer.topics[t].messages == sent[t], 10.0)
         hashes = {t: str(src.get_publishers_info_by_topic(t)[0].topic_type_hash)
                   for t in ("/sim/config", "/sim/bridge")}
     finally:

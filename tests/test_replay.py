@@ -11,10 +11,10 @@ import time
 import pytest
 
 pytest.importorskip("rclpy")
-import rclpy  # noqa: E402
 from bowsim_nodes.qos import TOPICS  # noqa: E402
 from bowsim_nodes.recorder_node import RecorderNode, message_class  # noqa: E402
 from bowsim_nodes.replay_node import ReplayNode  # noqa: E402
+from conftest import spin_until  # noqa: E402
 from domain_coordinator import domain_id  # noqa: E402
 from mcap_fixtures import write_run  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -29,20 +29,11 @@ LABEL_FIELDS = ("window_start_sample", "window_end_sample", "regime", "regime_na
                 "confidence")
 
 
-def spin_until(ex, pred, timeout=30.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not pred():
-        ex.spin_once(timeout_sec=0.01)
-    return pred()
 
 
 @pytest.fixture
-def ctx(monkeypatch):
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
-    c = rclpy.Context()
-    rclpy.init(context=c)
-    yield c
-    rclpy.try_shutdown(context=c)
+def ctx(ros_context):
+    return ros_context
 
 
 def _params(**kw):
@@ -62,7 +53,7 @@ def test_replay_reproduces_bytes_and_stamps(ctx, tmp_path):
         rep = ReplayNode(context=ctx, parameter_overrides=_params(input=str(src), rate=4.0))
         ex.add_node(rep)
         t0 = time.monotonic()
-        assert spin_until(ex, lambda: rep.done)
+        assert spin_until(ex, lambda: rep.done, timeout=30.0)
         elapsed = time.monotonic() - t0
         assert spin_until(ex, lambda: sum(s.messages for s in rec.writer.topics.values())
                           == sum(rep.published.values()), timeout=10)
