@@ -93,6 +93,72 @@ KERNEL_FIELDS = (
  O_VB) = range(len(KERNEL_FIELDS))
 
 
+X_ROWS = (O_VTR, O_W, O_PDX, O_PVX, O_FBX, O_VBX, O_F, O_S, O_VC, O_FNOM, O_VB)
+"""The output rows `_record_x` writes, in its argument order (kernel2 has its own X_ROWS)."""
+
+# --- per-step pieces shared by the three step loops (this one, `bowsim_core.kernel2` and the
+# moving-bow loop of `bowsim_core.kernel_mb`); inlined, so they cost nothing -----------------
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _scalars(pv):
+    """The shared float parameters of ``pv``: (Z0, Zc, mu_s, mu_d, v0, h, alpha) and the
+    half-admittances (1/(2 Z0), 1/(2 Z_t), 1/(2 Z_c), 1/(2 Z_eff))."""
+    return (pv[P_Z0], pv[P_ZC], pv[P_MU_S], pv[P_MU_D], pv[P_V0], pv[P_H], pv[P_ALPHA],
+            0.5 / pv[P_Z0], 0.5 / pv[P_ZT], 0.5 / pv[P_ZC], 0.5 / pv[P_ZEFF])
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _one_pole(s, x, alpha):
+    """One step of the one-pole control smoothing (§4.5): s + alpha (x - s)."""
+    return s + alpha * (x - s)
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _x_contact(s_h, F_eff, prev, f_free, Zc, inv2Zc, mu_s, mu_d, v0, forward_slip):
+    """X friction on the load line (L1) for the free sliding velocity s_h: (f, s, state).
+
+    While the contact is free (F_eff = 0) the force is the prescribed ``f_free`` (N).
+    """
+    f, s, st = solve_contact(s_h, Zc, F_eff, prev, mu_s, mu_d, v0, forward_slip)
+    if st == FREE:
+        f = f_free
+        s = s_h + f * inv2Zc
+    return f, s, st
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _departures(a_B, a_F, b_B, b_F, f, inv2Z0, inv2Zt):
+    """Waves leaving the bow under the friction force f: (d_B, d_F, t_B, t_F) (§4.1, §4.2)."""
+    return a_F + f * inv2Z0, a_B + f * inv2Z0, b_F + f * inv2Zt, b_B + f * inv2Zt
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _push_x(hist, nh, n, d_B, d_F, t_B, t_F, torsion):
+    """Append the X (and torsional) departures of step n to their channels."""
+    _push(hist, nh, CH_DB, n, d_B)
+    _push(hist, nh, CH_DF, n, d_F)
+    if torsion:
+        _push(hist, nh, CH_TB, n, t_B)
+        _push(hist, nh, CH_TF, n, t_F)
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _record_x(out, c, rows, v_tr, w, y_p, v_p, F_x, V_x, f, s, v_c, F_s, vb_s):
+    """Record the X-side signals of one step (§12) in column c, rows ``rows`` (`X_ROWS`)."""
+    out[rows[0], c] = v_tr
+    out[rows[1], c] = w
+    out[rows[2], c] = y_p
+    out[rows[3], c] = v_p
+    out[rows[4], c] = F_x
+    out[rows[5], c] = V_x
+    out[rows[6], c] = f
+    out[rows[7], c] = s
+    out[rows[8], c] = v_c
+    out[rows[9], c] = F_s
+    out[rows[10], c] = vb_s
+
+
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, i_x, v_pred):
     """§6.2 trapezoidal junction, modal_1d, on split real/imaginary mode arrays.
@@ -148,12 +214,8 @@ def _kernel(n0, v_b, F_nom, f_drive, ci, head, parts, fdl, outbuf, hist, nh, rol
     Non-finite values are not tested here (that would cost a branch per step); the caller
     checks the outputs of every block.
     """
-    Z0, Zt, Zc, Zeff = pv[P_Z0], pv[P_ZT], pv[P_ZC], pv[P_ZEFF]
-    mu_s, mu_d, v0, h, alpha = pv[P_MU_S], pv[P_MU_D], pv[P_V0], pv[P_H], pv[P_ALPHA]
-    inv2Z0 = 0.5 / Z0
-    inv2Zt = 0.5 / Zt
-    inv2Zc = 0.5 / Zc
-    inv2Zeff = 0.5 / Zeff
+    (Z0, Zc, mu_s, mu_d, v0, h, alpha, inv2Z0, inv2Zt, inv2Zc,
+     inv2Zeff) = _scalars(pv)
     torsion = flags[F_TORSION] != 0
     modal = flags[F_MODAL] != 0
     forward_slip = flags[F_FORWARD_SLIP] != 0
@@ -170,8 +232,8 @@ def _kernel(n0, v_b, F_nom, f_drive, ci, head, parts, fdl, outbuf, hist, nh, rol
         if b_min > 0 and (n & (b_min - 1)) == 0:
             _block_updates(ci, parts, fdl, outbuf, hist, nh, n)
         # 1. controls (one-pole smoothing, §4.5; exact for constant controls)
-        vb_s += alpha * (v_b[i] - vb_s)
-        F_s += alpha * (F_nom[i] - F_s)
+        vb_s = _one_pole(vb_s, v_b[i], alpha)
+        F_s = _one_pole(F_s, F_nom[i], alpha)
         # 2. arrivals at the bow (§4.1, §4.2)
         a_B = _arrival(ci, head, outbuf, hist, nh, c_xb, n)
         a_F = _arrival(ci, head, outbuf, hist, nh, c_xf, n)
@@ -182,23 +244,13 @@ def _kernel(n0, v_b, F_nom, f_drive, ci, head, parts, fdl, outbuf, hist, nh, rol
             b_F = _arrival(ci, head, outbuf, hist, nh, c_tf, n)
         # 4. X friction on the load line (L1); F_eff = F_nom without dual polarisation
         v_h = a_B + a_F + b_B + b_F
-        F_eff = max(0.0, F_s)
-        s_h = v_h - vb_s
-        f, s, st = solve_contact(s_h, Zc, F_eff, prev, mu_s, mu_d, v0, forward_slip)
-        if st == FREE:
-            f = f_drive[i]
-            s = s_h + f * inv2Zc
+        f, s, st = _x_contact(v_h - vb_s, max(0.0, F_s), prev, f_drive[i], Zc, inv2Zc, mu_s,
+                              mu_d, v0, forward_slip)
         prev = st
         # 5. departures
-        d_B = a_F + f * inv2Z0
-        d_F = a_B + f * inv2Z0
-        _push(hist, nh, CH_DB, n, d_B)
-        _push(hist, nh, CH_DF, n, d_F)
-        w = 0.0
-        if torsion:
-            _push(hist, nh, CH_TB, n, b_F + f * inv2Zt)
-            _push(hist, nh, CH_TF, n, b_B + f * inv2Zt)
-            w = b_B + b_F + f * inv2Zt
+        d_B, d_F, t_B, t_F = _departures(a_B, a_F, b_B, b_F, f, inv2Z0, inv2Zt)
+        _push_x(hist, nh, n, d_B, d_F, t_B, t_F, torsion)
+        w = (b_B + b_F + f * inv2Zt) if torsion else 0.0
         # 6. bridge junction (§6.2): trapezoidal modal update, or rigid F_br = 2 Z0 d_B
         if modal:
             F_x, V_x, v_pred = _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, d_B, v_pred)
@@ -208,24 +260,16 @@ def _kernel(n0, v_b, F_nom, f_drive, ci, head, parts, fdl, outbuf, hist, nh, rol
             V_x = 0.0
         # probe velocity, delayed by D = |x_p - x_b|/c0 (see bowsim_core.simulator): the
         # outgoing wave over 2D plus the arrival at the bow; v_tr if the probe is at the bow
+        v_tr = a_B + a_F + f * inv2Z0
         if c_p >= 0:
             v_p = _arrival(ci, head, outbuf, hist, nh, c_p, n)
             v_p += a_F if probe_finger else a_B
         else:
-            v_p = a_B + a_F + f * inv2Z0
+            v_p = v_tr
         y_probe += h * v_p
         # 8. record (§12)
-        out[O_VTR, i] = a_B + a_F + f * inv2Z0
-        out[O_W, i] = w
-        out[O_PDX, i] = y_probe
-        out[O_PVX, i] = v_p
-        out[O_FBX, i] = F_x
-        out[O_VBX, i] = V_x
-        out[O_F, i] = f
-        out[O_S, i] = s
-        out[O_VC, i] = v_h + f * inv2Zeff
-        out[O_FNOM, i] = F_s
-        out[O_VB, i] = vb_s
+        _record_x(out, i, X_ROWS, v_tr, w, y_probe, v_p, F_x, V_x, f, s, v_h + f * inv2Zeff,
+                  F_s, vb_s)
         state_out[i] = st
     cs[S_VB] = vb_s
     cs[S_F] = F_s

@@ -27,15 +27,34 @@ import numpy as np
 
 from bowsim_core import config
 from bowsim_core.fftconv import _arrival, _block_updates, _min_block, _push
-from bowsim_core.friction import solve_contact
-from bowsim_core.states import FREE
+from bowsim_core.kernel import (
+    CH_E,
+    F_FORWARD_SLIP,
+    F_MODAL,
+    F_PROBE_SIDE,
+    F_TORSION,
+    I_STATE,
+    R_PROBE,
+    R_TB,
+    R_TF,
+    R_XB,
+    R_XF,
+    S_F,
+    S_PROBE_X,
+    S_VB,
+    _departures,
+    _one_pole,
+    _push_x,
+    _record_x,
+    _scalars,
+    _x_contact,
+)
+
+# The channels CH_DB .. CH_TF (0-4), roles R_XB .. R_PROBE (0-4), parameters P_Z0 .. P_ALPHA
+# (0-8), flags F_TORSION .. F_PROBE_SIDE (0-3) and the state slots S_VB, S_F, S_PROBE_X (0-2)
+# and I_STATE are those of `bowsim_core.kernel`; the full model numbers its own after them.
 
 # --- channels (departure histories) ---------------------------------------------------------
-CH_DB = 0  # d_B^X: X wave leaving the bow toward the bridge (m/s)
-CH_DF = 1  # d_F^X: toward the nut
-CH_E = 2  # e_X: X wave leaving the modal bridge
-CH_TB = 3  # t_B: torsional surface-velocity wave toward the bridge
-CH_TF = 4  # t_F: toward the nut
 CH_DBY = 5  # d_B^Y: Y wave leaving the bow toward the bridge (§7.3)
 CH_DFY = 6  # d_F^Y: toward the nut
 CH_EY = 7  # e_Y: Y wave leaving the modal bridge
@@ -48,11 +67,6 @@ CH_BL = 13  # u_L^out: longitudinal wave leaving the stick-mode tip
 N_CH = 14
 
 # --- convolver roles ------------------------------------------------------------------------
-R_XB = 0  # a_B^X = r_B * d_B (rigid) or p_B * e_X (modal)
-R_XF = 1  # a_F^X = r_F * d_F
-R_TB = 2  # b_B
-R_TF = 3  # b_F
-R_PROBE = 4  # X probe: departure toward the probe over 2|x_p - x_b|
 R_YB = 5  # a_B^Y = r_B * d_B^Y (rigid) or p_B * e_Y (modal)
 R_YF = 6  # a_F^Y = r_F * d_F^Y
 R_PROBE_Y = 7  # Y probe, same filter as R_PROBE on the Y departures
@@ -64,39 +78,20 @@ R_TIP_T = 12  # u_T^in at the tip: contact -> tip leg of c_tip^out (stick modes)
 R_TIP_L = 13  # u_L^in at the tip: contact -> tip leg of u_tip^out (stick modes)
 N_ROLES = 14
 
-# --- float parameters pv ---------------------------------------------------------------------
-P_Z0 = 0  # string impedance Z0 (N s/m)
-P_ZT = 1  # torsional impedance Z_t
-P_ZC = 2  # load-line impedance Z_c, Eq. (L1) (with Z_bL0 if the longitudinal hair is on)
-P_ZEFF = 3  # Z_eff, Eq. (T1)
-P_MU_S = 4
-P_MU_D = 5
-P_V0 = 6
-P_H = 7  # time step (s)
-P_ALPHA = 8  # one-pole control smoothing coefficient
+# --- float parameters pv (P_ZC includes Z_bL0 if the longitudinal hair is on) ---------------
 P_ZBT = 9  # transverse hair impedance Z_bt0 = sqrt(T_h mu_h)
 P_ZBL = 10  # longitudinal hair impedance Z_bL0
 N_PV = 11
 
-# --- int flags -------------------------------------------------------------------------------
-F_TORSION = 0
-F_MODAL = 1  # modal bridge (modal_1d or modal_2d, the body arrays say which)
-F_FORWARD_SLIP = 2
-F_PROBE_SIDE = 3  # probe on the finger side (1) or the bridge side (0)
+# --- int flags (F_MODAL: modal_1d or modal_2d, the body arrays say which) --------------------
 F_DUAL = 4  # Y string + transverse hair + Eq. (7)-(8)
 F_HAIR_L = 5  # longitudinal hair, Eq. (9')-(10')
 F_STICK = 6  # stick modes at the tip, Eq. (11')
 N_FLAGS = 7
 
 # --- carried float state cs ------------------------------------------------------------------
-S_VB = 0  # smoothed bow speed (m/s)
-S_F = 1  # smoothed nominal force (N)
-S_PROBE_X = 2  # probe displacement X (m)
 S_PROBE_Y = 3  # probe displacement Y (m)
 N_CS = 4
-
-I_STATE = 0  # previous contact state
-N_IS = 1
 
 # --- output rows: every float field of SignalBlock, in its order -----------------------------
 FULL_FIELDS = (
@@ -109,6 +104,8 @@ FULL_FIELDS = (
 )
 (O_VTR, O_W, O_PDX, O_PDY, O_PVX, O_PVY, O_FBX, O_FBY, O_VBX, O_VBY, O_F, O_S, O_VC,
  O_FEFF, O_VBEFF, O_FFLUC, O_VMATCH, O_FNOM, O_VB, O_BETA) = range(len(FULL_FIELDS))
+X_ROWS = (O_VTR, O_W, O_PDX, O_PVX, O_FBX, O_VBX, O_F, O_S, O_VC, O_FNOM, O_VB)
+"""The rows of `bowsim_core.kernel._record_x` in this layout."""
 
 # --- rows of a modal junction array (bridge body or stick tip), see `modal_arrays` ----------
 M_QR, M_QI, M_ER, M_EI, M_GR, M_GI, M_COS, M_SIN = range(8)
@@ -188,13 +185,9 @@ def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hi
     state_out : uint8 array [N]
         Contact state per step.
     """
-    Z0, Zt, Zc, Zeff = pv[P_Z0], pv[P_ZT], pv[P_ZC], pv[P_ZEFF]
+    (Z0, Zc, mu_s, mu_d, v0, h, alpha, inv2Z0, inv2Zt, inv2Zc,
+     inv2Zeff) = _scalars(pv)
     Zbt, ZbL = pv[P_ZBT], pv[P_ZBL]
-    mu_s, mu_d, v0, h, alpha = pv[P_MU_S], pv[P_MU_D], pv[P_V0], pv[P_H], pv[P_ALPHA]
-    inv2Z0 = 0.5 / Z0
-    inv2Zt = 0.5 / Zt
-    inv2Zc = 0.5 / Zc
-    inv2Zeff = 0.5 / Zeff
     inv2Zbt = 0.5 / Zbt
     inv2ZbL = 0.5 / ZbL
     w_s = Z0 / (Z0 + Zbt)  # Eq. (7) weights
@@ -219,8 +212,8 @@ def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hi
         if b_min > 0 and (n & (b_min - 1)) == 0:
             _block_updates(ci, parts, fdl, outbuf, hist, nh, n)
         # 1. controls
-        vb_s += alpha * (v_b[i] - vb_s)
-        F_s += alpha * (F_nom[i] - F_s)
+        vb_s = _one_pole(vb_s, v_b[i], alpha)
+        F_s = _one_pole(F_s, F_nom[i], alpha)
         # 2. arrivals at the bow
         a_B = _arrival(ci, head, outbuf, hist, nh, c_xb, n)
         a_F = _arrival(ci, head, outbuf, hist, nh, c_xf, n)
@@ -257,22 +250,13 @@ def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hi
         # 4. X friction on the load line (L1), F_eff = max(0, F_nom + F_fluc)
         v_h = a_B + a_F + b_B + b_F
         F_eff = max(0.0, F_s + F_fluc)
-        s_h = v_h - vb_s - u_h
-        f, s, st = solve_contact(s_h, Zc, F_eff, prev, mu_s, mu_d, v0, forward_slip)
-        if st == FREE:
-            f = f_drive[i]
-            s = s_h + f * inv2Zc
+        f, s, st = _x_contact(v_h - vb_s - u_h, F_eff, prev, f_drive[i], Zc, inv2Zc, mu_s,
+                              mu_d, v0, forward_slip)
         prev = st
         # 5. X-side departures
-        d_B = a_F + f * inv2Z0
-        d_F = a_B + f * inv2Z0
-        _push(hist, nh, CH_DB, n, d_B)
-        _push(hist, nh, CH_DF, n, d_F)
-        w = 0.0
-        if torsion:
-            _push(hist, nh, CH_TB, n, b_F + f * inv2Zt)
-            _push(hist, nh, CH_TF, n, b_B + f * inv2Zt)
-            w = b_B + b_F + f * inv2Zt
+        d_B, d_F, t_B, t_F = _departures(a_B, a_F, b_B, b_F, f, inv2Z0, inv2Zt)
+        _push_x(hist, nh, n, d_B, d_F, t_B, t_F, torsion)
+        w = (b_B + b_F + f * inv2Zt) if torsion else 0.0
         V_bEff = vb_s
         if hair_l:  # the hair takes the reaction -f (Eq. 9'-10')
             _push(hist, nh, CH_UTIP, n, u_fr - f * inv2ZbL)
@@ -303,11 +287,12 @@ def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hi
             if dual:
                 _push(hist, nh, CH_BT, n, U_T - uT_in)
         # probes (see bowsim_core.simulator): the outgoing wave over 2D plus the arrival
+        v_tr = a_B + a_F + f * inv2Z0
         if c_p >= 0:
             v_px = _arrival(ci, head, outbuf, hist, nh, c_p, n)
             v_px += a_F if probe_finger else a_B
         else:
-            v_px = a_B + a_F + f * inv2Z0
+            v_px = v_tr
         y_px += h * v_px
         v_py = 0.0
         if dual:
@@ -318,25 +303,16 @@ def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hi
                 v_py = V_match
         y_py += h * v_py
         # 8. record (§12)
-        out[O_VTR, i] = a_B + a_F + f * inv2Z0
-        out[O_W, i] = w
-        out[O_PDX, i] = y_px
+        _record_x(out, i, X_ROWS, v_tr, w, y_px, v_px, F_x, V_x, f, s, v_h + f * inv2Zeff,
+                  F_s, vb_s)
         out[O_PDY, i] = y_py
-        out[O_PVX, i] = v_px
         out[O_PVY, i] = v_py
-        out[O_FBX, i] = F_x
         out[O_FBY, i] = F_y
-        out[O_VBX, i] = V_x
         out[O_VBY, i] = V_y
-        out[O_F, i] = f
-        out[O_S, i] = s
-        out[O_VC, i] = v_h + f * inv2Zeff
         out[O_FEFF, i] = F_eff
         out[O_VBEFF, i] = V_bEff
         out[O_FFLUC, i] = F_fluc
         out[O_VMATCH, i] = V_match
-        out[O_FNOM, i] = F_s
-        out[O_VB, i] = vb_s
         out[O_BETA, i] = beta
         state_out[i] = st
     cs[S_VB] = vb_s

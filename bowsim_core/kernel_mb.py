@@ -39,41 +39,26 @@ import math
 import numba
 
 from bowsim_core import config
-from bowsim_core.friction import solve_contact
 from bowsim_core.kernel import (
     F_FORWARD_SLIP,
     F_MODAL,
     F_TORSION,
     I_STATE,
-    O_F,
-    O_FBX,
-    O_FNOM,
-    O_PDX,
-    O_PVX,
-    O_S,
-    O_VB,
-    O_VBX,
-    O_VC,
-    O_VTR,
-    O_W,
-    P_ALPHA,
     P_G00,
-    P_H,
     P_M00,
-    P_MU_D,
-    P_MU_S,
-    P_V0,
     P_Z0,
-    P_ZC,
-    P_ZEFF,
-    P_ZT,
     S_F,
     S_PROBE_X,
     S_VB,
     S_VPRED,
+    X_ROWS,
     _body_1d,
+    _departures,
+    _one_pole,
+    _record_x,
+    _scalars,
+    _x_contact,
 )
-from bowsim_core.states import FREE
 
 # --- geometry parameters gp (samples) --------------------------------------------------------
 G_LX = 0  # one-way X delay of the whole string, L f_s / c0
@@ -228,12 +213,8 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
     Step i is written to column ``i_out + i`` of ``out`` and ``state_out``. The probe reports
     the bow-point velocity v_tr (no probe filter with a moving bow).
     """
-    Z0, Zt, Zc, Zeff = pv[P_Z0], pv[P_ZT], pv[P_ZC], pv[P_ZEFF]
-    mu_s, mu_d, v0, h, alpha = pv[P_MU_S], pv[P_MU_D], pv[P_V0], pv[P_H], pv[P_ALPHA]
-    inv2Z0 = 0.5 / Z0
-    inv2Zt = 0.5 / Zt
-    inv2Zc = 0.5 / Zc
-    inv2Zeff = 0.5 / Zeff
+    (_, Zc, mu_s, mu_d, v0, h, alpha, inv2Z0, inv2Zt, inv2Zc,
+     inv2Zeff) = _scalars(pv)
     torsion = flags[F_TORSION] != 0
     jmode = J_MODAL if flags[F_MODAL] != 0 else J_RIGID
     forward_slip = flags[F_FORWARD_SLIP] != 0
@@ -245,8 +226,8 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
         n = n0 + i
         bt = beta[i]
         # 1. controls (one-pole smoothing, §4.5)
-        vb_s += alpha * (v_b[i] - vb_s)
-        F_s += alpha * (F_nom[i] - F_s)
+        vb_s = _one_pole(vb_s, v_b[i], alpha)
+        F_s = _one_pole(F_s, F_nom[i], alpha)
         # 2. arrivals at the bow, read at the fractional positions (§4.5)
         dxb, dxf, dtb2, dtf = line_delays(bt, gp)
         a_B = _read(fo, E_XB, mask, n - dxb, tab)
@@ -258,35 +239,20 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
             b_F = _read(fo, E_TN, mask, n - dtf, tab)
         # 4. X friction on the load line (L1)
         v_h = a_B + a_F + b_B + b_F
-        F_eff = max(0.0, F_s)
-        s_h = v_h - vb_s
-        f, s, st = solve_contact(s_h, Zc, F_eff, prev, mu_s, mu_d, v0, forward_slip)
-        if st == FREE:
-            f = f_drive[i]
-            s = s_h + f * inv2Zc
+        f, s, st = _x_contact(v_h - vb_s, max(0.0, F_s), prev, f_drive[i], Zc, inv2Zc, mu_s,
+                              mu_d, v0, forward_slip)
         prev = st
         # 5. departures, written into the lines; 6. both ends
-        d_B = a_F + f * inv2Z0
-        d_F = a_B + f * inv2Z0
-        t_B = b_F + f * inv2Zt
-        t_F = b_B + f * inv2Zt
+        d_B, d_F, t_B, t_F = _departures(a_B, a_F, b_B, b_F, f, inv2Z0, inv2Zt)
         F_x, V_x, v_pred = _lines(n, bt, d_B, d_F, t_B, t_F, torsion, jmode, rail, uh, fo,
                                   thist, fk, fi, fade, gp, tab, body, pv, v_pred)
         v_tr = a_B + a_F + f * inv2Z0
         y_probe += h * v_tr
         # 8. record (§12)
         c = i_out + i
-        out[O_VTR, c] = v_tr
-        out[O_W, c] = (b_B + b_F + f * inv2Zt) if torsion else 0.0
-        out[O_PDX, c] = y_probe
-        out[O_PVX, c] = v_tr
-        out[O_FBX, c] = F_x
-        out[O_VBX, c] = V_x
-        out[O_F, c] = f
-        out[O_S, c] = s
-        out[O_VC, c] = v_h + f * inv2Zeff
-        out[O_FNOM, c] = F_s
-        out[O_VB, c] = vb_s
+        w = (b_B + b_F + f * inv2Zt) if torsion else 0.0
+        _record_x(out, c, X_ROWS, v_tr, w, y_probe, v_tr, F_x, V_x, f, s, v_h + f * inv2Zeff,
+                  F_s, vb_s)
         state_out[c] = st
     cs[S_VB] = vb_s
     cs[S_F] = F_s
@@ -300,6 +266,6 @@ def _smooth(x, s0, alpha, out):
     """One-pole smoothing out[i] = s += alpha (x[i] - s) from s = s0; returns the last s."""
     s = s0
     for i in range(x.size):
-        s += alpha * (x[i] - s)
+        s = _one_pole(s, x[i], alpha)
         out[i] = s
     return s
