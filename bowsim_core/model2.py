@@ -32,37 +32,22 @@ import numpy as np
 from bowsim_core import config
 from bowsim_core.body import ModalBody
 from bowsim_core.data import load_body_table, load_stick_table
-from bowsim_core.fftconv import C_BLOCK, C_HEAD_LEN, C_N_PART, _prime, build_bank
+from bowsim_core.fftconv import build_bank
 from bowsim_core.friction import load_line_impedance
-from bowsim_core.initial import sawtooth_departures
 from bowsim_core.kernel import (
     CH_DB,
     CH_DF,
     CH_E,
     CH_TB,
     CH_TF,
-    F_FORWARD_SLIP,
-    F_MODAL,
-    F_PROBE_SIDE,
-    F_TORSION,
-    I_STATE,
     N_IS,
-    P_ALPHA,
-    P_H,
-    P_MU_D,
-    P_MU_S,
-    P_V0,
-    P_Z0,
     P_ZC,
     P_ZEFF,
-    P_ZT,
     R_PROBE,
     R_TB,
     R_TF,
     R_XB,
     R_XF,
-    S_F,
-    S_VB,
 )
 from bowsim_core.kernel2 import (
     CH_BL,
@@ -105,7 +90,6 @@ from bowsim_core.kernel2 import (
 )
 from bowsim_core.params import validate_controls
 from bowsim_core.reflection import hair_filters, string_filters
-from bowsim_core.states import STICK
 
 __all__ = ["FullModel", "uses_full_model"]
 
@@ -124,12 +108,11 @@ class FullModel:
     """
 
     def __init__(self, params, beta: float, block_override: int | None = None) -> None:
-        from bowsim_core.simulator import _Model
+        from bowsim_core.simulator import _Model, _shared_scalars
 
         validate_controls(beta=beta)
         self.params, self.beta = params, float(beta)
-        s, fr, num, feat, hp = (params.string, params.friction, params.numerics,
-                                params.features, params.hair)
+        s, num, feat, hp = params.string, params.numerics, params.features, params.hair
         self.fs, self.f0 = float(num.fs), float(s.f0)
         self.modal = feat.body != "rigid"
         dual, hair_l, stick = feat.dual_polarization, feat.hair_longitudinal, feat.stick_modes
@@ -175,20 +158,11 @@ class FullModel:
         self.bank = build_bank([(ch, f.offset, f.kernel) for ch, f in convs], N_CH,
                                block_override)
         Z0, Zt = float(s.Z0), float(s.Z_t)
-        self.pv = np.zeros(N_PV)
-        self.pv[P_Z0], self.pv[P_ZT] = Z0, Zt
+        _shared_scalars(self, N_PV, N_FLAGS, probe_finger)
         self.pv[P_ZEFF] = load_line_impedance(Z0, Zt if feat.torsion else None)  # (T1)
         self.pv[P_ZC] = load_line_impedance(Z0, Zt if feat.torsion else None,
                                             hp.Z_bL0 if hair_l else None)  # (L1)
-        self.pv[P_MU_S], self.pv[P_MU_D], self.pv[P_V0] = fr.mu_s, fr.mu_d, fr.v0
-        self.pv[P_H] = 1.0 / self.fs
-        self.pv[P_ALPHA] = _alpha(self.fs)
         self.pv[P_ZBT], self.pv[P_ZBL] = hp.Z_bt0, hp.Z_bL0
-        self.flags = np.zeros(N_FLAGS, np.int64)
-        self.flags[F_TORSION] = int(bool(feat.torsion))
-        self.flags[F_MODAL] = int(self.modal)
-        self.flags[F_FORWARD_SLIP] = int(bool(feat.forward_slip))
-        self.flags[F_PROBE_SIDE] = int(probe_finger)
         self.flags[F_DUAL] = int(dual)
         self.flags[F_HAIR_L] = int(hair_l)
         self.flags[F_STICK] = int(stick)
@@ -206,41 +180,19 @@ class FullModel:
 
     def diagnostics(self) -> dict:
         """Per-filter design diagnostics plus the convolver layout (spec §12)."""
+        from bowsim_core.simulator import _diagnostics
+
         feat = self.params.features
-        out = {"fs": self.fs, "f_c": float(self.params.numerics.f_c), "beta": self.beta,
-               "body": feat.body, "probe_delay_s": self.probe_delay_s, "filters": {},
-               "features": {"dual_polarization": feat.dual_polarization,
-                            "hair_longitudinal": feat.hair_longitudinal,
-                            "stick_modes": feat.stick_modes}}
-        for c, (_, filt) in enumerate(self._convs):
-            name = filt.diagnostics.name
-            if name in out["filters"]:
-                continue  # the Y string and Y probe reuse the X filters
-            d = filt.diagnostics.as_dict()
-            d.update(block=int(self.bank.ci[c, C_BLOCK]),
-                     direct_taps=int(self.bank.ci[c, C_HEAD_LEN]),
-                     fft_partitions=int(self.bank.ci[c, C_N_PART]))
-            out["filters"][name] = d
-        return out
+        return _diagnostics(self, [filt for _, filt in self._convs],
+                            features={"dual_polarization": feat.dual_polarization,
+                                      "hair_longitudinal": feat.hair_longitudinal,
+                                      "stick_modes": feat.stick_modes})
 
     def reset(self, v_b0: float, F0: float) -> None:
         """§11 start: sawtooth X histories, everything else (Y, hair, modes) zero, stick."""
-        b = self.bank
-        b.hist[:] = 0.0
-        b.fdl[:] = 0.0
-        b.outbuf[:] = 0.0
-        nh = b.nh
-        n = np.arange(-nh, 0)
-        d_B, d_F = sawtooth_departures(n, self.fs, self.f0, v_b0, self.beta)
-        idx = n & (nh - 1)
-        for ch, val in ((CH_DB, d_B), (CH_DF, d_F), (CH_E, -d_B)):
-            ring = b.channel(ch)
-            ring[idx] = val
-            ring[idx + nh] = val
-        _prime(b.ci, b.fdl, b.hist, nh)
-        self.cs[:] = 0.0
-        self.cs[S_VB], self.cs[S_F] = v_b0, F0
-        self.istate[I_STATE] = STICK
+        from bowsim_core.simulator import _sawtooth_start
+
+        _sawtooth_start(self, v_b0, F0)
         self._body[M_QR:M_QI + 1] = 0.0  # modal velocities q and z at rest
         self._tip[M_QR:M_QI + 1] = 0.0
 
@@ -265,10 +217,3 @@ class FullModel:
         return SignalBlock(first_sample=n0, sample_rate=self.fs, state=st,
                            **{name: out[r] for r, name in enumerate(FULL_FIELDS)})
 
-
-def _alpha(fs: float) -> float:
-    """One-pole smoothing coefficient of the controls (as the base model)."""
-    from bowsim_core.simulator import CONTROL_SMOOTHING_S
-
-    tau = CONTROL_SMOOTHING_S
-    return 1.0 - np.exp(-1.0 / (tau * fs)) if tau > 0 else 1.0

@@ -78,6 +78,7 @@ from bowsim_core.kernel import (
     S_VB,
     _kernel,
 )
+from bowsim_core.kernel2 import FULL_FIELDS
 from bowsim_core.params import validate_controls
 from bowsim_core.reflection import design_one_way, string_filters
 from bowsim_core.states import STICK
@@ -85,15 +86,8 @@ from bowsim_core.warmup import ensure_compiled
 
 __all__ = ["SignalBlock", "Run", "Simulator", "simulate", "Decimator"]
 
-OUT_FIELDS = (
-    "bow_point_velocity", "torsion_velocity",
-    "probe_displacement_x", "probe_displacement_y", "probe_velocity_x", "probe_velocity_y",
-    "bridge_force_x", "bridge_force_y", "bridge_velocity_x", "bridge_velocity_y",
-    "friction_force", "sliding_velocity", "contact_velocity", "effective_force",
-    "effective_bow_velocity", "fluctuating_force", "match_velocity", "nominal_force",
-    "nominal_bow_velocity", "beta",
-)
-"""The float fields of `SignalBlock`, in order."""
+OUT_FIELDS = FULL_FIELDS
+"""The float fields of `SignalBlock`, in order (the output rows of the full model's loop)."""
 
 CONTROL_SMOOTHING_S = 2e-3
 """Time constant (s) of the one-pole smoothing of v_b and F (spec §4.5: 1-5 ms). Constant
@@ -275,7 +269,7 @@ class _Model:
     def __init__(self, params, beta: float, block_override: int | None = None) -> None:
         validate_controls(beta=beta)
         self.params, self.beta = params, float(beta)
-        s, fr, num, feat = params.string, params.friction, params.numerics, params.features
+        s, num, feat = params.string, params.numerics, params.features
         self.fs = float(num.fs)
         self.f0 = float(s.f0)
         self.modal = feat.body != "rigid"  # core II features use model2.FullModel
@@ -296,20 +290,10 @@ class _Model:
         self.roles = roles
         self.bank = build_bank([(ch, f.offset, f.kernel) for ch, f in specs], N_CH_BASE,
                                block_override)
-        self.pv = np.zeros(N_PV)
+        _shared_scalars(self, N_PV, N_FLAGS, probe_finger)
         Z0, Zt = float(s.Z0), float(s.Z_t)
-        self.pv[P_Z0], self.pv[P_ZT] = Z0, Zt
         Zeff = 1.0 / (1.0 / Z0 + 1.0 / Zt) if feat.torsion else Z0  # (T1)
         self.pv[P_ZEFF] = self.pv[P_ZC] = Zeff  # (L1) without the longitudinal hair
-        self.pv[P_MU_S], self.pv[P_MU_D], self.pv[P_V0] = fr.mu_s, fr.mu_d, fr.v0
-        self.pv[P_H] = 1.0 / self.fs
-        tau = CONTROL_SMOOTHING_S
-        self.pv[P_ALPHA] = 1.0 - np.exp(-1.0 / (tau * self.fs)) if tau > 0 else 1.0
-        self.flags = np.zeros(N_FLAGS, np.int64)
-        self.flags[F_TORSION] = int(bool(feat.torsion))
-        self.flags[F_MODAL] = int(self.modal)
-        self.flags[F_FORWARD_SLIP] = int(bool(feat.forward_slip))
-        self.flags[F_PROBE_SIDE] = int(probe_finger)
         if self.modal:
             from bowsim_core.body import ModalBody
             from bowsim_core.data import load_body_table
@@ -338,39 +322,12 @@ class _Model:
 
     def diagnostics(self) -> dict:
         """Per-filter design diagnostics plus the convolver layout (spec §12)."""
-        from bowsim_core.fftconv import C_BLOCK, C_HEAD_LEN, C_N_PART
-
-        out = {"fs": self.fs, "f_c": float(self.params.numerics.f_c), "beta": self.beta,
-               "body": self.params.features.body, "probe_delay_s": self.probe_delay_s,
-               "filters": {}}
         filts = list(self.filters.values()) + ([self.probe] if self.probe is not None else [])
-        for c, filt in enumerate(filts):
-            name = filt.diagnostics.name
-            d = filt.diagnostics.as_dict()
-            d.update(block=int(self.bank.ci[c, C_BLOCK]),
-                     direct_taps=int(self.bank.ci[c, C_HEAD_LEN]),
-                     fft_partitions=int(self.bank.ci[c, C_N_PART]))
-            out["filters"][name] = d
-        return out
+        return _diagnostics(self, filts)
 
     def reset(self, v_b0: float, F0: float) -> None:
         """§11 start for bow speed v_b0: sawtooth X histories, everything else zero, stick."""
-        b = self.bank
-        b.hist[:] = 0.0
-        b.fdl[:] = 0.0
-        b.outbuf[:] = 0.0
-        nh = b.nh
-        n = np.arange(-nh, 0)
-        d_B, d_F = sawtooth_departures(n, self.fs, self.f0, v_b0, self.beta)
-        idx = n & (nh - 1)
-        for ch, val in ((CH_DB, d_B), (CH_DF, d_F), (CH_E, -d_B)):
-            ring = b.channel(ch)
-            ring[idx] = val
-            ring[idx + nh] = val
-        _prime(b.ci, b.fdl, b.hist, nh)
-        self.cs[:] = 0.0
-        self.cs[S_VB], self.cs[S_F] = v_b0, F0
-        self.istate[I_STATE] = STICK
+        _sawtooth_start(self, v_b0, F0)
         self.body[:2] = 0.0  # q = 0: the body starts at rest
 
     def run(self, n0: int, v_b, F, f_drive) -> SignalBlock:
@@ -384,6 +341,72 @@ class _Model:
                 out, st)
         return _signal_block(n0, self.fs, out, st, v_b, F, np.full(n, self.beta),
                              f"beta = {self.beta}")
+
+
+def _control_alpha(fs: float) -> float:
+    """One-pole smoothing coefficient of the controls at the rate fs (`CONTROL_SMOOTHING_S`)."""
+    tau = CONTROL_SMOOTHING_S
+    return 1.0 - np.exp(-1.0 / (tau * fs)) if tau > 0 else 1.0
+
+
+def _shared_scalars(model, n_pv: int, n_flags: int, probe_finger: bool) -> None:
+    """Create ``model.pv`` and ``model.flags`` (sizes of the model's loop) and fill the slots
+    both loops share: Z0, Z_t, the friction law, h, the smoothing alpha; torsion, modal
+    bridge, forward slip, probe side. The load-line impedances are the model's."""
+    s, fr, feat = model.params.string, model.params.friction, model.params.features
+    model.pv = np.zeros(n_pv)
+    model.pv[P_Z0], model.pv[P_ZT] = float(s.Z0), float(s.Z_t)
+    model.pv[P_MU_S], model.pv[P_MU_D], model.pv[P_V0] = fr.mu_s, fr.mu_d, fr.v0
+    model.pv[P_H] = 1.0 / model.fs
+    model.pv[P_ALPHA] = _control_alpha(model.fs)
+    model.flags = np.zeros(n_flags, np.int64)
+    model.flags[F_TORSION] = int(bool(feat.torsion))
+    model.flags[F_MODAL] = int(model.modal)
+    model.flags[F_FORWARD_SLIP] = int(bool(feat.forward_slip))
+    model.flags[F_PROBE_SIDE] = int(probe_finger)
+
+
+def _diagnostics(model, filts, **extra) -> dict:
+    """Per-filter design diagnostics plus the convolver layout (spec §12) of a model whose
+    convolver c runs ``filts[c]``; a filter run by several convolvers is listed once (the
+    first). ``extra`` items follow the filters."""
+    from bowsim_core.fftconv import C_BLOCK, C_HEAD_LEN, C_N_PART
+
+    out = {"fs": model.fs, "f_c": float(model.params.numerics.f_c), "beta": model.beta,
+           "body": model.params.features.body, "probe_delay_s": model.probe_delay_s,
+           "filters": {}, **extra}
+    for c, filt in enumerate(filts):
+        name = filt.diagnostics.name
+        if name in out["filters"]:
+            continue
+        d = filt.diagnostics.as_dict()
+        d.update(block=int(model.bank.ci[c, C_BLOCK]),
+                 direct_taps=int(model.bank.ci[c, C_HEAD_LEN]),
+                 fft_partitions=int(model.bank.ci[c, C_N_PART]))
+        out["filters"][name] = d
+    return out
+
+
+def _sawtooth_start(model, v_b0: float, F0: float) -> None:
+    """§11 start of a model's convolver bank and carried state for bow speed v_b0: sawtooth
+    X histories (d_B, d_F and e = -d_B), every other channel zero, smoothed controls at their
+    first values, the contact sticking. The model resets its own modal states."""
+    b = model.bank
+    b.hist[:] = 0.0
+    b.fdl[:] = 0.0
+    b.outbuf[:] = 0.0
+    nh = b.nh
+    n = np.arange(-nh, 0)
+    d_B, d_F = sawtooth_departures(n, model.fs, model.f0, v_b0, model.beta)
+    idx = n & (nh - 1)
+    for ch, val in ((CH_DB, d_B), (CH_DF, d_F), (CH_E, -d_B)):
+        ring = b.channel(ch)
+        ring[idx] = val
+        ring[idx + nh] = val
+    _prime(b.ci, b.fdl, b.hist, nh)
+    model.cs[:] = 0.0
+    model.cs[S_VB], model.cs[S_F] = v_b0, F0
+    model.istate[I_STATE] = STICK
 
 
 def _signal_block(n0: int, fs: float, out, st, v_b, F, beta, beta_note: str) -> SignalBlock:
