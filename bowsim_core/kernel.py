@@ -160,6 +160,17 @@ def _record_x(out, c, rows, v_tr, w, y_p, v_p, F_x, V_x, f, s, v_c, F_s, vb_s):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _carry_out(cs, istate, vb_s, F_s, y_px, k, x_k, prev):
+    """Store the carried state at the end of a block: the smoothed controls, the X probe
+    displacement, the loop's own slot ``k`` of ``cs`` (= x_k) and the contact state."""
+    cs[S_VB] = vb_s
+    cs[S_F] = F_s
+    cs[S_PROBE_X] = y_px
+    cs[k] = x_k
+    istate[I_STATE] = prev
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, i_x, v_pred):
     """§6.2 trapezoidal junction, modal_1d, on split real/imaginary mode arrays.
 
@@ -271,8 +282,4 @@ def _kernel(n0, v_b, F_nom, f_drive, ci, head, parts, fdl, outbuf, hist, nh, rol
         _record_x(out, i, X_ROWS, v_tr, w, y_probe, v_p, F_x, V_x, f, s, v_h + f * inv2Zeff,
                   F_s, vb_s)
         state_out[i] = st
-    cs[S_VB] = vb_s
-    cs[S_F] = F_s
-    cs[S_PROBE_X] = y_probe
-    cs[S_VPRED] = v_pred
-    istate[I_STATE] = prev
+    _carry_out(cs, istate, vb_s, F_s, y_probe, S_VPRED, v_pred, prev)

@@ -42,6 +42,7 @@ from bowsim_core.kernel import (
     S_F,
     S_PROBE_X,
     S_VB,
+    _carry_out,
     _departures,
     _one_pole,
     _push_x,
@@ -315,8 +316,4 @@ def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hi
         out[O_VMATCH, i] = V_match
         out[O_BETA, i] = beta
         state_out[i] = st
-    cs[S_VB] = vb_s
-    cs[S_F] = F_s
-    cs[S_PROBE_X] = y_px
-    cs[S_PROBE_Y] = y_py
-    istate[I_STATE] = prev
+    _carry_out(cs, istate, vb_s, F_s, y_px, S_PROBE_Y, y_py, prev)

@@ -53,6 +53,7 @@ from bowsim_core.kernel import (
     S_VPRED,
     X_ROWS,
     _body_1d,
+    _carry_out,
     _departures,
     _one_pole,
     _record_x,
@@ -92,14 +93,20 @@ def line_delays(beta, gp):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _read(ring, row, mask, p, tab):
-    """Band-limited value of ``ring[row]`` (indexed by step) at the fractional step p."""
+def _phase(p, tab):
+    """Where the band-limited kernel sits at the fractional step p: (first step, phase row j
+    of ``tab``, fraction toward row j + 1)."""
     fl = math.floor(p)
     nph = tab.shape[0] - 1
     x = (p - fl) * nph
     j = min(int(x), nph - 1)
-    fr = x - j
-    i0 = int(fl) - 3
+    return int(fl) - 3, j, x - j
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _read(ring, row, mask, p, tab):
+    """Band-limited value of ``ring[row]`` (indexed by step) at the fractional step p."""
+    i0, j, fr = _phase(p, tab)
     acc = 0.0
     for t in range(tab.shape[1]):
         w = tab[j, t] + fr * (tab[j + 1, t] - tab[j, t])
@@ -110,12 +117,7 @@ def _read(ring, row, mask, p, tab):
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _splat(ring, row, mask, p, value, tab):
     """Add ``value`` to ``ring[row]`` at the fractional step p (the transpose of `_read`)."""
-    fl = math.floor(p)
-    nph = tab.shape[0] - 1
-    x = (p - fl) * nph
-    j = min(int(x), nph - 1)
-    fr = x - j
-    i0 = int(fl) - 3
+    i0, j, fr = _phase(p, tab)
     for t in range(tab.shape[1]):
         w = tab[j, t] + fr * (tab[j + 1, t] - tab[j, t])
         ring[row, (i0 + t) & mask] += w * value
@@ -254,11 +256,7 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
         _record_x(out, c, X_ROWS, v_tr, w, y_probe, v_tr, F_x, V_x, f, s, v_h + f * inv2Zeff,
                   F_s, vb_s)
         state_out[c] = st
-    cs[S_VB] = vb_s
-    cs[S_F] = F_s
-    cs[S_PROBE_X] = y_probe
-    cs[S_VPRED] = v_pred
-    istate[I_STATE] = prev
+    _carry_out(cs, istate, vb_s, F_s, y_probe, S_VPRED, v_pred, prev)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
