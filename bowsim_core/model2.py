@@ -125,6 +125,16 @@ class FullModel:
             roles[role] = len(convs)
             convs.append((ch, filt))
 
+        def add_hair(line, r_frog, ch_frog, r_tip, ch_tip, r_tip_in, ch_tip_out):
+            """Hair line ``line`` ("t" or "l"): the frog round trip, and the tip round trip
+            (rigid tip) or, with stick modes, its contact -> tip and tip -> contact legs."""
+            add(r_frog, ch_frog, fl[f"hair_{line}_frog"])
+            if stick:
+                add(r_tip_in, ch_tip, fl[f"hair_{line}_tip_out"])
+                add(r_tip, ch_tip_out, fl[f"hair_{line}_tip_back"])
+            else:
+                add(r_tip, ch_tip, fl[f"hair_{line}_tip"])
+
         add(R_XB, CH_E if self.modal else CH_DB, fl["string_bridge"])
         add(R_XF, CH_DF, fl["string_finger"])
         if feat.torsion:
@@ -140,19 +150,9 @@ class FullModel:
             add(R_YF, CH_DFY, fl["string_finger"])
             if self.probe is not None:
                 add(R_PROBE_Y, CH_DFY if probe_finger else CH_DBY, self.probe)
-            add(R_CFR, CH_CFR, fl["hair_t_frog"])
-            if stick:
-                add(R_TIP_T, CH_CTIP, fl["hair_t_tip_out"])
-                add(R_CTIP, CH_BT, fl["hair_t_tip_back"])
-            else:
-                add(R_CTIP, CH_CTIP, fl["hair_t_tip"])
+            add_hair("t", R_CFR, CH_CFR, R_CTIP, CH_CTIP, R_TIP_T, CH_BT)
         if hair_l:  # §8
-            add(R_UFR, CH_UFR, fl["hair_l_frog"])
-            if stick:
-                add(R_TIP_L, CH_UTIP, fl["hair_l_tip_out"])
-                add(R_UTIP, CH_BL, fl["hair_l_tip_back"])
-            else:
-                add(R_UTIP, CH_UTIP, fl["hair_l_tip"])
+            add_hair("l", R_UFR, CH_UFR, R_UTIP, CH_UTIP, R_TIP_L, CH_BL)
         self.roles = roles
         self._convs = convs
         self.bank = build_bank([(ch, f.offset, f.kernel) for ch, f in convs], N_CH,
