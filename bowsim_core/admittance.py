@@ -26,7 +26,7 @@ from scipy.optimize import nnls
 from scipy.signal import find_peaks
 
 from bowsim_core.body import admittance
-from bowsim_core.data import ModalTable
+from bowsim_core.data import ModalTable, parse_number
 from bowsim_core.errors import DataFileError, ParameterError
 
 COMPONENTS = ("xx", "yy", "xy")
@@ -115,17 +115,8 @@ def _read_csv(path: Path):
         if len(cells) != len(header):
             raise DataFileError(path, lineno, f"{len(cells)} columns, the header has "
                                               f"{len(header)}")
-        values = []
-        for name, cell in zip(header, cells, strict=True):
-            try:
-                v = float(cell)
-            except ValueError:
-                raise DataFileError(path, lineno, f"column {name}: {cell!r} is not a "
-                                                  "number") from None
-            if not math.isfinite(v):
-                raise DataFileError(path, lineno, f"column {name}: {cell!r} is not finite")
-            values.append(v)
-        rows.append(values)
+        rows.append([parse_number(path, lineno, name, cell)
+                     for name, cell in zip(header, cells, strict=True)])
         lines.append(lineno)
     if header is None:
         raise DataFileError(path, None, f"empty file (expected the header {','.join(CSV_COLUMNS)})")

@@ -81,6 +81,25 @@ class ModalTable:
         return np.deg2rad(self.theta_deg)
 
 
+
+def parse_number(path, lineno: int, name: str, cell: str) -> float:
+    """One numeric CSV cell, or a `DataFileError` naming the file, line, column and value.
+
+    :param path: the file (for the message).
+    :param lineno: 1-based line number of the row.
+    :param name: the column name.
+    :param cell: the cell's text (surrounding blanks are ignored).
+    :returns: the finite value.
+    """
+    text = cell.strip()
+    try:
+        v = float(text)
+    except ValueError:
+        raise DataFileError(str(path), lineno, f"{name} = {text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise DataFileError(str(path), lineno, f"{name} = {text!r} is not finite")
+    return v
+
 def _default(name: str) -> Path:
     return Path(str(resources.files("bowsim_core") / "data" / name))
 
@@ -139,13 +158,7 @@ def _parse(path: Path, header: tuple[str, ...]) -> ModalTable:
                 raise DataFileError(str(path), lineno, "name is empty")
             cols["name"].append(row["name"])
         for key in ("f_hz", "Q", "m_kg", "theta_deg"):
-            try:
-                v = float(row[key])
-            except ValueError:
-                raise DataFileError(str(path), lineno,
-                                    f"{key} = {row[key]!r} is not a number") from None
-            if not math.isfinite(v):
-                raise DataFileError(str(path), lineno, f"{key} = {row[key]!r} is not finite")
+            v = parse_number(path, lineno, key, row[key])
             if key != "theta_deg" and v <= 0.0:
                 raise DataFileError(str(path), lineno, f"{key} = {row[key]} must be > 0")
             cols[key].append(v)

@@ -39,6 +39,7 @@ import numpy as np
 import yaml
 from scipy import signal as sps
 
+from bowsim_core.data import parse_number
 from bowsim_core.errors import DataFileError, ParameterError
 
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6}
@@ -221,17 +222,8 @@ def load_trace(path: str | os.PathLike) -> VideoTrace:
         if len(cells) != len(cols):
             raise DataFileError(path, no, f"{len(cells)} cells, expected {len(cols)} "
                                 f"({', '.join(cols)})")
-        vals = []
-        for name, cell in zip(cols, cells, strict=True):
-            try:
-                v = float(cell)
-            except ValueError:
-                raise DataFileError(path, no, f"{name} = {cell.strip()!r} is not a number"
-                                    ) from None
-            if not math.isfinite(v):
-                raise DataFileError(path, no, f"{name} = {cell.strip()!r} is not finite")
-            vals.append(v)
-        rows.append(vals)
+        rows.append([parse_number(path, no, name, cell)
+                     for name, cell in zip(cols, cells, strict=True)])
     if len(rows) < MIN_FRAMES:
         raise DataFileError(path, None, f"{len(rows)} frames; at least {MIN_FRAMES} are needed")
     data = np.array(rows, dtype=np.float64)
