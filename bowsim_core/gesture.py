@@ -529,16 +529,22 @@ class _Script:
                 self.state[q] = self.quantity(m[q], f"{field}.{q}")
         self.emit(body.line, self.held(n))
 
+    def choice(self, m: dict, key: str, field: str, allowed: tuple[str, ...],
+               default: str) -> str:
+        """The optional word ``m[key]`` (one of ``allowed``), or ``default`` when absent."""
+        if key not in m:
+            return default
+        value = m[key].value
+        if value not in allowed:
+            raise self.error(m[key].line, f"{field}.{key} = {value!r} is not one of "
+                             + ", ".join(allowed))
+        return value
+
     def _ramp(self, body: _Y, field: str, allowed: tuple, default_shape: str,
               direction: tuple[str, int] | None = None) -> None:
         m = self.mapping(body, field, ("duration",), allowed + ("shape",))
         n = self.samples(m["duration"], f"{field}.duration")
-        shape = default_shape
-        if "shape" in m:
-            shape = m["shape"].value
-            if shape not in ("linear", "exponential"):
-                raise self.error(m["shape"].line, f"{field}.shape = {shape!r} is not one of "
-                                 "linear, exponential")
+        shape = self.choice(m, "shape", field, ("linear", "exponential"), default_shape)
         given = [q for q in allowed if q in m]
         if not given:
             raise self.error(body.line, f"{field} ramps nothing; give " + " or ".join(allowed))
@@ -572,12 +578,7 @@ class _Script:
         steps = int(self.number(m["steps"], f"{field}.steps", 2, 10_000, "[2, 10000]",
                                 integer=True))
         n = self.samples(m["step_duration"], f"{field}.step_duration")
-        spacing = "log"
-        if "spacing" in m:
-            spacing = m["spacing"].value
-            if spacing not in ("log", "linear"):
-                raise self.error(m["spacing"].line, f"{field}.spacing = {spacing!r} is not "
-                                 "one of log, linear")
+        spacing = self.choice(m, "spacing", field, ("log", "linear"), "log")
         given = [q for q in QUANTITIES if q in m]
         if not given:
             raise self.error(body.line, f"{field} steps nothing; give force, velocity or beta")

@@ -156,7 +156,10 @@ def test_shipped_scripts_load():
     (START + "segments:\n  - ramp: {duration: 1, force: '1.0'}\n", 3, "is not a number"),
     (START + "segments:\n  - ramp: {duration: 1, force: 0.0, shape: exponential}\n", 3,
      "exponential ramp needs non-zero"),
-    (START + "segments:\n  - ramp: {duration: 1, force: 1, shape: cubic}\n", 3, "cubic"),
+    (START + "segments:\n  - ramp: {duration: 1, force: 1, shape: cubic}\n", 3,
+     "segments[0].ramp.shape = 'cubic' is not one of linear, exponential"),
+    (START + "segments:\n  - staircase: {steps: 3, step_duration: 0.1, force: [0.1, 1], "
+     "spacing: geo}\n", 3, "segments[0].staircase.spacing = 'geo' is not one of log, linear"),
     (START + "segments:\n  - repeat: {count: 2.5, segments: [{hold: {duration: 1}}]}\n", 3,
      "count = 2.5 is not an integer"),
     ("start: {force: 0.5, velocity: 0.05}\nsegments:\n  - hold: {duration: 1}\n", 1,
