@@ -3,8 +3,8 @@
 Base model (X string + torsion + stiffness + modal_1d), v_b = 0.05 m/s, F = 0.5 N, streamed
 in 441-sample blocks (10 ms at 44.1 kHz output, as the ROS node does). Prints one flat JSON
 object as its last line (keys documented in benchmarks/README.md): moving_beta_rtf,
-moving_beta_rtf_cpu, moving_beta_rtf_constant, moving_beta_design_ms_<end filter>,
-moving_beta_load_avg_1min.
+moving_beta_rtf_cpu, moving_beta_rtf_constant, moving_beta_rtf_lumped,
+moving_beta_design_ms_<end filter>, moving_beta_load_avg_1min.
 """
 
 from __future__ import annotations
@@ -63,6 +63,9 @@ def main() -> int:
     figures["moving_beta_rtf_cpu"] = round(SIM_S / cpu, 2)
     wall, _ = _time(params, np.full(n, 0.1))
     figures["moving_beta_rtf_constant"] = round(SIM_S / wall, 2)
+    # triangle 0.02 -> 0.05 -> 0.02: the X bridge side lumped (bowsim_core.moving)
+    wall, _ = _time(params, 0.02 + 0.03 * (1.0 - np.abs(1.0 - t)))
+    figures["moving_beta_rtf_lumped"] = round(SIM_S / wall, 2)
     for slot, name in enumerate(END_NAMES):
         end_filter(params, 0.1, slot)
         t0 = time.perf_counter()

@@ -93,3 +93,14 @@ Lorentzian tail; torsion is not dispersive)."""
 MOVING_MIN_LINE_DELAY = 4.0
 """Least fractional line delay (samples) at the bow: half the fractional-delay kernel, so
 that reads only use computed samples and writes only land in the future."""
+MOVING_LINE_HYSTERESIS = 0.1
+"""[E] The X bridge side runs as a delay line only while the bow position over the coming
+control period keeps its line delay >= MOVING_MIN_LINE_DELAY (beta >= beta_line = 0.059 at
+88.2 kHz); below, it is lumped into the bridge-end filter (§4.3.5, as in the fixed-beta path)
+and follows beta through the control-rate redesign. The line comes back once the period's
+lowest beta is >= (1 + MOVING_LINE_HYSTERESIS) beta_line, so a bow resting near beta_line
+does not switch back and forth."""
+MOVING_MIN_SHORT_DELAY = 2.0
+"""Least torsional bridge-side round trip (samples) on the moving path: the centred 4-tap
+Lagrange read needs the four steps around n - 2 D_TB to be computed. Sets beta_min =
+MOVING_MIN_SHORT_DELAY c_t / (2 L f_s) = 0.0174 at 88.2 kHz with torsion."""

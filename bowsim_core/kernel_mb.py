@@ -15,10 +15,21 @@ Each wave type has one bidirectional delay line from bridge to nut, stored as ti
   arriving at the nut (s = 1) and the torsional wave arriving at the nut (s = 2).
 * ``fo[s]``: the end-filter outputs, i.e. the waves leaving each end toward the bow, indexed
   by step; the bow *reads* its arrivals at n - D with `_read`.
-* ``thist`` (one row): the torsional departures toward the bridge. The torsional bridge-side segment
-  is 2.3-29 samples long, shorter than the 8-tap kernel's reach, so it is the §4.3.4 pure
-  (here fractional) delay: b_B[n] = -t_B(n - 2 D_tB), read directly; its loss and low-pass
-  sit in the nut-end filter, which carries the whole line's constant-Q loss.
+* ``thist``: row 0 the torsional departures toward the bridge, row 1 the X departures d_B
+  (kept for the switch back to the X bridge line, `bowsim_core.moving`). The torsional
+  bridge-side segment is 2.3-29 samples long, often shorter than the 8-tap kernel's reach, so
+  it is the §4.3.4 pure (here fractional) delay: b_B[n] = -t_B(n - 2 D_tB), read directly
+  with the 8-tap kernel when 2 D_tB >= 5 and with a centred 4-tap Lagrange interpolator
+  (`_read_short`) below; its loss and low-pass sit in the nut-end filter, which carries the
+  whole line's constant-Q loss.
+
+X bridge side, two structures (``gp[G_LUMP]``, switched at control rate by
+`bowsim_core.moving`): the delay line above, while every line delay is >= 4 samples; or, at
+small beta, *lumped*: no line, the wave d_B leaving the bow reaches the bridge junction in the
+same step (§4.3.5) and the whole bridge-side round trip is the §4.3.4 pure delay, here
+fractional: a_B[n] = sigma_B u(n - 2 D_XB) read from the end-filter input ring (sigma_B = -1
+rigid, +1 for the modal bridge's e), with its loss in the nut-end filter; the bridge-end
+filter is then idle.
 
 End filters (spec §4.3.5 lumping): the segment reflection functions with the part of their
 delay that the lines carry removed (`bowsim_core.moving.end_filter`), applied by direct
@@ -68,7 +79,8 @@ G_HXF = 2  # one-way delay kept in the X nut-end filter
 G_KAPPA = 3  # fraction of the X bridge-side delay carried by the line
 G_HXB_MIN = 4  # one-way delay kept in the X bridge-end filter at beta = 0
 G_HTF = 5  # one-way delay kept in the torsional nut-end filter
-N_GP = 6
+G_LUMP = 6  # 1.0: the X bridge side is lumped into the bridge-end filter (no line)
+N_GP = 7
 
 # --- end-filter slots -------------------------------------------------------------------------
 E_XB, E_XN, E_TN = 0, 1, 2
@@ -83,12 +95,15 @@ def line_delays(beta, gp):
     """Line delays (samples) from the bow at ``beta``: (D_XB, D_XF, 2 D_TB, D_TF).
 
     D_XB and D_XF are the X line delays to the virtual bridge and nut ends (the physical
-    delays minus what the end filters keep, see ``bowsim_core.moving``), 2 D_TB the whole
-    torsional bridge-side round trip, D_TF the torsional line delay to the nut end.
+    delays minus what the end filters keep, see ``bowsim_core.moving``; D_XB = 0 with the
+    bridge side lumped), 2 D_TB the whole torsional bridge-side round trip, D_TF the
+    torsional line delay to the nut end.
     """
     d_b = beta * gp[G_LX]
-    hold_b = gp[G_HXB_MIN] + (1.0 - gp[G_KAPPA]) * d_b
-    return (d_b - hold_b, (1.0 - beta) * gp[G_LX] - gp[G_HXF], 2.0 * beta * gp[G_LT],
+    d_xb = 0.0
+    if gp[G_LUMP] == 0.0:
+        d_xb = d_b - gp[G_HXB_MIN] - (1.0 - gp[G_KAPPA]) * d_b
+    return (d_xb, (1.0 - beta) * gp[G_LX] - gp[G_HXF], 2.0 * beta * gp[G_LT],
             (1.0 - beta) * gp[G_LT] - gp[G_HTF])
 
 
@@ -112,6 +127,18 @@ def _read(ring, row, mask, p, tab):
         w = tab[j, t] + fr * (tab[j + 1, t] - tab[j, t])
         acc += w * ring[row, (i0 + t) & mask]
     return acc
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _read_short(ring, row, mask, p, n):
+    """Value of ``ring[row]`` at the fractional step p <= n - 2 from steps <= n - 1 only: the
+    cubic Lagrange interpolator on the four steps around p (centred for p <= n - 2)."""
+    i0 = min(math.floor(p) - 1, n - 4)
+    x = p - i0
+    return (-(x - 1.0) * (x - 2.0) * (x - 3.0) / 6.0 * ring[row, i0 & mask]
+            + x * (x - 2.0) * (x - 3.0) / 2.0 * ring[row, (i0 + 1) & mask]
+            - x * (x - 1.0) * (x - 3.0) / 2.0 * ring[row, (i0 + 2) & mask]
+            + x * (x - 1.0) * (x - 2.0) / 6.0 * ring[row, (i0 + 3) & mask])
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
@@ -144,15 +171,19 @@ def _lines(n, beta, d_B, d_F, t_B, t_F, torsion, jmode, rail, uh, fo, thist, fk,
     """
     mask = rail.shape[1] - 1
     nu = uh.shape[1] // 2
+    lumped = gp[G_LUMP] != 0.0
     dxb, dxf, _, dtf = line_delays(beta, gp)
-    _splat(rail, 0, mask, n + dxb, d_B, tab)
+    if not lumped:
+        _splat(rail, 0, mask, n + dxb, d_B, tab)
     _splat(rail, 1, mask, n + dxf, d_F, tab)
+    nt = n & (thist.shape[1] - 1)
+    thist[1, nt] = d_B
     if torsion:
         _splat(rail, 2, mask, n + dtf, t_F, tab)
-        thist[0, n & (thist.shape[1] - 1)] = t_B
+        thist[0, nt] = t_B
     # bridge junction on the wave arriving at the virtual bridge (§6.2)
     k = n & mask
-    i_x = rail[0, k]
+    i_x = d_B if lumped else rail[0, k]
     rail[0, k] = 0.0
     if jmode == J_MODAL:
         qr, qi, Er, Ei, gr, gi = body[0], body[1], body[2], body[3], body[4], body[5]
@@ -175,7 +206,7 @@ def _lines(n, beta, d_B, d_F, t_B, t_F, torsion, jmode, rail, uh, fo, thist, fk,
     # end-filter outputs at step n + 1, cross-faded over the control period (§4.5)
     k1 = n + 1
     n_end = N_ENDS if torsion else 2
-    for s in range(n_end):
+    for s in range(1 if lumped else 0, n_end):
         w = 1.0
         if fade[s, 0] != 0:
             w = min(1.0, (k1 - fade[s, 1]) / fade[s, 2])
@@ -224,6 +255,10 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
     prev = istate[I_STATE]
     mask = rail.shape[1] - 1
     tmask = thist.shape[1] - 1
+    lumped = gp[G_LUMP] != 0.0  # changes only between calls (control rate)
+    sigma_B = -1.0 if jmode == J_RIGID else 1.0  # lumped X bridge side (§4.3.4)
+    sinc_min = config.MOVING_MIN_LINE_DELAY + 1.0  # 2 D_TB at which the 8-tap read fits
+    umask = uh.shape[1] // 2 - 1
     for i in range(v_b.size):
         n = n0 + i
         bt = beta[i]
@@ -232,12 +267,18 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
         F_s = _one_pole(F_s, F_nom[i], alpha)
         # 2. arrivals at the bow, read at the fractional positions (§4.5)
         dxb, dxf, dtb2, dtf = line_delays(bt, gp)
-        a_B = _read(fo, E_XB, mask, n - dxb, tab)
+        if lumped:
+            a_B = sigma_B * _read(uh, E_XB, umask, n - 2.0 * bt * gp[G_LX], tab)
+        else:
+            a_B = _read(fo, E_XB, mask, n - dxb, tab)
         a_F = _read(fo, E_XN, mask, n - dxf, tab)
         b_B = 0.0
         b_F = 0.0
         if torsion:
-            b_B = -_read(thist, 0, tmask, n - dtb2, tab)
+            if dtb2 >= sinc_min:
+                b_B = -_read(thist, 0, tmask, n - dtb2, tab)
+            else:
+                b_B = -_read_short(thist, 0, tmask, n - dtb2, n)
             b_F = _read(fo, E_TN, mask, n - dtf, tab)
         # 4. X friction on the load line (L1)
         v_h = a_B + a_F + b_B + b_F

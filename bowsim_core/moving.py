@@ -22,16 +22,36 @@ each end filter keeps part of the segment's delay:
   physical rate;
 * X bridge end: ``MOVING_HOLD_X_BRIDGE_MIN`` + (1 - ``MOVING_KAPPA_X_BRIDGE``) beta L f_s/c0
   (7 + 0.38 D_B samples); this share of the bridge-side geometry follows beta only through
-  the control-rate redesign (cross-faded);
+  the control-rate redesign (cross-faded). The X line then carries 0.62 D_B - 7 samples,
+  which must be >= 4 (half the kernel): beta >= beta_line = 0.059 at 88.2 kHz
+  (`line_beta`). Below, the X bridge side is *lumped* (§4.3.5: the bow's departure reaches
+  the bridge junction in the same step) and its round trip (at most 35 samples) is the
+  §4.3.4 short-segment form, a pure delay, here fractional (read with the 8-tap kernel at
+  n - 2 beta L f_s/c0, so it follows beta every step), with no low-pass and no loss; the
+  X nut-end filter then carries the whole string's constant-Q loss (Q' = Q l_F / L, the
+  §4.3.4 partner correction with the delay kept exact). The fixed-beta path itself falls back
+  to §4.3.4 for the bridge side at beta = 0.017-0.018, 0.024-0.028 and 0.034-0.036 (the
+  designs fail the passivity test there). The structure is chosen at each control period
+  from the lowest beta of that period, with hysteresis (``MOVING_LINE_HYSTERESIS``). A
+  switch re-times the bridge-side content once by the line delay D_XB (4-5 samples, about
+  50 us): line -> lumped drops the departures still on the line, lumped -> line lays the
+  last departures into it again (`MovingModel.switches` counts them);
 * torsion: the bridge-side segment (2.3-29 samples) is a pure fractional delay (§4.3.4 form,
   no loss, no low-pass; its loss goes to the nut-end filter, which then carries the whole
-  line's constant-Q loss); the nut end keeps ``MOVING_HOLD_T_NUT`` samples.
+  line's constant-Q loss), read with the 8-tap kernel when it is >= 5 samples and with a
+  centred 4-tap Lagrange interpolator down to ``MOVING_MIN_SHORT_DELAY`` = 2 samples; the nut
+  end keeps ``MOVING_HOLD_T_NUT`` samples.
 
-Every fractional line delay must be >= 4 samples (half the kernel): beta >= 0.059 at
-88.2 kHz (`beta_range`; the X bridge side sets it); smaller beta raises ParameterError. The
-bridge signals lead physical time by the one-way delay kept in the bridge-end filter
-(7 + 0.38 D_B samples) instead of tau_B/2. The probe reports the bow-point velocity
-(``diagnostics["probe_delay_s"] = 0``): the fixed-beta probe filter assumes a fixed bow.
+Every control-rate decision must see the whole period it governs, and a streamed run must
+make the same decisions however it is cut into blocks, so the smoothed beta reaches the
+kernel one control period (256 steps, 2.9 ms) late; the ``beta`` output is the delayed one.
+Range (`beta_range`): beta >= 0.0174 at 88.2 kHz with torsion (its short read), else the
+lumped X round trip must be >= 5 samples for the 8-tap read (0.0083); smaller beta raises
+ParameterError.
+The bridge signals lead physical time by the one-way delay kept in the bridge-end filter
+(7 + 0.38 D_B samples with the line, tau_B/2 lumped) instead of tau_B/2. The probe reports
+the bow-point velocity (``diagnostics["probe_delay_s"] = 0``): the fixed-beta probe filter
+assumes a fixed bow.
 """
 
 from __future__ import annotations
@@ -57,6 +77,7 @@ from bowsim_core.kernel import (
     S_VB,
 )
 from bowsim_core.kernel_mb import (
+    E_TN,
     E_XB,
     E_XN,
     G_HTF,
@@ -64,10 +85,13 @@ from bowsim_core.kernel_mb import (
     G_HXF,
     G_KAPPA,
     G_LT,
+    G_LUMP,
     G_LX,
     N_ENDS,
     N_GP,
+    _fir,
     _kernel_mb,
+    _phase,
     _preroll,
     _smooth,
     line_delays,
@@ -75,7 +99,7 @@ from bowsim_core.kernel_mb import (
 from bowsim_core.reflection import _design
 from bowsim_core.states import STICK
 
-__all__ = ["frac_delay_table", "end_filter", "beta_range", "MovingModel"]
+__all__ = ["frac_delay_table", "end_filter", "beta_range", "line_beta", "MovingModel"]
 
 
 def frac_delay_table(taps: int = config.FRAC_DELAY_TAPS,
@@ -96,7 +120,7 @@ def frac_delay_table(taps: int = config.FRAC_DELAY_TAPS,
     return np.ascontiguousarray(tab / tab.sum(axis=1, keepdims=True))
 
 
-def _geometry(params) -> np.ndarray:
+def _geometry(params, lumped: bool = False) -> np.ndarray:
     s, num = params.string, params.numerics
     gp = np.zeros(N_GP)
     gp[G_LX] = s.L * num.fs / s.c0
@@ -105,17 +129,24 @@ def _geometry(params) -> np.ndarray:
     gp[G_KAPPA] = config.MOVING_KAPPA_X_BRIDGE
     gp[G_HXB_MIN] = config.MOVING_HOLD_X_BRIDGE_MIN
     gp[G_HTF] = config.MOVING_HOLD_T_NUT
+    gp[G_LUMP] = float(lumped)
     return gp
 
 
+def line_beta(params) -> float:
+    """Least beta at which the X bridge side runs as a delay line (its line delay >= 4)."""
+    gp = _geometry(params)
+    return (config.MOVING_MIN_LINE_DELAY + gp[G_HXB_MIN]) / (gp[G_KAPPA] * gp[G_LX])
+
+
 def beta_range(params) -> tuple[float, float]:
-    """Admissible [beta_min, beta_max) of the moving-bow path (every line delay >= 4 samples)."""
+    """Admissible [beta_min, beta_max) of the moving-bow path (module docstring)."""
     gp = _geometry(params)
     d = config.MOVING_MIN_LINE_DELAY
-    lo = (d + gp[G_HXB_MIN]) / (gp[G_KAPPA] * gp[G_LX])
+    lo = (d + 1.0) / (2.0 * gp[G_LX])  # the lumped X bridge side's direct read
     hi = 1.0 - (d + gp[G_HXF]) / gp[G_LX]
     if params.features.torsion:
-        lo = max(lo, (d + 1.0) / (2.0 * gp[G_LT]))  # the direct round-trip read
+        lo = max(lo, config.MOVING_MIN_SHORT_DELAY / (2.0 * gp[G_LT]))  # the short read
         hi = min(hi, 1.0 - (d + gp[G_HTF]) / gp[G_LT])
     return lo * (1.0 + 1e-9), min(hi, 0.5)
 
@@ -124,28 +155,32 @@ END_NAMES = ("string_bridge_end", "string_nut_end", "torsion_nut_end")
 """Names of the end filters, in slot order (``bowsim_core.kernel_mb.E_*``)."""
 
 
-def end_filter(params, beta: float, slot: int):
+def end_filter(params, beta: float, slot: int, lumped: bool = False):
     """End filter ``slot`` of the moving-bow lines at ``beta`` (module docstring).
 
     The segment's reflection function (§4.3.1-4.3.2, same checks) with the delay the line
-    carries removed: slot 0 the X bridge end (sigma = -1 rigid, +1 modal), 1 the X nut end,
+    carries removed: slot 0 the X bridge end (sigma = -1 rigid, +1 modal; none if
+    ``lumped``), 1 the X nut end (with ``lumped``, the whole string's loss, Q' = Q l_F / L),
     2 the torsional nut end (whole-line loss, Q' = Q_t l_F / L).
 
     :raises ParameterError: if the design fails §4.3.2 at this beta.
     """
     s, num, feat = params.string, params.numerics, params.features
     fs, f_c, N = num.fs, num.f_c, config.MOVING_FFT_LENGTH
-    dxb, dxf, _, dtf = line_delays(float(beta), _geometry(params))
+    dxb, dxf, _, dtf = line_delays(float(beta), _geometry(params, lumped))
     l_B, l_F = beta * s.L, (1.0 - beta) * s.L
     stiff = (s.T, s.B, s.m_s) if feat.bending_stiffness else None
     f_ref = s.c0 / (2.0 * s.L)
     name = END_NAMES[slot]
     if slot == E_XB:
+        if lumped:
+            raise ValueError("the lumped X bridge side has no end filter")
         sigma_B = -1.0 if feat.body == "rigid" else 1.0
         f = _design(name, 2.0 * l_B, s.c0, s.Q, sigma_B, fs, f_c, f_ref, stiff, N, None, l_B,
                     advance_s=2.0 * dxb / fs)
     elif slot == E_XN:
-        f = _design(name, 2.0 * l_F, s.c0, s.Q, -1.0, fs, f_c, f_ref, stiff, N, None, l_F,
+        Q, q_line = (s.Q * l_F / s.L, s.Q) if lumped else (s.Q, None)
+        f = _design(name, 2.0 * l_F, s.c0, Q, -1.0, fs, f_c, f_ref, stiff, N, q_line, l_F,
                     advance_s=2.0 * dxf / fs)
     else:
         f = _design(name, 2.0 * l_F, s.c_t, s.Q_t * l_F / s.L, -1.0, fs, f_c,
@@ -166,6 +201,8 @@ class MovingModel:
 
     :param base: the fixed-beta `bowsim_core.simulator._Model` of the same parameters (its
         scalar parameters, flags and body tables are shared).
+
+    Attributes: ``switches`` counts the X bridge side's structure changes (line <-> lumped).
     """
 
     def __init__(self, base) -> None:
@@ -178,13 +215,14 @@ class MovingModel:
         self.gp = _geometry(self.params)
         self.tab = frac_delay_table()
         self.beta_min, self.beta_max = beta_range(self.params)
+        self.beta_line = line_beta(self.params)
         reach = config.FRAC_DELAY_TAPS + 8
         nr = 1 << int(np.ceil(np.log2(max(self.gp[G_LX], self.gp[G_LT]) + reach)))
         nt = 1 << int(np.ceil(np.log2(2.0 * 0.5 * self.gp[G_LT] + reach)))
         nu = config.MOVING_FFT_LENGTH  # every end filter ends before N/2
         self.rail = np.zeros((N_ENDS, nr))
         self.fo = np.zeros((N_ENDS, nr))
-        self.thist = np.zeros((1, nt))
+        self.thist = np.zeros((2, nt))
         self.uh = np.zeros((N_ENDS, 2 * nu))
         self.fk = np.zeros((N_ENDS, 2, nu // 2))
         self.fi = np.zeros((N_ENDS, 2, 2), np.int64)
@@ -192,16 +230,23 @@ class MovingModel:
         self.cs = np.zeros(N_CS)
         self.istate = np.zeros(N_IS, np.int64)
         self.beta_s = self.beta0  # smoothed beta (carried)
+        self.pending = np.full(config.MOVING_CONTROL_PERIOD, self.beta0)  # delayed beta
         self.n_ends = N_ENDS if self.torsion else 2
         self.design_beta = [None] * self.n_ends
         self.filters = [None] * self.n_ends
-        self._cache: dict[tuple[int, float], object] = {}
+        self.switches = 0
+        self._cache: dict[tuple[int, float, bool], object] = {}
+
+    @property
+    def lumped(self) -> bool:
+        """Whether the X bridge side is lumped into the bridge-end filter (no line)."""
+        return bool(self.gp[G_LUMP])
 
     # --- end filters ----------------------------------------------------------------------
     def _designed(self, slot: int, beta_q: float):
-        key = (slot, beta_q)
+        key = (slot, beta_q, slot != E_TN and self.lumped)
         if key not in self._cache:
-            self._cache[key] = end_filter(self.params, beta_q, slot)
+            self._cache[key] = end_filter(self.params, beta_q, slot, key[2])
         return self._cache[key]
 
     def _install(self, slot: int, which: int, f) -> None:
@@ -213,10 +258,54 @@ class MovingModel:
         q = quantum(slot)
         return float(min(max(round(beta / q) * q, self.beta_min), self.beta_max - q))
 
-    def _control(self, n: int, beta: float) -> None:
-        """Control-rate update at the period start n, per end: finish the last fade, start a
-        new one if the smoothed beta, quantised for that end, moved."""
-        for slot in range(self.n_ends):
+    def _put(self, slot: int, beta: float) -> None:
+        """Design end ``slot`` at ``beta`` and install it without a fade."""
+        self.design_beta[slot] = self._quantize(slot, beta)
+        self.filters[slot] = self._designed(slot, self.design_beta[slot])
+        self._install(slot, 0, self.filters[slot])
+        self._install(slot, 1, self.filters[slot])
+        self.fade[slot] = 0
+
+    def _slots(self) -> range:
+        """The end filters in use (the bridge end is idle with the X bridge side lumped)."""
+        return range(1 if self.lumped else 0, self.n_ends)
+
+    def _switch(self, n: int, beta: float) -> None:
+        """Change the X bridge side's structure at step n (module docstring)."""
+        mask = self.rail.shape[1] - 1
+        self.gp[G_LUMP] = 0.0 if self.lumped else 1.0
+        self.switches += 1
+        for slot in (E_XN,) if self.lumped else (E_XB, E_XN):
+            self._put(slot, beta)
+        if self.lumped:  # drop what is still on the line; the bridge end goes idle
+            self.rail[0] = 0.0
+            self.design_beta[E_XB] = self.filters[E_XB] = None
+            self.fade[E_XB] = 0
+            return
+        # lay the last departures into the line again, into the steps not yet reached, and
+        # compute the bridge-end outputs that the first reads at n - D_XB touch
+        d_xb = line_delays(beta, self.gp)[0]
+        tm = self.thist.shape[1] - 1
+        back = int(np.ceil(d_xb)) + 4
+        for m in range(n - back, n):
+            i0, j, fr = _phase(m + d_xb, self.tab)
+            w = self.tab[j] + fr * (self.tab[j + 1] - self.tab[j])
+            for t in range(w.size):
+                if i0 + t >= n:
+                    self.rail[0, (i0 + t) & mask] += w[t] * self.thist[1, m & tm]
+        nu = self.uh.shape[1] // 2
+        for m in range(n - back, n + 1):
+            self.fo[E_XB, m & mask] = _fir(self.fk, self.fi, E_XB, 1, self.uh, nu, m)
+
+    def _control(self, n: int, beta: float, beta_low: float) -> None:
+        """Control-rate update at the period start n, with ``beta`` the (delayed, smoothed)
+        bow position at n and ``beta_low`` its lowest value over the period: choose the X
+        bridge side's structure, then per end finish the last fade and start a new one if
+        the bow position, quantised for that end, moved."""
+        edge = self.beta_line * (1.0 + config.MOVING_LINE_HYSTERESIS * self.lumped)
+        if (beta_low < edge) != self.lumped:
+            self._switch(n, beta)
+        for slot in self._slots():
             if self.fade[slot, 0]:
                 self.fk[slot, 0] = self.fk[slot, 1]
                 self.fi[slot, 0] = self.fi[slot, 1]
@@ -231,13 +320,13 @@ class MovingModel:
     def _start_lines(self, beta: float) -> None:
         for a in (self.rail, self.fo, self.thist, self.uh):
             a[:] = 0.0
-        for slot in range(self.n_ends):
-            self.design_beta[slot] = self._quantize(slot, beta)
-            self.filters[slot] = self._designed(slot, self.design_beta[slot])
-            self._install(slot, 0, self.filters[slot])
-            self._install(slot, 1, self.filters[slot])
-        self.fade[:] = 0
+        self.gp[G_LUMP] = float(beta < self.beta_line)
+        self.design_beta = [None] * self.n_ends
+        self.filters = [None] * self.n_ends
+        for slot in self._slots():
+            self._put(slot, beta)
         self.beta_s = float(beta)
+        self.pending[:] = beta
 
     def _lay(self, n0: int, beta: float, d_B, d_F, t_B, t_F) -> None:
         _preroll(n0, beta, d_B, d_F, t_B, t_F, self.torsion, self.modal, self.rail, self.uh,
@@ -287,33 +376,38 @@ class MovingModel:
             i = int(np.argmax(bad))
             raise ParameterError(
                 f"beta[{i}]", float(beta[i]), f"[{self.beta_min:.4g}, {self.beta_max:.4g})",
-                "the moving-bow path (spec §4.5) needs every fractional line delay >= "
-                f"{config.MOVING_MIN_LINE_DELAY:g} samples (half the fractional-delay kernel)")
+                "the moving-bow path (spec §4.5): the torsional bridge-side round trip must be "
+                f">= {config.MOVING_MIN_SHORT_DELAY:g} samples, the X one >= N_MIN = "
+                f"{config.N_MIN} samples, and the nut-side line delays >= "
+                f"{config.MOVING_MIN_LINE_DELAY:g} samples")
 
     def run(self, n0: int, v_b, F, f_drive, beta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance by len(v_b) steps from global step n0 with raw bow positions ``beta``
         (checked by `check_beta`).
 
-        Returns (kernel output rows, states, smoothed beta per step).
+        Returns (kernel output rows, states, the bow position used per step: smoothed and
+        one control period late, module docstring).
         """
         n = v_b.size
-        bs = np.empty(n)
-        self.beta_s = _smooth(beta, self.beta_s, self.pv[P_ALPHA], bs)
+        period = config.MOVING_CONTROL_PERIOD
+        bs = np.empty(n + period)
+        bs[:period] = self.pending
+        self.beta_s = _smooth(beta, self.beta_s, self.pv[P_ALPHA], bs[period:])
+        self.pending = bs[n:].copy()
         out = np.empty((len(KERNEL_FIELDS), n))
         st = np.empty(n, np.uint8)
-        period = config.MOVING_CONTROL_PERIOD
         pos = 0
         while pos < n:
             g = n0 + pos
-            if g % period == 0:
-                self._control(g, float(bs[pos]))
+            if g % period == 0:  # the whole period's beta is known (one period late)
+                self._control(g, float(bs[pos]), float(bs[pos:pos + period].min()))
             end = min(n, pos + period - g % period)
             _kernel_mb(g, v_b[pos:end], F[pos:end], bs[pos:end], f_drive[pos:end], self.rail,
                        self.uh, self.fo, self.thist, self.fk, self.fi, self.fade, self.gp,
                        self.tab, self.pv, self.flags, self.cs, self.istate, self.body, out,
                        st, pos)
             pos = end
-        return out, st, bs
+        return out, st, bs[:n]
 
     def diagnostics(self) -> dict:
         """End-filter design diagnostics at the current design beta, and the line layout."""
@@ -322,8 +416,13 @@ class MovingModel:
                 "moving_beta": {"design_beta": list(self.design_beta),
                                 "beta_min": self.beta_min,
                                 "beta_max": self.beta_max,
+                                "beta_line": self.beta_line,
+                                "x_bridge_lumped": self.lumped,
+                                "structure_switches": self.switches,
+                                "beta_delay_steps": config.MOVING_CONTROL_PERIOD,
                                 "control_period": config.MOVING_CONTROL_PERIOD,
                                 "kernel_taps": config.FRAC_DELAY_TAPS,
                                 "kernel_phases": config.FRAC_DELAY_PHASES,
                                 "designs_cached": len(self._cache)},
-                "filters": {f.diagnostics.name: f.diagnostics.as_dict() for f in self.filters}}
+                "filters": {f.diagnostics.name: f.diagnostics.as_dict() for f in self.filters
+                            if f is not None}}

@@ -503,7 +503,11 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     ``bowsim_core.moving.end_filter`` (shared, as ``kernel_naive`` shares the string
     filters), the control rate and the cross-fades are written out per step and end, the bridge is
     `_Modes` with the X-projected masses and theta = 0, and the friction is ``solve_contact``
-    run as plain Python. ``beta`` is the raw bow position per step (smoothed here).
+    run as plain Python. ``beta`` is the raw bow position per step (smoothed here, then used
+    one control period late). The X bridge side is a line or lumped (no line, the whole round
+    trip in the bridge-end filter), chosen per control period from the period's lowest beta
+    with the hysteresis of ``config.MOVING_LINE_HYSTERESIS``; the torsional bridge-side read
+    is the cubic Lagrange interpolator below 5 samples.
 
     Returns a dict of arrays named like ``SignalBlock`` fields (X signals) plus ``state``
     and ``beta`` (smoothed).
@@ -524,13 +528,18 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     nph = tab.shape[0] - 1
     LX, LT = s.L * fs / s.c0, s.L * fs / s.c_t
     lo, hi = beta_range(params)
+    b_line = (config.MOVING_MIN_LINE_DELAY + config.MOVING_HOLD_X_BRIDGE_MIN) / (
+        config.MOVING_KAPPA_X_BRIDGE * s.L * fs / s.c0)
     M = config.MOVING_CONTROL_PERIOD
     quanta = (config.MOVING_BETA_QUANTUM, config.MOVING_BETA_QUANTUM_NUT,
               config.MOVING_BETA_QUANTUM_NUT)  # X bridge end, X nut end, torsional nut end
 
+    lump = [False]  # the X bridge side's structure (a list: changed inside functions)
+
     def delays(b):  # one-way line delays to the virtual ends; 2 D_TB (module kernel_mb)
         hold_b = config.MOVING_HOLD_X_BRIDGE_MIN + (1 - config.MOVING_KAPPA_X_BRIDGE) * b * LX
-        return (b * LX - hold_b, (1 - b) * LX - config.MOVING_HOLD_X_NUT * LX, 2 * b * LT,
+        return (0.0 if lump[0] else b * LX - hold_b,
+                (1 - b) * LX - config.MOVING_HOLD_X_NUT * LX, 2 * b * LT,
                 (1 - b) * LT - config.MOVING_HOLD_T_NUT)
 
     def weights(p):  # taps at floor(p) - 3 .. floor(p) + 4 for the fractional step p
@@ -543,6 +552,7 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     B0 = P + config.MOVING_FFT_LENGTH  # array index of step 0 (room for the filters' reach)
     N = B0 + n_steps + 1000
     TB, TN, TTN = np.zeros(N), np.zeros(N), np.zeros(N)  # waves arriving at the ends
+    dB = np.zeros(N)  # X departures toward the bridge
     uB, uN, uTN = np.zeros(N), np.zeros(N), np.zeros(N)  # end-filter inputs
     FB, FN, FTN = np.zeros(N), np.zeros(N), np.zeros(N)  # end-filter outputs
     tB = np.zeros(N)  # torsional departures toward the bridge
@@ -551,9 +561,18 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
         i0, w = weights(p + B0)
         return float(np.dot(w, arr[i0:i0 + 8]))
 
-    def splat(arr, p, v):
+    def splat(arr, p, v, first=0):  # only into indices >= first
         i0, w = weights(p + B0)
-        arr[i0:i0 + 8] += w * v
+        for t in range(8):
+            if i0 + t >= first:
+                arr[i0 + t] += w[t] * v
+
+    def read_short(arr, p, n):  # cubic Lagrange on four computed steps around p
+        i0 = min(math.floor(p) - 1, n - 4)
+        x = p - i0
+        w = [-(x - 1) * (x - 2) * (x - 3) / 6, x * (x - 2) * (x - 3) / 2,
+             -x * (x - 1) * (x - 3) / 2, x * (x - 1) * (x - 2) / 6]
+        return float(np.dot(w, arr[B0 + i0:B0 + i0 + 4]))
 
     def quant(b, e):
         q = quanta[e]
@@ -574,12 +593,14 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     def lines(n, b, d_B, d_F, t_B, t_F, live, fades):
         k = B0 + n
         dxb, dxf, _, dtf = delays(b)
-        splat(TB, n + dxb, d_B)
+        if not lump[0]:
+            splat(TB, n + dxb, d_B)
         splat(TN, n + dxf, d_F)
+        dB[k] = d_B
         if torsion:
             splat(TTN, n + dtf, t_F)
             tB[k] = t_B
-        i_x = TB[k]
+        i_x = d_B if lump[0] else TB[k]
         if modal and live:
             Fb, Vb = body.step([i_x, 0.0])
             F_x, V_x, uB[k] = Fb[0], Vb[0], Vb[0] - i_x
@@ -587,18 +608,26 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
             F_x, V_x, uB[k] = 2 * s.Z0 * i_x, 0.0, (-i_x if modal else i_x)
         uN[k], uTN[k] = TN[k], TTN[k]
         for (u, y), (old, new, start) in zip(ends, fades, strict=True):
+            if new is None:  # the idle X bridge end
+                continue
             w = min(1.0, (n + 1 - start) / M)
             y_new = fir(new, u, k + 1)
             y[k + 1] = y_new if w >= 1.0 else fir(old, u, k + 1) + w * (
                 y_new - fir(old, u, k + 1))
         return F_x, V_x
 
+    def design_taps(e, b):  # the X bridge end is idle (None) while lumped
+        if lump[0] and e == 0:
+            return None
+        return end_filter(params, b, e, lump[0] and e < 2).taps()
+
     b0 = float(beta[0])
     vb0 = float(v_b[0])
+    lump[0] = b0 < b_line
     design = [quant(b0, e) for e in range(len(ends))]
     fades = []  # per end: (old taps, new taps, step at which the fade started)
     for e in range(len(ends)):
-        r = end_filter(params, design[e], e).taps()
+        r = design_taps(e, design[e])
         fades.append((r, r, -(10 ** 9)))
     for i in range(P):  # §11: sawtooth departures for t < 0
         t = (i - P) / fs
@@ -608,7 +637,12 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     Z0, Zt = s.Z0, s.Z_t
     Zc = 1 / (1 / Z0 + 1 / Zt) if torsion else Z0
     alpha = 1 - math.exp(-1 / (smoothing_s * fs)) if smoothing_s > 0 else 1.0
-    vb_s, F_s, b_s = vb0, float(F[0]), b0
+    b_used = np.full(n_steps + M, b0)  # smoothed beta, used one control period late
+    b_s = b0
+    for n in range(n_steps):
+        b_s += alpha * (beta[n] - b_s)
+        b_used[n + M] = b_s
+    vb_s, F_s = vb0, float(F[0])
     prev = STICK
     y = 0.0
     names = ("bow_point_velocity", "torsion_velocity", "probe_displacement_x",
@@ -619,18 +653,42 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     for n in range(n_steps):
         vb_s += alpha * (v_b[n] - vb_s)
         F_s += alpha * (F[n] - F_s)
-        b_s += alpha * (beta[n] - b_s)
-        if n % M == 0:  # control rate: redesign an end whose quantised beta moved, fade it
+        b_s = b_used[n]
+        if n % M == 0:  # control rate: the X bridge side's structure, then the redesigns
+            low = b_used[n:n + M].min()
+            if (low < b_line * (1.1 if lump[0] else 1.0)) != lump[0]:
+                assert config.MOVING_LINE_HYSTERESIS == 0.1
+                lump[0] = not lump[0]
+                for e in (0, 1):  # both X ends, designed anew without a fade
+                    design[e] = quant(b_s, e)
+                    r = design_taps(e, design[e])
+                    fades[e] = (r, r, -(10 ** 9))
+                k = B0 + n
+                if lump[0]:  # the line's content is dropped
+                    TB[k:] = 0.0
+                else:  # the last departures are laid into the line again (steps >= n)
+                    dxb = delays(b_s)[0]
+                    back = math.ceil(dxb) + 4
+                    for m in range(n - back, n):
+                        splat(TB, m + dxb, dB[B0 + m], first=k)
+                    for m in range(n - back, n + 1):  # the outputs the first reads touch
+                        FB[B0 + m] = fir(fades[0][1], uB, B0 + m)
             for e in range(len(ends)):
                 old, new, start = fades[e]
                 fades[e] = (new, new, start)
                 if quant(b_s, e) != design[e]:
                     design[e] = quant(b_s, e)
-                    fades[e] = (new, end_filter(params, design[e], e).taps(), n)
+                    fades[e] = (new, design_taps(e, design[e]), n)
         dxb, dxf, dtb2, dtf = delays(b_s)
-        a_B = read(FB, n - dxb)
+        if lump[0]:  # §4.3.4 pure (fractional) delay of the whole bridge-side round trip
+            a_B = (1.0 if modal else -1.0) * read(uB, n - 2 * b_s * LX)
+        else:
+            a_B = read(FB, n - dxb)
         a_F = read(FN, n - dxf)
-        b_B = -read(tB, n - dtb2) if torsion else 0.0
+        if torsion:
+            b_B = -read(tB, n - dtb2) if dtb2 >= 5 else -read_short(tB, n - dtb2, n)
+        else:
+            b_B = 0.0
         b_F = read(FTN, n - dtf) if torsion else 0.0
         v_h = a_B + a_F + b_B + b_F
         f, s_, st = solve(v_h - vb_s, Zc, max(0.0, F_s), prev, fr.mu_s, fr.mu_d, fr.v0,

@@ -12,9 +12,10 @@ import importlib.util
 import numpy as np
 import pytest
 
-from bowsim_core.classifier import classify_run
+from bowsim_core import config
+from bowsim_core.classifier import classify_run, classify_window
 from bowsim_core.errors import ParameterError
-from bowsim_core.moving import beta_range, frac_delay_table
+from bowsim_core.moving import beta_range, frac_delay_table, line_beta
 from bowsim_core.params import ModelParams
 from bowsim_core.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator, simulate
 from bowsim_core.states import FREE, STICK
@@ -49,12 +50,14 @@ def _metrics(p, blk, beta):
     return lab.regime, fs / tau, float(np.mean(blk.state[sl] != STICK)), a1
 
 
-@pytest.mark.parametrize("body,beta", [("modal_1d", 0.1), ("rigid", 0.07)])
+@pytest.mark.parametrize("body,beta", [("modal_1d", 0.1), ("rigid", 0.07), ("modal_1d", 0.03)])
 def test_constant_beta_reproduces_the_fixed_path(body, beta):
     """(1) Same regime, f1 within 0.2 %, slip duty within 5 %, |F_br fundamental| within 3 %
     of the fixed-beta path, 0.6 s runs at F = 0.4 F_max (measured: f1 -0.009 % / -0.0003 %,
     duty -0.01 % / -0.43 %, amplitude +0.19 % / -0.15 %). Not bit-identical: the moving path
-    splits each round trip into fractional line delays and an end filter."""
+    splits each round trip into fractional line delays and an end filter. At beta = 0.03 the
+    X bridge side is lumped and the torsional one (3.4 samples) read by the Lagrange
+    interpolator."""
     p = _params(body)
     F = _force(p, beta)
     n = int(0.6 * FS)
@@ -62,6 +65,7 @@ def test_constant_beta_reproduces_the_fixed_path(body, beta):
     sim = Simulator(p, beta, moving_beta=True)
     moving = _metrics(p, sim.step(n, V_B, F), beta)
     assert sim.moving
+    assert sim.diagnostics["moving_beta"]["x_bridge_lumped"] == (beta < line_beta(p))
     assert fixed[0] == moving[0] == "helmholtz"
     assert abs(moving[1] / fixed[1] - 1) < 2e-3, (fixed, moving)
     assert abs(moving[2] / fixed[2] - 1) < 0.05, (fixed, moving)
@@ -99,21 +103,25 @@ def test_slow_sweep_stays_helmholtz_and_duty_tracks_beta():
         duties.append(np.mean(st[seg] != STICK))
         assert abs(duties[-1] / d_ref - 1) < 0.1, (a, b_mid, duties[-1], d_ref)
     assert duties[-1] > 1.15 * duties[0]
-    # the one-pole smoother lags a ramp of slope 0.04/s by its time constant
-    assert blk.beta[-1] == pytest.approx(0.12 - 0.04 * CONTROL_SMOOTHING_S, abs=1e-6)
+    # the one-pole smoother lags a ramp of slope 0.04/s by its time constant, and the kernel
+    # uses the smoothed beta one control period late (bowsim_core.moving)
+    lag = CONTROL_SMOOTHING_S + config.MOVING_CONTROL_PERIOD / FS
+    assert blk.beta[-1] == pytest.approx(0.12 - 0.04 * lag, abs=1e-6)
 
 
-def test_linear_string_with_the_moving_machinery():
-    """(3) Rigid bridge, bow lifted, f_drive impulse at beta = 0.09 on the moving path:
-    partials n <= 10 within 0.1 % of n f0 sqrt(1 + b n^2), Q within 10 % of 500 (measured:
-    +0.002 ... +0.012 %, Q = 466-491; the fractional-delay kernels the waves pass at the bow
-    add a little loss that grows with frequency)."""
+@pytest.mark.parametrize("beta", [0.09, 0.03])
+def test_linear_string_with_the_moving_machinery(beta):
+    """(3) Rigid bridge, bow lifted, f_drive impulse on the moving path (beta = 0.09: X line;
+    0.03: X bridge side lumped, short torsional read): partials n <= 10 within 0.1 % of
+    n f0 sqrt(1 + b n^2), Q within 10 % of 500 (measured at 0.09: +0.002 ... +0.012 %,
+    Q = 466-491; the fractional-delay kernels the waves pass at the bow add a little loss
+    that grows with frequency)."""
     p = _params("rigid")
     s = p.string
     n = int(4.0 * FS)
     fd = np.zeros(n)
     fd[0] = 1.0
-    sim = Simulator(p, 0.09, moving_beta=True)
+    sim = Simulator(p, beta, moving_beta=True)
     blk = sim.step(n, 0.0, 0.0, f_drive=fd)
     assert np.all(blk.state == FREE)
     b = np.pi ** 2 * s.B / (s.T * s.L ** 2)
@@ -142,6 +150,63 @@ def test_jitted_equals_naive(body):
                  "contact_velocity", "beta"):
         np.testing.assert_allclose(getattr(blk, name), ref[name], rtol=0, atol=1e-12,
                                    err_msg=name)
+
+
+def test_jitted_equals_naive_across_the_structure_switches():
+    """(4b) beta 0.075 -> 0.03 -> 0.075 within 6000 steps: the X bridge side switches from the
+    line to lumped and back (hysteresis) and the torsional read from the 8-tap kernel to the
+    Lagrange interpolator and back; against tests.naive.moving_naive to 1e-11 (rounding: the
+    jitted sums are reassociated (fastmath) where the reference uses numpy dot products; the
+    differences reach 1.6e-12 N, 2e-12 of the peak, by step 560, before the first switch)."""
+    p = _params()
+    n = 6000
+    beta = np.interp(np.arange(n), [0, 300, 2700, 3300, 5700, n], [0.075, 0.075, 0.03, 0.03,
+                                                                   0.075, 0.075])
+    F = np.full(n, 0.5)
+    v_b = np.full(n, V_B)
+    ref = moving_naive(p, beta, v_b, F, smoothing_s=CONTROL_SMOOTHING_S)
+    sim = Simulator(p, 0.075, moving_beta=True)
+    blk = sim.step(n, v_b, F, beta=beta)
+    assert sim.diagnostics["moving_beta"]["structure_switches"] == 2
+    np.testing.assert_array_equal(blk.state, ref["state"])
+    for name in ("bow_point_velocity", "torsion_velocity", "bridge_force_x",
+                 "bridge_velocity_x", "friction_force", "beta"):
+        np.testing.assert_allclose(getattr(blk, name), ref[name], rtol=0, atol=1e-11,
+                                   err_msg=name)
+
+
+def test_sweep_across_the_line_switch_stays_helmholtz():
+    """(2b) beta 0.05 -> 0.075 -> 0.05 at F = 0.7 N (Helmholtz over the whole range): the X
+    bridge side switches to the line on the way up and back to lumped on the way down. Every
+    0.1 s window after the start transient is helmholtz, every period after 0.2 s is within
+    1 % of the nominal 600.8 samples, and in the 3000 steps after each switch neither
+    |F_br| nor |v| exceeds its peak of the 3000 steps before by more than 5 % (measured: no
+    excess; periods 597-601 samples)."""
+    p = _params()
+    n = int(2.0 * FS)
+    t = np.arange(n) / FS
+    beta = np.interp(t, [0, 0.3, 0.9, 1.5, 2.0], [0.05, 0.05, 0.075, 0.05, 0.05])
+    sim = Simulator(p, 0.05)
+    blk = sim.step(n, V_B, 0.7, beta=beta)
+    assert sim.diagnostics["moving_beta"]["structure_switches"] == 2
+    w = int(0.1 * FS)
+    for a in range(int(0.2 * FS), n - w + 1, w):
+        lab = classify_window(blk.bridge_force_x[a:a + w], blk.state[a:a + w], FS,
+                              p.string.f0, float(blk.beta[a + w // 2]), V_B, p.numerics.f_c)
+        assert lab.regime == "helmholtz", (a, lab)
+    st = blk.state
+    starts = np.flatnonzero((st[1:] != STICK) & (st[:-1] == STICK))
+    periods = np.diff(starts)[starts[1:] > int(0.2 * FS)]
+    assert np.all(np.abs(periods * p.string.f0 / FS - 1) < 0.01), periods
+    M = config.MOVING_CONTROL_PERIOD
+    ticks = np.arange(0, n, M)
+    low = np.array([blk.beta[k:k + M].min() for k in ticks])
+    b_line = line_beta(p)
+    up = ticks[np.argmax(low >= b_line * (1 + config.MOVING_LINE_HYSTERESIS))]
+    down = ticks[(ticks > up) & (low < b_line)][0]
+    for sw in (up, down):
+        for x in (blk.bridge_force_x, blk.bow_point_velocity):
+            assert np.abs(x[sw:sw + 3000]).max() < 1.05 * np.abs(x[sw - 3000:sw]).max(), sw
 
 
 def _assert_same(a: SignalBlock, b: SignalBlock):
@@ -210,7 +275,7 @@ def test_fast_beta_change_stays_bounded():
     (lambda n: np.r_[0.1, np.nan, np.full(n - 2, 0.1)], "beta\\[1\\]"),
     (lambda n: np.r_[0.1, 0.0, np.full(n - 2, 0.1)], "beta\\[1\\]"),
     (lambda n: np.full(n + 1, 0.1), "shape"),
-    (lambda n: np.linspace(0.1, 0.03, n), "moving-bow path"),  # beta_min = 0.059
+    (lambda n: np.linspace(0.1, 0.015, n), "moving-bow path"),  # beta_min = 0.0174
 ])
 def test_bad_beta_arrays_are_refused(beta, match):
     """(7) Out of (0, 0.5), NaN, wrong length, or below the moving path's beta_min: clear
@@ -224,8 +289,15 @@ def test_bad_beta_arrays_are_refused(beta, match):
 
 
 def test_beta_range_and_core2_refusal():
+    """The range: torsion's short read sets beta_min = 2 c_t / (2 L f_s) = 0.0174, the
+    lumped X bridge side's 8-tap read alone 5 c0 / (2 L f_s) = 0.0083; the X line needs
+    beta >= 0.059. Core II feature sets refuse a moving bow."""
     lo, hi = beta_range(_params())
-    assert 0.05 < lo < 0.065 and hi == 0.5
+    s = _params().string
+    assert lo == pytest.approx(s.c_t / (s.L * FS), rel=1e-6) and hi == 0.5
+    assert beta_range(_params(torsion=False))[0] == pytest.approx(5 * s.c0 / (2 * s.L * FS),
+                                                                  rel=1e-6)
+    assert 0.055 < line_beta(_params()) < 0.065
     with pytest.raises(ParameterError, match="base model only"):
         Simulator(_params(dual_polarization=True), 0.1).step(10, V_B, 0.5,
                                                              beta=np.linspace(0.1, 0.11, 10))
@@ -268,22 +340,22 @@ def test_simulator_node_slides_the_bow(executor, ros_context, spin, tmp_path):
 @pytest.mark.skipif(importlib.util.find_spec("rclpy") is None, reason="needs rclpy")
 def test_simulator_node_re_places_the_bow_where_it_cannot_slide(executor, ros_context, spin,
                                                                  tmp_path):
-    """At the run's start (gesture beta 0.03 != default_beta 0.1) and below the moving path's
-    beta_min the node re-places the bow (fixed-beta model from the sawtooth); above it, the bow
-    slides."""
+    """At the run's start (gesture beta 0.015 != default_beta 0.1) and below the moving path's
+    beta_min (0.0174) the node re-places the bow (fixed-beta model from the sawtooth); above
+    it, the bow slides."""
     from bowsim_nodes import messages
     from tests.test_nodes_graph import graph, run_until
 
     script = tmp_path / "steps.yaml"
-    script.write_text("start: {force: 0.3, velocity: 0.05, beta: 0.03}\nsegments:\n"
-                      "  - hold: {duration: 0.1}\n  - constant: {duration: 0.1, beta: 0.05}\n"
-                      "  - ramp: {duration: 0.1, beta: 0.08}\n")
+    script.write_text("start: {force: 0.3, velocity: 0.05, beta: 0.015}\nsegments:\n"
+                      "  - hold: {duration: 0.1}\n  - constant: {duration: 0.1, beta: 0.017}\n"
+                      "  - ramp: {duration: 0.1, beta: 0.04}\n")
     n = graph(executor, ros_context, classifier=False, sim={"duration_s": 0.35},
               gesture={"script": str(script), "use_sim_time": True})
     sim = n["simulator"]
     run_until(executor, spin, sim, 0.35)
     spin(executor, lambda: len(n["probe"].contact) >= 35, 5.0)
     beta = np.concatenate([messages.view(m.beta) for m in n["probe"].contact])
-    assert beta[0] == 0.03 and beta[int(0.15 * FS_OUT)] == 0.05 and abs(beta[-1] - 0.08) < 1e-9
+    assert beta[0] == 0.015 and beta[int(0.15 * FS_OUT)] == 0.017 and abs(beta[-1] - 0.04) < 1e-9
     assert sim.counters["beta_replaced"] >= 2 and sim.counters["beta_refused"] == 0
     assert sim.sim.moving and sim.counters["non_finite_resets"] == 0

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.io import wavfile
 
+from bowsim_core import config
 from bowsim_core.errors import ParameterError
 from bowsim_core.params import ModelParams
 from bowsim_core.simulator import Decimator, SignalBlock, Simulator, simulate
@@ -165,9 +166,12 @@ def test_simulator_rejects_bad_steps_and_switches_to_moving_beta():
         sim.step(3, 0.05, 0.5, beta=np.full(4, 0.1))
     # a new beta: the moving-bow path of spec §4.5 from that sample on (tests/test_moving_beta)
     blk = sim.step(3, 0.05, 0.5, beta=np.array([0.1, 0.1, 0.12]))
-    assert sim.moving and sim.beta == 0.12 and blk.beta[1] == 0.1 and blk.beta[2] > 0.1
-    sim.step(4, 0.05, 0.5)  # no beta: the last one is kept
+    assert sim.moving and sim.beta == 0.12 and np.all(blk.beta == 0.1)
+    blk = sim.step(300, 0.05, 0.5)  # no beta: the last one is kept
     assert sim.beta == 0.12
+    # the smoothed beta reaches the kernel one control period late (bowsim_core.moving)
+    k = config.MOVING_CONTROL_PERIOD - 1  # step 5 + 256, the first one moved
+    assert np.all(blk.beta[:k] == 0.1) and blk.beta[k] > 0.1
     with pytest.raises(ParameterError) as exc:
         Simulator(_params(), beta=0.5)
     assert exc.value.field == "beta"
