@@ -100,6 +100,10 @@ control period keeps its line delay >= MOVING_MIN_LINE_DELAY (beta >= beta_line 
 and follows beta through the control-rate redesign. The line comes back once the period's
 lowest beta is >= (1 + MOVING_LINE_HYSTERESIS) beta_line, so a bow resting near beta_line
 does not switch back and forth."""
+MOVING_PROBE_MIN_GAP = 9.0
+"""Least distance (samples of X travel) between the moving bow and a probe on the nut side
+for the probe to be read off the line: the taps of the read at the probe and those of the
+bow's writes must not meet, and every write the read touches must be done."""
 MOVING_MIN_SHORT_DELAY = 2.0
 """Least torsional bridge-side round trip (samples) on the moving path: the centred 4-tap
 Lagrange read needs the four steps around n - 2 D_TB to be computed. Sets beta_min =

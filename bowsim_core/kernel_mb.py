@@ -80,7 +80,8 @@ G_KAPPA = 3  # fraction of the X bridge-side delay carried by the line
 G_HXB_MIN = 4  # one-way delay kept in the X bridge-end filter at beta = 0
 G_HTF = 5  # one-way delay kept in the torsional nut-end filter
 G_LUMP = 6  # 1.0: the X bridge side is lumped into the bridge-end filter (no line)
-N_GP = 7
+G_PROBE = 7  # the probe's distance from the bridge, x_p f_s / c0
+N_GP = 8
 
 # --- end-filter slots -------------------------------------------------------------------------
 E_XB, E_XN, E_TN = 0, 1, 2
@@ -243,8 +244,9 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
     length), ``fade`` (int64 [3, 3]: per end, fading flag, step at which the fade starts and
     its length),
     ``gp`` (geometry, ``G_*``) and the fractional-delay table ``tab`` (phases + 1, taps).
-    Step i is written to column ``i_out + i`` of ``out`` and ``state_out``. The probe reports
-    the bow-point velocity v_tr (no probe filter with a moving bow).
+    Step i is written to column ``i_out + i`` of ``out`` and ``state_out``. The probe
+    velocity is read off the X nut-side line at physical time (`bowsim_core.moving`), or is
+    the bow-point velocity v_tr where the probe is not on that line, clear of the bow.
     """
     (_, Zc, mu_s, mu_d, v0, h, alpha, inv2Z0, inv2Zt, inv2Zc,
      inv2Zeff) = _scalars(pv)
@@ -259,6 +261,7 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
     sigma_B = -1.0 if jmode == J_RIGID else 1.0  # lumped X bridge side (§4.3.4)
     sinc_min = config.MOVING_MIN_LINE_DELAY + 1.0  # 2 D_TB at which the 8-tap read fits
     umask = uh.shape[1] // 2 - 1
+    probe_gap = config.MOVING_PROBE_MIN_GAP
     for i in range(v_b.size):
         n = n0 + i
         bt = beta[i]
@@ -280,6 +283,14 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
             else:
                 b_B = -_read_short(thist, 0, tmask, n - dtb2, n)
             b_F = _read(fo, E_TN, mask, n - dtf, tab)
+        # probe velocity at x_p, physical time, where x_p lies on the X nut-side line clear
+        # of the bow's writes: the wave toward the nut that will arrive at the virtual nut
+        # end d_p later, plus the wave that left it d_p ago
+        d_p = gp[G_LX] - gp[G_HXF] - gp[G_PROBE]
+        on_line = (gp[G_PROBE] - bt * gp[G_LX] >= probe_gap
+                   and d_p >= config.MOVING_MIN_LINE_DELAY)
+        if on_line:
+            v_p = _read(rail, 1, mask, n + d_p, tab) + _read(fo, E_XN, mask, n - d_p, tab)
         # 4. X friction on the load line (L1)
         v_h = a_B + a_F + b_B + b_F
         f, s, st = _x_contact(v_h - vb_s, max(0.0, F_s), prev, f_drive[i], Zc, inv2Zc, mu_s,
@@ -290,11 +301,13 @@ def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade,
         F_x, V_x, v_pred = _lines(n, bt, d_B, d_F, t_B, t_F, torsion, jmode, rail, uh, fo,
                                   thist, fk, fi, fade, gp, tab, body, pv, v_pred)
         v_tr = a_B + a_F + f * inv2Z0
-        y_probe += h * v_tr
+        if not on_line:
+            v_p = v_tr
+        y_probe += h * v_p
         # 8. record (§12)
         c = i_out + i
         w = (b_B + b_F + f * inv2Zt) if torsion else 0.0
-        _record_x(out, c, X_ROWS, v_tr, w, y_probe, v_tr, F_x, V_x, f, s, v_h + f * inv2Zeff,
+        _record_x(out, c, X_ROWS, v_tr, w, y_probe, v_p, F_x, V_x, f, s, v_h + f * inv2Zeff,
                   F_s, vb_s)
         state_out[c] = st
     _carry_out(cs, istate, vb_s, F_s, y_probe, S_VPRED, v_pred, prev)

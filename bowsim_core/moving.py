@@ -49,9 +49,14 @@ Range (`beta_range`): beta >= 0.0174 at 88.2 kHz with torsion (its short read), 
 lumped X round trip must be >= 5 samples for the 8-tap read (0.0083); smaller beta raises
 ParameterError.
 The bridge signals lead physical time by the one-way delay kept in the bridge-end filter
-(7 + 0.38 D_B samples with the line, tau_B/2 lumped) instead of tau_B/2. The probe reports
-the bow-point velocity (``diagnostics["probe_delay_s"] = 0``): the fixed-beta probe filter
-assumes a fixed bow.
+(7 + 0.38 D_B samples with the line, tau_B/2 lumped) instead of tau_B/2. The probe velocity
+is the X velocity at x_p in physical time (``diagnostics["probe_delay_s"] = 0``, where the
+fixed-beta path delays it by |x_p - x_b|/c0): with x_p on the nut-side line, at least
+``MOVING_PROBE_MIN_GAP`` samples (2.1 cm) beyond the bow and 4 short of the virtual nut end,
+it is the sum of the two travelling waves read off the line there (lossless between the
+ends; for the default x_p = 0.2 L that holds for beta <= 0.17). Elsewhere, while the bow is
+at or beyond the probe, it is the bow-point velocity v_tr (``diagnostics["probe_on_line"]``
+says which at the current beta).
 """
 
 from __future__ import annotations
@@ -87,6 +92,7 @@ from bowsim_core.kernel_mb import (
     G_LT,
     G_LUMP,
     G_LX,
+    G_PROBE,
     N_ENDS,
     N_GP,
     _fir,
@@ -130,6 +136,7 @@ def _geometry(params, lumped: bool = False) -> np.ndarray:
     gp[G_HXB_MIN] = config.MOVING_HOLD_X_BRIDGE_MIN
     gp[G_HTF] = config.MOVING_HOLD_T_NUT
     gp[G_LUMP] = float(lumped)
+    gp[G_PROBE] = num.probe_position * num.fs / s.c0
     return gp
 
 
@@ -409,10 +416,17 @@ class MovingModel:
             pos = end
         return out, st, bs[:n]
 
+    def _probe_on_line(self) -> bool:
+        """Whether the probe is read off the X nut-side line at the next step's beta."""
+        g = self.gp
+        return (g[G_PROBE] - self.pending[0] * g[G_LX] >= config.MOVING_PROBE_MIN_GAP
+                and g[G_LX] - g[G_HXF] - g[G_PROBE] >= config.MOVING_MIN_LINE_DELAY)
+
     def diagnostics(self) -> dict:
         """End-filter design diagnostics at the current design beta, and the line layout."""
         return {"fs": self.fs, "f_c": float(self.params.numerics.f_c), "beta": self.beta_s,
                 "body": self.params.features.body, "probe_delay_s": 0.0,
+                "probe_on_line": bool(self._probe_on_line()),
                 "moving_beta": {"design_beta": list(self.design_beta),
                                 "beta_min": self.beta_min,
                                 "beta_max": self.beta_max,

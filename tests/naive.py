@@ -646,8 +646,8 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     prev = STICK
     y = 0.0
     names = ("bow_point_velocity", "torsion_velocity", "probe_displacement_x",
-             "bridge_force_x", "bridge_velocity_x", "friction_force", "sliding_velocity",
-             "contact_velocity", "beta")
+             "probe_velocity_x", "bridge_force_x", "bridge_velocity_x", "friction_force",
+             "sliding_velocity", "contact_velocity", "beta")
     out = {k: np.zeros(n_steps) for k in names}
     out["state"] = np.zeros(n_steps, np.uint8)
     for n in range(n_steps):
@@ -690,6 +690,12 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
         else:
             b_B = 0.0
         b_F = read(FTN, n - dtf) if torsion else 0.0
+        # probe at x_p on the nut-side line, clear of the bow: both travelling waves there
+        P = num.probe_position * fs / s.c0
+        d_p = LX - config.MOVING_HOLD_X_NUT * LX - P
+        on_line = (P - b_s * LX >= config.MOVING_PROBE_MIN_GAP
+                   and d_p >= config.MOVING_MIN_LINE_DELAY)
+        v_p = read(TN, n + d_p) + read(FN, n - d_p) if on_line else None
         v_h = a_B + a_F + b_B + b_F
         f, s_, st = solve(v_h - vb_s, Zc, max(0.0, F_s), prev, fr.mu_s, fr.mu_d, fr.v0,
                           feat.forward_slip)
@@ -700,9 +706,11 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
         g = f / (2 * Z0)
         F_x, V_x = lines(n, b_s, a_F + g, a_B + g, b_F + f / (2 * Zt), b_B + f / (2 * Zt),
                          True, fades)
-        y += h * (a_B + a_F + g)
-        vals = (a_B + a_F + g, (b_B + b_F + f / (2 * Zt)) if torsion else 0.0, y, F_x, V_x, f,
-                s_, v_h + f / (2 * Zc), b_s)
+        if v_p is None:  # the bow-point velocity
+            v_p = a_B + a_F + g
+        y += h * v_p
+        vals = (a_B + a_F + g, (b_B + b_F + f / (2 * Zt)) if torsion else 0.0, y, v_p, F_x,
+                V_x, f, s_, v_h + f / (2 * Zc), b_s)
         for name, v in zip(names, vals, strict=True):
             out[name][n] = v
         out["state"][n] = st

@@ -146,10 +146,49 @@ def test_jitted_equals_naive(body):
     assert np.any(blk.state != STICK) and np.any(blk.state == STICK)
     np.testing.assert_array_equal(blk.state, ref["state"])
     for name in ("bow_point_velocity", "torsion_velocity", "probe_displacement_x",
-                 "bridge_force_x", "bridge_velocity_x", "friction_force", "sliding_velocity",
-                 "contact_velocity", "beta"):
+                 "probe_velocity_x", "bridge_force_x", "bridge_velocity_x", "friction_force",
+                 "sliding_velocity", "contact_velocity", "beta"):
         np.testing.assert_allclose(getattr(blk, name), ref[name], rtol=0, atol=1e-12,
                                    err_msg=name)
+
+
+def test_probe_on_the_moving_path():
+    """The probe (x_p = 0.2 L) on the moving path is the velocity at x_p in physical time: at
+    constant beta = 0.1 it matches the fixed path's probe, which lags by |x_p - x_b| / c0
+    (30.0 samples; the runs' periods differ by 0.01 %, so the best lag within 8 samples of
+    that is taken), with correlation > 0.995 and RMS within 2 % over the last 0.1 s of a
+    0.4 s Helmholtz run; in Helmholtz motion the velocity at x_p is opposite to the bow for
+    the fraction x_p / L = 0.2 of each period. With the bow at the probe (beta = 0.2) it is
+    the bow-point velocity."""
+    p = _params()
+    beta = 0.1
+    F = _force(p, beta)
+    n = int(0.4 * FS)
+    fixed = simulate(p, n / FS, V_B, F, beta)
+    sim = Simulator(p, beta, moving_beta=True)
+    moving = sim.step(n, V_B, F)
+    assert sim.diagnostics["probe_on_line"] and sim.diagnostics["probe_delay_s"] == 0.0
+    lag = fixed.diagnostics["probe_delay_s"] * FS
+    assert lag == pytest.approx((p.numerics.probe_position - beta * p.string.L) / p.string.c0
+                                * FS)
+    w = int(0.1 * FS)
+    a = fixed.internal.probe_velocity_x[n - w:]
+
+    def shifted(k):
+        return moving.probe_velocity_x[n - w - k:n - k]
+
+    k = max(range(int(round(lag)) - 8, int(round(lag)) + 9),
+            key=lambda j: np.corrcoef(a, shifted(j))[0, 1])
+    b = shifted(k)
+    assert np.corrcoef(a, b)[0, 1] > 0.995, k
+    assert abs(np.std(b) / np.std(a) - 1) < 0.02
+    x_p = p.numerics.probe_position / p.string.L
+    assert abs(np.mean(b < 0) - x_p) < 0.02
+    assert not np.allclose(b, moving.bow_point_velocity[n - w - k:n - k], atol=0.05)
+    sim = Simulator(p, 0.2, moving_beta=True)
+    blk = sim.step(2000, V_B, 0.4)
+    assert not sim.diagnostics["probe_on_line"]
+    np.testing.assert_array_equal(blk.probe_velocity_x, blk.bow_point_velocity)
 
 
 def test_jitted_equals_naive_across_the_structure_switches():
@@ -169,8 +208,8 @@ def test_jitted_equals_naive_across_the_structure_switches():
     blk = sim.step(n, v_b, F, beta=beta)
     assert sim.diagnostics["moving_beta"]["structure_switches"] == 2
     np.testing.assert_array_equal(blk.state, ref["state"])
-    for name in ("bow_point_velocity", "torsion_velocity", "bridge_force_x",
-                 "bridge_velocity_x", "friction_force", "beta"):
+    for name in ("bow_point_velocity", "torsion_velocity", "probe_velocity_x",
+                 "bridge_force_x", "bridge_velocity_x", "friction_force", "beta"):
         np.testing.assert_allclose(getattr(blk, name), ref[name], rtol=0, atol=1e-11,
                                    err_msg=name)
 
