@@ -80,13 +80,16 @@ MOVING_HOLD_X_NUT = 0.45
 nut-end filter keeps instead of the delay line: room for the dispersive precursor of the
 finger-side reflection function (up to 0.4 of the round trip; the filter must stay causal).
 The bow's fractional positions still move at the physical rate on this side."""
-MOVING_KAPPA_X_BRIDGE = 0.62
-MOVING_HOLD_X_BRIDGE_MIN = 7.0
+MOVING_KAPPA_X_BRIDGE = 0.5
+MOVING_HOLD_X_BRIDGE_MIN = 9.0
 """[E] The X bridge-end filter keeps MOVING_HOLD_X_BRIDGE_MIN samples (its low-pass pulse)
-plus (1 - MOVING_KAPPA_X_BRIDGE) of the bridge-side one-way delay (its dispersive precursor:
-the largest causal split found by scanning beta = 0.04-0.45 kept 6.5 + 0.36 D_B samples with
-E_nc <= 1e-3); the X line carries the rest, which follows beta at the physical rate, while
-the kept share follows it through the control-rate redesign (cross-faded)."""
+plus (1 - MOVING_KAPPA_X_BRIDGE) of the bridge-side one-way delay (its dispersive precursor);
+the X line carries the rest, which follows beta at the physical rate, while the kept share
+follows it through the control-rate redesign (cross-faded). The largest causal split
+(6.5 + 0.36 D_B samples, E_nc <= 1e-3) left the free string's Q at 479-539 for n <= 10
+(the truncated precursor, §4.3.2 step 3); with 9 + 0.5 D_B, E_nc <= 5e-7 over beta_line-0.5
+and Q is within 1 % of the fixed-beta path's (rigid bridge, beta = 0.09-0.45). Smaller beta
+runs the lumped form (``MOVING_LINE_HYSTERESIS``)."""
 MOVING_HOLD_T_NUT = 12.0
 """[E] One-way delay (samples) kept in the torsional nut-end filter (low-pass pulse and
 Lorentzian tail; torsion is not dispersive)."""
@@ -95,9 +98,9 @@ MOVING_MIN_LINE_DELAY = 4.0
 that reads only use computed samples and writes only land in the future."""
 MOVING_LINE_HYSTERESIS = 0.1
 """[E] The X bridge side runs as a delay line only while the bow position over the coming
-control period keeps its line delay >= MOVING_MIN_LINE_DELAY (beta >= beta_line = 0.059 at
-88.2 kHz); below, it is lumped into the bridge-end filter (§4.3.5, as in the fixed-beta path)
-and follows beta through the control-rate redesign. The line comes back once the period's
+control period keeps its line delay >= MOVING_MIN_LINE_DELAY (beta >= beta_line = 0.0865 at
+88.2 kHz); below, it is lumped (§4.3.5) into a §4.3.4 fractional pure delay that follows
+beta every step (`bowsim_core.moving`). The line comes back once the period's
 lowest beta is >= (1 + MOVING_LINE_HYSTERESIS) beta_line, so a bow resting near beta_line
 does not switch back and forth."""
 MOVING_PROBE_MIN_GAP = 9.0

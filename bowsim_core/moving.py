@@ -21,11 +21,11 @@ each end filter keeps part of the segment's delay:
   88.2 kHz); the X line delay to the nut, (1 - beta) L f_s/c0 - that, follows beta at the
   physical rate;
 * X bridge end: ``MOVING_HOLD_X_BRIDGE_MIN`` + (1 - ``MOVING_KAPPA_X_BRIDGE``) beta L f_s/c0
-  (7 + 0.38 D_B samples); this share of the bridge-side geometry follows beta only through
-  the control-rate redesign (cross-faded). The X line then carries 0.62 D_B - 7 samples,
-  which must be >= 4 (half the kernel): beta >= beta_line = 0.059 at 88.2 kHz
+  (9 + 0.5 D_B samples); this share of the bridge-side geometry follows beta only through
+  the control-rate redesign (cross-faded). The X line then carries 0.5 D_B - 9 samples,
+  which must be >= 4 (half the kernel): beta >= beta_line = 0.0865 at 88.2 kHz
   (`line_beta`). Below, the X bridge side is *lumped* (§4.3.5: the bow's departure reaches
-  the bridge junction in the same step) and its round trip (at most 35 samples) is the
+  the bridge junction in the same step) and its round trip (at most 52 samples) is the
   §4.3.4 short-segment form, a pure delay, here fractional (read with the 8-tap kernel at
   n - 2 beta L f_s/c0, so it follows beta every step), with no low-pass and no loss; the
   X nut-end filter then carries the whole string's constant-Q loss (Q' = Q l_F / L, the
@@ -49,7 +49,7 @@ Range (`beta_range`): beta >= 0.0174 at 88.2 kHz with torsion (its short read), 
 lumped X round trip must be >= 5 samples for the 8-tap read (0.0083); smaller beta raises
 ParameterError.
 The bridge signals lead physical time by the one-way delay kept in the bridge-end filter
-(7 + 0.38 D_B samples with the line, tau_B/2 lumped) instead of tau_B/2. The probe velocity
+(9 + 0.5 D_B samples with the line, tau_B/2 lumped) instead of tau_B/2. The probe velocity
 is the X velocity at x_p in physical time (``diagnostics["probe_delay_s"] = 0``, where the
 fixed-beta path delays it by |x_p - x_b|/c0): with x_p on the nut-side line, at least
 ``MOVING_PROBE_MIN_GAP`` samples (2.1 cm) beyond the bow and 4 short of the virtual nut end,
@@ -360,9 +360,10 @@ class MovingModel:
         the last NH steps in the fixed model's rings (bridge passive while laying them), and
         the controls, contact state and body modes are copied. The body then sees the last
         bridge-side line delay of departures a second time, and the bridge signals' lead over
-        physical time changes from tau_B/2 to the bridge-end filter's kept delay (11.6
-        samples earlier at beta = 0.1), so F_br jumps once at the switch; the contact states
-        stay those of the fixed path (checked over 20 ms at beta = 0.1)."""
+        physical time changes from tau_B/2 to the bridge-end filter's kept delay (6 samples
+        earlier at beta = 0.1; none with the bridge side lumped), so F_br jumps once at the
+        switch; the contact states stay those of the fixed path (checked over 20 ms at
+        beta = 0.1)."""
         self._start_lines(fixed.beta)
         bank = fixed.bank
         nh = bank.nh

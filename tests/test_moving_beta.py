@@ -53,10 +53,11 @@ def _metrics(p, blk, beta):
 @pytest.mark.parametrize("body,beta", [("modal_1d", 0.1), ("rigid", 0.07), ("modal_1d", 0.03)])
 def test_constant_beta_reproduces_the_fixed_path(body, beta):
     """(1) Same regime, f1 within 0.2 %, slip duty within 5 %, |F_br fundamental| within 3 %
-    of the fixed-beta path, 0.6 s runs at F = 0.4 F_max (measured: f1 -0.009 % / -0.0003 %,
-    duty -0.01 % / -0.43 %, amplitude +0.19 % / -0.15 %). Not bit-identical: the moving path
-    splits each round trip into fractional line delays and an end filter. At beta = 0.03 the
-    X bridge side is lumped and the torsional one (3.4 samples) read by the Lagrange
+    of the fixed-beta path, 0.6 s runs at F = 0.4 F_max (measured, in parameter order: f1
+    -0.007 / -0.012 / +0.013 %, duty +0.04 / -3.7 / +3.6 %, amplitude +0.12 / +0.11 /
+    +0.07 %). Not bit-identical: the moving path splits each round trip into fractional line
+    delays and end filters. At beta = 0.07 and 0.03 the X bridge side is lumped (§4.3.4
+    pure delay), and at 0.03 the torsional one (3.4 samples) is read by the Lagrange
     interpolator."""
     p = _params(body)
     F = _force(p, beta)
@@ -113,9 +114,9 @@ def test_slow_sweep_stays_helmholtz_and_duty_tracks_beta():
 def test_linear_string_with_the_moving_machinery(beta):
     """(3) Rigid bridge, bow lifted, f_drive impulse on the moving path (beta = 0.09: X line;
     0.03: X bridge side lumped, short torsional read): partials n <= 10 within 0.1 % of
-    n f0 sqrt(1 + b n^2), Q within 10 % of 500 (measured at 0.09: +0.002 ... +0.012 %,
-    Q = 466-491; the fractional-delay kernels the waves pass at the bow add a little loss
-    that grows with frequency)."""
+    n f0 sqrt(1 + b n^2), Q within 5 % of 500 (measured at 0.09: -0.004 ... +0.011 %,
+    Q = 479-501, where the fixed-beta path gives 481-506; at 0.03: -0.013 ... -0.003 %,
+    Q = 489-496)."""
     p = _params("rigid")
     s = p.string
     n = int(4.0 * FS)
@@ -129,7 +130,7 @@ def test_linear_string_with_the_moving_machinery(beta):
         f_pred = k * s.f0 * np.sqrt(1 + b * k * k)
         f_k, Q = pole_fit(blk.bridge_force_x, FS, f_pred, 1 << 21)
         assert abs(f_k / f_pred - 1) < 1e-3, (k, f_k, f_pred)
-        assert abs(Q / s.Q - 1) < 0.1, (k, Q)
+        assert abs(Q / s.Q - 1) < 0.05, (k, Q)
 
 
 @pytest.mark.parametrize("body", ["modal_1d", "rigid"])
@@ -192,19 +193,19 @@ def test_probe_on_the_moving_path():
 
 
 def test_jitted_equals_naive_across_the_structure_switches():
-    """(4b) beta 0.075 -> 0.03 -> 0.075 within 6000 steps: the X bridge side switches from the
+    """(4b) beta 0.11 -> 0.03 -> 0.11 within 6000 steps: the X bridge side switches from the
     line to lumped and back (hysteresis) and the torsional read from the 8-tap kernel to the
     Lagrange interpolator and back; against tests.naive.moving_naive to 1e-11 (rounding: the
     jitted sums are reassociated (fastmath) where the reference uses numpy dot products; the
     differences reach 1.6e-12 N, 2e-12 of the peak, by step 560, before the first switch)."""
     p = _params()
     n = 6000
-    beta = np.interp(np.arange(n), [0, 300, 2700, 3300, 5700, n], [0.075, 0.075, 0.03, 0.03,
-                                                                   0.075, 0.075])
+    beta = np.interp(np.arange(n), [0, 300, 2700, 3300, 5700, n], [0.11, 0.11, 0.03, 0.03,
+                                                                   0.11, 0.11])
     F = np.full(n, 0.5)
     v_b = np.full(n, V_B)
     ref = moving_naive(p, beta, v_b, F, smoothing_s=CONTROL_SMOOTHING_S)
-    sim = Simulator(p, 0.075, moving_beta=True)
+    sim = Simulator(p, 0.11, moving_beta=True)
     blk = sim.step(n, v_b, F, beta=beta)
     assert sim.diagnostics["moving_beta"]["structure_switches"] == 2
     np.testing.assert_array_equal(blk.state, ref["state"])
@@ -215,18 +216,19 @@ def test_jitted_equals_naive_across_the_structure_switches():
 
 
 def test_sweep_across_the_line_switch_stays_helmholtz():
-    """(2b) beta 0.05 -> 0.075 -> 0.05 at F = 0.7 N (Helmholtz over the whole range): the X
+    """(2b) beta 0.06 -> 0.11 -> 0.06 at F = 0.45 N (Helmholtz over the whole range): the X
     bridge side switches to the line on the way up and back to lumped on the way down. Every
     0.1 s window after the start transient is helmholtz, every period after 0.2 s is within
-    1 % of the nominal 600.8 samples, and in the 3000 steps after each switch neither
-    |F_br| nor |v| exceeds its peak of the 3000 steps before by more than 5 % (measured: no
-    excess; periods 597-601 samples)."""
+    1 % of the nominal 600.8 samples, and over the 6 periods after each switch the RMS of
+    F_br and of v per period changes by < 2.5 % from one period to the next (measured: at
+    most 1.9 %; without laying the last departures into the line again at the switch back,
+    v drops by 3.5 %)."""
     p = _params()
     n = int(2.0 * FS)
     t = np.arange(n) / FS
-    beta = np.interp(t, [0, 0.3, 0.9, 1.5, 2.0], [0.05, 0.05, 0.075, 0.05, 0.05])
-    sim = Simulator(p, 0.05)
-    blk = sim.step(n, V_B, 0.7, beta=beta)
+    beta = np.interp(t, [0, 0.3, 0.9, 1.5, 2.0], [0.06, 0.06, 0.11, 0.06, 0.06])
+    sim = Simulator(p, 0.06)
+    blk = sim.step(n, V_B, 0.45, beta=beta)
     assert sim.diagnostics["moving_beta"]["structure_switches"] == 2
     w = int(0.1 * FS)
     for a in range(int(0.2 * FS), n - w + 1, w):
@@ -243,9 +245,11 @@ def test_sweep_across_the_line_switch_stays_helmholtz():
     b_line = line_beta(p)
     up = ticks[np.argmax(low >= b_line * (1 + config.MOVING_LINE_HYSTERESIS))]
     down = ticks[(ticks > up) & (low < b_line)][0]
+    P = int(round(FS / p.string.f0))
     for sw in (up, down):
         for x in (blk.bridge_force_x, blk.bow_point_velocity):
-            assert np.abs(x[sw:sw + 3000]).max() < 1.05 * np.abs(x[sw - 3000:sw]).max(), sw
+            rms = np.array([np.std(x[a:a + P]) for a in range(sw - P, sw + 6 * P, P)])
+            assert np.all(np.abs(rms[1:] / rms[:-1] - 1) < 0.025), (sw, rms)
 
 
 def _assert_same(a: SignalBlock, b: SignalBlock):
@@ -330,13 +334,13 @@ def test_bad_beta_arrays_are_refused(beta, match):
 def test_beta_range_and_core2_refusal():
     """The range: torsion's short read sets beta_min = 2 c_t / (2 L f_s) = 0.0174, the
     lumped X bridge side's 8-tap read alone 5 c0 / (2 L f_s) = 0.0083; the X line needs
-    beta >= 0.059. Core II feature sets refuse a moving bow."""
+    beta >= 0.0865. Core II feature sets refuse a moving bow."""
     lo, hi = beta_range(_params())
     s = _params().string
     assert lo == pytest.approx(s.c_t / (s.L * FS), rel=1e-6) and hi == 0.5
     assert beta_range(_params(torsion=False))[0] == pytest.approx(5 * s.c0 / (2 * s.L * FS),
                                                                   rel=1e-6)
-    assert 0.055 < line_beta(_params()) < 0.065
+    assert 0.08 < line_beta(_params()) < 0.09
     with pytest.raises(ParameterError, match="base model only"):
         Simulator(_params(dual_polarization=True), 0.1).step(10, V_B, 0.5,
                                                              beta=np.linspace(0.1, 0.11, 10))
