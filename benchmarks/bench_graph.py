@@ -6,9 +6,11 @@
   ``force`` knob between two values every 0.5 s through the parameter service and times each
   flip to the first ``/sim/contact`` block whose ``nominal_force`` shows it. At the end the
   simulator is stopped (``duration_s``) and the block counts are read from ``/diagnostics``.
-* Fast mode: simulator, gesture and classifier composed in this process on one executor
-  (as the bringup does); the graph's sim-time rate is compared with the bare kernel's
-  (``Simulator.step`` in a loop, same model, same block size) measured just before.
+* Fast mode: simulator, gesture and classifier composed in this process on one executor,
+  with the bringup's fast-mode parameters (``bringup.node_parameters``: 100 ms blocks, 100
+  control samples per message); the graph's sim-time rate is compared with the bare kernel's
+  (``Simulator.step`` + ``Decimator`` in a loop, same model, same block size) measured just
+  before.
 
 The last stdout line is one flat JSON object (keys in benchmarks/README.md).
 """
@@ -33,24 +35,32 @@ BIN = ROOT / "ros_ws" / "install" / "bowsim_nodes" / "lib" / "bowsim_nodes"
 FORCES = (0.35, 0.45)  # N, both inside the wedge at beta = 0.1
 BETA = 0.1
 FLIP_S = 0.5
+SEGMENT_S = 0.5
+"""Fast mode: sim seconds per graph segment and per bare-kernel segment."""
 
 
-def kernel_rate(seconds: float) -> tuple[float, float]:
-    """Sim seconds per wall second and per CPU second of the bare streaming kernel."""
-    from bowsim_core.params import ModelParams
-    from bowsim_core.simulator import Decimator, Simulator
+class BareKernel:
+    """The streaming kernel alone (``Simulator.step`` + ``Decimator``, default model) in blocks
+    of ``block_size`` output samples, compiled on construction."""
 
-    params = ModelParams()
-    sim = Simulator(params, beta=BETA)
-    dec = Decimator(params.numerics.fs, params.numerics.output_rate)
-    n = 441 * params.numerics.decimation
-    dec(sim.step(n, v_b=0.05, F=FORCES[0]))  # compile
-    blocks = int(seconds * params.numerics.fs / n)
-    t0, c0 = time.perf_counter(), time.process_time()
-    for _ in range(blocks):
-        dec(sim.step(n, v_b=0.05, F=FORCES[0]))
-    sim_s = blocks * n / params.numerics.fs
-    return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
+    def __init__(self, block_size: int) -> None:
+        from bowsim_core.params import ModelParams
+        from bowsim_core.simulator import Decimator, Simulator
+
+        params = ModelParams()
+        self.fs = params.numerics.fs
+        self.sim = Simulator(params, beta=BETA)
+        self.dec = Decimator(self.fs, params.numerics.output_rate)
+        self.n = block_size * params.numerics.decimation
+        self.dec(self.sim.step(self.n, v_b=0.05, F=FORCES[0]))  # compile
+
+    def run(self, seconds: float) -> tuple[float, float, float]:
+        """Step about ``seconds`` of sim time: (sim s, wall s, CPU s)."""
+        blocks = max(1, round(seconds * self.fs / self.n))
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(blocks):
+            self.dec(self.sim.step(self.n, v_b=0.05, F=FORCES[0]))
+        return blocks * self.n / self.fs, time.perf_counter() - t0, time.process_time() - c0
 
 
 def classifier_ms_per_block(seconds: float) -> float:
@@ -70,39 +80,55 @@ def classifier_ms_per_block(seconds: float) -> float:
     return (time.process_time() - c0) / blocks * 1e3
 
 
-def fast_graph_rate(seconds: float, whole_graph: bool = True) -> tuple[float, float]:
-    """Sim seconds per wall and per CPU second of simulator + gesture + classifier on one
-    executor (``whole_graph=False``: the simulator node alone, on its default controls)."""
+def fast_graph_rate(seconds: float, whole_graph: bool = True) -> dict[str, float]:
+    """The bringup's fast-mode graph (simulator, gesture on live knobs, classifier, on the
+    bringup's executor) against the bare kernel (``whole_graph=False``: the simulator node
+    alone, on its default controls).
+
+    ``seconds`` of sim time are run in segments of ``SEGMENT_S``, each graph segment right
+    after a bare-kernel segment of the same length: the fractions are medians of the segment
+    ratios, so a neighbour's load that changes during the run (on a 2-vCPU machine it slows
+    even the CPU-time rate) cancels out. Returns the graph's and the kernel's sim seconds per
+    wall second over all segments, the kernel's CPU ms per 10 ms of sim time, the median wall
+    and CPU-time fractions, and the block size.
+    """
     import rclpy
-    from bowsim_nodes.classifier_node import ClassifierNode
-    from bowsim_nodes.gesture_node import GestureNode
-    from bowsim_nodes.simulator_node import SimulatorNode
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
+
+    from bowsim_nodes import bringup
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    sim = SimulatorNode(context=ctx, parameter_overrides=[
-        Parameter("mode", value="fast"), Parameter("duration_s", value=seconds),
-        Parameter("default_force", value=FORCES[0]), Parameter("default_beta", value=BETA),
-        Parameter("gesture_timeout_s", value=0.0)])
-    nodes = [sim]
-    if whole_graph:
-        nodes = [ClassifierNode(context=ctx), sim, GestureNode(context=ctx, parameter_overrides=[
-            Parameter("force", value=FORCES[0]), Parameter("beta", value=BETA),
-            Parameter("use_sim_time", value=True)])]
+    ex = bringup.make_executor("fast", context=ctx)
+    args = bringup.build_parser().parse_args(["--gesture", "", "--mode", "fast"])
+    made = bringup.factories(args, {
+        "simulator": {"default_force": FORCES[0], "default_beta": BETA, "gesture_timeout_s": 0.0},
+        "gesture": {"force": FORCES[0], "beta": BETA}})
+    nodes = [make(context=ctx) for make in made
+             if whole_graph or make.func.__name__ == "SimulatorNode"]
+    sim = next(node for node in nodes if node.get_name() == "simulator")
     for node in nodes:
         ex.add_node(node)
+    bare = BareKernel(sim.block_size)
+    totals = np.zeros(5)  # graph sim s, graph wall s, kernel sim s, kernel wall s, CPU s
+    ratios, ratios_cpu = [], []
     try:
         while sim.counters["blocks"] < 2:  # past start-up and the first re-placement
             ex.spin_once(timeout_sec=0.01)
-        t0, c0, s0 = time.perf_counter(), time.process_time(), sim.sim_time_s
-        while sim.sim_time_s < seconds:
-            ex.spin_once(timeout_sec=0.01)
-        sim_s = sim.sim_time_s - s0
-        return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
+        for _ in range(max(1, round(seconds / SEGMENT_S))):
+            b_sim, b_wall, b_cpu = bare.run(SEGMENT_S)
+            t0, c0, s0 = time.perf_counter(), time.process_time(), sim.sim_time_s
+            while sim.sim_time_s < s0 + SEGMENT_S:
+                ex.spin_once(timeout_sec=0.01)
+            g_sim, g_wall, g_cpu = (sim.sim_time_s - s0, time.perf_counter() - t0,
+                                    time.process_time() - c0)
+            totals += (g_sim, g_wall, b_sim, b_wall, b_cpu)
+            ratios.append(g_sim / g_wall / (b_sim / b_wall))
+            ratios_cpu.append(g_sim / g_cpu / (b_sim / b_cpu))
+        return {"rate": totals[0] / totals[1], "kernel_rate": totals[2] / totals[3],
+                "kernel_ms_per_10ms": totals[4] / totals[2] * 10.0,
+                "fraction": float(np.median(ratios)), "fraction_cpu": float(np.median(ratios_cpu)),
+                "block_size": sim.block_size}
     finally:
         ex.shutdown()
         for node in reversed(nodes):
@@ -115,9 +141,10 @@ class ProcessGraph:
     domain (localhost discovery), with a probe node in this process that collects
     ``/diagnostics`` and sets parameters."""
 
-    def __init__(self, simulator_args: list[str]) -> None:
+    def __init__(self, simulator_args: list[str], gesture_args: tuple[str, ...] = ()) -> None:
         self.commands = {"simulator": simulator_args,
-                         "gesture": ["-p", f"force:={FORCES[0]}", "-p", f"beta:={BETA}"],
+                         "gesture": ["-p", f"force:={FORCES[0]}", "-p", f"beta:={BETA}",
+                                     *gesture_args],
                          "classifier": []}
 
     def __enter__(self):
@@ -183,7 +210,8 @@ class ProcessGraph:
         """Blocks published from the classifier's first block on, minus those it classified
         (blocks published before it had discovered the simulator are start-up, not loss)."""
         sim, cls = self.diag["bowsim/simulator"], self.diag["bowsim/classifier"]
-        return int(sim["blocks"]) - int(cls["first_block_sample"]) // 441 - int(cls["blocks"])
+        return int(sim["blocks"]) - int(cls["first_block_sample"]) // int(sim["block_size"]) \
+            - int(cls["blocks"])
 
     def stop_simulator(self) -> None:
         """Stop stepping, then wait for two diagnostics periods so the counts are final."""
@@ -253,13 +281,15 @@ def realtime_run(seconds: float) -> dict:
 
 
 def fast_multiprocess_rate(seconds: float) -> dict:
-    """Three processes, the simulator in fast mode: its sim-time rate and the blocks the
+    """Three processes with the launch file's fast-mode parameters (the simulator's 100 ms
+    blocks, 100 control samples per message): the simulator's sim-time rate and the blocks the
     classifier (another process, no back-pressure) lost."""
     from rosgraph_msgs.msg import Clock
 
-    from bowsim_nodes import messages, qos
+    from bowsim_nodes import bringup, messages, qos
 
-    with ProcessGraph(["-p", "mode:=fast", "-p", f"duration_s:={seconds + 1.0}"]) as g:
+    with ProcessGraph(["-p", "mode:=fast", "-p", f"duration_s:={seconds + 1.0}"],
+                      ("-p", f"samples_per_message:={bringup.FAST_CONTROL_SAMPLES}")) as g:
         ticks: list[tuple[float, int]] = []
         g.node.create_subscription(
             Clock, qos.CLOCK_TOPIC,
@@ -288,20 +318,21 @@ def main() -> int:
     args = parser.parse_args()
     figures = {}
     figures["graph_load_average_1min"] = round(os.getloadavg()[0], 2)
-    bare, bare_cpu = kernel_rate(args.fast_seconds)
-    graph, graph_cpu = fast_graph_rate(args.fast_seconds)
-    alone, alone_cpu = fast_graph_rate(args.fast_seconds, whole_graph=False)
-    figures["graph_kernel_rt_factor"] = round(bare, 2)
-    figures["graph_kernel_ms_per_block"] = round(10.0 / bare_cpu, 3)
+    graph = fast_graph_rate(args.fast_seconds)
+    alone = fast_graph_rate(args.fast_seconds, whole_graph=False)
+    figures["graph_fast_block_size"] = graph["block_size"]
+    figures["graph_kernel_rt_factor"] = round(graph["kernel_rate"], 2)
+    figures["graph_kernel_ms_per_block"] = round(graph["kernel_ms_per_10ms"], 3)
     figures["graph_classifier_ms_per_block"] = round(classifier_ms_per_block(2.0), 3)
-    figures["graph_fast_rt_factor"] = round(graph, 2)
-    figures["graph_fast_fraction"] = round(graph / bare, 3)
-    figures["graph_fast_fraction_cpu"] = round(graph_cpu / bare_cpu, 3)
-    figures["graph_fast_simulator_only_fraction"] = round(alone / bare, 3)
-    figures["graph_fast_simulator_only_fraction_cpu"] = round(alone_cpu / bare_cpu, 3)
+    figures["graph_fast_rt_factor"] = round(graph["rate"], 2)
+    figures["graph_fast_fraction"] = round(graph["fraction"], 3)
+    figures["graph_fast_fraction_cpu"] = round(graph["fraction_cpu"], 3)
+    figures["graph_fast_simulator_only_fraction"] = round(alone["fraction"], 3)
+    figures["graph_fast_simulator_only_fraction_cpu"] = round(alone["fraction_cpu"], 3)
     multi = fast_multiprocess_rate(args.fast_seconds)
     figures.update(multi)
-    figures["graph_fast_mp_fraction"] = round(multi["graph_fast_mp_rt_factor"] / bare, 3)
+    figures["graph_fast_mp_fraction"] = round(
+        multi["graph_fast_mp_rt_factor"] / graph["kernel_rate"], 3)
     figures.update(realtime_run(600.0 if args.soak else args.seconds))
     if args.soak:
         figures = {k.replace("graph_rt_", "graph_soak_"): v for k, v in figures.items()}

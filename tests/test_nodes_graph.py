@@ -105,8 +105,11 @@ def test_mid_wedge_constant_gesture_is_helmholtz(executor, ros_context, spin):
     assert counts["helmholtz"] >= 0.9 * sum(counts.values()), counts
     # the stream: contiguous, stamped with the sim time of its first sample, controls in effect
     contact = n["probe"].contact
+    block = n["simulator"].block_size
+    assert block == 4410  # fast mode's default: 100 ms blocks
+    assert {len(m.nominal_force) for m in contact} == {block}
     firsts = [m.first_sample for m in contact]
-    assert firsts == list(range(0, 441 * len(contact), 441))
+    assert firsts == list(range(0, block * len(contact), block))
     for m in contact:
         assert messages.time_ns(m.header.stamp) == messages.sample_time_ns(m.first_sample, FS_OUT)
     force = np.concatenate([messages.view(m.nominal_force) for m in contact])
@@ -233,8 +236,9 @@ def test_non_finite_state_is_reported_and_reset(executor, ros_context, spin, mon
         assert np.isfinite(messages.view(m.friction_force)).all()
     firsts = [m.first_sample for m in probe.contact]
     restart = firsts.index(0, 1)  # the poisoned block was not published; the run restarted
-    assert firsts[:restart] == list(range(0, 441 * restart, 441))
-    assert firsts[restart:restart + 2] == [0, 441]
+    block = sim.block_size
+    assert firsts[:restart] == list(range(0, block * restart, block))
+    assert firsts[restart:restart + 2] == [0, block]
     assert len(probe.configs) >= 2  # config republished on reset
 
 
@@ -250,8 +254,8 @@ def test_sim_time_follows_the_simulator(executor, ros_context, spin):
     assert watcher.get_clock().ros_time_is_active
     assert watcher.get_clock().now().nanoseconds == probe.clock[-1]  # on /clock, not the wall
     # /clock: 0 at the start, then the end of every block
-    assert probe.clock == [0] + [messages.sample_time_ns(m.first_sample + 441, FS_OUT)
-                                 for m in probe.contact]
+    assert probe.clock == [0] + [messages.sample_time_ns(m.first_sample + sim.block_size,
+                                                         FS_OUT) for m in probe.contact]
     for m in probe.labels:
         assert messages.time_ns(m.header.stamp) == messages.sample_time_ns(
             m.window_end_sample, FS_OUT)
@@ -259,11 +263,12 @@ def test_sim_time_follows_the_simulator(executor, ros_context, spin):
     client = watcher.create_client(Trigger, qos.RESET_SERVICE)
     assert client.wait_for_service(timeout_sec=2.0)
     sim.set_parameters([Parameter("duration_s", value=0.6)])
+    before = len(probe.contact)
     future = client.call_async(Trigger.Request())
     assert spin(executor, future.done, 5.0) and future.result().success
     assert spin(executor, lambda: n["gesture"].restarts == 1, 5.0)
     assert spin(executor, lambda: probe.contact[-1].first_sample > 0
-                and any(m.first_sample == 0 for m in probe.contact[10:]), 5.0)
+                and any(m.first_sample == 0 for m in probe.contact[before:]), 5.0)
 
 
 def test_classifier_reports_gaps_as_unknown(executor, ros_context, spin):
@@ -334,6 +339,52 @@ def test_bringup_and_launch_share_arguments():
         bringup.parse_features("warp=9")
     with pytest.raises(ValueError, match="maybe"):
         bringup.parse_features("torsion=maybe")
+
+
+def test_bringup_fast_mode_delivers_every_label_in_process(ros_context, spin):
+    """The bringup's fast-mode composition: 100 ms blocks on an EventsExecutor, so an
+    in-process subscriber (depth 50) gets all ten labels of every block; on a
+    SingleThreadedExecutor it would take one per turn, one block per turn, and lose them."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    args = bringup.build_parser().parse_args(["--mode", "fast", "--gesture", "",
+                                              "--duration", "1.0"])
+    ex = bringup.make_executor("fast", context=ros_context)
+    assert not isinstance(ex, SingleThreadedExecutor)  # rclpy here has the EventsExecutor
+    made = bringup.factories(args, {"simulator": {"features.body": "rigid"},
+                                    "gesture": {"force": 0.4, "beta": 0.1}})
+    nodes = [Probe(context=ros_context)] + [make(context=ros_context) for make in made]
+    probe, sim = nodes[0], next(n for n in nodes if n.get_name() == "simulator")
+    try:
+        for node in nodes:
+            ex.add_node(node)
+        assert spin(ex, lambda: probe.labels
+                    and probe.labels[-1].window_end_sample >= 1.0 * FS_OUT, 20.0)
+        assert sim.block_size == 4410 and sim.mode == "fast"
+        ends = [m.window_end_sample for m in probe.labels]
+        assert ends == list(range(4410, 44101, 441))  # every window, in order
+        assert [m.first_sample for m in probe.contact] == list(range(0, 44100, 4410))
+    finally:
+        ex.shutdown()
+        for node in reversed(nodes):
+            node.destroy_node()
+
+
+def test_bringup_falls_back_to_10ms_blocks_without_events_executor(ros_context, monkeypatch):
+    from rclpy.executors import SingleThreadedExecutor
+
+    args = bringup.build_parser().parse_args(["--mode", "fast"])
+    fast = {f.func.__name__: dict((q.name, q.value) for q in f.keywords["parameter_overrides"])
+            for f in bringup.factories(args)}
+    assert "block_size" not in fast["SimulatorNode"]  # the node's fast default, 4410
+    monkeypatch.setattr(bringup, "events_executor", lambda: None)
+    fallback = {f.func.__name__: dict((q.name, q.value) for q in f.keywords["parameter_overrides"])
+                for f in bringup.factories(args)}
+    assert fallback["SimulatorNode"]["block_size"] == 441
+    for mode in ("fast", "realtime"):
+        ex = bringup.make_executor(mode, context=ros_context)
+        assert isinstance(ex, SingleThreadedExecutor)
+        ex.shutdown()
 
 
 def test_params_files_are_read_by_the_nodes(tmp_path):
@@ -408,10 +459,10 @@ def test_gesture_publishes_script_ahead_of_sim_time_and_knobs_at_once(executor, 
 
 
 def run_script_fast(executor, ctx, spin, script: Path) -> np.ndarray:
-    n = graph(executor, ctx, classifier=False, sim={"duration_s": 0.25},
+    n = graph(executor, ctx, classifier=False, sim={"duration_s": 0.3},
               gesture={"script": str(script), "use_sim_time": True})
-    run_until(executor, spin, n["simulator"], 0.25)
-    spin(executor, lambda: len(n["probe"].bridge) >= 25, 2.0)
+    run_until(executor, spin, n["simulator"], 0.3)
+    spin(executor, lambda: len(n["probe"].bridge) >= 3, 2.0)
     return np.concatenate([messages.view(m.force_x) for m in n["probe"].bridge])
 
 
@@ -435,8 +486,49 @@ def test_fast_mode_is_deterministic(spin, tmp_path, monkeypatch):
                 node.destroy_node()
             ex.shutdown()
             rclpy.try_shutdown(context=ctx)
-    assert runs[0].size == 25 * 441
+    assert runs[0].size == round(0.3 * FS_OUT)
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_fast_mode_blocks_carry_the_realtime_stream(executor, ros_context, spin, tmp_path):
+    """Fast mode's 100 ms blocks give the samples and labels of 10 ms blocks exactly; the
+    bringup's 100-sample control messages give the same control samples as 10-sample ones
+    (their times, first_sample / control_rate summed per message, agree to an ulp)."""
+    script = tmp_path / "g.yaml"
+    script.write_text("start: {force: 0.3, velocity: 0.05, beta: 0.1}\nsegments:\n"
+                      "  - crescendo: {duration: 0.3, force: 0.5}\n")
+    args = bringup.build_parser().parse_args(["--mode", "fast", "--gesture", str(script)])
+    fast = bringup.node_parameters(args)["gesture"]
+    assert fast["samples_per_message"] == bringup.FAST_CONTROL_SAMPLES == 100
+    runs = []
+    for block, per_message in ((441, 10), (None, 10), (None, 100)):
+        sim = {"duration_s": 0.4, **({"block_size": block} if block else {})}
+        n = graph(executor, ros_context, sim=sim,
+                  gesture={**fast, "samples_per_message": per_message})
+        run_until(executor, spin, n["simulator"], 0.4)
+        assert spin(executor, lambda n=n: n["probe"].labels
+                    and n["probe"].labels[-1].window_end_sample >= 0.4 * FS_OUT, 5.0)
+        probe = n["probe"]
+        signals = {name: np.concatenate([messages.view(getattr(m, name)) for m in probe.contact])
+                   for name in messages.CONTACT_FIELDS}
+        signals["bridge_force_x"] = np.concatenate([messages.view(m.force_x)
+                                                    for m in probe.bridge])
+        labels = [(m.window_start_sample, m.window_end_sample, m.regime) for m in probe.labels]
+        runs.append((n["simulator"].block_size, signals, labels,
+                     np.array([m.confidence for m in probe.labels])))
+        for node in list(executor.get_nodes()):
+            executor.remove_node(node)
+            node.destroy_node()
+    assert [r[0] for r in runs] == [441, 4410, 4410]
+    (_, ref, labels, conf), (_, big, big_labels, big_conf), (_, msg100, labels100, conf100) = runs
+    assert ref["bridge_force_x"].size == round(0.4 * FS_OUT)
+    assert len(labels) == 31  # windows ending at 0.1, 0.11, ..., 0.4 s
+    assert big_labels == labels and np.array_equal(big_conf, conf)
+    assert labels100 == labels
+    np.testing.assert_allclose(conf100, conf, rtol=1e-9)
+    for name, x in ref.items():
+        np.testing.assert_array_equal(big[name], x, err_msg=name)
+        np.testing.assert_allclose(msg100[name], x, rtol=1e-9, atol=1e-12, err_msg=name)
 
 
 def test_realtime_paces_and_applies_live_controls_in_the_next_block(executor, ros_context,

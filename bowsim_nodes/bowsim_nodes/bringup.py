@@ -1,4 +1,4 @@
-"""In-process bringup: the experiment graph composed on one SingleThreadedExecutor.
+"""In-process bringup: the experiment graph composed on one executor.
 
 For environments without ``ros2 launch`` (this one): the same nodes, parameters and topics as
 ``launch/experiment.launch.py``, in one process (ros-integration.md §2.8)::
@@ -8,7 +8,17 @@ For environments without ``ros2 launch`` (this one): the same nodes, parameters 
         --features body=rigid,torsion=false --record on -- --ros-args -p recorder.output:=x.mcap
 
 Arguments after ``--`` go to rclpy (``--ros-args --params-file f.yaml`` etc.). In fast mode
-the other nodes run with ``use_sim_time`` (the simulator publishes ``/clock``).
+the other nodes run with ``use_sim_time`` (the simulator publishes ``/clock``), the simulator
+publishes 100 ms blocks (its fast-mode ``block_size`` default) and the gesture node sends
+``FAST_CONTROL_SAMPLES`` control samples per message, so that the graph's per-message work
+stays small beside the model's.
+
+The executor is a ``SingleThreadedExecutor`` in realtime mode and rclpy's ``EventsExecutor`` in
+fast mode (ros-integration.md §2.1): it runs one callback per message, so an in-process
+subscriber keeps up with the ten labels the classifier publishes per 100 ms block (a
+``SingleThreadedExecutor`` takes one message per subscription per turn, and the simulator
+steps one block per turn). Without it (rclpy older than 7.1.4) fast mode falls back to a
+``SingleThreadedExecutor`` and 10 ms blocks.
 """
 
 from __future__ import annotations
@@ -18,6 +28,7 @@ import functools
 import sys
 import time
 
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from bowsim_nodes import spin
@@ -69,23 +80,55 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     return parser
 
 
+FAST_CONTROL_SAMPLES = 100
+"""Fast mode: gesture ``samples_per_message`` (100 ms at 1 kHz, one message per simulator
+block instead of ten; the samples are the same)."""
+
+
 def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
     """Parameters per node name, from the bringup/launch arguments."""
     fast = args.mode == "fast"
     sim = {"mode": args.mode, "duration_s": float(args.duration), **parse_features(args.features)}
+    gesture = {"script": args.gesture, "use_sim_time": fast}
+    if fast:
+        gesture["samples_per_message"] = FAST_CONTROL_SAMPLES
     return {"simulator": sim,
-            "gesture": {"script": args.gesture, "use_sim_time": fast},
+            "gesture": gesture,
             "classifier": {"use_sim_time": fast},
             "recorder": {"use_sim_time": fast}}
 
 
-def factories(args: argparse.Namespace) -> list:
-    """Node constructors with their parameter overrides, in start order."""
+def events_executor():
+    """rclpy's ``EventsExecutor`` class (Jazzy rclpy >= 7.1.4), or None."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return None
+    return EventsExecutor
+
+
+def make_executor(mode: str, context=None) -> Executor:
+    """The bringup's executor for ``mode``: in fast mode an ``EventsExecutor`` where rclpy has
+    one, else (and in realtime mode) a ``SingleThreadedExecutor``."""
+    events = events_executor() if mode == "fast" else None
+    return events(context=context) if events else SingleThreadedExecutor(context=context)
+
+
+def factories(args: argparse.Namespace,
+              overrides: dict[str, dict[str, object]] | None = None) -> list:
+    """Node constructors with their parameter overrides, in start order.
+
+    :param overrides: further parameters per node name, on top (benchmarks, tests).
+    """
     from bowsim_nodes.classifier_node import ClassifierNode
     from bowsim_nodes.gesture_node import GestureNode
-    from bowsim_nodes.simulator_node import SimulatorNode
+    from bowsim_nodes.simulator_node import BLOCK_SIZE, SimulatorNode
 
     params = node_parameters(args)
+    if args.mode == "fast" and events_executor() is None:  # one block per turn, see above
+        params["simulator"]["block_size"] = BLOCK_SIZE["realtime"]
+    for name, extra in (overrides or {}).items():
+        params[name].update(extra)
     classes = [("classifier", ClassifierNode), ("simulator", SimulatorNode),
                ("gesture", GestureNode)]
     if args.record == "on":
@@ -141,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
             return node
         return make
 
-    return spin.run([track(f) for f in made], [sys.argv[0], *ros_args], until=done)
+    return spin.run([track(f) for f in made], [sys.argv[0], *ros_args], until=done,
+                    executor_for=lambda nodes: make_executor(args.mode))
 
 
 if __name__ == "__main__":

@@ -2,7 +2,8 @@
 
 It consumes ``/gesture/controls`` (BowControl blocks stamped in sim time, interpolated per
 sample; before the first block the ``default_*`` controls apply), steps the model one block
-at a time (``block_size`` output samples, 10 ms by default) and publishes ``/sim/string``,
+at a time (``block_size`` output samples; by default 441 = 10 ms at 44.1 kHz in realtime
+mode and 4410 = 100 ms in fast mode, ``BLOCK_SIZE``) and publishes ``/sim/string``,
 ``/sim/bridge`` and ``/sim/contact`` at the output rate, ``/clock`` (the sim time at the end of
 each block), the latched ``/sim/config`` and ``/diagnostics`` (1 Hz).
 
@@ -108,6 +109,12 @@ MODEL_PARAMS: dict[str, tuple[str, str, float | None, float | None]] = {
 READ_ONLY = ("numerics.fs", "numerics.output_rate")
 # ROS parameters cannot be null: these ModelParams fields map None <-> the given value.
 NULLS = {"stick.Q": 0.0, "stick.table": "", "body.table": "", "numerics.lowpass_cutoff_hz": 0.0}
+BLOCK_SIZE = {"realtime": 441, "fast": 4410}
+"""Default ``block_size`` per mode [output samples]: 10 ms at 44.1 kHz in real time (the
+latency of a live control change), 100 ms in fast mode, where every published block costs the
+same executor turns, message handling and callbacks whatever its length. Nothing downstream
+depends on the block length (classifier windows, gap detection on ``first_sample``, recorder,
+replay)."""
 MAX_CATCHUP = 5
 """Realtime mode: blocks computed in one timer tick at most before skipping ahead."""
 WATCHDOG_S = 0.02
@@ -150,10 +157,11 @@ class SimulatorNode(Node):
         d = descriptors.declare
         self.mode = d(self, "mode", "realtime", "pacing", choices=("realtime", "fast"),
                       read_only=True)
-        if self.mode not in ("realtime", "fast"):
+        if self.mode not in BLOCK_SIZE:
             raise ValueError(f"mode = {self.mode!r} is not one of 'realtime', 'fast'")
-        self.block_size = d(self, "block_size", 441, "output samples per published block", "",
-                            1, 1_000_000, read_only=True)
+        self.block_size = d(self, "block_size", BLOCK_SIZE[self.mode], "output samples per "
+                            "published block (default 441 in realtime mode, 4410 in fast mode)",
+                            "", 1, 1_000_000, read_only=True)
         self.publish_clock = d(self, "publish_clock", True, "publish /clock (sim time) after "
                                "every block", read_only=True)
         self.duration_s = d(self, "duration_s", 0.0, "stop stepping at this sim time "
@@ -518,7 +526,8 @@ class SimulatorNode(Node):
         sim_s = self.n / self.fs
         steps = np.array(self.step_ms) if self.step_ms else np.zeros(1)
         values = {"mode": self.mode, "run_id": self.run_id, "sim_time_s": f"{sim_s:.6f}",
-                  "blocks": c["blocks"], "overruns": c["overruns"],
+                  "block_size": self.block_size, "blocks": c["blocks"],
+                  "overruns": c["overruns"],
                   "late_blocks": c["late_blocks"],
                   "skipped_ticks": c["skipped_ticks"],
                   "control_underruns": c["control_underruns"],
