@@ -35,8 +35,10 @@ BIN = ROOT / "ros_ws" / "install" / "bowsim_nodes" / "lib" / "bowsim_nodes"
 FORCES = (0.35, 0.45)  # N, both inside the wedge at beta = 0.1
 BETA = 0.1
 FLIP_S = 0.5
-SEGMENT_S = 0.5
-"""Fast mode: sim seconds per graph segment and per bare-kernel segment."""
+SEGMENT_S = 2.0
+"""Fast mode: sim seconds per graph segment and per bare-kernel segment (20 blocks of 100 ms:
+the block still in flight on the simulator's worker when a graph segment ends is counted in
+neither, a pessimistic bias of at most one block in 20)."""
 
 
 class BareKernel:
@@ -80,6 +82,13 @@ def classifier_ms_per_block(seconds: float) -> float:
     return (time.process_time() - c0) / blocks * 1e3
 
 
+def settle(sim) -> None:
+    """Let the fast-mode simulator's worker finish the block in flight (published at the next
+    executor turn), so that the bare-kernel segment runs alone."""
+    while sim.computing:
+        time.sleep(0.0005)
+
+
 def fast_graph_rate(seconds: float, whole_graph: bool = True) -> dict[str, float]:
     """The bringup's fast-mode graph (simulator, gesture on live knobs, classifier, on the
     bringup's executor) against the bare kernel (``whole_graph=False``: the simulator node
@@ -88,9 +97,10 @@ def fast_graph_rate(seconds: float, whole_graph: bool = True) -> dict[str, float
     ``seconds`` of sim time are run in segments of ``SEGMENT_S``, each graph segment right
     after a bare-kernel segment of the same length: the fractions are medians of the segment
     ratios, so a neighbour's load that changes during the run (on a 2-vCPU machine it slows
-    even the CPU-time rate) cancels out. Returns the graph's and the kernel's sim seconds per
-    wall second over all segments, the kernel's CPU ms per 10 ms of sim time, the median wall
-    and CPU-time fractions, and the block size.
+    even the CPU-time rate) cancels out. The simulator's worker thread finishes its block in
+    flight before each bare-kernel segment (`settle`). Returns the graph's and the kernel's
+    sim seconds per wall second over all segments, the kernel's CPU ms per 10 ms of sim
+    time, the median wall and CPU-time fractions, and the block size.
     """
     import rclpy
 
@@ -116,8 +126,11 @@ def fast_graph_rate(seconds: float, whole_graph: bool = True) -> dict[str, float
         while sim.counters["blocks"] < 2:  # past start-up and the first re-placement
             ex.spin_once(timeout_sec=0.01)
         for _ in range(max(1, round(seconds / SEGMENT_S))):
+            settle(sim)
             b_sim, b_wall, b_cpu = bare.run(SEGMENT_S)
-            t0, c0, s0 = time.perf_counter(), time.process_time(), sim.sim_time_s
+            # a block computed while the graph was not spun counts as done before t0
+            t0, c0, s0 = (time.perf_counter(), time.process_time(),
+                          sim.sim_time_s + sim.unpublished_s)
             while sim.sim_time_s < s0 + SEGMENT_S:
                 ex.spin_once(timeout_sec=0.01)
             g_sim, g_wall, g_cpu = (sim.sim_time_s - s0, time.perf_counter() - t0,
@@ -163,10 +176,6 @@ class ProcessGraph:
         env = {**os.environ, "ROS_DOMAIN_ID": str(did),
                "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
         os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-        self.procs = {name: subprocess.Popen(
-            [str(BIN / name), "--ros-args", *args], env=env,
-            stdout=open(Path(self._logdir.name) / f"{name}.log", "w"),  # noqa: SIM115
-            stderr=subprocess.STDOUT) for name, args in self.commands.items()}
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=did)
         self.node = Node("bench_probe", context=self.ctx)
@@ -177,6 +186,20 @@ class ProcessGraph:
                                       qos.DIAGNOSTICS_QOS)
         self.clients = {name: self.node.create_client(SetParameters, f"/{name}/set_parameters")
                         for name in ("gesture", "simulator")}
+
+        def start(name):
+            return subprocess.Popen(
+                [str(BIN / name), "--ros-args", *self.commands[name]], env=env,
+                stdout=open(Path(self._logdir.name) / f"{name}.log", "w"),  # noqa: SIM115
+                stderr=subprocess.STDOUT)
+
+        # the classifier first, and up (its 1 Hz diagnostics seen here), so that a fast-mode
+        # simulator cannot finish its run before the classifier listens
+        self.procs = {"classifier": start("classifier")}
+        end = time.monotonic() + 60.0
+        while "bowsim/classifier" not in self.diag and time.monotonic() < end:
+            self.spin_for(0.05)
+        self.procs.update((name, start(name)) for name in ("simulator", "gesture"))
         return self
 
     def _on_diag(self, msg) -> None:
@@ -257,7 +280,8 @@ def realtime_run(seconds: float) -> dict:
         g.node.create_subscription(ContactBlock, qos.CONTACT_TOPIC, on_contact, qos.SIGNAL_QOS)
         g.wait_up()
         g.set_param("gesture", "force", FORCES[0])  # warm-up flip (no-op), not timed
-        g.spin_for(FLIP_S)
+        g.spin_for(max(FLIP_S, 1.1))  # past one 1 Hz diagnostics message
+        start = dict(g.diag["bowsim/simulator"])  # counters of the start-up, not timed
         t_end = time.monotonic() + seconds
         k = 0
         while time.monotonic() < t_end:
@@ -272,8 +296,9 @@ def realtime_run(seconds: float) -> dict:
             "graph_rt_duration_s": round(seconds, 1),
             "graph_rt_blocks": int(sim["blocks"]),
             "graph_rt_lost_blocks": g.lost_blocks(),
-            "graph_rt_overruns": int(sim["overruns"]),
-            "graph_rt_late_blocks": int(sim["late_blocks"]),
+            "graph_rt_overruns": int(sim["overruns"]) - int(start["overruns"]),
+            "graph_rt_late_blocks": int(sim["late_blocks"]) - int(start["late_blocks"]),
+            "graph_rt_startup_overruns": int(start["overruns"]),
             "graph_rt_latency_p50_ms": round(float(np.percentile(latencies, 50)), 2),
             "graph_rt_latency_p99_ms": round(float(np.percentile(latencies, 99)), 2),
             "graph_rt_latency_samples": len(latencies),
@@ -313,7 +338,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="real-time run length [s]")
     parser.add_argument("--soak", action="store_true", help="10-minute real-time run instead")
-    parser.add_argument("--fast-seconds", type=float, default=5.0,
+    parser.add_argument("--fast-seconds", type=float, default=10.0,
                         help="sim time of the fast-mode graph run [s]")
     args = parser.parse_args()
     figures = {}

@@ -192,7 +192,8 @@ def _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, i_x, v_pred):
     return F, v_pred + G00 * F, v_next
 
 
-@numba.njit(cache=True, fastmath=config.FASTMATH)
+# nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
+@numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
 def _kernel(n0, v_b, F_nom, f_drive, ci, head, parts, fdl, outbuf, hist, nh, roles, pv,
             flags, cs, istate, body, out, state_out):
     """Advance the model by ``v_b.size`` steps starting at global step ``n0`` (spec §10).

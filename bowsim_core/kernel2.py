@@ -159,7 +159,8 @@ def _modes_step(modes, mats, i_x, i_y):
             vy + mats[3, 0] * F_x + mats[3, 1] * F_y)
 
 
-@numba.njit(cache=True, fastmath=config.FASTMATH)
+# nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
+@numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
 def _kernel_full(n0, v_b, F_nom, f_drive, beta, ci, head, parts, fdl, outbuf, hist, nh, roles,
                  pv, flags, cs, istate, body, body_m, tip, tip_m, out, state_out):
     """Advance the full model by ``v_b.size`` steps from global step ``n0`` (spec §10).

@@ -233,7 +233,8 @@ def _preroll(n0, beta, d_B, d_F, t_B, t_F, torsion, passive, rail, uh, fo, thist
                thist, fk, fi, fade, gp, tab, body, pv, 0.0)
 
 
-@numba.njit(cache=True, fastmath=config.FASTMATH)
+# nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
+@numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
 def _kernel_mb(n0, v_b, F_nom, beta, f_drive, rail, uh, fo, thist, fk, fi, fade, gp, tab,
                pv, flags, cs, istate, body, out, state_out, i_out):
     """Advance the moving-bow model by ``v_b.size`` steps from global step n0 (spec §10).

@@ -165,7 +165,8 @@ def halfband_taps() -> np.ndarray:
     return h / h.sum()
 
 
-@numba.njit(cache=True, fastmath=config.FASTMATH)
+# nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
+@numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
 def _decimate2(x, st, tail, stail, n0, taps, delay, y, sy):
     """One 2:1 stage for a block: y[m] = sum_j taps[j] x[2m' - j] at the even global steps.
 

@@ -18,7 +18,10 @@ Modes (``mode``, read-only):
   wall time (counted), never in sim time, so the sample stream has no gaps.
 * ``fast``: as fast as possible. While a gesture publisher exists the simulator waits (up to
   ``gesture_timeout_s`` of wall time per block) until the controls cover the next block, so a
-  run is deterministic whatever the machine's speed.
+  run is deterministic whatever the machine's speed. The blocks are pipelined: block k+1 is
+  computed on a worker thread (the numba kernels release the GIL) while the executor hands
+  block k to the subscribers, and is published at the next timer turn, in order; nothing is
+  computed ahead of the controls, so the output is the same as unpipelined.
 
 The model parameters are ROS parameters named as in the ModelParams YAML (``string.T``,
 ``friction.mu_s``, ``features.body``, ``numerics.probe_position``, ...). A change is validated
@@ -31,7 +34,7 @@ Bow position: when the gesture's β moves by more than ``beta_tolerance`` (relat
 run, the β of every sample goes to the model, which switches to its moving-bow path (spec
 §4.5: the bow slides along the string, the waves stay put) until the next restart; blocks
 with such a move count as ``beta_changes``. At a run's start, and where the moving path
-refuses the β (below its β_min = 0.059, or a core II feature set), the node re-places the
+refuses the β (below its β_min = 0.0174, or a core II feature set), the node re-places the
 bow instead: a model built for the block's first β, starting from the §11 sawtooth while the
 sample count runs on (``beta_replaced``; ``beta_refused`` if even that fails).
 
@@ -43,6 +46,7 @@ simulation reset.
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import dataclasses
 import subprocess
 import time
@@ -196,6 +200,10 @@ class SimulatorNode(Node):
         self.n_step = self.block_size * self.decimation  # internal samples per block
         self._sims: collections.OrderedDict[float, Simulator] = collections.OrderedDict()
         self._pending: tuple[ModelParams, Simulator] | None = None
+        # fast mode: the block being computed on the worker thread (module docstring)
+        self._worker = (concurrent.futures.ThreadPoolExecutor(1, "bowsim-model")
+                        if self.mode == "fast" else None)
+        self._computing: concurrent.futures.Future | None = None
         self.sim = self._simulator(self.defaults[2])
         self.sim.step(1, v_b=self.defaults[1], F=self.defaults[0])  # compile the kernel now
         self.run_id = uuid.uuid4().hex
@@ -250,8 +258,22 @@ class SimulatorNode(Node):
             self._sims.popitem(last=False)
         return sim
 
+    def _join(self) -> None:
+        """Wait for the block on the worker thread and drop it (a restart or model change
+        follows)."""
+        if self._computing is not None:
+            self._computing.result()
+            self._computing = None
+
+    def destroy_node(self) -> None:
+        self._join()
+        if self._worker is not None:
+            self._worker.shutdown(wait=True)
+        super().destroy_node()
+
     def _restart(self, why: str) -> None:
         """Back to the sawtooth start at sample 0; republish the configuration."""
+        self._join()
         self.sim.reset()
         self.decimator = Decimator(self.fs, self.params.numerics.output_rate)
         self.n = 0  # internal samples since the start
@@ -325,16 +347,22 @@ class SimulatorNode(Node):
         return self.duration_s > 0 and self.n >= self.duration_s * self.fs
 
     def _tick(self) -> None:
-        if self._finished():
-            self._sleep()
-            return
         if self.mode == "fast":
             # One block per executor turn: an executor takes one message per subscription
-            # per turn, so a burst of blocks would overflow the in-process subscribers.
-            if self._controls_ready():
-                self._step_block()
+            # per turn, so a burst of blocks would overflow the in-process subscribers. The
+            # block computed since the last turn goes out first, then the next one starts.
+            if self._computing is not None:
+                result, self._computing = self._computing.result(), None
+                self._publish_block(result)
+            if self._finished():
+                self._sleep()
+            elif self._controls_ready():
+                self._computing = self._worker.submit(self._compute, *self._next_controls())
             else:
                 self._sleep()  # until the next control block or the watchdog
+            return
+        if self._finished():
+            self._sleep()
             return
         now = time.monotonic()
         if self._anchor is None:  # (re)start the pacing at the current block
@@ -389,10 +417,22 @@ class SimulatorNode(Node):
         return False
 
     def _step_block(self) -> None:
-        t0 = time.perf_counter()
+        """Compute and publish the next block (realtime mode)."""
+        self._publish_block(self._compute(*self._next_controls()))
+
+    def _next_controls(self) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """The next block's first sample and its controls per internal sample."""
         n0 = self.n
         t = (n0 + np.arange(self.n_step)) / self.fs
-        force, velocity, beta = self.buffer.sample(t)
+        return (n0, *self.buffer.sample(t))
+
+    def _compute(self, n0, force, velocity, beta):
+        """Step the model by one block (on the worker thread in fast mode: it touches only
+        the model, the decimator and the counters).
+
+        Returns (output block or None, the reason it failed, compute time in ms).
+        """
+        t0 = time.perf_counter()
         moved = np.abs(beta - self.sim.beta) > self.beta_tolerance * self.sim.beta
         blk = None
         if self.sim.moving or (moved.any() and n0 > 0):  # slide the bow (spec §4.5)
@@ -417,13 +457,19 @@ class SimulatorNode(Node):
             blk = dataclasses.replace(blk, first_sample=n0)
             out = self._exact_controls(blk, self.decimator(blk))
         except Exception as exc:  # the node must survive a failing model step
-            self._fail(f"model step failed ({type(exc).__name__}: {exc})")
-            return
+            return None, f"model step failed ({type(exc).__name__}: {exc})", 0.0
         bad = [f.name for f in dataclasses.fields(out)
                if isinstance(getattr(out, f.name), np.ndarray)
                and not np.isfinite(getattr(out, f.name)).all()]
         if bad:
-            self._fail(f"non-finite {', '.join(bad)} at sample {out.first_sample}")
+            return None, f"non-finite {', '.join(bad)} at sample {out.first_sample}", 0.0
+        return out, "", (time.perf_counter() - t0) * 1e3
+
+    def _publish_block(self, result) -> None:
+        """Publish a computed block and advance, or report its failure and restart."""
+        out, why, ms = result
+        if out is None:
+            self._fail(why)
             return
         self.pub_string.publish(messages.string_block(out, self.params.numerics.probe_position))
         self.pub_bridge.publish(messages.bridge_block(out))
@@ -435,7 +481,7 @@ class SimulatorNode(Node):
             self.pub_clock.publish(messages.clock_msg(
                 messages.sample_time_ns(out.first_sample + len(out), out.sample_rate)))
         self.counters["blocks"] += 1
-        self.step_ms.append((time.perf_counter() - t0) * 1e3)
+        self.step_ms.append(ms)
 
     def _exact_controls(self, blk, out):
         """Controls of the output at their physical times, not through the half-band FIR.
@@ -494,6 +540,7 @@ class SimulatorNode(Node):
 
     # post-set: apply accepted values to the running state
     def _apply(self, params) -> None:
+        self._join()
         names = {p.name for p in params}
         for p in params:
             if p.name in MODEL_PARAMS:
@@ -556,6 +603,16 @@ class SimulatorNode(Node):
     def sim_time_s(self) -> float:
         """Sim time at the end of the last published block [s]."""
         return self.n / self.fs
+
+    @property
+    def computing(self) -> bool:
+        """Fast mode: whether a block is being computed on the worker thread."""
+        return self._computing is not None and not self._computing.done()
+
+    @property
+    def unpublished_s(self) -> float:
+        """Fast mode: sim time computed or being computed but not yet published [s]."""
+        return self.n_step / self.fs if self._computing is not None else 0.0
 
 
 def main(args=None) -> int:
