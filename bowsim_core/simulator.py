@@ -158,10 +158,12 @@ HALFBAND_DELAY = (HALFBAND_TAPS - 1) // 2
 
 
 def halfband_taps() -> np.ndarray:
-    """Taps of the 2:1 decimation filter (half-band: the taps at even offsets from the centre,
-    except the centre, vanish to rounding)."""
+    """Taps of the 2:1 decimation filter. Half-band: the taps at even offsets from the centre,
+    except the centre, are zero (set exactly; the sinc gives them to rounding), so
+    `_decimate2` skips them."""
     j = np.arange(HALFBAND_TAPS) - HALFBAND_DELAY
     h = 0.5 * np.sinc(0.5 * j) * np.kaiser(HALFBAND_TAPS, 7.86)
+    h[(j % 2 == 0) & (j != 0)] = 0.0
     return h / h.sum()
 
 
@@ -172,37 +174,58 @@ def _decimate2(x, st, tail, stail, n0, taps, delay, y, sy):
 
     ``tail``/``stail`` hold the last taps.size-1 inputs of the previous block (zeros / STICK
     before t = 0) and are updated in place. ``sy`` takes the state of step 2m' - delay, the
-    input sample aligned with the filter's group delay.
+    input sample aligned with the filter's group delay. Only the centre tap and the taps at odd
+    offsets from it are used (`halfband_taps`).
     """
     nt = taps.size
     nf = x.shape[0]
     n = x.shape[1]
+    h = nt - 1
     k0 = n0 + (n0 & 1)  # first even global step in the block
-    m = 0
-    for k in range(k0, n0 + n, 2):
-        i = k - n0  # block index of step k
-        for r in range(nf):
-            acc = 0.0
-            for j in range(nt):
-                ii = i - j
-                acc += taps[j] * (x[r, ii] if ii >= 0 else tail[r, nt - 1 + ii])
-            y[r, m] = acc
-        ii = i - delay
-        sy[m] = st[ii] if ii >= 0 else stail[nt - 1 + ii]
-        m += 1
-    # roll the tails
+    i0 = k0 - n0
+    n_out = (n - i0 + 1) // 2
+    # polyphase, on the input extended by the tail (index j < h: tail[j], else x[j - h]):
+    # output m's centre input sits at q0 + 2m; the inputs of the other non-zero taps,
+    # q0 + 2m +- d (d odd), all have the other parity
+    q0 = i0 + h - delay
+    p0 = q0 & 1
+    n_ph = (h + n) // 2 + 1
+    cen = np.empty(n_ph)  # cen[j] = input[2j + p0]
+    oth = np.empty(n_ph)  # oth[j] = input[2j + 1 - p0]
     for r in range(nf):
-        if n >= nt - 1:
-            tail[r, :] = x[r, n - (nt - 1):]
-        else:
-            tail[r, :nt - 1 - n] = tail[r, n:].copy()
-            tail[r, nt - 1 - n:] = x[r, :]
-    if n >= nt - 1:
-        stail[:] = st[n - (nt - 1):]
+        if not (tail[r].any() or x[r].any()):  # an unused signal: zeros, exactly
+            y[r, :n_out] = 0.0
+            continue
+        for j in range(h + n):
+            v = tail[r, j] if j < h else x[r, j - h]
+            if (j & 1) == p0:
+                cen[j >> 1] = v
+            else:
+                oth[j >> 1] = v
+        u0 = (q0 - p0) // 2
+        for t0 in range(0, n_out, 256):  # output tiles that stay in L1 across the taps
+            t1 = min(n_out, t0 + 256)
+            for m in range(t0, t1):
+                y[r, m] = taps[delay] * cen[u0 + m]
+            for d in range(1, delay + 1, 2):
+                a = (q0 + d - 1 + p0) // 2  # input[q0 + 2m + d] = oth[a + m]
+                b = (q0 - d - 1 + p0) // 2  # input[q0 + 2m - d] = oth[b + m]
+                tp, tm = taps[delay - d], taps[delay + d]
+                for m in range(t0, t1):
+                    y[r, m] += tp * oth[a + m] + tm * oth[b + m]
+    for m in range(n_out):
+        ii = i0 + 2 * m - delay
+        sy[m] = st[ii] if ii >= 0 else stail[h + ii]
+    for r in range(nf):  # the last h inputs
+        for j in range(h):
+            jj = n + j  # extended index
+            tail[r, j] = tail[r, jj] if jj < h else x[r, jj - h]
+    if n >= h:
+        stail[:] = st[n - h:]
     else:
-        stail[:nt - 1 - n] = stail[n:].copy()
-        stail[nt - 1 - n:] = st[:]
-    return m
+        stail[:h - n] = stail[n:].copy()
+        stail[h - n:] = st[:]
+    return n_out
 
 
 class Decimator:

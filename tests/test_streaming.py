@@ -103,6 +103,36 @@ def test_decimator_passes_the_audio_band_and_delays_state():
     np.testing.assert_array_equal(out.state[20:], blk.state[2 * np.arange(20, len(out)) - 27])
 
 
+def test_decimator_equals_direct_convolution():
+    """The polyphase half-band stage (skipping the zero taps and all-zero signals) against
+    np.convolve with the full 55-tap filter, a random run with a zero row cut into odd
+    blocks, to 1e-13; the even taps away from the centre are exactly zero."""
+    from bowsim_core.simulator import HALFBAND_DELAY, OUT_FIELDS, halfband_taps
+
+    taps = halfband_taps()
+    j = np.arange(taps.size) - HALFBAND_DELAY
+    assert np.all(taps[(j % 2 == 0) & (j != 0)] == 0.0) and abs(taps.sum() - 1) < 1e-15
+    rng = np.random.default_rng(3)
+    n = 5000
+    blk = simulate(_params("rigid"), n / FS, 0.05, 0.4, 0.1).internal
+    for name in OUT_FIELDS:
+        setattr(blk, name, rng.standard_normal(n))
+    blk.bridge_force_y = np.zeros(n)
+    dec, pos, outs = Decimator(FS), 0, []
+    for k in [1, 2, 3, 54, 55, 56, 999, 1000, 4000]:
+        k = min(k, n - pos)
+        part = {f.name: getattr(blk, f.name) for f in dataclasses.fields(SignalBlock)}
+        part = {key: (v[pos:pos + k] if isinstance(v, np.ndarray) else v)
+                for key, v in part.items()}
+        outs.append(dec(SignalBlock(**{**part, "first_sample": pos})))
+        pos += k
+    out = SignalBlock.concatenate([o for o in outs if len(o)])
+    assert len(out) == n // 2
+    for name in OUT_FIELDS:
+        ref = np.convolve(getattr(blk, name), taps)[:n:2]  # inputs before t = 0 are zero
+        np.testing.assert_allclose(getattr(out, name), ref, rtol=0, atol=1e-13, err_msg=name)
+
+
 def test_wav_export(tmp_path):
     run = simulate(_params(), 0.05, 0.05, 0.5, 0.1)
     path = tmp_path / "bridge.wav"
