@@ -4,7 +4,8 @@
 # Keys match any namespace (/**/name). Write floats with a decimal point (1.0, not 1).
 /**/simulator:
   ros__parameters:
-    block_size: 441              # output samples per block (10 ms at 44.1 kHz)
+    # block_size: 441            # output samples per block; default 441 (10 ms) in
+                                 # realtime mode, 4410 (100 ms) in fast mode
     beta_tolerance: 0.001        # relative beta change that moves the bow (moving-bow path)
     default_force: 0.5           # controls before any gesture arrives [N, m/s, 1]
     default_velocity: 0.05
@@ -21,7 +22,7 @@
 /**/gesture:
   ros__parameters:
     control_rate: 1000.0         # [Hz]
-    samples_per_message: 10
+    samples_per_message: 10      # the bringup and launch file use 100 in fast mode
     lead_s: 0.3                  # publish this far ahead of the simulator's sim time [s]
     bad_input: clamp
 /**/classifier:
