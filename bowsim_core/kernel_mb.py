@@ -79,7 +79,7 @@ G_HXF = 2  # one-way delay kept in the X nut-end filter
 G_KAPPA = 3  # fraction of the X bridge-side delay carried by the line
 G_HXB_MIN = 4  # one-way delay kept in the X bridge-end filter at beta = 0
 G_HTF = 5  # one-way delay kept in the torsional nut-end filter
-G_LUMP = 6  # 1.0: the X bridge side is lumped into the bridge-end filter (no line)
+G_LUMP = 6  # 1.0: the X bridge side is lumped (a §4.3.4 fractional pure delay, no line)
 G_PROBE = 7  # the probe's distance from the bridge, x_p f_s / c0
 N_GP = 8
 

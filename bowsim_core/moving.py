@@ -246,7 +246,7 @@ class MovingModel:
 
     @property
     def lumped(self) -> bool:
-        """Whether the X bridge side is lumped into the bridge-end filter (no line)."""
+        """Whether the X bridge side is lumped (a §4.3.4 fractional pure delay, no line)."""
         return bool(self.gp[G_LUMP])
 
     # --- end filters ----------------------------------------------------------------------
@@ -385,9 +385,9 @@ class MovingModel:
             raise ParameterError(
                 f"beta[{i}]", float(beta[i]), f"[{self.beta_min:.4g}, {self.beta_max:.4g})",
                 "the moving-bow path (spec §4.5): the torsional bridge-side round trip must be "
-                f">= {config.MOVING_MIN_SHORT_DELAY:g} samples, the X one >= N_MIN = "
-                f"{config.N_MIN} samples, and the nut-side line delays >= "
-                f"{config.MOVING_MIN_LINE_DELAY:g} samples")
+                f">= {config.MOVING_MIN_SHORT_DELAY:g} samples, the X one >= "
+                f"{config.MOVING_MIN_LINE_DELAY + 1:g} samples, and the nut-side line delays "
+                f">= {config.MOVING_MIN_LINE_DELAY:g} samples")
 
     def run(self, n0: int, v_b, F, f_drive, beta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance by len(v_b) steps from global step n0 with raw bow positions ``beta``
