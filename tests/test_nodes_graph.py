@@ -490,6 +490,46 @@ def test_fast_mode_is_deterministic(spin, tmp_path, monkeypatch):
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
+def test_fast_mode_parameter_changes_keep_the_block_in_flight(spin, monkeypatch):
+    """A parameter set while the fast-mode simulator computes the next block on its worker
+    (here ``beta_tolerance``, after every published block; no gesture, so the next block is
+    always under way) publishes that block, in order: the stream equals an undisturbed
+    run's."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    runs = []
+    for knob in (False, True):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        try:
+            n = graph(ex, ctx, classifier=False, sim={"duration_s": 0.5,
+                                                      "gesture_timeout_s": 0.0})
+            sim, seen, in_flight = n["simulator"], [0], [0]
+
+            def done(sim=sim, seen=seen, in_flight=in_flight, knob=knob):
+                if knob and sim.counters["blocks"] > seen[0]:
+                    seen[0] = sim.counters["blocks"]
+                    in_flight[0] += sim.unpublished_s > 0
+                    sim.set_parameters([Parameter("beta_tolerance", value=1e-3)])
+                return sim.sim_time_s >= 0.5
+
+            assert spin(ex, done, 30.0)
+            spin(ex, lambda n=n: len(n["probe"].bridge) >= 5, 2.0)
+            assert not knob or in_flight[0] >= 1  # the race was there to lose a block
+            firsts = [m.first_sample for m in n["probe"].bridge]
+            assert firsts == list(range(0, 5 * sim.block_size, sim.block_size))
+            runs.append(np.concatenate([messages.view(m.force_x) for m in n["probe"].bridge]))
+        finally:
+            for node in list(ex.get_nodes()):
+                node.destroy_node()
+            ex.shutdown()
+            rclpy.try_shutdown(context=ctx)
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
 def test_fast_mode_blocks_carry_the_realtime_stream(executor, ros_context, spin, tmp_path):
     """Fast mode's 100 ms blocks give the samples and labels of 10 ms blocks exactly; the
     bringup's 100-sample control messages give the same control samples as 10-sample ones

@@ -259,11 +259,16 @@ class SimulatorNode(Node):
         return sim
 
     def _join(self) -> None:
-        """Wait for the block on the worker thread and drop it (a restart or model change
-        follows)."""
+        """Wait for the block on the worker thread and drop it (a restart follows)."""
         if self._computing is not None:
             self._computing.result()
             self._computing = None
+
+    def _flush(self) -> None:
+        """Wait for the block on the worker thread and publish it (the run goes on)."""
+        if self._computing is not None:
+            result, self._computing = self._computing.result(), None
+            self._publish_block(result)
 
     def destroy_node(self) -> None:
         self._join()
@@ -351,9 +356,7 @@ class SimulatorNode(Node):
             # One block per executor turn: an executor takes one message per subscription
             # per turn, so a burst of blocks would overflow the in-process subscribers. The
             # block computed since the last turn goes out first, then the next one starts.
-            if self._computing is not None:
-                result, self._computing = self._computing.result(), None
-                self._publish_block(result)
+            self._flush()
             if self._finished():
                 self._sleep()
             elif self._controls_ready():
@@ -540,7 +543,7 @@ class SimulatorNode(Node):
 
     # post-set: apply accepted values to the running state
     def _apply(self, params) -> None:
-        self._join()
+        self._flush()  # the block in flight belongs to the run as it was
         names = {p.name for p in params}
         for p in params:
             if p.name in MODEL_PARAMS:
