@@ -2,7 +2,8 @@
 
 1. Runs the node graph in one process (``python -m bowsim_nodes.bringup``: gesture, simulator,
    classifier and recorder on one executor) in fast mode with the shipped gesture
-   ``crescendo_wedge.yaml``: two crescendos across the Schelleng wedge, at beta = 0.1 and 0.05.
+   ``crescendo_wedge.yaml``: two crescendos across the Schelleng wedge, at beta = 0.1 and 0.05,
+   with the bow sliding from one to the other between them.
 2. The recorder writes every topic to ``runs/demo.mcap`` (rosbag2's MCAP conventions).
 3. Converts the run to ``runs/demo.rrd`` with the project's Rerun blueprint, prints the regime
    timeline the classifier published, the file paths, and the command that opens the result.
@@ -20,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs"
 GESTURE = "crescendo_wedge.yaml"
-DURATION_S = 5.8  # sim time covered by the gesture script
+DURATION_S = 6.3  # sim time covered by the gesture script
 EXAMPLE_TRACE = ROOT / "bowsim_core" / "data" / "example_trace_synthetic.csv"
 
 

@@ -4,7 +4,7 @@ For environments without ``ros2 launch`` (this one): the same nodes, parameters 
 ``launch/experiment.launch.py``, in one process (ros-integration.md §2.8)::
 
     python -m bowsim_nodes.bringup --gesture seed_beta0037_F0544.yaml --mode realtime
-    python -m bowsim_nodes.bringup --gesture crescendo_wedge.yaml --mode fast --duration 6 \\
+    python -m bowsim_nodes.bringup --gesture crescendo_wedge.yaml --mode fast --duration 6.3 \\
         --features body=rigid,torsion=false --record on -- --ros-args -p recorder.output:=x.mcap
 
 Arguments after ``--`` go to rclpy (``--ros-args --params-file f.yaml`` etc.). In fast mode

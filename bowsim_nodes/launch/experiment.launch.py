@@ -1,7 +1,7 @@
 """Launch the bowsim experiment graph on a ROS 2 Jazzy install (one process per node).
 
     ros2 launch bowsim_nodes experiment.launch.py gesture:=crescendo_wedge.yaml mode:=fast \
-        features:=body=rigid record:=on duration:=6.0
+        features:=body=rigid record:=on duration:=6.3
 
 The arguments and the parameters they set are those of ``python -m bowsim_nodes.bringup``
 (the in-process composition for machines without ``launch``): both use
