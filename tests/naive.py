@@ -504,10 +504,11 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     filters), the control rate and the cross-fades are written out per step and end, the bridge is
     `_Modes` with the X-projected masses and theta = 0, and the friction is ``solve_contact``
     run as plain Python. ``beta`` is the raw bow position per step (smoothed here, then used
-    one control period late). The X bridge side is a line or lumped (no line, the whole round
-    trip in the bridge-end filter), chosen per control period from the period's lowest beta
-    with the hysteresis of ``config.MOVING_LINE_HYSTERESIS``; the torsional bridge-side read
-    is the cubic Lagrange interpolator below 5 samples.
+    one control period late). The X bridge side is a line or lumped (no line: the §4.3.4 pure
+    fractional delay of its round trip, read from the bridge-output history, with the whole
+    string's loss in the nut-end filter), chosen per control period from the period's lowest
+    beta with the hysteresis of ``config.MOVING_LINE_HYSTERESIS``; the torsional bridge-side
+    read is the cubic Lagrange interpolator below 5 samples.
 
     Returns a dict of arrays named like ``SignalBlock`` fields (X signals) plus ``state``
     and ``beta`` (smoothed).
@@ -656,8 +657,8 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
         b_s = b_used[n]
         if n % M == 0:  # control rate: the X bridge side's structure, then the redesigns
             low = b_used[n:n + M].min()
-            if (low < b_line * (1.1 if lump[0] else 1.0)) != lump[0]:
-                assert config.MOVING_LINE_HYSTERESIS == 0.1
+            edge = b_line * (1 + config.MOVING_LINE_HYSTERESIS) if lump[0] else b_line
+            if (low < edge) != lump[0]:
                 lump[0] = not lump[0]
                 for e in (0, 1):  # both X ends, designed anew without a fade
                     design[e] = quant(b_s, e)
