@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numba
 import numpy as np
 import scipy.fft
 
@@ -147,61 +148,111 @@ def _margin(x: float, lo: float, ideal: float, hi: float) -> float:
 
 
 # --- features -----------------------------------------------------------------------------
-def _slip_episodes(state: np.ndarray) -> int:
-    """Number of slip episodes (§14 step 2).
+# Exact IEEE arithmetic (no fastmath): the features, hence the labels, are the same whether
+# the code was just compiled or loaded from numba's cache. nogil: the ROS classifier shares a
+# process with the fast-mode simulator's worker thread.
+@numba.njit(cache=True, nogil=True)
+def _window_stats(F, s, starts, n):
+    """Per window F[a:a+n], a in ``starts`` (§14 steps 1-2): the non-stick and free sample
+    counts, the mean of F, the energy Σ (F - mean)² and the number of slip episodes.
 
-    Maximal runs of non-stick samples; runs separated by stick gaps shorter than MERGE_GAP
-    samples are merged, then runs shorter than MIN_SLIP samples are dropped.
+    Slip episodes are maximal runs of non-stick samples; runs separated by stick gaps shorter
+    than MERGE_GAP samples are merged, then runs shorter than MIN_SLIP samples are dropped.
     """
-    slip = np.concatenate(([False], state != STICK, [False]))
-    edges = np.flatnonzero(np.diff(slip.astype(np.int8)))
-    starts, ends = edges[0::2], edges[1::2]  # run i covers [starts[i], ends[i])
-    if starts.size == 0:
-        return 0
-    keep_break = (starts[1:] - ends[:-1]) >= MERGE_GAP  # gap long enough: runs stay separate
-    first = np.concatenate(([0], np.flatnonzero(keep_break) + 1))
-    last = np.concatenate((np.flatnonzero(keep_break), [starts.size - 1]))
-    lengths = ends[last] - starts[first]
-    return int(np.count_nonzero(lengths >= MIN_SLIP))
+    m = starts.size
+    nonstick = np.zeros(m, np.int64)
+    free = np.zeros(m, np.int64)
+    n_slip = np.zeros(m, np.int64)
+    mean = np.zeros(m)
+    energy = np.zeros(m)
+    for w in range(m):
+        a = starts[w]
+        total = 0.0
+        run_start = -1  # first sample of the current merged run, -1 before the first
+        run_end = 0  # end (exclusive) of the last non-stick run
+        in_run = False
+        for j in range(n):
+            total += F[a + j]
+            st = s[a + j]
+            if st == FREE:
+                free[w] += 1
+            if st != STICK:
+                nonstick[w] += 1
+                if run_start < 0:
+                    run_start = j
+                elif not in_run and j - run_end >= MERGE_GAP:  # a new episode
+                    n_slip[w] += run_end - run_start >= MIN_SLIP
+                    run_start = j
+                in_run = True
+            elif in_run:
+                run_end = j
+                in_run = False
+        if run_start >= 0:
+            n_slip[w] += (n if in_run else run_end) - run_start >= MIN_SLIP
+        mean[w] = total / n
+        e = 0.0
+        for j in range(n):
+            x = F[a + j] - mean[w]
+            e += x * x
+        energy[w] = e
+    return nonstick, free, mean, energy, n_slip
 
 
-def _autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
-    """Normalised autocorrelation r(τ), τ = 0..max_lag, summed over the overlap (§14 step 3).
-
-    r(τ) = Σ x[n] x[n+τ] / √(Σ x²[n] · Σ x²[n+τ]), both energies over the overlap.
-    """
-    n = x.size
-    nfft = scipy.fft.next_fast_len(n + max_lag + 1, real=True)  # no wrap-around up to max_lag
-    spec = scipy.fft.rfft(x, nfft)
-    acf = scipy.fft.irfft(spec.real**2 + spec.imag**2, nfft)[: max_lag + 1]
-    c = np.concatenate(([0.0], np.cumsum(x * x)))
-    tau = np.arange(max_lag + 1)
-    e_head = c[n - tau]  # Σ_{n=0}^{N-1-τ} x²
-    e_tail = c[n] - c[tau]  # Σ_{n=τ}^{N-1} x²
-    den = np.sqrt(e_head * e_tail)
-    r = np.zeros(max_lag + 1)
-    ok = den > 0.0
-    r[ok] = acf[ok] / den[ok]
+@numba.njit(cache=True, nogil=True)
+def _normalise(x, acf):
+    """r(τ) = acf(τ) / √(Σ_{n<N-τ} x² · Σ_{n≥τ} x²) per row, energies over the overlap (§14
+    step 3); 0 where an energy is 0."""
+    rows, n = x.shape
+    lags = acf.shape[1]
+    r = np.zeros((rows, lags))
+    c = np.empty(n + 1)
+    for w in range(rows):
+        c[0] = 0.0
+        for j in range(n):
+            c[j + 1] = c[j] + x[w, j] * x[w, j]
+        for tau in range(lags):
+            den = math.sqrt(c[n - tau] * (c[n] - c[tau]))
+            if den > 0.0:
+                r[w, tau] = acf[w, tau] / den
     return r
 
 
-def _period(r: np.ndarray, lag_lo: int, lag_hi: int):
-    """Period detection (§14 step 3): returns (τ*, ρ, ρ_thr, r_max); τ* = 0 if none accepted."""
-    i = np.arange(max(lag_lo, 1), min(lag_hi, r.size - 2) + 1)
-    peaks = i[(r[i] > r[i - 1]) & (r[i] >= r[i + 1])]
-    if peaks.size == 0:
+def _autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
+    """Normalised autocorrelation r(τ), τ = 0..max_lag, of each row of x (§14 step 3).
+
+    r(τ) = Σ x[n] x[n+τ] / √(Σ x²[n] · Σ x²[n+τ]), summed over the overlap; one FFT of all
+    rows, zero-padded so that nothing wraps around up to max_lag.
+    """
+    x = np.atleast_2d(x)
+    nfft = scipy.fft.next_fast_len(x.shape[1] + max_lag + 1, real=True)
+    spec = scipy.fft.rfft(x, nfft, axis=1)
+    acf = scipy.fft.irfft(spec.real**2 + spec.imag**2, nfft, axis=1)[:, : max_lag + 1]
+    return _normalise(x, np.ascontiguousarray(acf))
+
+
+@numba.njit(cache=True, nogil=True)
+def _period(r, lag_lo, lag_hi):
+    """Period detection (§14 step 3): returns (τ*, ρ, ρ_thr, r_max); τ* = 0 if none accepted.
+
+    Peaks are local maxima of r in [lag_lo, lag_hi]; the smallest lag whose peak reaches
+    ρ_thr = max(RHO_MIN, r_max - RHO_DROP) wins (no octave errors), refined by a parabola
+    through its neighbours.
+    """
+    r_max = -math.inf
+    for i in range(max(lag_lo, 1), min(lag_hi, r.size - 2) + 1):
+        if r[i] > r[i - 1] and r[i] >= r[i + 1] and r[i] > r_max:
+            r_max = r[i]
+    if r_max == -math.inf:
         return 0.0, 0.0, RHO_MIN, 0.0
-    r_max = float(r[peaks].max())
     thr = max(RHO_MIN, r_max - RHO_DROP)
-    ok = peaks[r[peaks] >= thr]
-    if ok.size == 0:
-        return 0.0, r_max, thr, r_max
-    p = int(ok[0])  # smallest qualifying lag: avoids octave errors
-    a, b, c = r[p - 1], r[p], r[p + 1]
-    curv = a - 2.0 * b + c
-    delta = 0.5 * (a - c) / curv if curv < 0.0 else 0.0
-    rho = min(1.0, b - 0.25 * (a - c) * delta)
-    return p + delta, rho, thr, r_max
+    for p in range(max(lag_lo, 1), min(lag_hi, r.size - 2) + 1):
+        if r[p] > r[p - 1] and r[p] >= r[p + 1] and r[p] >= thr:
+            a, b, c = r[p - 1], r[p], r[p + 1]
+            curv = a - 2.0 * b + c
+            delta = 0.5 * (a - c) / curv if curv < 0.0 else 0.0
+            rho = min(1.0, b - 0.25 * (a - c) * delta)
+            return p + delta, rho, thr, r_max
+    return 0.0, r_max, thr, r_max
 
 
 # --- the classifier -------------------------------------------------------------------------
@@ -274,7 +325,8 @@ def classify_window(bridge_force_x, state, fs: float, f0: float, beta: float, v_
     if F.size < need:
         raise ParameterError("window length", F.size, f">= {need} samples "
                              f"(4.5 + 1 nominal periods at fs = {fs:g} Hz)")
-    return _classify(F, s, fs / f0, beta, abs(v_b), f0 / f_c, Z0, int(window_start))
+    return _classify_windows(F, s, [0], F.size, fs / f0, [beta], [abs(v_b)], f0 / f_c, Z0,
+                             int(window_start))[0]
 
 
 def min_window(fs: float, f0: float) -> int:
@@ -284,31 +336,56 @@ def min_window(fs: float, f0: float) -> int:
     return int(math.floor(LAG_MAX * N0)) + 2 + int(N0)
 
 
-def _classify(F, s, N0, beta, v_b, f0_over_fc, Z0, start) -> Label:
-    n = F.size
+def _classify_windows(F, s, starts, n, N0, betas, v_bs, f0_over_fc, Z0, origin) -> list[Label]:
+    """Labels of the windows F[a:a+n], s[a:a+n] for a in ``starts`` (§14 steps 1-4).
+
+    ``betas`` and ``v_bs`` hold each window's β and |v_b| [m/s]; the window at ``a`` is labelled
+    with the absolute start ``origin + a``. The autocorrelations of all windows that reach step
+    3 are computed in one batch.
+    """
+    starts = np.asarray(starts, dtype=np.int64)
+    nonstick, free, mean, energy, n_slip = _window_stats(F, s, starts, n)
+    labels: list[Label | None] = [None] * starts.size
+    periodic = []  # windows that go on to steps 2-4
+    for w in range(starts.size):
+        start = origin + int(starts[w])
+        end = start + n
+        d = int(nonstick[w]) / n
+        # step 1: trivial states
+        f_free = int(free[w]) / n
+        if f_free > CONTINUOUS_SLIP_DUTY:  # the bow is off the string: free decay, not slip
+            labels[w] = _label("decayed", start, end, d=d, conf=(f_free - CONTINUOUS_SLIP_DUTY)
+                               / (1.0 - CONTINUOUS_SLIP_DUTY))
+        elif nonstick[w] == 0:
+            labels[w] = _label("stuck", start, end, d=0.0, conf=1.0)
+        elif d > CONTINUOUS_SLIP_DUTY:
+            labels[w] = _label("continuous_slip", start, end, d=d,
+                               conf=(d - CONTINUOUS_SLIP_DUTY) / (1.0 - CONTINUOUS_SLIP_DUTY))
+        else:
+            rms = math.sqrt(float(energy[w]) / n)
+            rms_thr = DECAYED_RMS_FRACTION * 2.0 * Z0 * v_bs[w] / (betas[w] * math.sqrt(12.0))
+            if rms < rms_thr:
+                labels[w] = _label("decayed", start, end, d=d, conf=1.0 - rms / rms_thr)
+            else:
+                periodic.append(w)
+    if periodic:
+        # steps 2-3: slip episodes (counted above) and period
+        lag_lo, lag_hi = int(math.ceil(LAG_MIN * N0)), int(math.floor(LAG_MAX * N0))
+        rows = np.asarray(periodic)
+        x = F[starts[rows, None] + np.arange(n)] - mean[rows, None]
+        r = _autocorrelation(x, lag_hi + 1)
+        for i, w in enumerate(periodic):
+            start = origin + int(starts[w])
+            labels[w] = _decide(start, n, int(nonstick[w]), int(n_slip[w]), betas[w], N0,
+                                f0_over_fc, *_period(r[i], lag_lo, lag_hi))
+    return labels
+
+
+def _decide(start, n, nonstick, n_slip, beta, N0, f0_over_fc, tau, rho, thr, r_max) -> Label:
+    """§14 step 4: the label of the n-sample window at ``start`` from its non-stick samples,
+    its slip episodes and the period found by `_period` (τ* = ``tau`` samples, 0 if none)."""
     end = start + n
-    nonstick = int(np.count_nonzero(s != STICK))
     d = nonstick / n
-    # step 1: trivial states
-    free = int(np.count_nonzero(s == FREE)) / n
-    if free > CONTINUOUS_SLIP_DUTY:  # the bow is off the string: free decay, not slip
-        return _label("decayed", start, end, d=d,
-                      conf=(free - CONTINUOUS_SLIP_DUTY) / (1.0 - CONTINUOUS_SLIP_DUTY))
-    if nonstick == 0:
-        return _label("stuck", start, end, d=0.0, conf=1.0)
-    if d > CONTINUOUS_SLIP_DUTY:
-        return _label("continuous_slip", start, end, d=d,
-                      conf=(d - CONTINUOUS_SLIP_DUTY) / (1.0 - CONTINUOUS_SLIP_DUTY))
-    x = F - F.mean()
-    rms = math.sqrt(float(np.dot(x, x)) / n)
-    rms_thr = DECAYED_RMS_FRACTION * 2.0 * Z0 * v_b / (beta * math.sqrt(12.0))
-    if rms < rms_thr:
-        return _label("decayed", start, end, d=d, conf=1.0 - rms / rms_thr)
-    # steps 2-3: slip episodes and period
-    n_slip = _slip_episodes(s)
-    lag_lo, lag_hi = int(math.ceil(LAG_MIN * N0)), int(math.floor(LAG_MAX * N0))
-    r = _autocorrelation(x, lag_hi + 1)
-    tau, rho, thr, r_max = _period(r, lag_lo, lag_hi)
     if tau == 0.0:
         return _label("aperiodic", start, end, d=d, rho=r_max, conf=1.0 - max(r_max, 0.0))
     q = tau / N0
@@ -479,16 +556,18 @@ class StreamingClassifier:
         self._s = np.concatenate((self._s, s.astype(np.uint8)))
         self._beta = np.concatenate((self._beta, beta))
         self._vb = np.concatenate((self._vb, v_b))
-        N0 = self.fs / self.f0
         buf_end = self._buf_start + self._F.size
+        starts = []  # buffer offsets of the windows this block completes
         while self._next_end <= buf_end:
-            a = self._next_end - self.window - self._buf_start
-            b = a + self.window
-            labels.append(_classify(self._F[a:b], self._s[a:b], N0,
-                                    float(self._beta[a:b].mean()),
-                                    abs(float(self._vb[a:b].mean())), self.f0 / self.f_c,
-                                    self.Z0, self._buf_start + a))
+            starts.append(self._next_end - self.window - self._buf_start)
             self._next_end += self.hop
+        if starts:
+            W = self.window
+            labels += _classify_windows(
+                self._F, self._s, starts, W, self.fs / self.f0,
+                [float(self._beta[a:a + W].mean()) for a in starts],
+                [abs(float(self._vb[a:a + W].mean())) for a in starts], self.f0 / self.f_c,
+                self.Z0, self._buf_start)
         drop = self._next_end - self.window - self._buf_start  # keep only what is still needed
         if drop > 0:
             self._F, self._s = self._F[drop:], self._s[drop:]

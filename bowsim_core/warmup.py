@@ -1,4 +1,5 @@
-"""Compile the simulator's numba kernels in a child process, so that every run uses cached code.
+"""Compile the numba kernels (simulator, classifier) in a child process, so every run uses
+cached code.
 
 Why: with ``fastmath`` contraction and reassociation on (``config.FASTMATH``), the machine code
 numba runs right after compiling a kernel and the code it later loads from its on-disk cache
@@ -47,6 +48,7 @@ def main() -> int:
 
     import numpy as np
 
+    from bowsim_core.classifier import classify_window
     from bowsim_core.params import ModelParams
     from bowsim_core.simulator import simulate
 
@@ -59,6 +61,9 @@ def main() -> int:
         simulate(params, 0.01, 0.05, 0.4, 0.1).output  # noqa: B018 (decimator too)
     n = int(0.01 * base.numerics.fs)
     simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
+    out = simulate(base, 0.05, 0.05, 0.4, 0.1).output  # the classifier's features (§14)
+    classify_window(out.bridge_force_x, out.state, out.sample_rate, base.string.f0, 0.1, 0.05,
+                    base.numerics.f_c)
     (Path(os.environ["NUMBA_CACHE_DIR"]) / MARKER).write_text("kernels compiled\n")
     return 0
 

@@ -14,7 +14,8 @@ from bowsim_core.classifier import (
     Label,
     StreamingClassifier,
     _autocorrelation,
-    _slip_episodes,
+    _period,
+    _window_stats,
     classify_run,
     classify_window,
 )
@@ -170,19 +171,67 @@ def naive_slip_episodes(state):
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_slip_episodes_match_naive(seed):
+def test_window_stats_match_naive(seed):
     rng = np.random.default_rng(seed)
-    s = (rng.random(3000) < [0.1, 0.4, 0.7, 0.5, 0.95][seed]).astype(np.uint8)
-    assert _slip_episodes(s) == naive_slip_episodes(s)
+    p = [0.1, 0.4, 0.7, 0.5, 0.95][seed]
+    s = np.where(rng.random(3000) < p, rng.choice([SLIP_BACKWARD, FREE], 3000), STICK)
+    s = s.astype(np.uint8)
+    F = rng.normal(0.3, 1.0, 3000)
+    starts = np.array([0, 1, 700, 1999])
+    nonstick, free, mean, energy, n_slip = _window_stats(F, s, starts, 1001)
+    for w, a in enumerate(starts):
+        win, sw = F[a:a + 1001], s[a:a + 1001]
+        assert n_slip[w] == naive_slip_episodes(sw)
+        assert nonstick[w] == np.count_nonzero(sw != STICK)
+        assert free[w] == np.count_nonzero(sw == FREE)
+        assert mean[w] == pytest.approx(win.mean(), rel=1e-14, abs=1e-15)
+        assert energy[w] == pytest.approx(((win - win.mean())**2).sum(), rel=1e-12)
 
 
 def test_autocorrelation_matches_direct_sum():
     rng = np.random.default_rng(1)
-    x = rng.normal(size=1500)
+    x = rng.normal(size=(3, 1500))
+    x[2] = 0.0  # no energy: r = 0, not NaN
     r = _autocorrelation(x, 700)
-    for tau in (0, 1, 90, 333, 700):
-        a, b = x[: x.size - tau], x[tau:]
-        assert r[tau] == pytest.approx(a @ b / np.sqrt((a @ a) * (b @ b)), abs=1e-12)
+    assert r.shape == (3, 701) and not r[2].any()
+    for row in range(2):
+        for tau in (0, 1, 90, 333, 700):
+            a, b = x[row, : x.shape[1] - tau], x[row, tau:]
+            assert r[row, tau] == pytest.approx(a @ b / np.sqrt((a @ a) * (b @ b)), abs=1e-12)
+    # one row alone gives the same numbers as in a batch, bit for bit
+    assert np.array_equal(_autocorrelation(x[1], 700)[0], r[1])
+
+
+def naive_period(r, lag_lo, lag_hi):
+    """§14 step 3 written out: the smallest-lag peak within RHO_DROP of the best (>= 0.8)."""
+    peaks = [i for i in range(max(lag_lo, 1), min(lag_hi, r.size - 2) + 1)
+             if r[i] > r[i - 1] and r[i] >= r[i + 1]]
+    if not peaks:
+        return 0.0, 0.0, 0.8, 0.0
+    r_max = max(r[i] for i in peaks)
+    thr = max(0.8, r_max - 0.05)
+    ok = [i for i in peaks if r[i] >= thr]
+    if not ok:
+        return 0.0, r_max, thr, r_max
+    p = ok[0]
+    a, b, c = r[p - 1], r[p], r[p + 1]
+    delta = 0.5 * (a - c) / (a - 2 * b + c) if a - 2 * b + c < 0 else 0.0
+    return p + delta, min(1.0, b - 0.25 * (a - c) * delta), thr, r_max
+
+
+@pytest.mark.parametrize("case", ["periodic", "octave", "weak", "flat"])
+def test_period_matches_naive(case):
+    lag = np.arange(1400.0)
+    r = {"periodic": np.cos(2 * np.pi * lag / 300.37),
+         "octave": 0.5 * np.cos(2 * np.pi * lag / 150.2) + 0.5 * np.cos(2 * np.pi * lag / 300.4),
+         "weak": 0.6 * np.cos(2 * np.pi * lag / 300.0),
+         "flat": np.zeros(1400)}[case]
+    got = _period(r, 45, 1351)
+    assert got == naive_period(r, 45, 1351)
+    if case == "periodic":
+        assert got[0] == pytest.approx(300.37, abs=0.05)
+    if case in ("weak", "flat"):
+        assert got[0] == 0.0
 
 
 def test_classify_run_uses_last_fraction_and_halves():
