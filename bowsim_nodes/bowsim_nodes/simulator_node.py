@@ -18,10 +18,12 @@ Modes (``mode``, read-only):
   wall time (counted), never in sim time, so the sample stream has no gaps.
 * ``fast``: as fast as possible. While a gesture publisher exists the simulator waits (up to
   ``gesture_timeout_s`` of wall time per block) until the controls cover the next block, so a
-  run is deterministic whatever the machine's speed. The blocks are pipelined: block k+1 is
-  computed on a worker thread (the numba kernels release the GIL) while the executor hands
-  block k to the subscribers, and is published at the next timer turn, in order; nothing is
-  computed ahead of the controls, so the output is the same as unpipelined.
+  run is deterministic whatever the machine's speed. The blocks are pipelined: blocks k+1 and
+  k+2 are queued on a worker thread (the numba kernels release the GIL) while the executor
+  thread publishes block k and serves the other callbacks (in the bringup, the classifier's);
+  the step timer sleeps meanwhile, a finished block wakes it, and blocks are published in
+  order. A block is queued only once the controls cover it, so the output is the same as
+  unpipelined.
 
 The model parameters are ROS parameters named as in the ModelParams YAML (``string.T``,
 ``friction.mu_s``, ``features.body``, ``numerics.probe_position``, ...). A change is validated
@@ -121,6 +123,10 @@ depends on the block length (classifier windows, gap detection on ``first_sample
 replay)."""
 MAX_CATCHUP = 5
 """Realtime mode: blocks computed in one timer tick at most before skipping ahead."""
+FAST_PIPELINE_DEPTH = 2
+"""Fast mode: blocks queued or being computed on the worker thread at most. With two, the
+worker starts the next block the moment one is done, without waiting for the executor thread
+(busy with the subscribers' callbacks of the block before)."""
 WATCHDOG_S = 0.02
 """Period of the timer that wakes a sleeping step timer (timeouts, new duration_s) [s]."""
 SIM_CACHE = 8
@@ -200,10 +206,11 @@ class SimulatorNode(Node):
         self.n_step = self.block_size * self.decimation  # internal samples per block
         self._sims: collections.OrderedDict[float, Simulator] = collections.OrderedDict()
         self._pending: tuple[ModelParams, Simulator] | None = None
-        # fast mode: the block being computed on the worker thread (module docstring)
+        # fast mode: the blocks queued or being computed on the worker thread, oldest first
+        # (module docstring)
         self._worker = (concurrent.futures.ThreadPoolExecutor(1, "bowsim-model")
                         if self.mode == "fast" else None)
-        self._computing: concurrent.futures.Future | None = None
+        self._inflight: collections.deque[concurrent.futures.Future] = collections.deque()
         self.sim = self._simulator(self.defaults[2])
         self.sim.step(1, v_b=self.defaults[1], F=self.defaults[0])  # compile the kernel now
         self.run_id = uuid.uuid4().hex
@@ -259,16 +266,14 @@ class SimulatorNode(Node):
         return sim
 
     def _join(self) -> None:
-        """Wait for the block on the worker thread and drop it (a restart follows)."""
-        if self._computing is not None:
-            self._computing.result()
-            self._computing = None
+        """Wait for the blocks on the worker thread and drop them (a restart follows)."""
+        while self._inflight:
+            self._inflight.popleft().result()
 
     def _flush(self) -> None:
-        """Wait for the block on the worker thread and publish it (the run goes on)."""
-        if self._computing is not None:
-            result, self._computing = self._computing.result(), None
-            self._publish_block(result)
+        """Wait for the blocks on the worker thread and publish them (the run goes on)."""
+        while self._inflight:
+            self._publish_block(self._inflight.popleft().result())
 
     def destroy_node(self) -> None:
         self._join()
@@ -348,21 +353,14 @@ class SimulatorNode(Node):
 
     # -- stepping ----------------------------------------------------------------------------
 
-    def _finished(self) -> bool:
-        return self.duration_s > 0 and self.n >= self.duration_s * self.fs
+    def _finished(self, n0: int | None = None) -> bool:
+        """Whether the run is over at sample ``n0`` (default: the next one to publish)."""
+        n0 = self.n if n0 is None else n0
+        return self.duration_s > 0 and n0 >= self.duration_s * self.fs
 
     def _tick(self) -> None:
         if self.mode == "fast":
-            # One block per executor turn: an executor takes one message per subscription
-            # per turn, so a burst of blocks would overflow the in-process subscribers. The
-            # block computed since the last turn goes out first, then the next one starts.
-            self._flush()
-            if self._finished():
-                self._sleep()
-            elif self._controls_ready():
-                self._computing = self._worker.submit(self._compute, *self._next_controls())
-            else:
-                self._sleep()  # until the next control block or the watchdog
+            self._fast_turn()
             return
         if self._finished():
             self._sleep()
@@ -386,6 +384,33 @@ class SimulatorNode(Node):
             self.counters["skipped_ticks"] += due - self._blocks
             self._anchor += (due - self._blocks) * self.block_s
 
+    def _fast_turn(self) -> None:
+        """Fast mode: publish the oldest finished block, keep the worker's queue filled.
+
+        At most one block goes out per turn: an executor takes one message per subscription
+        per turn, so a burst of blocks would overflow the in-process subscribers. The timer
+        sleeps while the worker computes, so the executor serves the other callbacks
+        meanwhile; a finished block wakes it (cancelled first, looked at last: no wake-up is
+        lost). The worker starts a queued block as soon as the one before is done, without
+        waiting for this thread; the finished block is serialised and published after the
+        queue is topped up.
+        """
+        self._sleep()
+        out = None
+        if self._inflight and self._inflight[0].done():
+            out = self._advance(self._inflight.popleft().result())
+        while len(self._inflight) < FAST_PIPELINE_DEPTH:
+            n0 = self.n + len(self._inflight) * self.n_step
+            if self._finished(n0) or not self._controls_ready(n0):
+                break  # the timer sleeps until the next control block or the watchdog
+            block = self._worker.submit(self._compute, *self._next_controls(n0))
+            block.add_done_callback(lambda _: self.timer.reset())
+            self._inflight.append(block)
+        if out is not None:
+            self._send(out)
+        if self._inflight and self._inflight[0].done():
+            self.timer.reset()  # its wake-up may have come before the cancel above
+
     def _sleep(self) -> None:
         """Stop the step timer (no busy loop while waiting or finished)."""
         self.timer.cancel()
@@ -396,13 +421,14 @@ class SimulatorNode(Node):
         if self.timer.is_canceled() and not self._finished():
             self.timer.reset()
 
-    def _controls_ready(self) -> bool:
-        """Fast mode: wait for controls covering the next block while a gesture is there.
+    def _controls_ready(self, n0: int) -> bool:
+        """Fast mode: wait for controls covering the block at sample ``n0`` while a gesture
+        is there.
 
         A gesture that stops sending for ``gesture_timeout_s`` is given up on (counted as a
         control underrun): the run goes on holding the last controls until a block arrives.
         """
-        t_last = (self.n + self.n_step - 1) / self.fs
+        t_last = (n0 + self.n_step - 1) / self.fs
         if self.buffer.last_time >= t_last or self._starved:
             self._wait_since = None
             return True
@@ -421,11 +447,10 @@ class SimulatorNode(Node):
 
     def _step_block(self) -> None:
         """Compute and publish the next block (realtime mode)."""
-        self._publish_block(self._compute(*self._next_controls()))
+        self._publish_block(self._compute(*self._next_controls(self.n)))
 
-    def _next_controls(self) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-        """The next block's first sample and its controls per internal sample."""
-        n0 = self.n
+    def _next_controls(self, n0: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """The block at sample ``n0``: n0 and its controls per internal sample."""
         t = (n0 + np.arange(self.n_step)) / self.fs
         return (n0, *self.buffer.sample(t))
 
@@ -470,21 +495,32 @@ class SimulatorNode(Node):
 
     def _publish_block(self, result) -> None:
         """Publish a computed block and advance, or report its failure and restart."""
+        out = self._advance(result)
+        if out is not None:
+            self._send(out)
+
+    def _advance(self, result):
+        """Count a computed block into the run (its samples are the run's from now on) and
+        return it for `_send`; or report its failure, restart and return None."""
         out, why, ms = result
         if out is None:
             self._fail(why)
-            return
-        self.pub_string.publish(messages.string_block(out, self.params.numerics.probe_position))
-        self.pub_bridge.publish(messages.bridge_block(out))
-        self.pub_contact.publish(messages.contact_block(out))
+            return None
         self.n += self.n_step
         self._blocks += 1
         self.buffer.prune(self.n / self.fs)
+        self.counters["blocks"] += 1
+        self.step_ms.append(ms)
+        return out
+
+    def _send(self, out) -> None:
+        """Publish a block counted in by `_advance`: string, bridge, contact, then /clock."""
+        self.pub_string.publish(messages.string_block(out, self.params.numerics.probe_position))
+        self.pub_bridge.publish(messages.bridge_block(out))
+        self.pub_contact.publish(messages.contact_block(out))
         if self.publish_clock:
             self.pub_clock.publish(messages.clock_msg(
                 messages.sample_time_ns(out.first_sample + len(out), out.sample_rate)))
-        self.counters["blocks"] += 1
-        self.step_ms.append(ms)
 
     def _exact_controls(self, blk, out):
         """Controls of the output at their physical times, not through the half-band FIR.
@@ -609,13 +645,13 @@ class SimulatorNode(Node):
 
     @property
     def computing(self) -> bool:
-        """Fast mode: whether a block is being computed on the worker thread."""
-        return self._computing is not None and not self._computing.done()
+        """Fast mode: whether a block is queued or being computed on the worker thread."""
+        return any(not block.done() for block in self._inflight)
 
     @property
     def unpublished_s(self) -> float:
         """Fast mode: sim time computed or being computed but not yet published [s]."""
-        return self.n_step / self.fs if self._computing is not None else 0.0
+        return len(self._inflight) * self.n_step / self.fs
 
 
 def main(args=None) -> int:
