@@ -198,7 +198,7 @@ class FullModel:
 
     def run(self, n0: int, v_b, F, f_drive):
         """Advance by len(v_b) steps from global step n0; returns a SignalBlock."""
-        from bowsim_core.simulator import SignalBlock
+        from bowsim_core.simulator import SignalBlock, check_finite
 
         n = v_b.size
         out = np.empty((len(FULL_FIELDS), n))
@@ -207,13 +207,8 @@ class FullModel:
         _kernel_full(n0, v_b, F, f_drive, self.beta, b.ci, b.head, b.parts, b.fdl, b.outbuf,
                      b.hist, b.nh, self.roles, self.pv, self.flags, self.cs, self.istate,
                      self._body, self._body_m, self._tip, self._tip_m, out, st)
-        ok = np.isfinite(out[O_VTR] + out[O_FBX] + out[O_FFLUC] + out[O_VBEFF])
-        if not ok.all():
-            bad = int(np.argmin(ok))
-            raise FloatingPointError(
-                f"non-finite state at step {n0 + bad} (t = {(n0 + bad) / self.fs:.6f} s): the "
-                f"run diverged; check the parameters (beta = {self.beta}, "
-                f"v_b = {v_b[bad]}, F = {F[bad]})")
+        check_finite(n0, self.fs, (out[O_VTR], out[O_FBX], out[O_FFLUC], out[O_VBEFF]), v_b, F,
+                     f"beta = {self.beta}")
         return SignalBlock(first_sample=n0, sample_rate=self.fs, state=st,
                            **{name: out[r] for r, name in enumerate(FULL_FIELDS)})
 

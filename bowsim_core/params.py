@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 import yaml
 
@@ -429,17 +430,26 @@ def _check_array(name: str, value: Any, lo: float | None, hi: float | None,
                                and not np.iscomplexobj(a)):
         raise ParameterError(name, value, "real numbers",
                              message=f"{name} must be a real number or array of them")
-    a = a.astype(np.float64, copy=False)
-    bad = ~np.isfinite(a)
-    if lo is not None:
-        bad |= ~(a > lo) if lo_open else ~(a >= lo)
-    if hi is not None:
-        bad |= ~(a < hi) if hi_open else ~(a <= hi)
-    if np.any(bad):
-        idx = int(np.flatnonzero(bad)[0])
-        v = a.ravel()[idx]
+    flat = np.ascontiguousarray(a, dtype=np.float64).ravel()
+    idx = _first_outside(flat, -math.inf if lo is None else float(lo),
+                         math.inf if hi is None else float(hi), lo_open or lo is None,
+                         hi_open or hi is None)
+    if idx >= 0:
         label = name if a.ndim == 0 else f"{name}[{idx}]"
-        raise ParameterError(label, float(v), allowed)
+        raise ParameterError(label, float(flat[idx]), allowed)
+
+
+# nogil, one pass: the fast-mode ROS node validates every block's controls on its worker thread
+@numba.njit(cache=True, nogil=True)
+def _first_outside(a, lo, hi, lo_open, hi_open):
+    """Index of the first value of ``a`` that is non-finite or outside (lo, hi) (each end
+    open or closed), or -1."""
+    for i in range(a.size):
+        v = a[i]
+        if not (math.isfinite(v) and (v > lo if lo_open else v >= lo)
+                and (v < hi if hi_open else v <= hi)):
+            return i
+    return -1
 
 
 def validate_controls(v_b: Any = None, F: Any = None, beta: Any = None) -> None:

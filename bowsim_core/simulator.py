@@ -30,6 +30,7 @@ from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
+from numba import literal_unroll
 
 from bowsim_core import config
 from bowsim_core.errors import ParameterError
@@ -84,10 +85,12 @@ from bowsim_core.reflection import design_one_way, string_filters
 from bowsim_core.states import STICK
 from bowsim_core.warmup import ensure_compiled
 
-__all__ = ["SignalBlock", "Run", "Simulator", "simulate", "Decimator"]
+__all__ = ["SignalBlock", "Run", "Simulator", "simulate", "Decimator", "non_finite_fields"]
 
 OUT_FIELDS = FULL_FIELDS
 """The float fields of `SignalBlock`, in order (the output rows of the full model's loop)."""
+EXACT_FIELDS = ("nominal_force", "nominal_bow_velocity", "beta")
+"""The controls: `Decimator` takes them at the output sample's physical time, unfiltered."""
 
 CONTROL_SMOOTHING_S = 2e-3
 """Time constant (s) of the one-pole smoothing of v_b and F (spec §4.5: 1-5 ms). Constant
@@ -144,6 +147,27 @@ class SignalBlock:
                    **kw)
 
 
+def non_finite_fields(block: SignalBlock) -> list[str]:
+    """Names of the float fields of ``block`` that hold a NaN or an infinity.
+
+    One GIL-free pass over all fields (`_all_finite`) when they are finite, the usual case:
+    the fast-mode ROS node checks every block on its worker thread.
+    """
+    rows = tuple(getattr(block, name) for name in OUT_FIELDS)
+    if _all_finite(rows):
+        return []
+    return [name for name, x in zip(OUT_FIELDS, rows, strict=True) if not np.isfinite(x).all()]
+
+
+@numba.njit(cache=True, nogil=True)
+def _all_finite(rows):
+    for x in literal_unroll(rows):  # 1-D arrays, read-only ones too
+        for j in range(x.size):
+            if not np.isfinite(x[j]):
+                return False
+    return True
+
+
 # ---------------------------------------------------------------------------------------------
 # decimation
 # ---------------------------------------------------------------------------------------------
@@ -169,13 +193,14 @@ def halfband_taps() -> np.ndarray:
 
 # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
 @numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
-def _decimate2(x, st, tail, stail, n0, taps, delay, y, sy):
+def _decimate2(x, st, tail, stail, n0, taps, delay, exact, y, sy):
     """One 2:1 stage for a block: y[m] = sum_j taps[j] x[2m' - j] at the even global steps.
 
     ``tail``/``stail`` hold the last taps.size-1 inputs of the previous block (zeros / STICK
     before t = 0) and are updated in place. ``sy`` takes the state of step 2m' - delay, the
-    input sample aligned with the filter's group delay. Only the centre tap and the taps at odd
-    offsets from it are used (`halfband_taps`).
+    input sample aligned with the filter's group delay, and so do the rows r with
+    ``exact[r]`` (the controls) instead of being filtered. Only the centre tap and the taps
+    at odd offsets from it are used (`halfband_taps`).
     """
     nt = taps.size
     nf = x.shape[0]
@@ -193,6 +218,11 @@ def _decimate2(x, st, tail, stail, n0, taps, delay, y, sy):
     cen = np.empty(n_ph)  # cen[j] = input[2j + p0]
     oth = np.empty(n_ph)  # oth[j] = input[2j + 1 - p0]
     for r in range(nf):
+        if exact[r]:  # taken at the aligned step, like the state
+            for m in range(n_out):
+                ii = i0 + 2 * m - delay
+                y[r, m] = x[r, ii] if ii >= 0 else tail[r, h + ii]
+            continue
         if not (tail[r].any() or x[r].any()):  # an unused signal: zeros, exactly
             y[r, :n_out] = 0.0
             continue
@@ -231,11 +261,13 @@ def _decimate2(x, st, tail, stail, n0, taps, delay, y, sy):
 class Decimator:
     """Streaming decimation of SignalBlocks from f_s to f_s / 2**k (a cascade of half-bands).
 
-    Every float field is filtered by the half-band FIR of `halfband_taps`; the state of output
-    sample m is the state of the input step aligned with the cascade's group delay (each stage
-    takes the state of its step 2m - 27), so output sample m describes physical time
-    (2**k m - D) / f_s with D = 27 (2**k - 1) input steps; inputs before t = 0 are taken as
-    0 (state stick). Blocks must be fed in order; any cut of a run gives the same output.
+    Every float field is filtered by the half-band FIR of `halfband_taps`, except the controls
+    (`EXACT_FIELDS`); the state of output sample m, and the controls, are those of the input
+    step aligned with the cascade's group delay (each stage takes its step 2m - 27), so output
+    sample m describes physical time (2**k m - D) / f_s with D = 27 (2**k - 1) input steps.
+    Inputs before t = 0 are taken as 0 (state stick), controls as their first value, so the
+    controls are the model's exactly: no ringing, β stays in (0, 0.5). Blocks must be fed in
+    order; any cut of a run gives the same output.
 
     :param fs: input rate (Hz); fs / out_rate must be a power of 2.
     :param out_rate: output rate (Hz), 44.1 kHz by default.
@@ -249,6 +281,7 @@ class Decimator:
                                  "decimation to the output rate needs a power-of-2 ratio")
         self.fs, self.out_rate, self.stages = float(fs), float(out_rate), stages
         self.taps = halfband_taps()
+        self._exact = np.array([name in EXACT_FIELDS for name in OUT_FIELDS], np.uint8)
         self.reset()
 
     def reset(self) -> None:
@@ -268,10 +301,12 @@ class Decimator:
         first = block.first_sample
         for k in range(self.stages):
             n0 = self._next[k]
+            if n0 == 0 and x.shape[1]:  # a control before t = 0 is its first value
+                self._tails[k][self._exact == 1] = x[self._exact == 1, :1]
             y = np.empty((x.shape[0], (x.shape[1] + 1) // 2 + 1))
             sy = np.empty(y.shape[1], np.uint8)
             m = _decimate2(x, st, self._tails[k], self._stails[k], n0, self.taps,
-                           HALFBAND_DELAY, y, sy)
+                           HALFBAND_DELAY, self._exact, y, sy)
             self._next[k] = n0 + x.shape[1]
             x, st = y[:, :m], sy[:m]
             first = (n0 + 1) // 2
@@ -436,14 +471,7 @@ def _sawtooth_start(model, v_b0: float, F0: float) -> None:
 def _signal_block(n0: int, fs: float, out, st, v_b, F, beta, beta_note: str) -> SignalBlock:
     """Check a base-kernel block for non-finite state and wrap its rows as a SignalBlock."""
     n = v_b.size
-    chk = out[O_FBX] + out[O_VC]  # a non-finite value anywhere propagates into the sum
-    chk += out[O_VTR]
-    if not np.isfinite(chk).all():
-        bad = int(np.argmin(np.isfinite(chk)))
-        raise FloatingPointError(
-            f"non-finite state at step {n0 + bad} (t = {(n0 + bad) / fs:.6f} s): the "
-            f"run diverged; check the parameters ({beta_note}, "
-            f"v_b = {v_b[bad]}, F = {F[bad]})")
+    check_finite(n0, fs, (out[O_FBX], out[O_VC], out[O_VTR]), v_b, F, beta_note)
     fields_ = {name: out[r] for r, name in enumerate(KERNEL_FIELDS)}
     zeros = np.zeros(n)
     zeros.setflags(write=False)  # one shared read-only array for the absent Y signals
@@ -454,6 +482,18 @@ def _signal_block(n0: int, fs: float, out, st, v_b, F, beta, beta_note: str) -> 
         effective_bow_velocity=out[O_VB],  # V_bEff = v_b without the hair (§8)
         beta=beta)
     return SignalBlock(first_sample=n0, sample_rate=fs, state=st, **fields_)
+
+
+def check_finite(n0: int, fs: float, rows: tuple, v_b, F, note: str) -> None:
+    """Raise FloatingPointError if a kernel output row of the block from step ``n0`` holds a
+    non-finite value (a non-finite state anywhere propagates into the rows given), naming the
+    first such step, its time and controls; ``note`` describes the bow position."""
+    if _all_finite(rows):
+        return
+    bad = int(np.argmin(np.isfinite(np.sum(rows, axis=0))))
+    raise FloatingPointError(
+        f"non-finite state at step {n0 + bad} (t = {(n0 + bad) / fs:.6f} s): the run "
+        f"diverged; check the parameters ({note}, v_b = {v_b[bad]}, F = {F[bad]})")
 
 
 def _control(value, n: int, name: str) -> np.ndarray:

@@ -50,7 +50,7 @@ def main() -> int:
 
     from bowsim_core.classifier import classify_window
     from bowsim_core.params import ModelParams
-    from bowsim_core.simulator import simulate
+    from bowsim_core.simulator import non_finite_fields, simulate
 
     base = ModelParams()
     full = dataclasses.replace(base, features=dataclasses.replace(
@@ -58,7 +58,7 @@ def main() -> int:
         stick_modes=True))
     rigid = dataclasses.replace(base, features=dataclasses.replace(base.features, body="rigid"))
     for params in (base, rigid, full):
-        simulate(params, 0.01, 0.05, 0.4, 0.1).output  # noqa: B018 (decimator too)
+        non_finite_fields(simulate(params, 0.01, 0.05, 0.4, 0.1).output)  # decimator too
     n = int(0.01 * base.numerics.fs)
     simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
     out = simulate(base, 0.05, 0.05, 0.4, 0.1).output  # the classifier's features (§14)

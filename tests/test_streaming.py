@@ -106,8 +106,9 @@ def test_decimator_passes_the_audio_band_and_delays_state():
 def test_decimator_equals_direct_convolution():
     """The polyphase half-band stage (skipping the zero taps and all-zero signals) against
     np.convolve with the full 55-tap filter, a random run with a zero row cut into odd
-    blocks, to 1e-13; the even taps away from the centre are exactly zero."""
-    from bowsim_core.simulator import HALFBAND_DELAY, OUT_FIELDS, halfband_taps
+    blocks, to 1e-13; the even taps away from the centre are exactly zero. The controls are
+    taken at step 2m - 27, like the state, and as their first value before t = 0."""
+    from bowsim_core.simulator import EXACT_FIELDS, HALFBAND_DELAY, OUT_FIELDS, halfband_taps
 
     taps = halfband_taps()
     j = np.arange(taps.size) - HALFBAND_DELAY
@@ -128,8 +129,14 @@ def test_decimator_equals_direct_convolution():
         pos += k
     out = SignalBlock.concatenate([o for o in outs if len(o)])
     assert len(out) == n // 2
+    aligned = 2 * np.arange(n // 2) - HALFBAND_DELAY
     for name in OUT_FIELDS:
-        ref = np.convolve(getattr(blk, name), taps)[:n:2]  # inputs before t = 0 are zero
+        x = getattr(blk, name)
+        if name in EXACT_FIELDS:
+            ref = np.where(aligned >= 0, x[np.maximum(aligned, 0)], x[0])
+            np.testing.assert_array_equal(getattr(out, name), ref, err_msg=name)
+            continue
+        ref = np.convolve(x, taps)[:n:2]  # inputs before t = 0 are zero
         np.testing.assert_allclose(getattr(out, name), ref, rtol=0, atol=1e-13, err_msg=name)
 
 

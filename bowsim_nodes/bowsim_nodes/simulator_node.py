@@ -69,7 +69,7 @@ from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.gesture import ControlBuffer, ControlSanitizer
 from bowsim_core.params import ModelParams
-from bowsim_core.simulator import HALFBAND_DELAY, Decimator, Simulator
+from bowsim_core.simulator import Decimator, Simulator, non_finite_fields
 from bowsim_nodes import descriptors, messages, qos, spin
 from bowsim_nodes.gesture_node import POLICY_PARAMS, declare_policy, policy_from
 
@@ -287,7 +287,6 @@ class SimulatorNode(Node):
         self.sim.reset()
         self.decimator = Decimator(self.fs, self.params.numerics.output_rate)
         self.n = 0  # internal samples since the start
-        self._tails: dict[str, np.ndarray] = {}
         self.buffer.clear()
         self.sanitizer.reset()
         self._anchor: float | None = None  # realtime: wall time of block 0
@@ -461,15 +460,16 @@ class SimulatorNode(Node):
         Returns (output block or None, the reason it failed, compute time in ms).
         """
         t0 = time.perf_counter()
-        moved = np.abs(beta - self.sim.beta) > self.beta_tolerance * self.sim.beta
+        b0 = self.sim.beta
+        moved = max(beta.max() - b0, b0 - beta.min()) > self.beta_tolerance * b0
         blk = None
-        if self.sim.moving or (moved.any() and n0 > 0):  # slide the bow (spec §4.5)
+        if self.sim.moving or (moved and n0 > 0):  # slide the bow (spec §4.5)
             try:
                 blk = self.sim.step(self.n_step, v_b=velocity, F=force, beta=beta)
             except ParameterError as exc:  # below the moving path's beta_min, or core II
                 self.get_logger().warning(f"cannot slide the bow to beta = {beta[-1]:.6g} "
                                           f"({exc}); re-placing it", throttle_duration_sec=1.0)
-        if moved.any():
+        if moved:
             self.counters["beta_changes"] += 1
             if blk is None:  # a run's start or a refused slide: re-place the bow
                 try:
@@ -483,12 +483,10 @@ class SimulatorNode(Node):
             if blk is None:
                 blk = self.sim.step(self.n_step, v_b=velocity, F=force)
             blk = dataclasses.replace(blk, first_sample=n0)
-            out = self._exact_controls(blk, self.decimator(blk))
+            out = self.decimator(blk)  # the controls at their physical times, unfiltered
         except Exception as exc:  # the node must survive a failing model step
             return None, f"model step failed ({type(exc).__name__}: {exc})", 0.0
-        bad = [f.name for f in dataclasses.fields(out)
-               if isinstance(getattr(out, f.name), np.ndarray)
-               and not np.isfinite(getattr(out, f.name)).all()]
+        bad = non_finite_fields(out)
         if bad:
             return None, f"non-finite {', '.join(bad)} at sample {out.first_sample}", 0.0
         return out, "", (time.perf_counter() - t0) * 1e3
@@ -521,23 +519,6 @@ class SimulatorNode(Node):
         if self.publish_clock:
             self.pub_clock.publish(messages.clock_msg(
                 messages.sample_time_ns(out.first_sample + len(out), out.sample_rate)))
-
-    def _exact_controls(self, blk, out):
-        """Controls of the output at their physical times, not through the half-band FIR.
-
-        Output sample m describes internal step k·m - D (``Decimator``); the controls there are
-        known exactly, so they are taken, not filtered (no ringing, β stays in (0, 0.5)).
-        """
-        k = self.decimation
-        delay = HALFBAND_DELAY * (k - 1)
-        fields = {}
-        for name in ("nominal_force", "nominal_bow_velocity", "beta"):
-            x = getattr(blk, name)
-            head = self._tails.get(name, np.full(delay, x[0]))
-            full = np.concatenate((head, x))  # full[j] is internal step n0 - delay + j
-            fields[name] = np.ascontiguousarray(full[0:x.size:k][:len(out)])
-            self._tails[name] = full[full.size - delay:] if delay else full[:0]
-        return dataclasses.replace(out, **fields)
 
     def _fail(self, why: str) -> None:
         self.counters["non_finite_resets"] += 1
