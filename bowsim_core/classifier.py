@@ -46,7 +46,7 @@ import numpy as np
 import scipy.fft
 
 from bowsim_core.errors import ParameterError
-from bowsim_core.states import FREE, REGIME_CODE, STICK
+from bowsim_core.states import FREE, REGIME_CODE, REGIMES, STICK
 
 __all__ = [
     "Label",
@@ -138,13 +138,6 @@ class Label:
 def _label(regime: str, start: int, end: int, q=0.0, k=0.0, d=0.0, rho=0.0, m=0, conf=1.0):
     return Label(regime, REGIME_CODE[regime], int(start), int(end), float(q), float(k),
                  float(d), float(rho), int(m), float(min(1.0, max(0.0, conf))))
-
-
-def _margin(x: float, lo: float, ideal: float, hi: float) -> float:
-    """Distance of x inside [lo, hi] to the nearer bound, in units of the distance from the
-    ideal value to that bound, clipped to [0, 1] (1 at the ideal value)."""
-    m = (x - lo) / (ideal - lo) if x < ideal else (hi - x) / (hi - ideal)
-    return min(1.0, max(0.0, m))
 
 
 # --- features -----------------------------------------------------------------------------
@@ -340,90 +333,127 @@ def _classify_windows(F, s, starts, n, N0, betas, v_bs, f0_over_fc, Z0, origin) 
     """Labels of the windows F[a:a+n], s[a:a+n] for a in ``starts`` (§14 steps 1-4).
 
     ``betas`` and ``v_bs`` hold each window's β and |v_b| [m/s]; the window at ``a`` is labelled
-    with the absolute start ``origin + a``. The autocorrelations of all windows that reach step
-    3 are computed in one batch.
+    with the absolute start ``origin + a``. The features and decisions are GIL-free numba
+    passes; the autocorrelations of all windows that reach step 3 are one batched FFT.
     """
     starts = np.asarray(starts, dtype=np.int64)
+    betas = np.asarray(betas, dtype=np.float64)
     nonstick, free, mean, energy, n_slip = _window_stats(F, s, starts, n)
-    labels: list[Label | None] = [None] * starts.size
-    periodic = []  # windows that go on to steps 2-4
-    for w in range(starts.size):
-        start = origin + int(starts[w])
-        end = start + n
-        d = int(nonstick[w]) / n
-        # step 1: trivial states
-        f_free = int(free[w]) / n
+    out = np.zeros((starts.size, N_OUT))  # code, q, k, d, rho, m, confidence per window
+    periodic = _trivial(n, nonstick, free, energy, betas, np.asarray(v_bs, dtype=np.float64),
+                        Z0, out)
+    rows = np.flatnonzero(periodic)
+    if rows.size:  # steps 2-3: slip episodes (counted above) and period
+        lag_lo, lag_hi = int(math.ceil(LAG_MIN * N0)), int(math.floor(LAG_MAX * N0))
+        x = F[starts[rows, None] + np.arange(n)] - mean[rows, None]
+        _decide(_autocorrelation(x, lag_hi + 1), rows, lag_lo, lag_hi, n, nonstick, n_slip,
+                betas, N0, f0_over_fc, out)
+    return [_label(REGIMES[int(code)], origin + a, origin + a + n, q, k, d, rho, m, conf)
+            for a, (code, q, k, d, rho, m, conf) in zip(starts.tolist(), out.tolist(),
+                                                         strict=True)]
+
+
+N_OUT = 7
+"""Columns of `_trivial`/`_decide`'s output: code, q, k, d, rho, m, confidence."""
+_HELMHOLTZ, _MULTIPLE_SLIP, _APERIODIC, _ALF, _RAMAN, _DECAYED, _STUCK, _CONTINUOUS = (
+    REGIME_CODE[name] for name in ("helmholtz", "multiple_slip", "aperiodic", "alf",
+                                   "raman_higher", "decayed", "stuck", "continuous_slip"))
+_RAMAN_ORDERS = np.array(RAMAN_ORDERS, dtype=np.float64)
+
+
+@numba.njit(cache=True, nogil=True)
+def _trivial(n, nonstick, free, energy, betas, v_bs, Z0, out):
+    """§14 step 1 per window: ``decayed`` (bow lifted, or RMS below the threshold), ``stuck``
+    or ``continuous_slip`` into ``out``; returns which windows go on to steps 2-4."""
+    go_on = np.zeros(nonstick.size, np.bool_)
+    for w in range(nonstick.size):
+        d = nonstick[w] / n
+        f_free = free[w] / n
+        out[w, 3] = d
         if f_free > CONTINUOUS_SLIP_DUTY:  # the bow is off the string: free decay, not slip
-            labels[w] = _label("decayed", start, end, d=d, conf=(f_free - CONTINUOUS_SLIP_DUTY)
-                               / (1.0 - CONTINUOUS_SLIP_DUTY))
+            _put(out, w, _DECAYED, (f_free - CONTINUOUS_SLIP_DUTY) / (1.0 - CONTINUOUS_SLIP_DUTY))
         elif nonstick[w] == 0:
-            labels[w] = _label("stuck", start, end, d=0.0, conf=1.0)
+            _put(out, w, _STUCK, 1.0)
         elif d > CONTINUOUS_SLIP_DUTY:
-            labels[w] = _label("continuous_slip", start, end, d=d,
-                               conf=(d - CONTINUOUS_SLIP_DUTY) / (1.0 - CONTINUOUS_SLIP_DUTY))
+            _put(out, w, _CONTINUOUS, (d - CONTINUOUS_SLIP_DUTY) / (1.0 - CONTINUOUS_SLIP_DUTY))
         else:
-            rms = math.sqrt(float(energy[w]) / n)
+            rms = math.sqrt(energy[w] / n)
             rms_thr = DECAYED_RMS_FRACTION * 2.0 * Z0 * v_bs[w] / (betas[w] * math.sqrt(12.0))
             if rms < rms_thr:
-                labels[w] = _label("decayed", start, end, d=d, conf=1.0 - rms / rms_thr)
+                _put(out, w, _DECAYED, 1.0 - rms / rms_thr)
             else:
-                periodic.append(w)
-    if periodic:
-        # steps 2-3: slip episodes (counted above) and period
-        lag_lo, lag_hi = int(math.ceil(LAG_MIN * N0)), int(math.floor(LAG_MAX * N0))
-        rows = np.asarray(periodic)
-        x = F[starts[rows, None] + np.arange(n)] - mean[rows, None]
-        r = _autocorrelation(x, lag_hi + 1)
-        for i, w in enumerate(periodic):
-            start = origin + int(starts[w])
-            labels[w] = _decide(start, n, int(nonstick[w]), int(n_slip[w]), betas[w], N0,
-                                f0_over_fc, *_period(r[i], lag_lo, lag_hi))
-    return labels
+                go_on[w] = True
+    return go_on
 
 
-def _decide(start, n, nonstick, n_slip, beta, N0, f0_over_fc, tau, rho, thr, r_max) -> Label:
-    """§14 step 4: the label of the n-sample window at ``start`` from its non-stick samples,
-    its slip episodes and the period found by `_period` (τ* = ``tau`` samples, 0 if none)."""
-    end = start + n
-    d = nonstick / n
-    if tau == 0.0:
-        return _label("aperiodic", start, end, d=d, rho=r_max, conf=1.0 - max(r_max, 0.0))
-    q = tau / N0
-    k = n_slip * tau / n
-    periodic = min(1.0, max(0.0, (rho - thr) / (1.0 - thr))) if thr < 1.0 else 1.0
-    # step 4: decision
-    if abs(q - 1.0) <= Q_TOL and abs(k - 1.0) < K_TOL:
-        d_lo, d_hi = D_LO_BETA * beta, D_HI_BETA * beta + D_HI_FC * f0_over_fc
-        base = min(_margin(q, 1 - Q_TOL, 1.0, 1 + Q_TOL), _margin(k, 1 - K_TOL, 1.0, 1 + K_TOL))
-        if d < d_lo:
-            return _label("raman_higher", start, end, q, k, d, rho, 1,
-                          min(base, (d_lo - d) / d_lo) * periodic)
-        if d > d_hi:
-            return _label("multiple_slip", start, end, q, k, d, rho, 0,
-                          min(base, (d - d_hi) / (d_hi - beta)) * periodic)
-        return _label("helmholtz", start, end, q, k, d, rho, 0,
-                      min(base, _margin(d, d_lo, beta, d_hi)) * periodic)
-    if abs(q - 1.0) <= Q_TOL and k >= 1.0 + K_TOL:
-        conf = min(_margin(q, 1 - Q_TOL, 1.0, 1 + Q_TOL), (k - 1.0) / K_TOL)
-        return _label("multiple_slip", start, end, q, k, d, rho, 0, min(1.0, conf) * periodic)
-    for m in RAMAN_ORDERS:
-        if abs(m * q - 1.0) <= RAMAN_TOL:
-            conf = 1.0 - abs(m * q - 1.0) / RAMAN_TOL
-            return _label("raman_higher", start, end, q, k, d, rho, m, conf * periodic)
-    if q >= Q_LONG:
-        conf_q = min(1.0, (q - Q_LONG) / Q_TOL)
-        if k < K_ALF:
-            return _label("alf", start, end, q, k, d, rho, 0,
-                          min(conf_q, (K_ALF - k) / K_TOL) * periodic)
-        return _label("multiple_slip", start, end, q, k, d, rho, 0,
-                      min(conf_q, (k - K_ALF) / K_TOL) * periodic)
-    # no rule fired: distance to the nearest rule region, in units of its tolerance
-    if abs(q - 1.0) <= Q_TOL:  # nominal period but fewer than 0.9 slips per period
-        dist = (1.0 - K_TOL - k) / K_TOL
-    else:  # Q_TOL < |q - 1| and q < Q_LONG, outside every Raman band
-        dist = min([abs(q - 1.0) - Q_TOL, Q_LONG - q]
-                   + [abs(m * q - 1.0) - RAMAN_TOL for m in RAMAN_ORDERS]) / Q_TOL
-    return _label("aperiodic", start, end, q, k, d, rho, 0, dist)
+@numba.njit(cache=True)
+def _put(out, w, code, conf, q=0.0, k=0.0, rho=0.0, m=0):
+    out[w, 0], out[w, 1], out[w, 2], out[w, 4], out[w, 5], out[w, 6] = code, q, k, rho, m, conf
+
+
+@numba.njit(cache=True)
+def _margin(x, lo, ideal, hi):
+    """Distance of x inside [lo, hi] to the nearer bound, in units of the distance from the
+    ideal value to that bound, clipped to [0, 1] (1 at the ideal value)."""
+    m = (x - lo) / (ideal - lo) if x < ideal else (hi - x) / (hi - ideal)
+    return min(1.0, max(0.0, m))
+
+
+@numba.njit(cache=True, nogil=True)
+def _decide(r, rows, lag_lo, lag_hi, n, nonstick, n_slip, betas, N0, f0_over_fc, out):
+    """§14 steps 3-4 for the windows ``rows`` (``r[i]`` the autocorrelation of window
+    rows[i]): the period, then the label and its confidence into ``out``."""
+    for i in range(rows.size):
+        w = rows[i]
+        d, beta = nonstick[w] / n, betas[w]
+        tau, rho, thr, r_max = _period(r[i], lag_lo, lag_hi)
+        if tau == 0.0:
+            _put(out, w, _APERIODIC, 1.0 - max(r_max, 0.0), rho=r_max)
+            continue
+        q = tau / N0
+        k = n_slip[w] * tau / n
+        periodic = min(1.0, max(0.0, (rho - thr) / (1.0 - thr))) if thr < 1.0 else 1.0
+        if abs(q - 1.0) <= Q_TOL and abs(k - 1.0) < K_TOL:
+            d_lo, d_hi = D_LO_BETA * beta, D_HI_BETA * beta + D_HI_FC * f0_over_fc
+            base = min(_margin(q, 1 - Q_TOL, 1.0, 1 + Q_TOL),
+                       _margin(k, 1 - K_TOL, 1.0, 1 + K_TOL))
+            if d < d_lo:
+                _put(out, w, _RAMAN, min(base, (d_lo - d) / d_lo) * periodic, q, k, rho, 1)
+            elif d > d_hi:
+                _put(out, w, _MULTIPLE_SLIP, min(base, (d - d_hi) / (d_hi - beta)) * periodic,
+                     q, k, rho)
+            else:
+                _put(out, w, _HELMHOLTZ, min(base, _margin(d, d_lo, beta, d_hi)) * periodic,
+                     q, k, rho)
+            continue
+        if abs(q - 1.0) <= Q_TOL and k >= 1.0 + K_TOL:
+            conf = min(_margin(q, 1 - Q_TOL, 1.0, 1 + Q_TOL), (k - 1.0) / K_TOL)
+            _put(out, w, _MULTIPLE_SLIP, min(1.0, conf) * periodic, q, k, rho)
+            continue
+        raman = 0
+        for m in _RAMAN_ORDERS:
+            if abs(m * q - 1.0) <= RAMAN_TOL:
+                raman = int(m)
+                break
+        if raman:
+            conf = 1.0 - abs(raman * q - 1.0) / RAMAN_TOL
+            _put(out, w, _RAMAN, conf * periodic, q, k, rho, raman)
+        elif q >= Q_LONG:
+            conf_q = min(1.0, (q - Q_LONG) / Q_TOL)
+            if k < K_ALF:
+                _put(out, w, _ALF, min(conf_q, (K_ALF - k) / K_TOL) * periodic, q, k, rho)
+            else:
+                _put(out, w, _MULTIPLE_SLIP, min(conf_q, (k - K_ALF) / K_TOL) * periodic, q, k,
+                     rho)
+        else:  # no rule fired: distance to the nearest rule region, over its tolerance
+            if abs(q - 1.0) <= Q_TOL:  # nominal period but fewer than 0.9 slips per period
+                dist = (1.0 - K_TOL - k) / K_TOL
+            else:  # Q_TOL < |q - 1| and q < Q_LONG, outside every Raman band
+                dist = min(abs(q - 1.0) - Q_TOL, Q_LONG - q)
+                for m in _RAMAN_ORDERS:
+                    dist = min(dist, abs(m * q - 1.0) - RAMAN_TOL)
+                dist /= Q_TOL
+            _put(out, w, _APERIODIC, dist, q, k, rho)
 
 
 def classify_run(bridge_force_x, state, fs: float, f0: float, beta: float, v_b: float,

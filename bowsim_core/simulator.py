@@ -160,6 +160,16 @@ def non_finite_fields(block: SignalBlock) -> list[str]:
 
 
 @numba.njit(cache=True, nogil=True)
+def _stack_rows(rows, x):
+    """x[r] = rows[r]: np.stack in one GIL-free call (numpy releases and re-takes the GIL
+    for each row, which a busy executor thread makes slow for the fast-mode worker)."""
+    r = 0
+    for row in literal_unroll(rows):  # 1-D arrays, read-only ones too
+        x[r, :] = row
+        r += 1
+
+
+@numba.njit(cache=True, nogil=True)
 def _all_finite(rows):
     for x in literal_unroll(rows):  # 1-D arrays, read-only ones too
         for j in range(x.size):
@@ -296,7 +306,8 @@ class Decimator:
         if block.first_sample != self._next[0]:
             raise ValueError(f"Decimator expects step {self._next[0]}, got block at "
                              f"{block.first_sample}")
-        x = np.stack([getattr(block, name) for name in OUT_FIELDS])
+        x = np.empty((len(OUT_FIELDS), len(block)))
+        _stack_rows(tuple(getattr(block, name) for name in OUT_FIELDS), x)
         st = block.state
         first = block.first_sample
         for k in range(self.stages):
