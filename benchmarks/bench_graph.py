@@ -35,6 +35,9 @@ BIN = ROOT / "ros_ws" / "install" / "bowsim_nodes" / "lib" / "bowsim_nodes"
 FORCES = (0.35, 0.45)  # N, both inside the wedge at beta = 0.1
 BETA = 0.1
 FLIP_S = 0.5
+PYTHON_SWITCH_INTERVAL_S = 0.005
+"""Python's default thread switch interval: the bare-kernel segments run with it, the graph
+segments with the simulator node's ``gil_switch_interval_s``."""
 SEGMENT_S = 2.0
 """Fast mode: sim seconds per graph segment and per bare-kernel segment (20 blocks of 100 ms:
 the block still in flight on the simulator's worker when a graph segment ends is counted in
@@ -125,9 +128,12 @@ def fast_graph_rate(seconds: float, whole_graph: bool = True) -> dict[str, float
     try:
         while sim.counters["blocks"] < 2:  # past start-up and the first re-placement
             ex.spin_once(timeout_sec=0.01)
+        graph_switch = sys.getswitchinterval()  # the fast-mode simulator node sets it
         for _ in range(max(1, round(seconds / SEGMENT_S))):
             settle(sim)
+            sys.setswitchinterval(PYTHON_SWITCH_INTERVAL_S)  # the kernel as a script runs it
             b_sim, b_wall, b_cpu = bare.run(SEGMENT_S)
+            sys.setswitchinterval(graph_switch)
             # a block computed while the graph was not spun counts as done before t0
             t0, c0, s0 = (time.perf_counter(), time.process_time(),
                           sim.sim_time_s + sim.unpublished_s)

@@ -634,9 +634,12 @@ class Simulator:
         validate_controls(v_b=v_b, F=F)  # before broadcasting, so scalars are named as given
         v = _control(v_b, n, "v_b")
         Fa = _control(F, n, "F")
-        fd = _control(0.0 if f_drive is None else f_drive, n, "f_drive")
-        if not np.all(np.isfinite(fd)):
-            raise ParameterError("f_drive", "non-finite value", "finite forces")
+        if f_drive is None:
+            fd = np.zeros(n)
+        else:
+            fd = _control(f_drive, n, "f_drive")
+            if not np.all(np.isfinite(fd)):
+                raise ParameterError("f_drive", "non-finite value", "finite forces")
         b = _beta_control(beta, n)
         if not self.moving:
             if b is None or not np.any(b != self.beta):

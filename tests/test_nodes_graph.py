@@ -9,6 +9,7 @@ from __future__ import annotations
 import ast
 import collections
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -27,7 +28,11 @@ from bowsim_msgs.msg import (  # noqa: E402
 )
 from bowsim_nodes.classifier_node import ClassifierNode  # noqa: E402
 from bowsim_nodes.gesture_node import GestureNode  # noqa: E402
-from bowsim_nodes.simulator_node import MODEL_PARAMS, SimulatorNode  # noqa: E402
+from bowsim_nodes.simulator_node import (  # noqa: E402
+    FAST_SWITCH_INTERVAL_S,
+    MODEL_PARAMS,
+    SimulatorNode,
+)
 from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -253,9 +258,12 @@ def test_sim_time_follows_the_simulator(executor, ros_context, spin):
     spin(executor, lambda: watcher.get_clock().now().nanoseconds == probe.clock[-1], 2.0)
     assert watcher.get_clock().ros_time_is_active
     assert watcher.get_clock().now().nanoseconds == probe.clock[-1]  # on /clock, not the wall
-    # /clock: 0 at the start, then the end of every block
-    assert probe.clock == [0] + [messages.sample_time_ns(m.first_sample + sim.block_size,
-                                                         FS_OUT) for m in probe.contact]
+    # /clock: 0 at the start (repeated while the simulator waits for its first controls),
+    # then the end of every block
+    start = probe.clock.index(next(t for t in probe.clock if t > 0))
+    assert start >= 1 and not any(probe.clock[:start])
+    assert probe.clock[start:] == [messages.sample_time_ns(m.first_sample + sim.block_size,
+                                                           FS_OUT) for m in probe.contact]
     for m in probe.labels:
         assert messages.time_ns(m.header.stamp) == messages.sample_time_ns(
             m.window_end_sample, FS_OUT)
@@ -353,6 +361,7 @@ def test_bringup_fast_mode_delivers_every_label_in_process(ros_context, spin):
     assert not isinstance(ex, SingleThreadedExecutor)  # rclpy here has the EventsExecutor
     made = bringup.factories(args, {"simulator": {"features.body": "rigid"},
                                     "gesture": {"force": 0.4, "beta": 0.1}})
+    sys.setswitchinterval(0.005)  # Python's default, which the fast-mode simulator changes
     nodes = [Probe(context=ros_context)] + [make(context=ros_context) for make in made]
     probe, sim = nodes[0], next(n for n in nodes if n.get_name() == "simulator")
     try:
@@ -361,6 +370,9 @@ def test_bringup_fast_mode_delivers_every_label_in_process(ros_context, spin):
         assert spin(ex, lambda: probe.labels
                     and probe.labels[-1].window_end_sample >= 1.0 * FS_OUT, 20.0)
         assert sim.block_size == 4410 and sim.mode == "fast"
+        # the fast-mode node shortens the process's thread switch interval (its worker takes
+        # the GIL back after every kernel call)
+        assert sys.getswitchinterval() == pytest.approx(FAST_SWITCH_INTERVAL_S)
         ends = [m.window_end_sample for m in probe.labels]
         assert ends == list(range(4410, 44101, 441))  # every window, in order
         assert [m.first_sample for m in probe.contact] == list(range(0, 44100, 4410))

@@ -14,10 +14,14 @@ Sources (``bowsim_core.gesture``):
 
 Timing: the node follows the simulator's sim time from ``/clock`` (whatever its own
 ``use_sim_time``) and publishes blocks of ``samples_per_message`` control samples up to
-``lead_s`` ahead of it, from a wall timer, so it keeps up both in real time and when the
-simulator runs as fast as possible. When ``/clock`` jumps back (a simulator reset) the gesture
-starts again from its beginning. Outgoing blocks pass the bad-input policy (clamp or reject,
-counted, logged once per burst); ``/diagnostics`` reports the counts at 1 Hz.
+``lead_s`` ahead of it, on every ``/clock`` tick and from a wall timer, so it keeps up both
+in real time and when the simulator runs as fast as possible. When ``/clock`` jumps back (a
+simulator reset) the gesture starts again from its beginning. The first ``/clock`` heard
+sends the blocks from that sim time on again (the same samples): those sent before the
+simulator had matched this publisher are lost otherwise, and a fast-mode simulator would
+wait for them (it repeats ``/clock`` while it waits for its first controls). Outgoing blocks
+pass the bad-input policy (clamp or reject, counted, logged once per burst); ``/diagnostics``
+reports the counts at 1 Hz.
 """
 
 from __future__ import annotations
@@ -111,6 +115,7 @@ class GestureNode(Node):
         self._sim_now_ns = 0
         self._origin_ns: int | None = None  # sim time of gesture sample 0
         self._next = 0  # next gesture sample to publish
+        self._heard_clock = False  # whether a /clock has arrived yet
         self.published = 0
         self.restarts = 0
         self.pub = self.create_publisher(BowControl, qos.CONTROLS_TOPIC, qos.CONTROLS_QOS)
@@ -177,7 +182,16 @@ class GestureNode(Node):
             self.restarts += 1
             self.sanitizer.reset()
             self._restart(now)
+        elif not self._heard_clock and self._origin_ns is not None:
+            # the first /clock: blocks sent before the simulator was matched were lost, so
+            # send again (the same samples) from the block that holds sim time `now`
+            i = max(0, math.floor((now - self._origin_ns) * self.rate / 1e9))
+            if i - i % self.block < self._next:
+                self._next = i - i % self.block
+                self.sanitizer.reset()  # no slew check against the samples sent later
+        self._heard_clock = True
         self._sim_now_ns = now
+        self._publish_ahead()  # at once: a fast-mode simulator may be waiting for the next block
 
     def _restart(self, sim_ns: int) -> None:
         period_ns = 1e9 / self.rate
@@ -190,7 +204,7 @@ class GestureNode(Node):
     def _publish_ahead(self) -> None:
         if self._origin_ns is None:
             self._restart(self._sim_now_ns)
-        horizon = self._sim_now_ns + self.lead_s * 1e9
+        horizon = self._sim_now_ns + round(self.lead_s * 1e9)  # integer ns: no float edge
         while self._sample_ns(self._next) <= horizon:
             force, velocity, beta = self.track.block(self._next, self.block)
             result = self.sanitizer.apply(force, velocity, beta, self.rate)

@@ -1,6 +1,6 @@
 """Building and reading bowsim messages fast (ros-integration.md section 1.10).
 
-Arrays go in through ``array.array(typecode, ndarray.tobytes())`` (about 13x faster than
+Arrays go in through ``array.array.frombytes(ndarray)`` (one copy; much faster than
 assigning an ndarray, whose setter copies element by element) and come out as zero-copy
 ``np.frombuffer`` views. Every data message is stamped with the sim time of its first sample,
 ``first_sample / sample_rate``, computed in integer nanoseconds.
@@ -32,13 +32,17 @@ _NS = 1_000_000_000
 
 
 def doubles(values) -> array.array:
-    """Return ``values`` as an ``array('d')`` ready for a ``float64[]`` field."""
-    return array.array("d", np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    """Return ``values`` as an ``array('d')`` ready for a ``float64[]`` field (one copy)."""
+    out = array.array("d")
+    out.frombytes(memoryview(np.ascontiguousarray(values, dtype=np.float64)).cast("B"))
+    return out
 
 
 def octets(values) -> array.array:
-    """Return ``values`` as an ``array('B')`` ready for a ``uint8[]`` field."""
-    return array.array("B", np.ascontiguousarray(values, dtype=np.uint8).tobytes())
+    """Return ``values`` as an ``array('B')`` ready for a ``uint8[]`` field (one copy)."""
+    out = array.array("B")
+    out.frombytes(memoryview(np.ascontiguousarray(values, dtype=np.uint8)).cast("B"))
+    return out
 
 
 def view(field, dtype=np.float64) -> np.ndarray:

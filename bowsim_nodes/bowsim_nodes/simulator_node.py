@@ -23,7 +23,9 @@ Modes (``mode``, read-only):
   thread publishes block k and serves the other callbacks (in the bringup, the classifier's);
   the step timer sleeps meanwhile, a finished block wakes it, and blocks are published in
   order. A block is queued only once the controls cover it, so the output is the same as
-  unpipelined.
+  unpipelined. The node sets the process's Python thread switch interval to
+  ``gil_switch_interval_s`` (0.1 ms), so that the worker gets the GIL back promptly after
+  each GIL-free kernel call.
 
 The model parameters are ROS parameters named as in the ModelParams YAML (``string.T``,
 ``friction.mu_s``, ``features.body``, ``numerics.probe_position``, ...). A change is validated
@@ -51,6 +53,7 @@ import collections
 import concurrent.futures
 import dataclasses
 import subprocess
+import sys
 import time
 import uuid
 from importlib import metadata
@@ -123,6 +126,12 @@ depends on the block length (classifier windows, gap detection on ``first_sample
 replay)."""
 MAX_CATCHUP = 5
 """Realtime mode: blocks computed in one timer tick at most before skipping ahead."""
+FAST_SWITCH_INTERVAL_S = 1e-4
+"""Fast mode: Python's thread switch interval for the process (``gil_switch_interval_s``).
+The worker takes the GIL back after each GIL-free kernel call (about 12 times per block);
+with Python's default 5 ms it waits until the executor thread's Python work lets go of it.
+Measured in the bringup, interleaved: graph_fast_fraction 0.74-0.78 at 5 ms, 0.84-0.93 at
+0.1 ms."""
 FAST_PIPELINE_DEPTH = 2
 """Fast mode: blocks queued or being computed on the worker thread at most. With two, the
 worker starts the next block the moment one is done, without waiting for the executor thread
@@ -189,6 +198,9 @@ class SimulatorNode(Node):
         self.beta_tolerance = d(self, "beta_tolerance", 1e-3, "relative change of beta that "
                                 "moves the bow (switches to the moving-bow model)", "1",
                                 0.0, 1.0)
+        switch_s = d(self, "gil_switch_interval_s", FAST_SWITCH_INTERVAL_S, "fast mode: the "
+                     "process's Python thread switch interval (0 keeps Python's)", "s", 0.0,
+                     0.1, read_only=True)
         d(self, "reset", False, "set to true to restart from the sawtooth at sample 0")
         declare_policy(self)
         defaults = ModelParams().to_dict()
@@ -206,6 +218,8 @@ class SimulatorNode(Node):
         self.n_step = self.block_size * self.decimation  # internal samples per block
         self._sims: collections.OrderedDict[float, Simulator] = collections.OrderedDict()
         self._pending: tuple[ModelParams, Simulator] | None = None
+        if self.mode == "fast" and switch_s > 0:  # process-wide, see FAST_SWITCH_INTERVAL_S
+            sys.setswitchinterval(switch_s)
         # fast mode: the blocks queued or being computed on the worker thread, oldest first
         # (module docstring)
         self._worker = (concurrent.futures.ThreadPoolExecutor(1, "bowsim-model")
@@ -438,9 +452,17 @@ class SimulatorNode(Node):
             return self._starved
         if self._wait_since is None:
             self._wait_since = now
+        if not self._seen_controls and self.publish_clock:
+            # the gesture's first blocks may have gone out before it was matched, and it sends
+            # them again when it first hears /clock: say where the run is (every watchdog turn)
+            self.pub_clock.publish(messages.clock_msg(messages.sample_time_ns(n0, self.fs)))
         if now - self._wait_since > self.gesture_timeout_s:
             self.counters["control_underruns"] += 1
             self._starved = True
+            self.get_logger().warning(
+                f"no controls for the block at t = {n0 / self.fs:.3f} s within "
+                f"gesture_timeout_s = {self.gesture_timeout_s:g} s (controls end at t = "
+                f"{self.buffer.last_time:.3f} s): holding the last ones (control underrun)")
             return True
         return False
 
@@ -448,12 +470,14 @@ class SimulatorNode(Node):
         """Compute and publish the next block (realtime mode)."""
         self._publish_block(self._compute(*self._next_controls(self.n)))
 
-    def _next_controls(self, n0: int) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-        """The block at sample ``n0``: n0 and its controls per internal sample."""
+    def _next_controls(self, n0: int) -> tuple:
+        """The block at sample ``n0``: n0, its controls per internal sample and the range of
+        its β (taken here, on the executor thread, to spare the worker two GIL round trips)."""
         t = (n0 + np.arange(self.n_step)) / self.fs
-        return (n0, *self.buffer.sample(t))
+        force, velocity, beta = self.buffer.sample(t)
+        return n0, force, velocity, beta, (float(beta.min()), float(beta.max()))
 
-    def _compute(self, n0, force, velocity, beta):
+    def _compute(self, n0, force, velocity, beta, beta_range):
         """Step the model by one block (on the worker thread in fast mode: it touches only
         the model, the decimator and the counters).
 
@@ -461,7 +485,7 @@ class SimulatorNode(Node):
         """
         t0 = time.perf_counter()
         b0 = self.sim.beta
-        moved = max(beta.max() - b0, b0 - beta.min()) > self.beta_tolerance * b0
+        moved = max(beta_range[1] - b0, b0 - beta_range[0]) > self.beta_tolerance * b0
         blk = None
         if self.sim.moving or (moved and n0 > 0):  # slide the bow (spec §4.5)
             try:
@@ -637,7 +661,9 @@ class SimulatorNode(Node):
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run bowsim_nodes simulator``."""
-    return spin.run([SimulatorNode], args)
+    from bowsim_nodes import bringup
+    return spin.run([SimulatorNode], args,
+                    executor_for=lambda nodes: bringup.make_executor(nodes[0].mode))
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@
     # block_size: 441            # output samples per block; default 441 (10 ms) in
                                  # realtime mode, 4410 (100 ms) in fast mode
     beta_tolerance: 0.001        # relative beta change that moves the bow (moving-bow path)
+    gil_switch_interval_s: 0.0001  # fast mode: the process's Python thread switch interval
     default_force: 0.5           # controls before any gesture arrives [N, m/s, 1]
     default_velocity: 0.05
     default_beta: 0.1
