@@ -244,6 +244,9 @@ class ProcessGraph:
 
     def stop_simulator(self) -> None:
         """Stop stepping, then wait for two diagnostics periods so the counts are final."""
+        end = time.monotonic() + 5.0  # a fast run can be over before its first diagnostics
+        while "bowsim/simulator" not in self.diag and time.monotonic() < end:
+            self.spin_for(0.05)
         self.set_param("simulator", "duration_s",
                        float(self.diag["bowsim/simulator"]["sim_time_s"]) + 0.05)
         self.spin_for(3.0)
