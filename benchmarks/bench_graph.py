@@ -199,13 +199,16 @@ class ProcessGraph:
                 stdout=open(Path(self._logdir.name) / f"{name}.log", "w"),  # noqa: SIM115
                 stderr=subprocess.STDOUT)
 
-        # the classifier first, and up (its 1 Hz diagnostics seen here), so that a fast-mode
-        # simulator cannot finish its run before the classifier listens
-        self.procs = {"classifier": start("classifier")}
-        end = time.monotonic() + 60.0
-        while "bowsim/classifier" not in self.diag and time.monotonic() < end:
-            self.spin_for(0.05)
-        self.procs.update((name, start(name)) for name in ("simulator", "gesture"))
+        # the classifier, then the simulator, each up (its 1 Hz diagnostics seen here), then
+        # the gesture: a fast-mode simulator waits for the gesture's controls, so it cannot
+        # run (and finish) before the classifier has matched its publishers
+        self.procs = {}
+        for name in ("classifier", "simulator"):
+            self.procs[name] = start(name)
+            end = time.monotonic() + 60.0
+            while f"bowsim/{name}" not in self.diag and time.monotonic() < end:
+                self.spin_for(0.05)
+        self.procs["gesture"] = start("gesture")
         return self
 
     def _on_diag(self, msg) -> None:
@@ -322,7 +325,8 @@ def fast_multiprocess_rate(seconds: float) -> dict:
 
     from bowsim_nodes import bringup, messages, qos
 
-    with ProcessGraph(["-p", "mode:=fast", "-p", f"duration_s:={seconds + 1.0}"],
+    with ProcessGraph(["-p", "mode:=fast", "-p", f"duration_s:={seconds + 1.0}",
+                       "-p", "gesture_timeout_s:=60.0"],  # the gesture starts last
                       ("-p", f"samples_per_message:={bringup.FAST_CONTROL_SAMPLES}")) as g:
         ticks: list[tuple[float, int]] = []
         g.node.create_subscription(

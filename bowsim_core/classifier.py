@@ -54,6 +54,7 @@ __all__ = [
     "classify_run",
     "classify_window",
     "min_window",
+    "warm_up",
     "RUN_WINDOW_FRACTION",
 ]
 
@@ -320,6 +321,18 @@ def classify_window(bridge_force_x, state, fs: float, f0: float, beta: float, v_
                              f"(4.5 + 1 nominal periods at fs = {fs:g} Hz)")
     return _classify_windows(F, s, [0], F.size, fs / f0, [beta], [abs(v_b)], f0 / f_c, Z0,
                              int(window_start))[0]
+
+
+def warm_up() -> None:
+    """Load the classifier's numba code (from the cache, or compile it) now, not in the middle
+    of a stream: a synthetic Helmholtz sawtooth, 0.1 s at 44.1 kHz, goes through every step."""
+    fs, f0 = 44100.0, 146.8
+    n = int(0.1 * fs)
+    phase = np.arange(n) * f0 / fs % 1.0
+    slip = phase < 0.1
+    F = np.where(slip, phase / 0.1, 1.0) - phase
+    state = np.where(slip, 1, STICK).astype(np.uint8)
+    classify_window(F, state, fs, f0, 0.1, 0.05, 0.3 * fs / 2)
 
 
 def min_window(fs: float, f0: float) -> int:

@@ -48,7 +48,7 @@ def main() -> int:
 
     import numpy as np
 
-    from bowsim_core.classifier import classify_window
+    from bowsim_core import classifier
     from bowsim_core.params import ModelParams
     from bowsim_core.simulator import non_finite_fields, simulate
 
@@ -61,9 +61,7 @@ def main() -> int:
         non_finite_fields(simulate(params, 0.01, 0.05, 0.4, 0.1).output)  # decimator too
     n = int(0.01 * base.numerics.fs)
     simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
-    out = simulate(base, 0.05, 0.05, 0.4, 0.1).output  # the classifier's features (§14)
-    classify_window(out.bridge_force_x, out.state, out.sample_rate, base.string.f0, 0.1, 0.05,
-                    base.numerics.f_c)
+    classifier.warm_up()
     (Path(os.environ["NUMBA_CACHE_DIR"]) / MARKER).write_text("kernels compiled\n")
     return 0
 

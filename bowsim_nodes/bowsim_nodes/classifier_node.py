@@ -23,6 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
+from bowsim_core import classifier
 from bowsim_core.classifier import StreamingClassifier
 from bowsim_nodes import descriptors, messages, qos, spin
 
@@ -58,6 +59,9 @@ class ClassifierNode(Node):
                                  qos.SIGNAL_QOS)
         self.diag_timer = self.create_timer(1.0, self._diagnostics,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # the numba code now: loading it at the first block stalled a classifier process for
+        # longer than the reader's 100-block history lasts against a fast-mode simulator
+        classifier.warm_up()
 
     def _on_config(self, msg: RunConfig) -> None:
         self.config = msg

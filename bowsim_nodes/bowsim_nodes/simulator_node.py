@@ -455,7 +455,7 @@ class SimulatorNode(Node):
         if not self._seen_controls and self.publish_clock:
             # the gesture's first blocks may have gone out before it was matched, and it sends
             # them again when it first hears /clock: say where the run is (every watchdog turn)
-            self.pub_clock.publish(messages.clock_msg(messages.sample_time_ns(n0, self.fs)))
+            self.pub_clock.publish(messages.clock_msg(messages.sample_time_ns(self.n, self.fs)))
         if now - self._wait_since > self.gesture_timeout_s:
             self.counters["control_underruns"] += 1
             self._starved = True
