@@ -171,6 +171,7 @@ def _stack_rows(rows, x):
 
 @numba.njit(cache=True, nogil=True)
 def _all_finite(rows):
+    """Whether every value of the 1-D arrays in the tuple ``rows`` is finite."""
     for x in literal_unroll(rows):  # 1-D arrays, read-only ones too
         for j in range(x.size):
             if not np.isfinite(x[j]):

@@ -259,7 +259,9 @@ class SimulatorNode(Node):
         self._wall0 = time.monotonic()
         self.get_logger().info(
             f"{self.mode} mode, {self.block_size} samples per block at "
-            f"{self.params.numerics.output_rate:g} Hz (f_s = {self.fs:g} Hz), run {self.run_id}")
+            f"{self.params.numerics.output_rate:g} Hz (f_s = {self.fs:g} Hz), run {self.run_id}"
+            + (f", thread switch interval {sys.getswitchinterval() * 1e3:g} ms"
+               if self.mode == "fast" else ""))
 
     # -- models ------------------------------------------------------------------------------
 
@@ -462,7 +464,8 @@ class SimulatorNode(Node):
             self.get_logger().warning(
                 f"no controls for the block at t = {n0 / self.fs:.3f} s within "
                 f"gesture_timeout_s = {self.gesture_timeout_s:g} s (controls end at t = "
-                f"{self.buffer.last_time:.3f} s): holding the last ones (control underrun)")
+                f"{self.buffer.last_time:.3f} s): holding the last ones (control underrun)",
+                throttle_duration_sec=1.0)
             return True
         return False
 
