@@ -32,16 +32,18 @@ _NS = 1_000_000_000
 
 
 def doubles(values) -> array.array:
-    """Return ``values`` as an ``array('d')`` ready for a ``float64[]`` field (one copy)."""
-    out = array.array("d")
-    out.frombytes(memoryview(np.ascontiguousarray(values, dtype=np.float64)).cast("B"))
-    return out
+    """Return ``values`` as an ``array('d')`` ready for a ``float64[]`` field."""
+    return _packed("d", np.float64, values)
 
 
 def octets(values) -> array.array:
-    """Return ``values`` as an ``array('B')`` ready for a ``uint8[]`` field (one copy)."""
-    out = array.array("B")
-    out.frombytes(memoryview(np.ascontiguousarray(values, dtype=np.uint8)).cast("B"))
+    """Return ``values`` as an ``array('B')`` ready for a ``uint8[]`` field."""
+    return _packed("B", np.uint8, values)
+
+
+def _packed(typecode: str, dtype, values) -> array.array:
+    out = array.array(typecode)
+    out.frombytes(memoryview(np.ascontiguousarray(values, dtype=dtype)).cast("B"))  # one copy
     return out
 
 
