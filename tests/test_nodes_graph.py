@@ -444,6 +444,9 @@ def test_gesture_publishes_script_ahead_of_sim_time_and_knobs_at_once(executor, 
     probe = ControlsProbe(context=ros_context)
     executor.add_node(gesture)
     executor.add_node(probe)
+    spin(executor, lambda: False, 0.2)
+    assert probe.msgs == []  # nothing before the first /clock
+    probe.clock.publish(messages.clock_msg(0))
     assert spin(executor, lambda: len(probe.msgs) >= 3, 5.0)
     spin(executor, lambda: False, 0.1)
     assert len(probe.msgs) == 3  # sim time 0 + lead 20 ms: samples 0..29, no further
@@ -468,6 +471,22 @@ def test_gesture_publishes_script_ahead_of_sim_time_and_knobs_at_once(executor, 
     assert messages.time_ns(first.header.stamp) == 40_000_000
     np.testing.assert_allclose(messages.view(first.force), 0.9)
     assert first.header.frame_id == "live:knobs"
+
+
+def test_gesture_joining_a_running_simulator_starts_at_its_sim_time(executor, ros_context,
+                                                                    spin):
+    gesture = GestureNode(context=ros_context, parameter_overrides=p(lead_s=0.02))
+    probe = ControlsProbe(context=ros_context)
+    executor.add_node(gesture)
+    executor.add_node(probe)
+    spin(executor, lambda: False, 0.2)  # its wall timer has fired: still nothing sent
+    probe.clock.publish(messages.clock_msg(5_000_000_000))  # the simulator is at 5 s
+    assert spin(executor, lambda: len(probe.msgs) >= 3, 5.0)
+    spin(executor, lambda: False, 0.1)
+    assert len(probe.msgs) == 3  # 5 s + lead 20 ms, not the 5 s already simulated
+    assert [messages.time_ns(m.header.stamp) for m in probe.msgs] == [
+        5_000_000_000 + 10_000_000 * k for k in range(3)]
+    assert [m.first_sample for m in probe.msgs] == [0, 10, 20]
 
 
 def run_script_fast(executor, ctx, spin, script: Path) -> np.ndarray:

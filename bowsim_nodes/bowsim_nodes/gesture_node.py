@@ -16,10 +16,11 @@ Timing: the node follows the simulator's sim time from ``/clock`` (whatever its 
 ``use_sim_time``) and publishes blocks of ``samples_per_message`` control samples up to
 ``lead_s`` ahead of it, on every ``/clock`` tick and from a wall timer, so it keeps up both
 in real time and when the simulator runs as fast as possible. When ``/clock`` jumps back (a
-simulator reset) the gesture starts again from its beginning. The first ``/clock`` heard
-sends the blocks from that sim time on again (the same samples): those sent before the
-simulator had matched this publisher are lost otherwise, and a fast-mode simulator would
-wait for them (it repeats ``/clock`` while it waits for its first controls). Outgoing blocks
+simulator reset) the gesture starts again from its beginning. Nothing is published before
+the first ``/clock``: the gesture starts at the sim time it first hears, so one that joins a
+running simulator starts there, and none of its blocks go out before the simulator can have
+matched it (a fast-mode simulator repeats ``/clock`` while it waits for its first controls;
+with ``publish_clock`` off the gesture waits, and says so once). Outgoing blocks
 pass the bad-input policy (clamp or reject, counted, logged once per burst); ``/diagnostics``
 reports the counts at 1 Hz.
 """
@@ -113,9 +114,8 @@ class GestureNode(Node):
         self.track = self._load(self._script, self._knobs, self.sanitizer.policy)
         self._pending: ControlTrack | None = None
         self._sim_now_ns = 0
-        self._origin_ns: int | None = None  # sim time of gesture sample 0
+        self._origin_ns: int | None = None  # sim time of gesture sample 0; None until /clock
         self._next = 0  # next gesture sample to publish
-        self._heard_clock = False  # whether a /clock has arrived yet
         self.published = 0
         self.restarts = 0
         self.pub = self.create_publisher(BowControl, qos.CONTROLS_TOPIC, qos.CONTROLS_QOS)
@@ -171,25 +171,20 @@ class GestureNode(Node):
         if self._pending is not None:
             self.track, self._pending = self._pending, None
             self.get_logger().info(f"gesture now from {self.track.source}")
-            self._restart(self._sim_now_ns)
-            self._publish_ahead()
+            if self._origin_ns is not None:  # else it starts at the first /clock
+                self._restart(self._sim_now_ns)
+                self._publish_ahead()
 
     # -- timing ------------------------------------------------------------------------------
 
     def _on_clock(self, msg: ClockMsg) -> None:
         now = messages.time_ns(msg.clock)
-        if now < self._sim_now_ns:  # the simulator was reset: start the gesture again
+        if self._origin_ns is None:  # the first /clock: the gesture starts now
+            self._restart(now)
+        elif now < self._sim_now_ns:  # the simulator was reset: start the gesture again
             self.restarts += 1
             self.sanitizer.reset()
             self._restart(now)
-        elif not self._heard_clock and self._origin_ns is not None:
-            # the first /clock: blocks sent before the simulator was matched were lost, so
-            # send again (the same samples) from the block that holds sim time `now`
-            i = max(0, math.floor((now - self._origin_ns) * self.rate / 1e9))
-            if i - i % self.block < self._next:
-                self._next = i - i % self.block
-                self.sanitizer.reset()  # no slew check against the samples sent later
-        self._heard_clock = True
         self._sim_now_ns = now
         self._publish_ahead()  # at once: a fast-mode simulator may be waiting for the next block
 
@@ -203,7 +198,8 @@ class GestureNode(Node):
 
     def _publish_ahead(self) -> None:
         if self._origin_ns is None:
-            self._restart(self._sim_now_ns)
+            self.get_logger().info("waiting for the simulator's /clock", once=True)
+            return
         horizon = self._sim_now_ns + round(self.lead_s * 1e9)  # integer ns: no float edge
         while self._sample_ns(self._next) <= horizon:
             force, velocity, beta = self.track.block(self._next, self.block)

@@ -455,8 +455,8 @@ class SimulatorNode(Node):
         if self._wait_since is None:
             self._wait_since = now
         if not self._seen_controls and self.publish_clock:
-            # the gesture's first blocks may have gone out before it was matched, and it sends
-            # them again when it first hears /clock: say where the run is (every watchdog turn)
+            # a gesture starts at the first /clock it hears, and the one sent at the start may
+            # have gone out before it was matched: say where the run is (every watchdog turn)
             self.pub_clock.publish(messages.clock_msg(messages.sample_time_ns(self.n, self.fs)))
         if now - self._wait_since > self.gesture_timeout_s:
             self.counters["control_underruns"] += 1
@@ -606,6 +606,7 @@ class SimulatorNode(Node):
             self.sanitizer.policy = policy_from(
                 {n: self.get_parameter(n).value for n in POLICY_PARAMS})
         if self._pending is not None:
+            self._join()  # the worker's blocks use (and may re-place) the old model
             self.params, self.sim = self._pending
             self._pending = None
             self._sims.clear()
