@@ -103,7 +103,8 @@ def fast_graph_rate(seconds: float, whole_graph: bool = True) -> dict[str, float
     even the CPU-time rate) cancels out. The simulator's worker thread finishes its block in
     flight before each bare-kernel segment (`settle`). Returns the graph's and the kernel's
     sim seconds per wall second over all segments, the kernel's CPU ms per 10 ms of sim
-    time, the median wall and CPU-time fractions, and the block size.
+    time, the median wall and CPU-time fractions with the wall fraction's quartiles, and the
+    block size.
     """
     import rclpy
 
@@ -147,6 +148,8 @@ def fast_graph_rate(seconds: float, whole_graph: bool = True) -> dict[str, float
         return {"rate": totals[0] / totals[1], "kernel_rate": totals[2] / totals[3],
                 "kernel_ms_per_10ms": totals[4] / totals[2] * 10.0,
                 "fraction": float(np.median(ratios)), "fraction_cpu": float(np.median(ratios_cpu)),
+                "fraction_q1": float(np.percentile(ratios, 25)),
+                "fraction_q3": float(np.percentile(ratios, 75)),
                 "block_size": sim.block_size}
     finally:
         ex.shutdown()
@@ -352,18 +355,23 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=60.0, help="real-time run length [s]")
     parser.add_argument("--soak", action="store_true", help="10-minute real-time run instead")
     parser.add_argument("--fast-seconds", type=float, default=10.0,
-                        help="sim time of the fast-mode graph run [s]")
+                        help="sim time of the fast multi-process run [s]")
+    parser.add_argument("--fraction-seconds", type=float, default=40.0,
+                        help=f"sim time of the fast in-process runs, in {SEGMENT_S:g} s graph "
+                             "and bare-kernel segments [s]")
     args = parser.parse_args()
     figures = {}
     figures["graph_load_average_1min"] = round(os.getloadavg()[0], 2)
-    graph = fast_graph_rate(args.fast_seconds)
-    alone = fast_graph_rate(args.fast_seconds, whole_graph=False)
+    graph = fast_graph_rate(args.fraction_seconds)
+    alone = fast_graph_rate(args.fraction_seconds, whole_graph=False)
     figures["graph_fast_block_size"] = graph["block_size"]
     figures["graph_kernel_rt_factor"] = round(graph["kernel_rate"], 2)
     figures["graph_kernel_ms_per_block"] = round(graph["kernel_ms_per_10ms"], 3)
     figures["graph_classifier_ms_per_block"] = round(classifier_ms_per_block(2.0), 3)
     figures["graph_fast_rt_factor"] = round(graph["rate"], 2)
     figures["graph_fast_fraction"] = round(graph["fraction"], 3)
+    figures["graph_fast_fraction_q1"] = round(graph["fraction_q1"], 3)
+    figures["graph_fast_fraction_q3"] = round(graph["fraction_q3"], 3)
     figures["graph_fast_fraction_cpu"] = round(graph["fraction_cpu"], 3)
     figures["graph_fast_simulator_only_fraction"] = round(alone["fraction"], 3)
     figures["graph_fast_simulator_only_fraction_cpu"] = round(alone["fraction_cpu"], 3)
