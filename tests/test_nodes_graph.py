@@ -136,6 +136,20 @@ def test_far_above_fmax_is_not_helmholtz(executor, ros_context, spin):
     assert sum(counts.values()) >= 20 and counts["helmholtz"] == 0, counts
 
 
+@pytest.mark.parametrize(("body", "after_s", "regime"), [("rigid", 0.2, "helmholtz"),
+                                                      ("modal_1d", 0.4, "multiple_slip")])
+def test_seed_case_script_is_labelled_as_its_file_says(executor, ros_context, spin, body,
+                                                       after_s, regime):
+    # seed Fig. 3 point (beta 0.037, F 0.544 N): Helmholtz with a rigid body; just below
+    # F_min with the synthetic 51-mode body (comment in seed_beta0037_F0544.yaml)
+    n = graph(executor, ros_context, sim={"duration_s": 1.0, "features.body": body},
+              gesture={"script": "seed_beta0037_F0544.yaml", "use_sim_time": True})
+    run_until(executor, spin, n["simulator"], 1.0)
+    spin(executor, lambda: len(n["probe"].labels) >= 91, 5.0)
+    counts = steady_labels(n["probe"].labels, after_s)
+    assert sum(counts.values()) >= 50 and counts[regime] >= 0.9 * sum(counts.values()), counts
+
+
 def test_simulator_parameters_validated_with_reasons(executor, ros_context, spin):
     n = graph(executor, ros_context, classifier=False, sim={"gesture_timeout_s": 0.2})
     sim = n["simulator"]
