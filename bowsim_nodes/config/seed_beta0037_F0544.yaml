@@ -6,7 +6,7 @@
 # polarisation and the 2-D body too (Helmholtz from about 0.6 N). The offline map M2
 # (docs/schelleng.md) puts F_min at this beta near 0.59 N, 2.3 x the Woodhouse (1993) estimate
 # of 0.25 N, inside the spec's expected 1.9-3.0 x; this point is the 20 x 20 grid cell just
-# below it. The seed's cello (measured body, not available) gave Helmholtz motion here. With
+# below it. The seed ran it with its measured cello (not available). With
 # features body=rigid the case is helmholtz by the window ending at t = 0.2 s.
 start: {force: 0.544, velocity: 0.05, beta: 0.037}
 segments:
