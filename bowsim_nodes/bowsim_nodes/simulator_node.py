@@ -587,7 +587,9 @@ class SimulatorNode(Node):
 
     # post-set: apply accepted values to the running state
     def _apply(self, params) -> None:
-        self._flush()  # the block in flight belongs to the run as it was
+        # the blocks in flight belong to the run as it was; from here the worker is idle, so
+        # the model and its cache may change
+        self._flush()
         names = {p.name for p in params}
         for p in params:
             if p.name in MODEL_PARAMS:
@@ -606,7 +608,6 @@ class SimulatorNode(Node):
             self.sanitizer.policy = policy_from(
                 {n: self.get_parameter(n).value for n in POLICY_PARAMS})
         if self._pending is not None:
-            self._join()  # the worker's blocks use (and may re-place) the old model
             self.params, self.sim = self._pending
             self._pending = None
             self._sims.clear()
