@@ -1,45 +1,88 @@
-"""The per-step loop of the bowed-string model (spec §10), compiled with numba.
+"""The per-step loop of the bowed-string model (spec §10), one source for every feature set.
 
-One call advances the model by a block of N steps. All state lives in arrays owned by the
-caller (`bowsim_core.simulator`), so a run cut into blocks of any sizes gives bit-identical
-results to one long call.
+`step_loop` (``core2``, ``moving``) returns the numba loop of one *kind*; the two flags are
+compile-time constants of a closure, so each kind compiles only its own branches:
 
-This loop is the base model only (X string, torsion, rigid or modal_1d bridge). The full
-model (physics core II: Y string, hair lines, modal_2d, stick modes) runs the general loop of
-`bowsim_core.kernel2` with the same state layout, extended by more channels and roles.
+* ``core2`` False: the base model (X string, torsion, rigid or modal_1d bridge); True: every
+  toggle of §1.1 (Y string and transverse hair, Eq. 7-8; longitudinal hair in the load line,
+  Eq. 9'-10'; modal_2d; stick modes at the tip, Eq. 11'), with runtime flags ``F_*``;
+* ``moving`` False: fixed beta, every segment a reflection function in the convolver bank
+  (`bowsim_core.fftconv`); True: the moving bow of §4.5 (X, Y and torsion on delay lines
+  with end filters, `bowsim_core.lines`). The hair lines and the stick tip lie along the bow,
+  so they stay in the bank on both paths.
 
-State layout:
+State comes in a few bundles (namedtuples of arrays): `Controls`, `Bank`, `Lines` (empty on
+the fixed path), `Junctions` (bridge body and stick tip, `modal_arrays`) and `Scalars`
+(roles ``R_*``, parameters ``P_*``, flags ``F_*``, carried state ``S_*`` / ``I_*``).
+Departure histories are bank channels ``CH_*``; a role maps to a convolver, -1 if absent.
 
-* **Channels** are departure histories (rings in ``hist``, see `bowsim_core.fftconv`): the
-  waves leaving a junction into a waveguide segment. Base model: ``CH_DB`` (X wave leaving the
-  bow toward the bridge, d_B), ``CH_DF`` (toward the nut, d_F), ``CH_E`` (X wave leaving the
-  modal bridge, e), ``CH_TB`` / ``CH_TF`` (torsion, t_B / t_F).
-* **Convolvers** turn a channel into an arrival with one reflection function each; the
-  ``roles`` table maps a physical role (``R_*``) to a convolver index, -1 if absent.
-* **Scalars**: ``pv`` (float parameters, ``P_*``), ``flags`` (``F_*``), ``cs`` (carried float
-  state: smoothed controls and the probe displacement), ``istate`` (carried int state).
-
-Lumping (spec §4.3.5): the whole bridge-side round trip sits on the return leg, so the wave
-d_B leaving the bow reaches the bridge junction in the same step; every bridge signal
-(bridge force and velocity) therefore *leads* physical time by tau_B/2 = beta*L/c0.
+Lumping (§4.3.5): on the fixed path the bridge-side round trip sits on the return leg, so the
+bridge signals lead physical time by tau_B/2; on the moving path they lead it by the delay kept
+in the bridge-end filter (`bowsim_core.moving`).
 """
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numba
+import numpy as np
 
 from bowsim_core import config
 from bowsim_core.fftconv import _arrival, _block_updates, _min_block, _push
 from bowsim_core.friction import solve_contact
+from bowsim_core.lines import (
+    G_HXF,
+    G_LUMP,
+    G_LX,
+    G_PROBE,
+    L_TN,
+    L_XB,
+    L_XN,
+    L_YB,
+    L_YN,
+    N_LROWS,
+    N_TH,
+    TH_T,
+    _ends,
+    _read,
+    _read_short,
+    _write,
+    line_delays,
+)
 from bowsim_core.states import FREE
 
-# --- channels (rings in hist) ---------------------------------------------------------------
+# --- bundles --------------------------------------------------------------------------------
+Controls = namedtuple("Controls", "v_b F_nom f_drive beta")
+"""Per-step controls (float64 [N]): bow speed (m/s), nominal force (N) before smoothing, the
+X force at the bow while the contact is free (N; impulse responses of linear tests) and the
+bow position beta (smoothed and delayed on the moving path; recorded only on the fixed one)."""
+Bank = namedtuple("Bank", "ci head parts fdl outbuf hist nh")
+"""The convolver bank's tables and state (`bowsim_core.fftconv.ConvBank`)."""
+Lines = namedtuple("Lines", "rail uh fo thist fk fi fade gp tab")
+"""The moving bow's delay lines, end filters and geometry (`bowsim_core.lines`)."""
+Junctions = namedtuple("Junctions", "body body_m tip tip_m")
+"""Bridge body and stick-mode tip, each packed by `modal_arrays` (modes, matrices)."""
+Scalars = namedtuple("Scalars", "roles pv flags cs istate")
+"""Role table, float parameters, switches, carried float and int state."""
+
+# --- channels (departure histories in the bank) ---------------------------------------------
 CH_DB = 0  # d_B^X: X wave leaving the bow toward the bridge (m/s)
-CH_DF = 1  # d_F^X: X wave leaving the bow toward the nut
+CH_DF = 1  # d_F^X: toward the nut
 CH_E = 2  # e_X: X wave leaving the modal bridge (lumped, §4.3.5)
 CH_TB = 3  # t_B: torsional surface-velocity wave toward the bridge
 CH_TF = 4  # t_F: toward the nut
 N_CH_BASE = 5
+CH_DBY = 5  # d_B^Y: Y wave leaving the bow toward the bridge (§7.3)
+CH_DFY = 6  # d_F^Y: toward the nut
+CH_EY = 7  # e_Y: Y wave leaving the modal bridge
+CH_CFR = 8  # c_fr^out: transverse hair wave leaving the contact toward the frog
+CH_CTIP = 9  # c_tip^out: toward the tip
+CH_UFR = 10  # u_fr^out: longitudinal hair wave leaving the contact toward the frog (§8)
+CH_UTIP = 11  # u_tip^out: toward the tip
+CH_BT = 12  # u_T^out: transverse wave leaving the stick-mode tip (§9.1)
+CH_BL = 13  # u_L^out: longitudinal wave leaving the stick-mode tip
+N_CH = 14
 
 # --- convolver roles ------------------------------------------------------------------------
 R_XB = 0  # a_B^X = r_B * d_B (rigid) or p_B * e (modal)
@@ -47,65 +90,92 @@ R_XF = 1  # a_F^X = r_F * d_F
 R_TB = 2  # b_B = r_tB * t_B
 R_TF = 3  # b_F = r_tF * t_F
 R_PROBE = 4  # probe: the bow departure toward the probe over 2|x_p - x_b| (feed-forward)
-N_ROLES_BASE = 5
+R_YB = 5  # a_B^Y = r_B * d_B^Y (rigid) or p_B * e_Y (modal)
+R_YF = 6  # a_F^Y = r_F * d_F^Y
+R_PROBE_Y = 7  # Y probe, same filter as R_PROBE on the Y departures
+R_CFR = 8  # c_fr: frog round trip of c_fr^out
+R_CTIP = 9  # c_tip: tip round trip of c_tip^out (rigid tip) or tip -> contact leg of u_T^out
+R_UFR = 10  # u_fr: frog round trip of u_fr^out
+R_UTIP = 11  # u_tip: tip round trip of u_tip^out (rigid tip) or tip -> contact leg of u_L^out
+R_TIP_T = 12  # u_T^in at the tip: contact -> tip leg of c_tip^out (stick modes)
+R_TIP_L = 13  # u_L^in at the tip: contact -> tip leg of u_tip^out (stick modes)
+N_ROLES = 14
 
-# --- float parameters pv ---------------------------------------------------------------------
+# --- float parameters pv ----------------------------------------------------------------------
 P_Z0 = 0  # string impedance Z0 (N s/m)
 P_ZT = 1  # torsional impedance Z_t
-P_ZC = 2  # load-line impedance Z_c, Eq. (L1)
+P_ZC = 2  # load-line impedance Z_c, Eq. (L1) (with Z_bL0 if the longitudinal hair is on)
 P_ZEFF = 3  # Z_eff, Eq. (T1)
 P_MU_S = 4
 P_MU_D = 5
 P_V0 = 6
 P_H = 7  # time step h = 1/f_s (s)
 P_ALPHA = 8  # one-pole control smoothing coefficient (1 = none)
-P_M00 = 9  # modal_1d junction gain M = 2 Z0 / (1 + 2 Z0 Gamma) (§6.2)
-P_G00 = 10  # modal_1d half-jump Gamma = (h/2) sum_k 1/m_k
+P_ZBT = 9  # transverse hair impedance Z_bt0 = sqrt(T_h mu_h)
+P_ZBL = 10  # longitudinal hair impedance Z_bL0
 N_PV = 11
 
 # --- int flags -------------------------------------------------------------------------------
 F_TORSION = 0
-F_MODAL = 1  # body is modal_1d (modal_2d runs in bowsim_core.kernel2)
+F_MODAL = 1  # modal_1d or modal_2d bridge (the body arrays say which)
 F_FORWARD_SLIP = 2
 F_PROBE_SIDE = 3  # probe on the bridge side (0: add a_B) or the finger side (1: add a_F)
-N_FLAGS = 4
+F_DUAL = 4  # Y string + transverse hair + Eq. (7)-(8)
+F_HAIR_L = 5  # longitudinal hair, Eq. (9')-(10')
+F_STICK = 6  # stick modes at the tip, Eq. (11')
+N_FLAGS = 7
 
-# --- carried float state cs ------------------------------------------------------------------
+# --- carried float state cs, int state istate -----------------------------------------------
 S_VB = 0  # smoothed bow speed (m/s)
 S_F = 1  # smoothed nominal force (N)
 S_PROBE_X = 2  # probe displacement X (m), the running integral of the probe velocity
-S_VPRED = 3  # modal_1d V_pred = Re sum_k q_k for the next step (m/s)
-N_CS = 4
-
-# --- carried int state istate ----------------------------------------------------------------
+S_VPRED = 3  # base model, modal_1d: V_pred = Re sum_k q_k for the next step (m/s)
+S_PROBE_Y = 4  # probe displacement Y (m)
+N_CS = 5
 I_STATE = 0  # previous contact state
 N_IS = 1
 
-# --- output rows written by the kernel (the other SignalBlock fields are derived in
-# bowsim_core.simulator: zeros for the Y signals without dual polarisation, F_eff = max(0, F),
-# V_bEff = v_b without the longitudinal hair, beta constant)
-KERNEL_FIELDS = (
+# --- output rows: the float fields of SignalBlock; the base model writes the first 11 --------
+FULL_FIELDS = (
     "bow_point_velocity", "torsion_velocity", "probe_displacement_x", "probe_velocity_x",
     "bridge_force_x", "bridge_velocity_x", "friction_force", "sliding_velocity",
     "contact_velocity", "nominal_force", "nominal_bow_velocity",
+    "probe_displacement_y", "probe_velocity_y", "bridge_force_y", "bridge_velocity_y",
+    "effective_force", "effective_bow_velocity", "fluctuating_force", "match_velocity", "beta",
 )
-(O_VTR, O_W, O_PDX, O_PVX, O_FBX, O_VBX, O_F, O_S, O_VC, O_FNOM,
- O_VB) = range(len(KERNEL_FIELDS))
+(O_VTR, O_W, O_PDX, O_PVX, O_FBX, O_VBX, O_F, O_S, O_VC, O_FNOM, O_VB, O_PDY, O_PVY, O_FBY,
+ O_VBY, O_FEFF, O_VBEFF, O_FFLUC, O_VMATCH, O_BETA) = range(len(FULL_FIELDS))
+BASE_FIELDS = FULL_FIELDS[:O_PDY]
+"""The rows the base model's loop writes (the others are derived in `bowsim_core.simulator`)."""
+
+# --- rows of a modal junction array (bridge body or stick tip), see `modal_arrays` ----------
+M_QR, M_QI, M_ER, M_EI, M_GR, M_GI, M_COS, M_SIN = range(8)
+N_MODAL_ROWS = 8
 
 
-X_ROWS = (O_VTR, O_W, O_PDX, O_PVX, O_FBX, O_VBX, O_F, O_S, O_VC, O_FNOM, O_VB)
-"""The output rows `_record_x` writes, in its argument order (kernel2 has its own X_ROWS)."""
+def modal_arrays(body):
+    """Pack a `bowsim_core.body.ModalBody` for the loop: (modes [8, K], mats [4, 2]).
 
-# --- per-step pieces shared by the three step loops (this one, `bowsim_core.kernel2` and the
-# moving-bow loop of `bowsim_core.kernel_mb`); inlined, so they cost nothing -----------------
+    ``modes`` rows: q_re, q_im (state, zero), E_re, E_im, g_re, g_im, cos, sin; ``mats`` rows
+    0-1 the junction matrix M and rows 2-3 the half-jump matrix Gamma. None gives empty arrays.
+    """
+    if body is None:
+        return np.zeros((N_MODAL_ROWS, 0)), np.zeros((4, 2))
+    modes = np.zeros((N_MODAL_ROWS, body.E.size))
+    modes[M_ER], modes[M_EI] = body.E.real, body.E.imag
+    modes[M_GR], modes[M_GI] = body.g.real, body.g.imag
+    modes[M_COS], modes[M_SIN] = body.cos_t, body.sin_t
+    return modes, np.vstack([body.M, body.Gamma])
 
 
-@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _scalars(pv):
-    """The shared float parameters of ``pv``: (Z0, Zc, mu_s, mu_d, v0, h, alpha) and the
-    half-admittances (1/(2 Z0), 1/(2 Z_t), 1/(2 Z_c), 1/(2 Z_eff))."""
-    return (pv[P_Z0], pv[P_ZC], pv[P_MU_S], pv[P_MU_D], pv[P_V0], pv[P_H], pv[P_ALPHA],
-            0.5 / pv[P_Z0], 0.5 / pv[P_ZT], 0.5 / pv[P_ZC], 0.5 / pv[P_ZEFF])
+def no_lines() -> Lines:
+    """The empty `Lines` bundle of the fixed-beta path (same array types as the moving one)."""
+    z = np.zeros(0)
+    return Lines(rail=z, uh=z, fo=z, thist=z, fk=z, fi=np.zeros((0, 0, 0), np.int64),
+                 fade=np.zeros((0, 0), np.int64), gp=z, tab=np.zeros((0, 0)))
+
+
+# --- per-step stages, inlined into the loop ----------------------------------------------
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
@@ -128,60 +198,18 @@ def _x_contact(s_h, F_eff, prev, f_free, Zc, inv2Zc, mu_s, mu_d, v0, forward_sli
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _departures(a_B, a_F, b_B, b_F, f, inv2Z0, inv2Zt):
-    """Waves leaving the bow under the friction force f: (d_B, d_F, t_B, t_F) (§4.1, §4.2)."""
-    return a_F + f * inv2Z0, a_B + f * inv2Z0, b_F + f * inv2Zt, b_B + f * inv2Zt
+def _body_1d(modes, mats, i_x, v_pred):
+    """§6.2 trapezoidal junction, modal_1d, on split real/imaginary mode rows.
 
-
-@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _push_x(hist, nh, n, d_B, d_F, t_B, t_F, torsion):
-    """Append the X (and torsional) departures of step n to their channels."""
-    _push(hist, nh, CH_DB, n, d_B)
-    _push(hist, nh, CH_DF, n, d_F)
-    if torsion:
-        _push(hist, nh, CH_TB, n, t_B)
-        _push(hist, nh, CH_TF, n, t_F)
-
-
-@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _record_x(out, c, rows, v_tr, w, y_p, v_p, F_x, V_x, f, s, v_c, F_s, vb_s):
-    """Record the X-side signals of one step (§12) in column c, rows ``rows`` (`X_ROWS`)."""
-    out[rows[0], c] = v_tr
-    out[rows[1], c] = w
-    out[rows[2], c] = y_p
-    out[rows[3], c] = v_p
-    out[rows[4], c] = F_x
-    out[rows[5], c] = V_x
-    out[rows[6], c] = f
-    out[rows[7], c] = s
-    out[rows[8], c] = v_c
-    out[rows[9], c] = F_s
-    out[rows[10], c] = vb_s
-
-
-@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _carry_out(cs, istate, vb_s, F_s, y_px, k, x_k, prev):
-    """Store the carried state at the end of a block: the smoothed controls, the X probe
-    displacement, the loop's own slot ``k`` of ``cs`` (= x_k) and the contact state."""
-    cs[S_VB] = vb_s
-    cs[S_F] = F_s
-    cs[S_PROBE_X] = y_px
-    cs[k] = x_k
-    istate[I_STATE] = prev
-
-
-@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, i_x, v_pred):
-    """§6.2 trapezoidal junction, modal_1d, on split real/imaginary mode arrays.
-
-    The same equations as `bowsim_core.body.body_step` with cos = 1, sin = 0 (checked against
-    it in tests/test_kernel_naive.py): F = M00 (i_x - V_pred), V_B = V_pred + Gamma00 F,
+    The equations of `bowsim_core.body.body_step` with cos = 1, sin = 0 (checked against it in
+    tests/test_kernel_naive.py): F = M00 (i_x - V_pred), V_B = V_pred + Gamma00 F,
     q_k <- E_k (q_k + g_k F). V_pred = Re sum_k q_k of the updated modes is accumulated in the
     update loop and returned for the next step, so the step's critical path is two
-    multiply-adds and the 51-mode loop vectorises off it. Returns (F, V_B, V_pred_next); q is
-    updated in place.
+    multiply-adds and the mode loop vectorises off it. Returns (F, V_B, V_pred_next).
     """
-    F = M00 * (i_x - v_pred)
+    qr, qi = modes[M_QR], modes[M_QI]
+    Er, Ei, gr, gi = modes[M_ER], modes[M_EI], modes[M_GR], modes[M_GI]
+    F = mats[0, 0] * (i_x - v_pred)
     v_next = 0.0
     for k in range(qr.size):
         a = qr[k] + gr[k] * F
@@ -189,98 +217,282 @@ def _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, i_x, v_pred):
         qr[k] = Er[k] * a - Ei[k] * b
         qi[k] = Er[k] * b + Ei[k] * a
         v_next += qr[k]
-    return F, v_pred + G00 * F, v_next
+    return F, v_pred + mats[2, 0] * F, v_next
 
 
-# nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
-@numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
-def _kernel(n0, v_b, F_nom, f_drive, ci, head, parts, fdl, outbuf, hist, nh, roles, pv,
-            flags, cs, istate, body, out, state_out):
-    """Advance the model by ``v_b.size`` steps starting at global step ``n0`` (spec §10).
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _modes_step(modes, mats, i_x, i_y):
+    """One step of the trapezoidal, jointly solved modal junction (§6.2, §9.1).
 
-    Parameters
-    ----------
-    n0 : int
-        Global index of the first step of the block.
-    v_b, F_nom : float64 arrays [N]
-        Bow speed (m/s) and nominal normal force (N) per step, before smoothing.
-    f_drive : float64 array [N]
-        Force on the string at the bow (N) used while the contact is free (F_eff = 0); zero
-        in normal runs, an impulse for the linear tests of spec §16 items 1-3.
-    ci, head, parts, fdl, outbuf, hist, nh :
-        Convolver tables and state, and the ring length (`bowsim_core.fftconv`).
-    roles : int64 array
-        Convolver index of each role ``R_*`` (-1 if absent).
-    pv, flags : arrays
-        Parameters ``P_*`` and switches ``F_*``.
-    cs, istate : arrays
-        Carried state ``S_*`` and ``I_*`` (updated in place).
-    body : float64 array [6, n_modes]
-        modal_1d body: rows q_re, q_im (state, updated in place), E_re, E_im, g_re, g_im
-        (from ``bowsim_core.body.ModalBody``; M and Gamma are in pv).
-    out : float64 array [len(KERNEL_FIELDS), N]
-        Output rows ``O_*`` (SI units, see `bowsim_core.simulator.SignalBlock`).
-    state_out : uint8 array [N]
-        Contact state per step (``bowsim_core.states``).
-
-    Non-finite values are not tested here (that would cost a branch per step); the caller
-    checks the outputs of every block.
+    The equations of `bowsim_core.body.body_step` on split real/imaginary rows:
+    V_pred = (Re sum q cos, Re sum q sin), F = M (i - V_pred), V = V_pred + Gamma F,
+    q <- E (q + g (F_x cos + F_y sin)). Returns (F_x, F_y, V_x, V_y).
     """
-    (Z0, Zc, mu_s, mu_d, v0, h, alpha, inv2Z0, inv2Zt, inv2Zc,
-     inv2Zeff) = _scalars(pv)
-    torsion = flags[F_TORSION] != 0
-    modal = flags[F_MODAL] != 0
-    forward_slip = flags[F_FORWARD_SLIP] != 0
-    c_xb, c_xf, c_tb, c_tf = roles[R_XB], roles[R_XF], roles[R_TB], roles[R_TF]
-    c_p = roles[R_PROBE]
-    probe_finger = flags[F_PROBE_SIDE] != 0
-    qr, qi, Er, Ei, gr, gi = body[0], body[1], body[2], body[3], body[4], body[5]
-    M00, G00 = pv[P_M00], pv[P_G00]
-    vb_s, F_s, y_probe, v_pred = cs[S_VB], cs[S_F], cs[S_PROBE_X], cs[S_VPRED]
-    prev = istate[I_STATE]
-    b_min = _min_block(ci)
-    for i in range(v_b.size):
-        n = n0 + i
-        if b_min > 0 and (n & (b_min - 1)) == 0:
-            _block_updates(ci, parts, fdl, outbuf, hist, nh, n)
-        # 1. controls (one-pole smoothing, §4.5; exact for constant controls)
-        vb_s = _one_pole(vb_s, v_b[i], alpha)
-        F_s = _one_pole(F_s, F_nom[i], alpha)
-        # 2. arrivals at the bow (§4.1, §4.2)
-        a_B = _arrival(ci, head, outbuf, hist, nh, c_xb, n)
-        a_F = _arrival(ci, head, outbuf, hist, nh, c_xf, n)
-        b_B = 0.0
-        b_F = 0.0
-        if torsion:
-            b_B = _arrival(ci, head, outbuf, hist, nh, c_tb, n)
-            b_F = _arrival(ci, head, outbuf, hist, nh, c_tf, n)
-        # 4. X friction on the load line (L1); F_eff = F_nom without dual polarisation
-        v_h = a_B + a_F + b_B + b_F
-        f, s, st = _x_contact(v_h - vb_s, max(0.0, F_s), prev, f_drive[i], Zc, inv2Zc, mu_s,
-                              mu_d, v0, forward_slip)
-        prev = st
-        # 5. departures
-        d_B, d_F, t_B, t_F = _departures(a_B, a_F, b_B, b_F, f, inv2Z0, inv2Zt)
-        _push_x(hist, nh, n, d_B, d_F, t_B, t_F, torsion)
-        w = (b_B + b_F + f * inv2Zt) if torsion else 0.0
-        # 6. bridge junction (§6.2): trapezoidal modal update, or rigid F_br = 2 Z0 d_B
-        if modal:
-            F_x, V_x, v_pred = _body_1d(qr, qi, Er, Ei, gr, gi, M00, G00, d_B, v_pred)
-            _push(hist, nh, CH_E, n, V_x - d_B)
-        else:
-            F_x = 2.0 * Z0 * d_B
-            V_x = 0.0
-        # probe velocity, delayed by D = |x_p - x_b|/c0 (see bowsim_core.simulator): the
-        # outgoing wave over 2D plus the arrival at the bow; v_tr if the probe is at the bow
-        v_tr = a_B + a_F + f * inv2Z0
-        if c_p >= 0:
-            v_p = _arrival(ci, head, outbuf, hist, nh, c_p, n)
-            v_p += a_F if probe_finger else a_B
-        else:
-            v_p = v_tr
-        y_probe += h * v_p
-        # 8. record (§12)
-        _record_x(out, i, X_ROWS, v_tr, w, y_probe, v_p, F_x, V_x, f, s, v_h + f * inv2Zeff,
-                  F_s, vb_s)
-        state_out[i] = st
-    _carry_out(cs, istate, vb_s, F_s, y_probe, S_VPRED, v_pred, prev)
+    qr, qi = modes[M_QR], modes[M_QI]
+    Er, Ei, gr, gi = modes[M_ER], modes[M_EI], modes[M_GR], modes[M_GI]
+    c, s = modes[M_COS], modes[M_SIN]
+    vx = 0.0
+    vy = 0.0
+    for k in range(qr.size):
+        vx += qr[k] * c[k]
+        vy += qr[k] * s[k]
+    dx = i_x - vx
+    dy = i_y - vy
+    F_x = mats[0, 0] * dx + mats[0, 1] * dy
+    F_y = mats[1, 0] * dx + mats[1, 1] * dy
+    for k in range(qr.size):
+        F_k = F_x * c[k] + F_y * s[k]
+        a = qr[k] + gr[k] * F_k
+        b = qi[k] + gi[k] * F_k
+        qr[k] = Er[k] * a - Ei[k] * b
+        qi[k] = Er[k] * b + Ei[k] * a
+    return (F_x, F_y, vx + mats[2, 0] * F_x + mats[2, 1] * F_y,
+            vy + mats[3, 0] * F_x + mats[3, 1] * F_y)
+
+
+def _make_step_loop(core2: bool, moving: bool):
+    """Compile-time specialisation of the §10 loop (module docstring)."""
+
+    # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
+    @numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
+    def step_loop(n0, ctl, bank, lines, junc, sc, out, state_out, i_out):
+        """Advance by ``ctl.v_b.size`` steps from global step ``n0`` (spec §10).
+
+        Step i is written to column ``i_out + i`` of ``out`` (rows ``O_*``, SI units) and
+        ``state_out`` (contact states, `bowsim_core.states`). Non-finite values are not tested
+        here (a branch per step); the caller checks the outputs of every block.
+        """
+        ci, head, parts, fdl, outbuf, hist, nh = bank
+        pv, flags, roles, cs, istate = sc.pv, sc.flags, sc.roles, sc.cs, sc.istate
+        v_b, F_nom, f_drive, beta = ctl
+        Z0, Zc, mu_s, mu_d, v0, h, alpha = (pv[P_Z0], pv[P_ZC], pv[P_MU_S], pv[P_MU_D],
+                                            pv[P_V0], pv[P_H], pv[P_ALPHA])
+        inv2Z0, inv2Zt, inv2Zc, inv2Zeff = (0.5 / pv[P_Z0], 0.5 / pv[P_ZT], 0.5 / pv[P_ZC],
+                                            0.5 / pv[P_ZEFF])
+        torsion = flags[F_TORSION] != 0
+        modal = flags[F_MODAL] != 0
+        forward_slip = flags[F_FORWARD_SLIP] != 0
+        probe_finger = flags[F_PROBE_SIDE] != 0
+        dual = core2 and flags[F_DUAL] != 0
+        hair_l = core2 and flags[F_HAIR_L] != 0
+        stick = core2 and flags[F_STICK] != 0
+        Zbt = pv[P_ZBT]
+        inv2Zbt = 0.5 / Zbt if dual else 0.0
+        inv2ZbL = 0.5 / pv[P_ZBL] if hair_l else 0.0
+        w_s = Z0 / (Z0 + Zbt)  # Eq. (7) weights
+        w_h = Zbt / (Z0 + Zbt)
+        c_xb, c_xf, c_tb, c_tf, c_p = (roles[R_XB], roles[R_XF], roles[R_TB], roles[R_TF],
+                                       roles[R_PROBE])
+        c_yb, c_yf, c_py = roles[R_YB], roles[R_YF], roles[R_PROBE_Y]
+        c_cfr, c_ctip, c_ufr, c_utip = roles[R_CFR], roles[R_CTIP], roles[R_UFR], roles[R_UTIP]
+        c_tip_t, c_tip_l = roles[R_TIP_T], roles[R_TIP_L]
+        body, body_m, tip, tip_m = junc
+        vb_s, F_s, y_px, y_py, v_pred = (cs[S_VB], cs[S_F], cs[S_PROBE_X], cs[S_PROBE_Y],
+                                         cs[S_VPRED])
+        prev = istate[I_STATE]
+        b_min = _min_block(ci)
+        # moving bow (§4.5): ring masks, structure and the probe's place on the nut-side line
+        rail, gp, tab, fo, uh, thist = (lines.rail, lines.gp, lines.tab, lines.fo, lines.uh,
+                                        lines.thist)
+        nr = fo.size // N_LROWS
+        mask = nr - 1
+        nt = thist.size // N_TH
+        nu = uh.size // (2 * N_LROWS)
+        lumped = moving and gp[G_LUMP] != 0.0  # changes only between calls (control rate)
+        sigma_B = 1.0 if modal else -1.0  # the lumped bridge side's sign (§4.3.4)
+        sinc_min = config.MOVING_MIN_LINE_DELAY + 1.0  # 2 D_TB at which the 8-tap read fits
+        for i in range(v_b.size):
+            n = n0 + i
+            bt = beta[i]
+            if b_min > 0 and (n & (b_min - 1)) == 0:
+                _block_updates(ci, parts, fdl, outbuf, hist, nh, n)
+            # 1. controls (one-pole smoothing, §4.5; exact for constant controls)
+            vb_s = _one_pole(vb_s, v_b[i], alpha)
+            F_s = _one_pole(F_s, F_nom[i], alpha)
+            # 2. arrivals at the bow (§4.1, §4.2): reflection functions, or the lines read at
+            # the bow's fractional positions (§4.5)
+            b_B = 0.0
+            b_F = 0.0
+            a_BY = 0.0
+            a_FY = 0.0
+            if moving:
+                dxb, dxf, dtb2, dtf = line_delays(bt, gp)
+                p_b = n - 2.0 * bt * gp[G_LX]
+                if lumped:
+                    a_B = sigma_B * _read(uh, L_XB * 2 * nu, nu - 1, p_b, tab)
+                else:
+                    a_B = _read(fo, L_XB * nr, mask, n - dxb, tab)
+                a_F = _read(fo, L_XN * nr, mask, n - dxf, tab)
+                if torsion:
+                    if dtb2 >= sinc_min:
+                        b_B = -_read(thist, TH_T * nt, nt - 1, n - dtb2, tab)
+                    else:
+                        b_B = -_read_short(thist, TH_T * nt, nt - 1, n - dtb2,
+                                           n)
+                    b_F = _read(fo, L_TN * nr, mask, n - dtf, tab)
+                if dual:
+                    if lumped:
+                        a_BY = sigma_B * _read(uh, L_YB * 2 * nu, nu - 1, p_b, tab)
+                    else:
+                        a_BY = _read(fo, L_YB * nr, mask, n - dxb, tab)
+                    a_FY = _read(fo, L_YN * nr, mask, n - dxf, tab)
+            else:
+                a_B = _arrival(ci, head, outbuf, hist, nh, c_xb, n)
+                a_F = _arrival(ci, head, outbuf, hist, nh, c_xf, n)
+                if torsion:
+                    b_B = _arrival(ci, head, outbuf, hist, nh, c_tb, n)
+                    b_F = _arrival(ci, head, outbuf, hist, nh, c_tf, n)
+                if dual:
+                    a_BY = _arrival(ci, head, outbuf, hist, nh, c_yb, n)
+                    a_FY = _arrival(ci, head, outbuf, hist, nh, c_yf, n)
+            # 3. bilateral Y contact (§7.3, Eq. 7-8), solved before the X friction
+            d_BY = 0.0
+            d_FY = 0.0
+            F_fluc = 0.0
+            V_match = 0.0
+            if dual:
+                c_fr = _arrival(ci, head, outbuf, hist, nh, c_cfr, n)
+                c_tip = _arrival(ci, head, outbuf, hist, nh, c_ctip, n)
+                V_Yh = a_BY + a_FY
+                V_match = w_s * V_Yh + w_h * (c_fr + c_tip)  # (7)
+                F_fluc = 2.0 * Z0 * (V_match - V_Yh)  # (8), force of the hair on the string
+                d_BY = a_FY + F_fluc * inv2Z0
+                d_FY = a_BY + F_fluc * inv2Z0
+                if not moving:
+                    _push(hist, nh, CH_DBY, n, d_BY)
+                    _push(hist, nh, CH_DFY, n, d_FY)
+                _push(hist, nh, CH_CFR, n, c_tip - F_fluc * inv2Zbt)
+                _push(hist, nh, CH_CTIP, n, c_fr - F_fluc * inv2Zbt)
+            u_fr = 0.0
+            u_tip = 0.0
+            if hair_l:
+                u_fr = _arrival(ci, head, outbuf, hist, nh, c_ufr, n)
+                u_tip = _arrival(ci, head, outbuf, hist, nh, c_utip, n)
+            u_h = u_fr + u_tip
+            # 4. X friction on the load line (L1), F_eff = max(0, F_nom + F_fluc)
+            v_h = a_B + a_F + b_B + b_F
+            F_eff = max(0.0, F_s + F_fluc)
+            f, s, st = _x_contact(v_h - vb_s - u_h, F_eff, prev, f_drive[i], Zc, inv2Zc, mu_s,
+                                  mu_d, v0, forward_slip)
+            prev = st
+            # 5. departures (§4.1, §4.2)
+            d_B = a_F + f * inv2Z0
+            d_F = a_B + f * inv2Z0
+            t_B = b_F + f * inv2Zt
+            t_F = b_B + f * inv2Zt
+            if not moving:
+                _push(hist, nh, CH_DB, n, d_B)
+                _push(hist, nh, CH_DF, n, d_F)
+                if torsion:
+                    _push(hist, nh, CH_TB, n, t_B)
+                    _push(hist, nh, CH_TF, n, t_F)
+            w = (b_B + b_F + f * inv2Zt) if torsion else 0.0
+            V_bEff = vb_s
+            if hair_l:  # the hair takes the reaction -f (Eq. 9'-10')
+                _push(hist, nh, CH_UTIP, n, u_fr - f * inv2ZbL)
+                _push(hist, nh, CH_UFR, n, u_tip - f * inv2ZbL)
+                V_bEff = vb_s + u_h - f * inv2ZbL
+            # 6. bridge junction (§6.2) on the waves arriving there: this step's departures
+            # (lumped) or the lines' ends
+            i_x = d_B
+            i_y = d_BY
+            if moving:
+                i_x, i_y = _write(n, bt, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual, lines)
+            F_y = 2.0 * Z0 * i_y
+            V_y = 0.0
+            if modal and core2:
+                F_x, F_y, V_x, V_y = _modes_step(body, body_m, i_x, i_y)
+            elif modal:
+                F_x, V_x, v_pred = _body_1d(body, body_m, i_x, v_pred)
+            else:
+                F_x = 2.0 * Z0 * i_x
+                V_x = 0.0
+            if moving:  # the waves leaving the bridge (rigid: sigma = -1 is in the end filter)
+                if modal:
+                    _ends(n, V_x - i_x, V_y - i_y, torsion, dual, lines)
+                else:
+                    _ends(n, i_x, i_y, torsion, dual, lines)
+            elif modal:
+                _push(hist, nh, CH_E, n, V_x - d_B)
+                if dual:
+                    _push(hist, nh, CH_EY, n, V_y - d_BY)
+            # 7. stick-mode tip (Eq. 11', trapezoidal form): i = 2 u_in, u_out = U - u_in
+            if stick:
+                uL_in = 0.0
+                uT_in = 0.0
+                if hair_l:
+                    uL_in = _arrival(ci, head, outbuf, hist, nh, c_tip_l, n)
+                if dual:
+                    uT_in = _arrival(ci, head, outbuf, hist, nh, c_tip_t, n)
+                _, _, U_L, U_T = _modes_step(tip, tip_m, 2.0 * uL_in, 2.0 * uT_in)
+                if hair_l:
+                    _push(hist, nh, CH_BL, n, U_L - uL_in)
+                if dual:
+                    _push(hist, nh, CH_BT, n, U_T - uT_in)
+            # probes (`bowsim_core.simulator`, `bowsim_core.moving`): fixed path, the outgoing
+            # wave over 2D plus the arrival; moving path, the two waves on the nut-side line
+            # at x_p in physical time; else v_tr (Y: V_match) at the bow
+            v_tr = a_B + a_F + f * inv2Z0
+            v_px = v_tr
+            v_py = V_match
+            if moving:
+                d_p = gp[G_LX] - gp[G_HXF] - gp[G_PROBE]
+                if (gp[G_PROBE] - bt * gp[G_LX] >= config.MOVING_PROBE_MIN_GAP
+                        and d_p >= config.MOVING_MIN_LINE_DELAY):
+                    v_px = (_read(rail, L_XN * nr, mask, n + d_p, tab)
+                            + _read(fo, L_XN * nr, mask, n - d_p, tab))
+                    if dual:
+                        v_py = (_read(rail, L_YN * nr, mask, n + d_p, tab)
+                                + _read(fo, L_YN * nr, mask, n - d_p, tab))
+            else:
+                if c_p >= 0:
+                    v_px = _arrival(ci, head, outbuf, hist, nh, c_p, n)
+                    v_px += a_F if probe_finger else a_B
+                if dual and c_py >= 0:
+                    v_py = _arrival(ci, head, outbuf, hist, nh, c_py, n)
+                    v_py += a_FY if probe_finger else a_BY
+            y_px += h * v_px
+            y_py += h * v_py
+            # 8. record (§12)
+            c = i_out + i
+            out[O_VTR, c] = v_tr
+            out[O_W, c] = w
+            out[O_PDX, c] = y_px
+            out[O_PVX, c] = v_px
+            out[O_FBX, c] = F_x
+            out[O_VBX, c] = V_x
+            out[O_F, c] = f
+            out[O_S, c] = s
+            out[O_VC, c] = v_h + f * inv2Zeff
+            out[O_FNOM, c] = F_s
+            out[O_VB, c] = vb_s
+            if core2:
+                out[O_PDY, c] = y_py
+                out[O_PVY, c] = v_py
+                out[O_FBY, c] = F_y
+                out[O_VBY, c] = V_y
+                out[O_FEFF, c] = F_eff
+                out[O_VBEFF, c] = V_bEff
+                out[O_FFLUC, c] = F_fluc
+                out[O_VMATCH, c] = V_match
+                out[O_BETA, c] = bt
+            state_out[c] = st
+        cs[S_VB] = vb_s
+        cs[S_F] = F_s
+        cs[S_PROBE_X] = y_px
+        cs[S_PROBE_Y] = y_py
+        cs[S_VPRED] = v_pred
+        istate[I_STATE] = prev
+
+    return step_loop
+
+
+_LOOPS: dict[tuple[bool, bool], object] = {}
+
+
+def step_loop(core2: bool, moving: bool):
+    """The compiled §10 loop of one kind (module docstring); built once per process."""
+    key = (bool(core2), bool(moving))
+    if key not in _LOOPS:
+        _LOOPS[key] = _make_step_loop(*key)
+    return _LOOPS[key]

@@ -35,58 +35,52 @@ from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.fftconv import build_bank
 from bowsim_core.friction import load_line_impedance
 from bowsim_core.kernel import (
-    CH_DB,
-    CH_DF,
-    CH_E,
-    CH_TB,
-    CH_TF,
-    N_IS,
-    P_ZC,
-    P_ZEFF,
-    R_PROBE,
-    R_TB,
-    R_TF,
-    R_XB,
-    R_XF,
-)
-from bowsim_core.kernel2 import (
     CH_BL,
     CH_BT,
     CH_CFR,
     CH_CTIP,
+    CH_DB,
     CH_DBY,
+    CH_DF,
     CH_DFY,
+    CH_E,
     CH_EY,
+    CH_TB,
+    CH_TF,
     CH_UFR,
     CH_UTIP,
     F_DUAL,
     F_HAIR_L,
     F_STICK,
     FULL_FIELDS,
-    M_QI,
-    M_QR,
     N_CH,
     N_CS,
-    N_FLAGS,
-    N_PV,
+    N_IS,
     N_ROLES,
-    O_FBX,
-    O_FFLUC,
-    O_VBEFF,
-    O_VTR,
     P_ZBL,
     P_ZBT,
+    P_ZC,
+    P_ZEFF,
     R_CFR,
     R_CTIP,
+    R_PROBE,
     R_PROBE_Y,
+    R_TB,
+    R_TF,
     R_TIP_L,
     R_TIP_T,
     R_UFR,
     R_UTIP,
+    R_XB,
+    R_XF,
     R_YB,
     R_YF,
-    _kernel_full,
+    Controls,
+    Junctions,
+    Scalars,
     modal_arrays,
+    no_lines,
+    step_loop,
 )
 from bowsim_core.params import validate_controls
 from bowsim_core.reflection import hair_filters, string_filters
@@ -100,7 +94,8 @@ def uses_full_model(features) -> bool:
 
 
 class FullModel:
-    """Everything `bowsim_core.kernel2._kernel_full` needs for one parameter set and beta.
+    """Everything the core II step loop (`bowsim_core.kernel`) needs for one parameter set
+    and beta.
 
     :param params: `bowsim_core.params.ModelParams` (any legal feature combination, §1.1).
     :param beta: bow position x_b/L in (0, 0.5).
@@ -115,6 +110,7 @@ class FullModel:
         s, num, feat, hp = params.string, params.numerics, params.features, params.hair
         self.fs, self.f0 = float(num.fs), float(s.f0)
         self.modal = feat.body != "rigid"
+        self.core2 = True
         dual, hair_l, stick = feat.dual_polarization, feat.hair_longitudinal, feat.stick_modes
         self.filters = fl = {**string_filters(params, beta),
                              **hair_filters(params, config.HAIR_ENERGY_WINDOW)}
@@ -135,6 +131,12 @@ class FullModel:
             else:
                 add(r_tip, ch_tip, fl[f"hair_{line}_tip"])
 
+        # the beta-independent lines first: the moving bow keeps them (`bowsim_core.moving`)
+        if dual:  # §7.2
+            add_hair("t", R_CFR, CH_CFR, R_CTIP, CH_CTIP, R_TIP_T, CH_BT)
+        if hair_l:  # §8
+            add_hair("l", R_UFR, CH_UFR, R_UTIP, CH_UTIP, R_TIP_L, CH_BL)
+        self.n_free = len(convs)
         add(R_XB, CH_E if self.modal else CH_DB, fl["string_bridge"])
         add(R_XF, CH_DF, fl["string_finger"])
         if feat.torsion:
@@ -145,20 +147,17 @@ class FullModel:
         probe_finger = float(num.probe_position) > self.beta * s.L
         if self.probe is not None:
             add(R_PROBE, CH_DF if probe_finger else CH_DB, self.probe)
-        if dual:  # §7.1-7.2
+        if dual:  # §7.1
             add(R_YB, CH_EY if self.modal else CH_DBY, fl["string_bridge"])
             add(R_YF, CH_DFY, fl["string_finger"])
             if self.probe is not None:
                 add(R_PROBE_Y, CH_DFY if probe_finger else CH_DBY, self.probe)
-            add_hair("t", R_CFR, CH_CFR, R_CTIP, CH_CTIP, R_TIP_T, CH_BT)
-        if hair_l:  # §8
-            add_hair("l", R_UFR, CH_UFR, R_UTIP, CH_UTIP, R_TIP_L, CH_BL)
         self.roles = roles
         self._convs = convs
         self.bank = build_bank([(ch, f.offset, f.kernel) for ch, f in convs], N_CH,
                                block_override)
         Z0, Zt = float(s.Z0), float(s.Z_t)
-        _shared_scalars(self, N_PV, N_FLAGS, probe_finger)
+        _shared_scalars(self, probe_finger)
         self.pv[P_ZEFF] = load_line_impedance(Z0, Zt if feat.torsion else None)  # (T1)
         self.pv[P_ZC] = load_line_impedance(Z0, Zt if feat.torsion else None,
                                             hp.Z_bL0 if hair_l else None)  # (L1)
@@ -166,17 +165,17 @@ class FullModel:
         self.flags[F_DUAL] = int(dual)
         self.flags[F_HAIR_L] = int(hair_l)
         self.flags[F_STICK] = int(stick)
-        self.body = (ModalBody.from_table(load_body_table(params.body.table), self.fs, Z0,
-                                          feat.body) if self.modal else None)
+        body = (ModalBody.from_table(load_body_table(params.body.table), self.fs, Z0,
+                                     feat.body) if self.modal else None)
         self.stick = None
         if stick:  # §9.1: drop the impedance of a hair line that is off
             self.stick = ModalBody.from_stick_table(
                 load_stick_table(params.stick.table), self.fs, hp.Z_bL0 if hair_l else 0.0,
                 hp.Z_bt0 if dual else 0.0, params.stick.Q)
+        self.junc = Junctions(*modal_arrays(body), *modal_arrays(self.stick))
         self.cs = np.zeros(N_CS)
         self.istate = np.zeros(N_IS, np.int64)
-        self._body, self._body_m = modal_arrays(self.body)
-        self._tip, self._tip_m = modal_arrays(self.stick)
+        self.scal = Scalars(self.roles, self.pv, self.flags, self.cs, self.istate)
 
     def diagnostics(self) -> dict:
         """Per-filter design diagnostics plus the convolver layout (spec §12)."""
@@ -193,22 +192,15 @@ class FullModel:
         from bowsim_core.simulator import _sawtooth_start
 
         _sawtooth_start(self, v_b0, F0)
-        self._body[M_QR:M_QI + 1] = 0.0  # modal velocities q and z at rest
-        self._tip[M_QR:M_QI + 1] = 0.0
 
     def run(self, n0: int, v_b, F, f_drive):
         """Advance by len(v_b) steps from global step n0; returns a SignalBlock."""
-        from bowsim_core.simulator import SignalBlock, check_finite
+        from bowsim_core.simulator import bank_arrays, full_block
 
         n = v_b.size
         out = np.empty((len(FULL_FIELDS), n))
         st = np.empty(n, np.uint8)
-        b = self.bank
-        _kernel_full(n0, v_b, F, f_drive, self.beta, b.ci, b.head, b.parts, b.fdl, b.outbuf,
-                     b.hist, b.nh, self.roles, self.pv, self.flags, self.cs, self.istate,
-                     self._body, self._body_m, self._tip, self._tip_m, out, st)
-        check_finite(n0, self.fs, (out[O_VTR], out[O_FBX], out[O_FFLUC], out[O_VBEFF]), v_b, F,
-                     f"beta = {self.beta}")
-        return SignalBlock(first_sample=n0, sample_rate=self.fs, state=st,
-                           **{name: out[r] for r, name in enumerate(FULL_FIELDS)})
-
+        step_loop(True, False)(n0, Controls(v_b, F, f_drive, np.full(n, self.beta)),
+                               bank_arrays(self.bank), no_lines(), self.junc, self.scal, out,
+                               st, 0)
+        return full_block(n0, self.fs, out, st, v_b, F, f"beta = {self.beta}")

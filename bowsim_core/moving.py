@@ -68,20 +68,31 @@ from bowsim_core.errors import ParameterError
 from bowsim_core.initial import sawtooth_departures
 from bowsim_core.kernel import (
     CH_DB,
+    CH_DBY,
     CH_DF,
+    CH_DFY,
     CH_TB,
     CH_TF,
+    F_DUAL,
     F_MODAL,
     F_TORSION,
+    FULL_FIELDS,
     I_STATE,
-    KERNEL_FIELDS,
+    M_QI,
+    M_QR,
     N_CS,
     N_IS,
     P_ALPHA,
     S_F,
     S_VB,
+    Bank,
+    Controls,
+    Junctions,
+    Lines,
+    Scalars,
+    step_loop,
 )
-from bowsim_core.kernel_mb import (
+from bowsim_core.lines import (
     E_TN,
     E_XB,
     E_XN,
@@ -93,14 +104,19 @@ from bowsim_core.kernel_mb import (
     G_LUMP,
     G_LX,
     G_PROBE,
+    L_XB,
+    L_YB,
     N_ENDS,
     N_GP,
+    N_LROWS,
+    N_TH,
+    TH_XB,
+    TH_YB,
     _fir,
-    _kernel_mb,
     _phase,
-    _preroll,
-    _smooth,
     line_delays,
+    preroll,
+    smooth,
 )
 from bowsim_core.reflection import _design
 from bowsim_core.states import STICK
@@ -159,7 +175,7 @@ def beta_range(params) -> tuple[float, float]:
 
 
 END_NAMES = ("string_bridge_end", "string_nut_end", "torsion_nut_end")
-"""Names of the end filters, in slot order (``bowsim_core.kernel_mb.E_*``)."""
+"""Names of the end filters, in slot order (``bowsim_core.lines.E_*``)."""
 
 
 def end_filter(params, beta: float, slot: int, lumped: bool = False):
@@ -204,38 +220,53 @@ def quantum(slot: int) -> float:
 
 
 class MovingModel:
-    """The base model with a moving bow: line state, end filters and the control loop.
+    """A model with a moving bow: line state, end filters and the control loop.
 
-    :param base: the fixed-beta `bowsim_core.simulator._Model` of the same parameters (its
-        scalar parameters, flags and body tables are shared).
+    :param base: the fixed-beta model of the same parameters (`bowsim_core.simulator._Model`
+        or `bowsim_core.model2.FullModel`). Its scalar parameters, flags and junction tables
+        are shared; its bank's beta-independent convolvers (hair lines, stick tip: the first
+        ``base.n_free``) and their state are used in place, so a take-over continues them.
 
-    Attributes: ``switches`` counts the X bridge side's structure changes (line <-> lumped).
+    Attributes: ``switches`` counts the string's bridge-side structure changes (line <->
+    lumped).
     """
 
     def __init__(self, base) -> None:
         self.params, self.fs, self.f0 = base.params, base.fs, base.f0
+        self.core2 = base.core2
         self.beta0 = base.beta
-        self.pv, self.flags = base.pv, base.flags
-        self.body = base.body.copy()
+        self.flags = base.flags
         self.torsion = bool(self.flags[F_TORSION])
         self.modal = bool(self.flags[F_MODAL])
+        self.dual = bool(self.flags[F_DUAL])
+        self._base_bank = b = base.bank
+        self.bank = Bank(np.ascontiguousarray(b.ci[:base.n_free]), b.head, b.parts, b.fdl,
+                         b.outbuf, b.hist, b.nh)
+        j = base.junc
+        self.junc = Junctions(j.body.copy(), j.body_m, j.tip.copy(), j.tip_m)
+        self.cs = np.zeros(N_CS)
+        self.istate = np.zeros(N_IS, np.int64)
+        self.scal = Scalars(base.roles, base.pv, self.flags, self.cs, self.istate)
         self.gp = _geometry(self.params)
-        self.tab = frac_delay_table()
         self.beta_min, self.beta_max = beta_range(self.params)
         self.beta_line = line_beta(self.params)
         reach = config.FRAC_DELAY_TAPS + 8
         nr = 1 << int(np.ceil(np.log2(max(self.gp[G_LX], self.gp[G_LT]) + reach)))
         nt = 1 << int(np.ceil(np.log2(2.0 * 0.5 * self.gp[G_LT] + reach)))
         nu = config.MOVING_FFT_LENGTH  # every end filter ends before N/2
-        self.rail = np.zeros((N_ENDS, nr))
-        self.fo = np.zeros((N_ENDS, nr))
-        self.thist = np.zeros((2, nt))
-        self.uh = np.zeros((N_ENDS, 2 * nu))
-        self.fk = np.zeros((N_ENDS, 2, nu // 2))
-        self.fi = np.zeros((N_ENDS, 2, 2), np.int64)
-        self.fade = np.zeros((N_ENDS, 3), np.int64)
-        self.cs = np.zeros(N_CS)
-        self.istate = np.zeros(N_IS, np.int64)
+        self.lines = Lines(rail=np.zeros(N_LROWS * nr), uh=np.zeros(N_LROWS * 2 * nu),
+                           fo=np.zeros(N_LROWS * nr), thist=np.zeros(N_TH * nt),
+                           fk=np.zeros(N_ENDS * 2 * (nu // 2)),
+                           fi=np.zeros((N_ENDS, 2, 2), np.int64),
+                           fade=np.zeros((N_ENDS, 3), np.int64), gp=self.gp,
+                           tab=frac_delay_table())
+        # 2-D views of the flat rings for the control loop
+        self.rail = self.lines.rail.reshape(N_LROWS, nr)
+        self.fo = self.lines.fo.reshape(N_LROWS, nr)
+        self.uh = self.lines.uh.reshape(N_LROWS, 2 * nu)
+        self.thist = self.lines.thist.reshape(N_TH, nt)
+        self.fk = self.lines.fk.reshape(N_ENDS, 2, nu // 2)
+        self.fi, self.fade, self.tab = self.lines.fi, self.lines.fade, self.lines.tab
         self.beta_s = self.beta0  # smoothed beta (carried)
         self.pending = np.full(config.MOVING_CONTROL_PERIOD, self.beta0)  # delayed beta
         self.n_ends = N_ENDS if self.torsion else 2
@@ -243,10 +274,11 @@ class MovingModel:
         self.filters = [None] * self.n_ends
         self.switches = 0
         self._cache: dict[tuple[int, float, bool], object] = {}
+        self._alpha = float(base.pv[P_ALPHA])
 
     @property
     def lumped(self) -> bool:
-        """Whether the X bridge side is lumped (a §4.3.4 fractional pure delay, no line)."""
+        """Whether the string's bridge side is lumped (a §4.3.4 fractional pure delay)."""
         return bool(self.gp[G_LUMP])
 
     # --- end filters ----------------------------------------------------------------------
@@ -274,39 +306,46 @@ class MovingModel:
         self.fade[slot] = 0
 
     def _slots(self) -> range:
-        """The end filters in use (the bridge end is idle with the X bridge side lumped)."""
+        """The end filters in use (the bridge end is idle with the bridge side lumped)."""
         return range(1 if self.lumped else 0, self.n_ends)
 
+    def _bridge_rows(self) -> tuple[tuple[int, int], ...]:
+        """(line row, departure-history row) of each string polarisation's bridge side."""
+        return ((L_XB, TH_XB), (L_YB, TH_YB)) if self.dual else ((L_XB, TH_XB),)
+
     def _switch(self, n: int, beta: float) -> None:
-        """Change the X bridge side's structure at step n (module docstring)."""
+        """Change the string's bridge-side structure at step n (module docstring)."""
         mask = self.rail.shape[1] - 1
         self.gp[G_LUMP] = 0.0 if self.lumped else 1.0
         self.switches += 1
         for slot in (E_XN,) if self.lumped else (E_XB, E_XN):
             self._put(slot, beta)
-        if self.lumped:  # drop what is still on the line; the bridge end goes idle
-            self.rail[0] = 0.0
+        if self.lumped:  # drop what is still on the lines; the bridge end goes idle
+            for row, _ in self._bridge_rows():
+                self.rail[row] = 0.0
             self.design_beta[E_XB] = self.filters[E_XB] = None
             self.fade[E_XB] = 0
             return
-        # lay the last departures into the line again, into the steps not yet reached, and
+        # lay the last departures into the lines again, into the steps not yet reached, and
         # compute the bridge-end outputs that the first reads at n - D_XB touch
         d_xb = line_delays(beta, self.gp)[0]
         tm = self.thist.shape[1] - 1
         back = int(np.ceil(d_xb)) + 4
-        for m in range(n - back, n):
-            i0, j, fr = _phase(m + d_xb, self.tab)
-            w = self.tab[j] + fr * (self.tab[j + 1] - self.tab[j])
-            for t in range(w.size):
-                if i0 + t >= n:
-                    self.rail[0, (i0 + t) & mask] += w[t] * self.thist[1, m & tm]
         nu = self.uh.shape[1] // 2
-        for m in range(n - back, n + 1):
-            self.fo[E_XB, m & mask] = _fir(self.fk, self.fi, E_XB, 1, self.uh, nu, m)
+        for row, th in self._bridge_rows():
+            for m in range(n - back, n):
+                i0, j, fr = _phase(m + d_xb, self.tab)
+                w = self.tab[j] + fr * (self.tab[j + 1] - self.tab[j])
+                for t in range(w.size):
+                    if i0 + t >= n:
+                        self.rail[row, (i0 + t) & mask] += w[t] * self.thist[th, m & tm]
+            for m in range(n - back, n + 1):
+                self.fo[row, m & mask] = _fir(self.lines.fk, self.fi, E_XB, 1, self.lines.uh,
+                                              row, nu, m)
 
     def _control(self, n: int, beta: float, beta_low: float) -> None:
         """Control-rate update at the period start n, with ``beta`` the (delayed, smoothed)
-        bow position at n and ``beta_low`` its lowest value over the period: choose the X
+        bow position at n and ``beta_low`` its lowest value over the period: choose the
         bridge side's structure, then per end finish the last fade and start a new one if
         the bow position, quantised for that end, moved."""
         edge = self.beta_line * (1.0 + config.MOVING_LINE_HYSTERESIS * self.lumped)
@@ -325,7 +364,7 @@ class MovingModel:
                 self.design_beta[slot] = bq
 
     def _start_lines(self, beta: float) -> None:
-        for a in (self.rail, self.fo, self.thist, self.uh):
+        for a in (self.lines.rail, self.lines.fo, self.lines.thist, self.lines.uh):
             a[:] = 0.0
         self.gp[G_LUMP] = float(beta < self.beta_line)
         self.design_beta = [None] * self.n_ends
@@ -335,45 +374,52 @@ class MovingModel:
         self.beta_s = float(beta)
         self.pending[:] = beta
 
-    def _lay(self, n0: int, beta: float, d_B, d_F, t_B, t_F) -> None:
-        _preroll(n0, beta, d_B, d_F, t_B, t_F, self.torsion, self.modal, self.rail, self.uh,
-                 self.fo, self.thist, self.fk, self.fi, self.fade, self.gp, self.tab,
-                 self.body, self.pv)
+    def _lay(self, n0: int, beta: float, d: np.ndarray) -> None:
+        """Lay departures ``d`` (rows d_B, d_F, d_B^Y, d_F^Y, t_B, t_F) into the lines."""
+        preroll(n0, beta, np.ascontiguousarray(d), self.torsion, self.dual, self.modal,
+                self.lines)
 
     # --- state ----------------------------------------------------------------------------
     def reset(self, v_b0: float, F0: float) -> None:
-        """§11 start at beta0: the sawtooth departures of steps < 0 laid into the lines
-        (modal bridge at rest, e = -d_B), everything else zero, stick."""
+        """§11 start at beta0: the sawtooth X departures of steps < 0 laid into the lines
+        (modal bridge at rest, e = -d_B), everything else (Y, torsion, hair, modes) zero,
+        stick."""
         self._start_lines(self.beta0)
         p = self.uh.shape[1] // 2 + self.rail.shape[1]
-        n = np.arange(-p, 0)
-        d_B, d_F = sawtooth_departures(n, self.fs, self.f0, v_b0, self.beta0)
-        z = np.zeros(p)
-        self._lay(-p, self.beta0, d_B, d_F, z, z)
+        d = np.zeros((6, p))
+        d[0], d[1] = sawtooth_departures(np.arange(-p, 0), self.fs, self.f0, v_b0, self.beta0)
+        self._lay(-p, self.beta0, d)
+        b = self._base_bank
+        for a in (b.hist, b.fdl, b.outbuf):
+            a[:] = 0.0
         self.cs[:] = 0.0
         self.cs[S_VB], self.cs[S_F] = v_b0, F0
         self.istate[I_STATE] = STICK
-        self.body[:2] = 0.0
+        for modes in (self.junc.body, self.junc.tip):
+            modes[M_QR:M_QI + 1] = 0.0
 
     def take_over(self, fixed, n: int) -> None:
-        """Continue a fixed-beta run at step n: the lines are rebuilt from the departures of
-        the last NH steps in the fixed model's rings (bridge passive while laying them), and
-        the controls, contact state and body modes are copied. The body then sees the last
-        bridge-side line delay of departures a second time, and the bridge signals' lead over
-        physical time changes from tau_B/2 to the bridge-end filter's kept delay (6 samples
-        earlier at beta = 0.1; none with the bridge side lumped), so F_br jumps once at the
-        switch; the contact states stay those of the fixed path (checked over 20 ms at
-        beta = 0.1)."""
+        """Continue a fixed-beta run at step n: the lines are rebuilt from the string and
+        torsion departures of the last NH steps in the fixed model's rings (bridge passive
+        while laying them), the hair lines and stick tip go on in place, and the controls,
+        contact state and modes are copied. The body then sees the last bridge-side line
+        delay of departures a second time, and the bridge signals' lead over physical time
+        changes from tau_B/2 to the bridge-end filter's kept delay (6 samples earlier at
+        beta = 0.1; none with the bridge side lumped), so F_br jumps once at the switch; the
+        contact states stay those of the fixed path (checked over 20 ms at beta = 0.1)."""
         self._start_lines(fixed.beta)
         bank = fixed.bank
         nh = bank.nh
-        steps = np.arange(n - nh, n)
-        idx = steps & (nh - 1)
-        ch = [bank.channel(c)[idx] for c in (CH_DB, CH_DF, CH_TB, CH_TF)]
-        self._lay(n - nh, fixed.beta, *ch)
+        idx = np.arange(n - nh, n) & (nh - 1)
+        d = np.zeros((6, nh))
+        for row, ch in enumerate((CH_DB, CH_DF, CH_DBY, CH_DFY, CH_TB, CH_TF)):
+            if ch * 2 * nh < bank.hist.size and (self.dual or ch not in (CH_DBY, CH_DFY)):
+                d[row] = bank.channel(ch)[idx]
+        self._lay(n - nh, fixed.beta, d)
         self.cs[:] = fixed.cs
         self.istate[:] = fixed.istate
-        self.body[:2] = fixed.body[:2]
+        for mine, theirs in zip(self.junc[::2], fixed.junc[::2], strict=True):
+            mine[M_QR:M_QI + 1] = theirs[M_QR:M_QI + 1]
 
     # --- stepping -------------------------------------------------------------------------
     def check_beta(self, beta: np.ndarray) -> None:
@@ -393,32 +439,32 @@ class MovingModel:
         """Advance by len(v_b) steps from global step n0 with raw bow positions ``beta``
         (checked by `check_beta`).
 
-        Returns (kernel output rows, states, the bow position used per step: smoothed and
-        one control period late, module docstring).
+        Returns (output rows ``FULL_FIELDS``, of which the base model fills the first
+        ``len(BASE_FIELDS)``; states; the bow position used per step: smoothed and one
+        control period late, module docstring).
         """
         n = v_b.size
         period = config.MOVING_CONTROL_PERIOD
         bs = np.empty(n + period)
         bs[:period] = self.pending
-        self.beta_s = _smooth(beta, self.beta_s, self.pv[P_ALPHA], bs[period:])
+        self.beta_s = smooth(beta, self.beta_s, self._alpha, bs[period:])
         self.pending = bs[n:].copy()
-        out = np.empty((len(KERNEL_FIELDS), n))
+        out = np.empty((len(FULL_FIELDS), n))
         st = np.empty(n, np.uint8)
+        loop = step_loop(self.core2, True)
         pos = 0
         while pos < n:
             g = n0 + pos
             if g % period == 0:  # the whole period's beta is known (one period late)
                 self._control(g, float(bs[pos]), float(bs[pos:pos + period].min()))
             end = min(n, pos + period - g % period)
-            _kernel_mb(g, v_b[pos:end], F[pos:end], bs[pos:end], f_drive[pos:end], self.rail,
-                       self.uh, self.fo, self.thist, self.fk, self.fi, self.fade, self.gp,
-                       self.tab, self.pv, self.flags, self.cs, self.istate, self.body, out,
-                       st, pos)
+            loop(g, Controls(v_b[pos:end], F[pos:end], f_drive[pos:end], bs[pos:end]),
+                 self.bank, self.lines, self.junc, self.scal, out, st, pos)
             pos = end
         return out, st, bs[:n]
 
     def _probe_on_line(self) -> bool:
-        """Whether the probe is read off the X nut-side line at the next step's beta."""
+        """Whether the probe is read off the nut-side line at the next step's beta."""
         g = self.gp
         return (g[G_PROBE] - self.pending[0] * g[G_LX] >= config.MOVING_PROBE_MIN_GAP
                 and g[G_LX] - g[G_HXF] - g[G_PROBE] >= config.MOVING_MIN_LINE_DELAY)

@@ -37,6 +37,7 @@ from bowsim_core.errors import ParameterError
 from bowsim_core.fftconv import _prime, build_bank
 from bowsim_core.initial import sawtooth_departures
 from bowsim_core.kernel import (
+    BASE_FIELDS,
     CH_DB,
     CH_DF,
     CH_E,
@@ -46,23 +47,25 @@ from bowsim_core.kernel import (
     F_MODAL,
     F_PROBE_SIDE,
     F_TORSION,
+    FULL_FIELDS,
     I_STATE,
-    KERNEL_FIELDS,
+    M_QI,
+    M_QR,
     N_CH_BASE,
     N_CS,
     N_FLAGS,
     N_IS,
     N_PV,
-    N_ROLES_BASE,
+    N_ROLES,
     O_FBX,
+    O_FFLUC,
     O_FNOM,
     O_VB,
+    O_VBEFF,
     O_VC,
     O_VTR,
     P_ALPHA,
-    P_G00,
     P_H,
-    P_M00,
     P_MU_D,
     P_MU_S,
     P_V0,
@@ -77,9 +80,14 @@ from bowsim_core.kernel import (
     R_XF,
     S_F,
     S_VB,
-    _kernel,
+    Bank,
+    Controls,
+    Junctions,
+    Scalars,
+    modal_arrays,
+    no_lines,
+    step_loop,
 )
-from bowsim_core.kernel2 import FULL_FIELDS
 from bowsim_core.params import validate_controls
 from bowsim_core.reflection import design_one_way, string_filters
 from bowsim_core.states import STICK
@@ -88,7 +96,7 @@ from bowsim_core.warmup import ensure_compiled
 __all__ = ["SignalBlock", "Run", "Simulator", "simulate", "Decimator", "non_finite_fields"]
 
 OUT_FIELDS = FULL_FIELDS
-"""The float fields of `SignalBlock`, in order (the output rows of the full model's loop)."""
+"""The float fields of `SignalBlock`, in the order of the step loop's output rows."""
 EXACT_FIELDS = ("nominal_force", "nominal_bow_velocity", "beta")
 """The controls: `Decimator` takes them at the output sample's physical time, unfiltered."""
 
@@ -344,10 +352,12 @@ class _Model:
         self.fs = float(num.fs)
         self.f0 = float(s.f0)
         self.modal = feat.body != "rigid"  # core II features use model2.FullModel
+        self.core2 = False
+        self.n_free = 0  # no beta-independent convolvers (`bowsim_core.moving`)
         self.filters = string_filters(params, beta)
         specs = [(CH_E if self.modal else CH_DB, self.filters["string_bridge"]),
                  (CH_DF, self.filters["string_finger"])]
-        roles = np.full(N_ROLES_BASE, -1, np.int64)
+        roles = np.full(N_ROLES, -1, np.int64)
         roles[R_XB], roles[R_XF] = 0, 1
         if feat.torsion:
             specs += [(CH_TB, self.filters["torsion_bridge"]),
@@ -361,23 +371,21 @@ class _Model:
         self.roles = roles
         self.bank = build_bank([(ch, f.offset, f.kernel) for ch, f in specs], N_CH_BASE,
                                block_override)
-        _shared_scalars(self, N_PV, N_FLAGS, probe_finger)
+        _shared_scalars(self, probe_finger)
         Z0, Zt = float(s.Z0), float(s.Z_t)
         Zeff = 1.0 / (1.0 / Z0 + 1.0 / Zt) if feat.torsion else Z0  # (T1)
         self.pv[P_ZEFF] = self.pv[P_ZC] = Zeff  # (L1) without the longitudinal hair
+        body = None
         if self.modal:
             from bowsim_core.body import ModalBody
             from bowsim_core.data import load_body_table
 
             body = ModalBody.from_table(load_body_table(params.body.table), self.fs, Z0,
                                         feat.body)
-            self.body = np.stack([np.zeros(body.E.size), np.zeros(body.E.size), body.E.real,
-                                  body.E.imag, body.g.real, body.g.imag])
-            self.pv[P_M00], self.pv[P_G00] = body.M[0, 0], body.Gamma[0, 0]
-        else:
-            self.body = np.zeros((6, 0))
+        self.junc = Junctions(*modal_arrays(body), *modal_arrays(None))
         self.cs = np.zeros(N_CS)
         self.istate = np.zeros(N_IS, np.int64)
+        self.scal = Scalars(self.roles, self.pv, self.flags, self.cs, self.istate)
 
     def _probe_filter(self):
         """The probe's one-way filter over 2|x_p - x_b| (module docstring), or None at the bow."""
@@ -399,19 +407,16 @@ class _Model:
     def reset(self, v_b0: float, F0: float) -> None:
         """§11 start for bow speed v_b0: sawtooth X histories, everything else zero, stick."""
         _sawtooth_start(self, v_b0, F0)
-        self.body[:2] = 0.0  # q = 0: the body starts at rest
 
     def run(self, n0: int, v_b, F, f_drive) -> SignalBlock:
         """Advance by len(v_b) steps from global step n0."""
         n = v_b.size
-        out = np.empty((len(KERNEL_FIELDS), n))
+        out = np.empty((len(BASE_FIELDS), n))
         st = np.empty(n, np.uint8)
-        b = self.bank
-        _kernel(n0, v_b, F, f_drive, b.ci, b.head, b.parts, b.fdl, b.outbuf,
-                b.hist, b.nh, self.roles, self.pv, self.flags, self.cs, self.istate, self.body,
-                out, st)
-        return _signal_block(n0, self.fs, out, st, v_b, F, np.full(n, self.beta),
-                             f"beta = {self.beta}")
+        beta = np.full(n, self.beta)
+        step_loop(False, False)(n0, Controls(v_b, F, f_drive, beta), bank_arrays(self.bank),
+                                no_lines(), self.junc, self.scal, out, st, 0)
+        return _signal_block(n0, self.fs, out, st, v_b, F, beta, f"beta = {self.beta}")
 
 
 def _control_alpha(fs: float) -> float:
@@ -420,17 +425,22 @@ def _control_alpha(fs: float) -> float:
     return 1.0 - np.exp(-1.0 / (tau * fs)) if tau > 0 else 1.0
 
 
-def _shared_scalars(model, n_pv: int, n_flags: int, probe_finger: bool) -> None:
-    """Create ``model.pv`` and ``model.flags`` (sizes of the model's loop) and fill the slots
-    both loops share: Z0, Z_t, the friction law, h, the smoothing alpha; torsion, modal
-    bridge, forward slip, probe side. The load-line impedances are the model's."""
+def bank_arrays(bank) -> Bank:
+    """The `Bank` bundle of a `bowsim_core.fftconv.ConvBank` (the same arrays)."""
+    return Bank(bank.ci, bank.head, bank.parts, bank.fdl, bank.outbuf, bank.hist, bank.nh)
+
+
+def _shared_scalars(model, probe_finger: bool) -> None:
+    """Create ``model.pv`` and ``model.flags`` and fill the slots every model shares: Z0,
+    Z_t, the friction law, h, the smoothing alpha; torsion, modal bridge, forward slip, probe
+    side. The load-line impedances and the core II slots are the model's."""
     s, fr, feat = model.params.string, model.params.friction, model.params.features
-    model.pv = np.zeros(n_pv)
+    model.pv = np.zeros(N_PV)
     model.pv[P_Z0], model.pv[P_ZT] = float(s.Z0), float(s.Z_t)
     model.pv[P_MU_S], model.pv[P_MU_D], model.pv[P_V0] = fr.mu_s, fr.mu_d, fr.v0
     model.pv[P_H] = 1.0 / model.fs
     model.pv[P_ALPHA] = _control_alpha(model.fs)
-    model.flags = np.zeros(n_flags, np.int64)
+    model.flags = np.zeros(N_FLAGS, np.int64)
     model.flags[F_TORSION] = int(bool(feat.torsion))
     model.flags[F_MODAL] = int(model.modal)
     model.flags[F_FORWARD_SLIP] = int(bool(feat.forward_slip))
@@ -461,7 +471,7 @@ def _diagnostics(model, filts, **extra) -> dict:
 def _sawtooth_start(model, v_b0: float, F0: float) -> None:
     """§11 start of a model's convolver bank and carried state for bow speed v_b0: sawtooth
     X histories (d_B, d_F and e = -d_B), every other channel zero, smoothed controls at their
-    first values, the contact sticking. The model resets its own modal states."""
+    first values, the contact sticking, every mode at rest."""
     b = model.bank
     b.hist[:] = 0.0
     b.fdl[:] = 0.0
@@ -478,13 +488,15 @@ def _sawtooth_start(model, v_b0: float, F0: float) -> None:
     model.cs[:] = 0.0
     model.cs[S_VB], model.cs[S_F] = v_b0, F0
     model.istate[I_STATE] = STICK
+    for modes in (model.junc.body, model.junc.tip):
+        modes[M_QR:M_QI + 1] = 0.0  # q = 0: the body and the stick start at rest
 
 
 def _signal_block(n0: int, fs: float, out, st, v_b, F, beta, beta_note: str) -> SignalBlock:
     """Check a base-kernel block for non-finite state and wrap its rows as a SignalBlock."""
     n = v_b.size
     check_finite(n0, fs, (out[O_FBX], out[O_VC], out[O_VTR]), v_b, F, beta_note)
-    fields_ = {name: out[r] for r, name in enumerate(KERNEL_FIELDS)}
+    fields_ = {name: out[r] for r, name in enumerate(BASE_FIELDS)}
     zeros = np.zeros(n)
     zeros.setflags(write=False)  # one shared read-only array for the absent Y signals
     fields_.update(
@@ -529,6 +541,13 @@ def _beta_control(beta, n: int) -> np.ndarray | None:
     return np.full(n, float(b)) if b.ndim == 0 else np.ascontiguousarray(b)
 
 
+def full_block(n0: int, fs: float, out, st, v_b, F, note: str) -> SignalBlock:
+    """Check a core II block (rows ``FULL_FIELDS``) for non-finite state and wrap it."""
+    check_finite(n0, fs, (out[O_VTR], out[O_FBX], out[O_FFLUC], out[O_VBEFF]), v_b, F, note)
+    return SignalBlock(first_sample=n0, sample_rate=fs, state=st,
+                       **{name: out[r] for r, name in enumerate(FULL_FIELDS)})
+
+
 class _MovingRun:
     """Adapter giving `bowsim_core.moving.MovingModel` the `_Model` interface."""
 
@@ -551,12 +570,19 @@ class _MovingRun:
         elif beta.size:
             self.target = float(beta[-1])
         out, st, bs = self.model.run(n0, v_b, F, f_drive, beta)
-        return _signal_block(n0, self.fs, out, st, v_b, F, bs, "moving beta")
+        if self.model.core2:
+            return full_block(n0, self.fs, out, st, v_b, F, "moving beta")
+        return _signal_block(n0, self.fs, out[:len(BASE_FIELDS)], st, v_b, F, bs,
+                             "moving beta")
 
 
 # ---------------------------------------------------------------------------------------------
 # public APIs
 # ---------------------------------------------------------------------------------------------
+
+
+KEEP, SLIDE, REPLACE = "keep", "slide", "replace"
+"""How the bow follows a block's bow positions (`Simulator.placement`)."""
 
 
 class Simulator:
@@ -567,10 +593,10 @@ class Simulator:
     :param moving_beta: use the moving-bow path (spec §4.5) from the start even while beta
         is constant (comparisons and tests); by default the simulator runs the fixed-beta
         reflection-function path and switches to the moving-bow path, for good, at the first
-        sample whose beta differs from the current one (base model only; core II feature sets
-        refuse a moving bow). The switch rebuilds the delay lines from the departure
-        histories (`bowsim_core.moving.MovingModel.take_over`). The switch happens at the
-        same sample however a run is cut into blocks, so streaming equals offline.
+        sample whose beta differs from the current one (every feature set). The switch
+        rebuilds the delay lines from the departure histories
+        (`bowsim_core.moving.MovingModel.take_over`). The switch happens at the same sample
+        however a run is cut into blocks, so streaming equals offline.
 
     The §11 sawtooth start is laid down at the first `step` after construction or `reset`,
     for the bow speed and force of that step's first sample.
@@ -579,25 +605,17 @@ class Simulator:
     def __init__(self, params, beta: float, *, moving_beta: bool = False,
                  _block_override: int | None = None) -> None:
         from bowsim_core.model2 import FullModel, uses_full_model
+        from bowsim_core.moving import beta_range
 
         ensure_compiled()  # kernels from numba's cache, bit-identical in every process
-        self._core2 = uses_full_model(params.features)
-        model = FullModel if self._core2 else _Model  # core II: §7-9
+        model = FullModel if uses_full_model(params.features) else _Model  # core II: §7-9
         self._fixed = model(params, beta, _block_override)
         self.params = params
         self.fs = self._fixed.fs
+        self.moving_range = beta_range(params)
+        """[beta_min, beta_max) of the moving-bow path (`bowsim_core.moving.beta_range`)."""
         self._moving_always = bool(moving_beta)
-        if self._moving_always:
-            self._refuse_core2(beta)
         self.reset()
-
-    def _refuse_core2(self, beta) -> None:
-        if self._core2:
-            raise ParameterError(
-                "beta", beta, f"{{{self._fixed.beta}}} with these features",
-                "a moving bow (spec §4.5) is implemented for the base model only (X string, "
-                "torsion, rigid or modal_1d bridge); dual polarisation, modal_2d, the hair "
-                "lines and stick modes need a fixed beta")
 
     def reset(self) -> None:
         """Back to the §11 sawtooth start (laid down at the next step) and step 0, on the
@@ -617,6 +635,26 @@ class Simulator:
         """Filter design diagnostics and convolver layout (spec §12)."""
         return self._model.diagnostics()
 
+    def placement(self, beta_lo: float, beta_hi: float, tolerance: float = 0.0) -> str:
+        """How the bow follows a block whose bow positions span [beta_lo, beta_hi].
+
+        The one bow-placement rule (spec §4.5), used by `step` and by the ROS simulator node:
+
+        * `KEEP`: on the fixed-beta path, every position within ``tolerance`` (relative) of
+          the current beta: step with the current one;
+        * `SLIDE`: the bow moves along the string (the moving-bow path, every feature set),
+          for any move during a run while every position is inside `moving_range`;
+        * `REPLACE`: at a run's start (before its first step), or where a position leaves
+          `moving_range`: a new model at the block's first beta, from the §11 start.
+        """
+        moved = max(beta_hi - self.beta, self.beta - beta_lo) > tolerance * self.beta
+        if not self.moving and not moved:
+            return KEEP
+        if not self._started and not self.moving:
+            return REPLACE
+        lo, hi = self.moving_range
+        return SLIDE if lo <= beta_lo and beta_hi < hi else REPLACE
+
     def step(self, n: int, v_b, F, beta=None, f_drive=None) -> SignalBlock:
         """Advance by n internal steps.
 
@@ -625,6 +663,8 @@ class Simulator:
         :param F: nominal normal force (N), scalar or length-n array.
         :param beta: optional bow position in (0, 0.5), scalar or length-n array (per
             sample, smoothed by the same one-pole as v_b and F); None keeps the last one.
+            A beta that differs from the current one during a run slides the bow
+            (`placement`); one outside `moving_range` raises ParameterError.
         :param f_drive: optional force on the string at the bow (N, scalar or array), applied
             only while the bow is lifted (F = 0): impulse responses for linear tests.
         :returns: the `SignalBlock` of the n steps at f_s.
@@ -646,7 +686,6 @@ class Simulator:
             if b is None or not np.any(b != self.beta):
                 return self._advance(n, v, Fa, fd)
             k = int(np.argmax(b != self.beta))  # the first sample with a new beta
-            self._refuse_core2(float(b[k]))
             moving = _MovingRun(self._fixed)
             moving.model.check_beta(b)  # before anything advances
             head = self._advance(k, v[:k], Fa[:k], fd[:k]) if k else None

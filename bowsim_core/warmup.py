@@ -60,7 +60,8 @@ def main() -> int:
     for params in (base, rigid, full):
         non_finite_fields(simulate(params, 0.01, 0.05, 0.4, 0.1).output)  # decimator too
     n = int(0.01 * base.numerics.fs)
-    simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
+    for params in (base, full):  # moving bow (§4.5)
+        simulate(params, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))
     classifier.warm_up()
     (Path(os.environ["NUMBA_CACHE_DIR"]) / MARKER).write_text("kernels compiled\n")
     return 0

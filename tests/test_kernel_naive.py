@@ -83,17 +83,17 @@ def test_split_modal_1d_junction_equals_body_step():
     """The kernel's split real/imaginary modal_1d update is body.body_step (cos 1, sin 0)."""
     from bowsim_core.body import ModalBody, body_step
     from bowsim_core.data import load_body_table
-    from bowsim_core.kernel import _body_1d
+    from bowsim_core.kernel import M_QI, M_QR, _body_1d, modal_arrays
 
     body = ModalBody.from_table(load_body_table(), 88200.0, 0.55, "modal_1d")
     q = np.zeros(body.E.size, np.complex128)
-    qr, qi = np.zeros(q.size), np.zeros(q.size)
+    modes, mats = modal_arrays(body)
+    qr, qi = modes[M_QR], modes[M_QI]
     v_pred = 0.0  # the §11 start: body at rest
     rng = np.random.default_rng(3)
     for i_x in rng.standard_normal(3000) * 0.1:
         F, _, V, _ = body_step(q, body.E, body.g, body.cos_t, body.sin_t, body.M, body.Gamma,
                                i_x, 0.0)
-        F1, V1, v_pred = _body_1d(qr, qi, body.E.real, body.E.imag, body.g.real, body.g.imag,
-                                  body.M[0, 0], body.Gamma[0, 0], i_x, v_pred)
+        F1, V1, v_pred = _body_1d(modes, mats, i_x, v_pred)
         assert abs(F1 - F) <= 1e-13 * max(1.0, abs(F)) and abs(V1 - V) <= 1e-13
     np.testing.assert_allclose(qr + 1j * qi, q, rtol=0, atol=1e-13)

@@ -331,26 +331,44 @@ def test_bad_beta_arrays_are_refused(beta, match):
     assert sim.n == 0 and not sim.moving
 
 
-def test_beta_range_and_core2_refusal():
+def test_beta_range():
     """The range: torsion's short read sets beta_min = 2 c_t / (2 L f_s) = 0.0174, the
     lumped X bridge side's 8-tap read alone 5 c0 / (2 L f_s) = 0.0083; the X line needs
-    beta >= 0.0865. Core II feature sets refuse a moving bow."""
+    beta >= 0.0865."""
     lo, hi = beta_range(_params())
     s = _params().string
     assert lo == pytest.approx(s.c_t / (s.L * FS), rel=1e-6) and hi == 0.5
     assert beta_range(_params(torsion=False))[0] == pytest.approx(5 * s.c0 / (2 * s.L * FS),
                                                                   rel=1e-6)
     assert 0.08 < line_beta(_params()) < 0.09
-    with pytest.raises(ParameterError, match="base model only"):
-        Simulator(_params(dual_polarization=True), 0.1).step(10, V_B, 0.5,
-                                                             beta=np.linspace(0.1, 0.11, 10))
-    with pytest.raises(ParameterError, match="base model only"):
-        Simulator(_params("modal_2d", dual_polarization=True), 0.1, moving_beta=True)
     tab = frac_delay_table()
     assert tab.shape == (257, 8)
     np.testing.assert_allclose(tab.sum(axis=1), 1.0, atol=1e-15)
     np.testing.assert_allclose(tab[0], np.eye(8)[3], atol=1e-15)  # phase 0: the sample itself
     np.testing.assert_allclose(tab[-1], np.eye(8)[4], atol=1e-15)
+
+
+@pytest.mark.parametrize("features", [{}, {"body": "modal_2d", "dual_polarization": True,
+                                           "hair_longitudinal": True, "stick_modes": True}])
+def test_placement_rule(features):
+    """One rule for every feature set: keep within tolerance, re-place at a run's start,
+    slide during a run inside the moving range, re-place outside it; `step` slides or raises
+    with the same range."""
+    from bowsim_core.simulator import KEEP, REPLACE, SLIDE
+
+    body = features.pop("body", "modal_1d")
+    sim = Simulator(_params(body, **features), 0.1)
+    lo = sim.moving_range[0]
+    assert sim.placement(0.1, 0.1) == KEEP
+    assert sim.placement(0.1, 0.1001, tolerance=0.01) == KEEP
+    assert sim.placement(0.1, 0.12) == REPLACE  # a run's start
+    sim.step(100, V_B, 0.5)
+    assert sim.placement(0.1, 0.12) == SLIDE
+    assert sim.placement(0.9 * lo, 0.1) == REPLACE
+    with pytest.raises(ParameterError, match=r"beta\[\d+\]"):
+        sim.step(10, V_B, 0.5, beta=np.linspace(0.1, 0.9 * lo, 10))
+    sim.step(100, V_B, 0.5, beta=np.linspace(0.1, 0.11, 100))
+    assert sim.moving and sim.placement(0.11, 0.11) == SLIDE
 
 
 @pytest.mark.ros

@@ -34,13 +34,14 @@ value and the allowed range), then applied in post-set: it restarts the simulati
 §11 sawtooth (a new configuration is a new run). A reset (service ``/simulator/reset`` or
 setting the parameter ``reset`` to true) also restarts from the sawtooth at sample 0.
 
-Bow position: when the gesture's β moves by more than ``beta_tolerance`` (relative) during a
-run, the β of every sample goes to the model, which switches to its moving-bow path (spec
-§4.5: the bow slides along the string, the waves stay put) until the next restart; blocks
-with such a move count as ``beta_changes``. At a run's start, and where the moving path
-refuses the β (below its β_min = 0.0174, or a core II feature set), the node re-places the
-bow instead: a model built for the block's first β, starting from the §11 sawtooth while the
-sample count runs on (``beta_replaced``; ``beta_refused`` if even that fails).
+Bow position: `bowsim_core.simulator.Simulator.placement` decides per block. When the
+gesture's β moves by more than ``beta_tolerance`` (relative) during a run, the β of every
+sample goes to the model, which switches to its moving-bow path (spec §4.5: the bow slides
+along the string, the waves stay put; every feature set) until the next restart; blocks with
+such a move count as ``beta_changes``. At a run's start, and where a β leaves the moving
+path's range (below its β_min = 0.0174), the node re-places the bow instead: a model built
+for the block's first β, starting from the §11 sawtooth while the sample count runs on
+(``beta_replaced``; ``beta_refused`` if even that fails).
 
 Robustness: incoming controls pass the bad-input policy (clamp or reject, counted, logged once
 per burst); a block with a non-finite value is never published: the error is reported and the
@@ -72,7 +73,7 @@ from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.gesture import ControlBuffer, ControlSanitizer
 from bowsim_core.params import ModelParams
-from bowsim_core.simulator import Decimator, Simulator, non_finite_fields
+from bowsim_core.simulator import KEEP, REPLACE, SLIDE, Decimator, Simulator, non_finite_fields
 from bowsim_nodes import descriptors, messages, qos, spin
 from bowsim_nodes.gesture_node import POLICY_PARAMS, declare_policy, policy_from
 
@@ -487,28 +488,27 @@ class SimulatorNode(Node):
         Returns (output block or None, the reason it failed, compute time in ms).
         """
         t0 = time.perf_counter()
-        b0 = self.sim.beta
-        moved = max(beta_range[1] - b0, b0 - beta_range[0]) > self.beta_tolerance * b0
-        blk = None
-        if self.sim.moving or (moved and n0 > 0):  # slide the bow (spec §4.5)
-            try:
-                blk = self.sim.step(self.n_step, v_b=velocity, F=force, beta=beta)
-            except ParameterError as exc:  # below the moving path's beta_min, or core II
-                self.get_logger().warning(f"cannot slide the bow to beta = {beta[-1]:.6g} "
-                                          f"({exc}); re-placing it", throttle_duration_sec=1.0)
-        if moved:
+        how = self.sim.placement(*beta_range, self.beta_tolerance)  # the one rule, §4.5
+        if how != KEEP:
             self.counters["beta_changes"] += 1
-            if blk is None:  # a run's start or a refused slide: re-place the bow
-                try:
-                    self.sim = self._simulator(float(beta[0]))
-                    self.counters["beta_replaced"] += 1
-                except (ValueError, ArithmeticError) as exc:  # the old bow position stays
-                    self.counters["beta_refused"] += 1
-                    self.get_logger().error(f"cannot re-place the bow at beta = "
-                                            f"{beta[0]:.6g}: {exc}", throttle_duration_sec=1.0)
-        try:
-            if blk is None:
-                blk = self.sim.step(self.n_step, v_b=velocity, F=force)
+        if how == REPLACE:  # a run's start, or outside the moving path's range
+            try:
+                self.sim = self._simulator(float(beta[0]))
+                self.counters["beta_replaced"] += 1
+                if n0 > 0:
+                    self.get_logger().warning(
+                        f"cannot slide the bow to beta = {beta_range[0]:.4g} .. "
+                        f"{beta_range[1]:.4g} (the moving path takes "
+                        f"[{self.sim.moving_range[0]:.4g}, {self.sim.moving_range[1]:.4g})); "
+                        f"re-placing it at {beta[0]:.4g}",
+                        throttle_duration_sec=1.0)
+            except (ValueError, ArithmeticError) as exc:  # the old bow position stays
+                self.counters["beta_refused"] += 1
+                self.get_logger().error(f"cannot re-place the bow at beta = "
+                                        f"{beta[0]:.6g}: {exc}", throttle_duration_sec=1.0)
+        try:  # slide the bow (spec §4.5), or step at the (new) model's beta
+            blk = self.sim.step(self.n_step, v_b=velocity, F=force,
+                                beta=beta if how == SLIDE else None)
             blk = dataclasses.replace(blk, first_sample=n0)
             out = self.decimator(blk)  # the controls at their physical times, unfiltered
         except Exception as exc:  # the node must survive a failing model step

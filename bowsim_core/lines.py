@@ -1,0 +1,247 @@
+"""The moving bow's delay lines (spec §4.5 recommended method): per-step stages of the loop.
+
+Each wave type (X string, torsion, and with dual polarisation the Y string, which uses the
+same reflection functions as X, §7.1) has one bidirectional line from bridge to nut, stored as
+flat time rings of ``N_LROWS`` rows (row r at ``r * ring_length``), indexed by step:
+
+* ``rail``: waves travelling toward an end, indexed by the step at which they arrive there
+  (rows ``L_XB`` / ``L_YB`` toward the bridge, ``L_XN`` / ``L_YN`` / ``L_TN`` toward the nut).
+  The bow *writes* its departures at the fractional arrival time n + D (D = the line delay to
+  that end, samples) with the band-limited kernel (`_splat`, the transpose of `_read`); a
+  slot is consumed and cleared when its step comes.
+* ``uh``: the end-filter inputs (double-written rings of ``nu`` steps): the wave leaving the
+  bridge junction (bridge rows: e for the modal bridge, the arriving wave for the rigid one)
+  and the waves arriving at the nut.
+* ``fo``: the end-filter outputs, the waves leaving each end toward the bow; the bow *reads*
+  its arrivals at n - D with `_read`.
+* ``thist``: the bow's departures toward the bridge (rows ``TH_T`` torsion, ``TH_XB``,
+  ``TH_YB``): the torsional bridge side is a §4.3.4 pure fractional delay read directly, and
+  the string rows serve the switch back from the lumped form (`bowsim_core.moving`).
+
+End filters: design slot ``E_XB`` serves rows X and Y at the bridge, ``E_XN`` both nut rows,
+``E_TN`` torsion; ``fk`` (flat [N_ENDS, 2, kmax], reversed taps, old and new), ``fi``
+([N_ENDS, 2, 2]: offset, length) and ``fade`` ([N_ENDS, 3]: fading, start step, length).
+Geometry ``gp`` (``G_*``, samples) and the structure choice are set at control rate by
+`bowsim_core.moving.MovingModel`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from bowsim_core import config
+
+# --- geometry parameters gp (samples) --------------------------------------------------------
+G_LX = 0  # one-way X delay of the whole string, L f_s / c0
+G_LT = 1  # one-way torsional delay, L f_s / c_t
+G_HXF = 2  # one-way delay kept in the X nut-end filter
+G_KAPPA = 3  # fraction of the X bridge-side delay carried by the line
+G_HXB_MIN = 4  # one-way delay kept in the X bridge-end filter at beta = 0
+G_HTF = 5  # one-way delay kept in the torsional nut-end filter
+G_LUMP = 6  # 1.0: the string's bridge side is lumped (a §4.3.4 fractional pure delay, no line)
+G_PROBE = 7  # the probe's distance from the bridge, x_p f_s / c0
+N_GP = 8
+
+# --- line rows (rail, uh, fo) and departure-history rows (thist) ------------------------------
+L_XB, L_XN, L_TN, L_YB, L_YN = range(5)
+N_LROWS = 5
+TH_T, TH_XB, TH_YB = range(3)
+N_TH = 3
+
+# --- end-filter design slots ------------------------------------------------------------------
+E_XB, E_XN, E_TN = 0, 1, 2
+N_ENDS = 3
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def line_delays(beta, gp):
+    """Line delays (samples) from the bow at ``beta``: (D_XB, D_XF, 2 D_TB, D_TF).
+
+    D_XB and D_XF are the string's line delays to the virtual bridge and nut ends (the
+    physical delays minus what the end filters keep, see ``bowsim_core.moving``; D_XB = 0 with
+    the bridge side lumped), 2 D_TB the whole torsional bridge-side round trip, D_TF the
+    torsional line delay to the nut end.
+    """
+    d_b = beta * gp[G_LX]
+    d_xb = 0.0
+    if gp[G_LUMP] == 0.0:
+        d_xb = d_b - gp[G_HXB_MIN] - (1.0 - gp[G_KAPPA]) * d_b
+    return (d_xb, (1.0 - beta) * gp[G_LX] - gp[G_HXF], 2.0 * beta * gp[G_LT],
+            (1.0 - beta) * gp[G_LT] - gp[G_HTF])
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _phase(p, tab):
+    """Where the band-limited kernel sits at the fractional step p: (first step, phase row j
+    of ``tab``, fraction toward row j + 1)."""
+    fl = math.floor(p)
+    nph = tab.shape[0] - 1
+    x = (p - fl) * nph
+    j = min(int(x), nph - 1)
+    return int(fl) - 3, j, x - j
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _read(ring, base, mask, p, tab):
+    """Band-limited value at the fractional step p of the ring at ``ring[base:]`` (length
+    mask + 1, indexed by step)."""
+    i0, j, fr = _phase(p, tab)
+    acc = 0.0
+    for t in range(tab.shape[1]):
+        w = tab[j, t] + fr * (tab[j + 1, t] - tab[j, t])
+        acc += w * ring[base + ((i0 + t) & mask)]
+    return acc
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _read_short(ring, base, mask, p, n):
+    """Value of the ring at ``ring[base:]`` at the fractional step p <= n - 2 from steps
+    <= n - 1 only: the cubic Lagrange interpolator on the four steps around p (centred for
+    p <= n - 2)."""
+    i0 = min(math.floor(p) - 1, n - 4)
+    x = p - i0
+    return (-(x - 1.0) * (x - 2.0) * (x - 3.0) / 6.0 * ring[base + (i0 & mask)]
+            + x * (x - 2.0) * (x - 3.0) / 2.0 * ring[base + ((i0 + 1) & mask)]
+            - x * (x - 1.0) * (x - 3.0) / 2.0 * ring[base + ((i0 + 2) & mask)]
+            + x * (x - 1.0) * (x - 2.0) / 6.0 * ring[base + ((i0 + 3) & mask)])
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _splat(ring, base, mask, p, value, tab):
+    """Add ``value`` to the ring at ``ring[base:]`` at the fractional step p (the transpose of
+    `_read`)."""
+    i0, j, fr = _phase(p, tab)
+    for t in range(tab.shape[1]):
+        w = tab[j, t] + fr * (tab[j + 1, t] - tab[j, t])
+        ring[base + ((i0 + t) & mask)] += w * value
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _fir(fk, fi, slot, which, uh, row, nu, k):
+    """Output at step k of end filter ``slot`` (``which``: 0 old, 1 new) on the input ring of
+    line row ``row``. Unsigned indices: the tap loop vectorises (signed ones were 4-5x
+    slower per tap)."""
+    off = fi[slot, which, 0]
+    ln = fi[slot, which, 1]
+    kmax = fk.size // (2 * N_ENDS)
+    ks = np.uintp((2 * slot + which) * kmax)
+    us = np.uintp(2 * nu * row + ((k - off - ln + 1) & (nu - 1)))
+    acc = 0.0
+    for j in range(np.uintp(ln)):
+        acc += fk[ks + j] * uh[us + j]
+    return acc
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _write(n, beta, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual, lines):
+    """Write the bow's departures of step n into the lines; return the string waves (X, Y)
+    arriving at the bridge junction at step n: the lines' bridge ends, or (lumped) this step's
+    departures toward the bridge (§4.3.5)."""
+    rail, thist, gp, tab = lines.rail, lines.thist, lines.gp, lines.tab
+    nr = rail.size // N_LROWS
+    mask = nr - 1
+    nt = thist.size // N_TH
+    lumped = gp[G_LUMP] != 0.0
+    dxb, dxf, _, dtf = line_delays(beta, gp)
+    if not lumped:
+        _splat(rail, L_XB * nr, mask, n + dxb, d_B, tab)
+    _splat(rail, L_XN * nr, mask, n + dxf, d_F, tab)
+    kt = n & (nt - 1)
+    thist[TH_XB * nt + kt] = d_B
+    if torsion:
+        _splat(rail, L_TN * nr, mask, n + dtf, t_F, tab)
+        thist[TH_T * nt + kt] = t_B
+    if dual:
+        if not lumped:
+            _splat(rail, L_YB * nr, mask, n + dxb, d_BY, tab)
+        _splat(rail, L_YN * nr, mask, n + dxf, d_FY, tab)
+        thist[TH_YB * nt + kt] = d_BY
+    k = n & mask
+    i_x = d_B
+    i_y = d_BY
+    if not lumped:
+        i_x = rail[L_XB * nr + k]
+        rail[L_XB * nr + k] = 0.0
+        if dual:
+            i_y = rail[L_YB * nr + k]
+            rail[L_YB * nr + k] = 0.0
+    return i_x, i_y
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _take(rail, row, nr, k, uh, nu, m):
+    """Move the wave arriving at the nut on line ``row`` at step k into its end-filter input."""
+    x = rail[row * nr + k]
+    rail[row * nr + k] = 0.0
+    uh[2 * nu * row + m] = x
+    uh[2 * nu * row + m + nu] = x
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _ends(n, u_x, u_y, torsion, dual, lines):
+    """Store the end-filter inputs of step n (``u_x``, ``u_y``: the string waves leaving the
+    bridge junction; the waves arriving at the nut) and compute every end's output at step
+    n + 1, cross-faded over the control period (§4.5)."""
+    rail, uh, fo, fk, fi, fade, gp = (lines.rail, lines.uh, lines.fo, lines.fk, lines.fi,
+                                      lines.fade, lines.gp)
+    nr = rail.size // N_LROWS
+    mask = nr - 1
+    nu = uh.size // (2 * N_LROWS)
+    k = n & mask
+    m = n & (nu - 1)
+    uh[2 * nu * L_XB + m] = u_x
+    uh[2 * nu * L_XB + m + nu] = u_x
+    _take(rail, L_XN, nr, k, uh, nu, m)
+    if torsion:
+        _take(rail, L_TN, nr, k, uh, nu, m)
+    if dual:
+        uh[2 * nu * L_YB + m] = u_y
+        uh[2 * nu * L_YB + m + nu] = u_y
+        _take(rail, L_YN, nr, k, uh, nu, m)
+    k1 = n + 1
+    lumped = gp[G_LUMP] != 0.0
+    for row in range(N_LROWS):
+        bridge = row == L_XB or row == L_YB
+        if ((bridge and lumped) or (row == L_TN and not torsion)
+                or (row >= L_YB and not dual)):
+            continue
+        slot = row if row < N_ENDS else row - N_ENDS  # Y rows use the X designs (§7.1)
+        w = 1.0
+        if fade[slot, 0] != 0:
+            w = min(1.0, (k1 - fade[slot, 1]) / fade[slot, 2])
+        y = _fir(fk, fi, slot, 1, uh, row, nu, k1)
+        if w < 1.0:
+            y0 = _fir(fk, fi, slot, 0, uh, row, nu, k1)
+            y = y0 + w * (y - y0)
+        fo[row * nr + (k1 & mask)] = y
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def preroll(n0, beta, d, torsion, dual, passive, lines):
+    """Lay down the line state from prescribed departures ``d`` (rows d_B, d_F, d_B^Y, d_F^Y,
+    t_B, t_F) at steps n0 .. n0 + d.shape[1] - 1.
+
+    The bridge is passive: rigid, or (``passive``) the modal bridge at rest with e = -i, as
+    in §11.
+    """
+    for i in range(d.shape[1]):
+        n = n0 + i
+        i_x, i_y = _write(n, beta, d[0, i], d[1, i], d[2, i], d[3, i], d[4, i], d[5, i],
+                          torsion, dual, lines)
+        if passive:
+            _ends(n, -i_x, -i_y, torsion, dual, lines)
+        else:
+            _ends(n, i_x, i_y, torsion, dual, lines)
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def smooth(x, s0, alpha, out):
+    """One-pole smoothing out[i] = s += alpha (x[i] - s) from s = s0; returns the last s."""
+    s = s0
+    for i in range(x.size):
+        s = s + alpha * (x[i] - s)
+        out[i] = s
+    return s
