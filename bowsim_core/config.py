@@ -111,3 +111,12 @@ MOVING_MIN_SHORT_DELAY = 2.0
 """Least torsional bridge-side round trip (samples) on the moving path: the centred 4-tap
 Lagrange read needs the four steps around n - 2 D_TB to be computed. Sets beta_min =
 MOVING_MIN_SHORT_DELAY c_t / (2 L f_s) = 0.0174 at 88.2 kHz with torsion."""
+MOVING_TABLE_STEP_BRIDGE = 2e-3
+"""[E] Step in beta of the bridge-end design table (`bowsim_core.moving.EndTables`); a design
+between entries is their linear interpolation (taps). The kept delay of this filter grows with
+beta (0.5 D_B), by 0.30 samples per step at 88.2 kHz, so the interpolation dips the response
+midway between entries by at most 1.1 % at f_c (0.3 % at f_c/2)."""
+MOVING_TABLE_STEP_NUT = 4e-3
+"""[E] Step in beta of the nut-end design tables. Their kept delay is fixed; between entries
+only the dispersion of a 2.8 mm longer or shorter finger side changes (0.30 rad at 13 kHz), a
+midway dip of at most 1.1 % at f_c."""

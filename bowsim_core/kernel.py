@@ -44,6 +44,7 @@ from bowsim_core.lines import (
     N_LROWS,
     N_TH,
     TH_T,
+    _control,
     _ends,
     _read,
     _read_short,
@@ -59,8 +60,9 @@ X force at the bow while the contact is free (N; impulse responses of linear tes
 bow position beta (smoothed and delayed on the moving path; recorded only on the fixed one)."""
 Bank = namedtuple("Bank", "ci head parts fdl outbuf hist nh")
 """The convolver bank's tables and state (`bowsim_core.fftconv.ConvBank`)."""
-Lines = namedtuple("Lines", "rail uh fo thist fk fi fade gp tab")
-"""The moving bow's delay lines, end filters and geometry (`bowsim_core.lines`)."""
+Lines = namedtuple("Lines", "rail uh fo thist fk fi fade gp tab tk ti tgrid dbeta")
+"""The moving bow's delay lines, end filters, design tables and geometry
+(`bowsim_core.lines`)."""
 Junctions = namedtuple("Junctions", "body body_m tip tip_m")
 """Bridge body and stick-mode tip, each packed by `modal_arrays` (modes, matrices)."""
 Scalars = namedtuple("Scalars", "roles pv flags cs istate")
@@ -172,7 +174,9 @@ def no_lines() -> Lines:
     """The empty `Lines` bundle of the fixed-beta path (same array types as the moving one)."""
     z = np.zeros(0)
     return Lines(rail=z, uh=z, fo=z, thist=z, fk=z, fi=np.zeros((0, 0, 0), np.int64),
-                 fade=np.zeros((0, 0), np.int64), gp=z, tab=np.zeros((0, 0)))
+                 fade=np.zeros((0, 0), np.int64), gp=z, tab=np.zeros((0, 0)),
+                 tk=np.zeros((0, 0, 0)), ti=np.zeros((0, 0, 0), np.int64),
+                 tgrid=np.zeros((0, 0)), dbeta=z)
 
 
 # --- per-step stages, inlined into the loop ----------------------------------------------
@@ -258,9 +262,11 @@ def _make_step_loop(core2: bool, moving: bool):
     def step_loop(n0, ctl, bank, lines, junc, sc, out, state_out, i_out):
         """Advance by ``ctl.v_b.size`` steps from global step ``n0`` (spec §10).
 
-        Step i is written to column ``i_out + i`` of ``out`` (rows ``O_*``, SI units) and
-        ``state_out`` (contact states, `bowsim_core.states`). Non-finite values are not tested
-        here (a branch per step); the caller checks the outputs of every block.
+        On the moving path ``ctl.beta`` holds one control period more than the block (the
+        control-rate decisions look ahead, `bowsim_core.moving`). Step i is written to
+        column ``i_out + i`` of ``out`` (rows ``O_*``, SI units) and ``state_out``
+        (contact states, `bowsim_core.states`). Non-finite values are not tested here (a
+        branch per step); the caller checks the outputs of every block.
         """
         ci, head, parts, fdl, outbuf, hist, nh = bank
         pv, flags, roles, cs, istate = sc.pv, sc.flags, sc.roles, sc.cs, sc.istate
@@ -298,7 +304,8 @@ def _make_step_loop(core2: bool, moving: bool):
         mask = nr - 1
         nt = thist.size // N_TH
         nu = uh.size // (2 * N_LROWS)
-        lumped = moving and gp[G_LUMP] != 0.0  # changes only between calls (control rate)
+        lumped = moving and gp[G_LUMP] != 0.0  # changes only at control rate
+        period = config.MOVING_CONTROL_PERIOD
         sigma_B = 1.0 if modal else -1.0  # the lumped bridge side's sign (§4.3.4)
         sinc_min = config.MOVING_MIN_LINE_DELAY + 1.0  # 2 D_TB at which the 8-tap read fits
         for i in range(v_b.size):
@@ -309,6 +316,10 @@ def _make_step_loop(core2: bool, moving: bool):
             # 1. controls (one-pole smoothing, §4.5; exact for constant controls)
             vb_s = _one_pole(vb_s, v_b[i], alpha)
             F_s = _one_pole(F_s, F_nom[i], alpha)
+            if moving and n % period == 0:  # control rate (§4.5): the whole period's beta
+                # is known, one period late (`bowsim_core.moving`)
+                _control(n, bt, beta[i:i + period].min(), torsion, dual, lines)
+                lumped = gp[G_LUMP] != 0.0
             # 2. arrivals at the bow (§4.1, §4.2): reflection functions, or the lines read at
             # the bow's fractional positions (§4.5)
             b_B = 0.0

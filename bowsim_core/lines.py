@@ -21,8 +21,14 @@ flat time rings of ``N_LROWS`` rows (row r at ``r * ring_length``), indexed by s
 End filters: design slot ``E_XB`` serves rows X and Y at the bridge, ``E_XN`` both nut rows,
 ``E_TN`` torsion; ``fk`` (flat [N_ENDS, 2, kmax], reversed taps, old and new), ``fi``
 ([N_ENDS, 2, 2]: offset, length) and ``fade`` ([N_ENDS, 3]: fading, start step, length).
-Geometry ``gp`` (``G_*``, samples) and the structure choice are set at control rate by
-`bowsim_core.moving.MovingModel`.
+
+Control rate (`_control`, run by the loop at every period start, §4.5): the string's
+bridge-side structure (line or lumped) and, per end, a new design when the bow position
+quantised for that end moved, cross-faded over the period. Designs are interpolated linearly
+(taps) between neighbouring entries of a design table over beta (``tk``: taps in lag order
+from each entry's offset; ``ti``: offset, length; ``tgrid``: first beta, step, entries; one
+table per ``T_*``), filled ahead of each block by `bowsim_core.moving.EndTables`; ``dbeta``
+holds each slot's design beta (NaN: none).
 """
 
 from __future__ import annotations
@@ -43,7 +49,11 @@ G_HXB_MIN = 4  # one-way delay kept in the X bridge-end filter at beta = 0
 G_HTF = 5  # one-way delay kept in the torsional nut-end filter
 G_LUMP = 6  # 1.0: the string's bridge side is lumped (a §4.3.4 fractional pure delay, no line)
 G_PROBE = 7  # the probe's distance from the bridge, x_p f_s / c0
-N_GP = 8
+G_BMIN = 8  # the moving path's beta range [beta_min, beta_max)
+G_BMAX = 9
+G_BLINE = 10  # least beta of the bridge-side line (`bowsim_core.moving.line_beta`)
+G_SWITCHES = 11  # structure switches so far (a count)
+N_GP = 12
 
 # --- line rows (rail, uh, fo) and departure-history rows (thist) ------------------------------
 L_XB, L_XN, L_TN, L_YB, L_YN = range(5)
@@ -54,6 +64,11 @@ N_TH = 3
 # --- end-filter design slots ------------------------------------------------------------------
 E_XB, E_XN, E_TN = 0, 1, 2
 N_ENDS = 3
+
+# --- design tables: the bridge end (line), the string's nut end with the line and lumped, the
+# torsional nut end ---------------------------------------------------------------------------
+T_XB, T_XN, T_XNL, T_TN = range(4)
+N_TABLES = 4
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
@@ -135,7 +150,7 @@ def _fir(fk, fi, slot, which, uh, row, nu, k):
     return acc
 
 
-@numba.njit(cache=True, fastmath=config.FASTMATH)
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _write(n, beta, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual, lines):
     """Write the bow's departures of step n into the lines; return the string waves (X, Y)
     arriving at the bridge junction at step n: the lines' bridge ends, or (lumped) this step's
@@ -180,7 +195,7 @@ def _take(rail, row, nr, k, uh, nu, m):
     uh[2 * nu * row + m + nu] = x
 
 
-@numba.njit(cache=True, fastmath=config.FASTMATH)
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _ends(n, u_x, u_y, torsion, dual, lines):
     """Store the end-filter inputs of step n (``u_x``, ``u_y``: the string waves leaving the
     bridge junction; the waves arriving at the nut) and compute every end's output at step
@@ -217,6 +232,139 @@ def _ends(n, u_x, u_y, torsion, dual, lines):
             y0 = _fir(fk, fi, slot, 0, uh, row, nu, k1)
             y = y0 + w * (y - y0)
         fo[row * nr + (k1 & mask)] = y
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def quantize(slot, beta, gp):
+    """Design beta of end ``slot`` for the bow at ``beta``: rounded to the slot's step
+    (``config.MOVING_BETA_QUANTUM*``) and kept inside the moving range."""
+    q = config.MOVING_BETA_QUANTUM if slot == E_XB else config.MOVING_BETA_QUANTUM_NUT
+    return min(max(round(beta / q) * q, gp[G_BMIN]), gp[G_BMAX] - q)
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def table_of(slot, lumped):
+    """The design table of end ``slot`` (``T_*``) for the bridge-side structure."""
+    if slot == E_XB:
+        return T_XB
+    if slot == E_TN:
+        return T_TN
+    return T_XNL if lumped else T_XN
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def table_cell(t, beta, tgrid):
+    """(entry j, weight w of entry j + 1) of design table t at ``beta``."""
+    x = (beta - tgrid[t, 0]) / tgrid[t, 1]
+    j = min(max(int(math.floor(x)), 0), int(tgrid[t, 2]) - 2)
+    return j, x - j
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _install(lines, slot, which, beta):
+    """Install in ``fk[slot, which]`` the design of end ``slot`` at ``beta``: the linear
+    interpolation (taps, in lag order) of the two table entries around it, reversed."""
+    fk, fi, tk, ti, tgrid = lines.fk, lines.fi, lines.tk, lines.ti, lines.tgrid
+    t = table_of(slot, lines.gp[G_LUMP] != 0.0)
+    j, w = table_cell(t, beta, tgrid)
+    o0, n0_ = ti[t, j, 0], ti[t, j, 1]
+    o1, n1_ = ti[t, j + 1, 0], ti[t, j + 1, 1]
+    off = min(o0, o1)
+    ln = max(o0 + n0_, o1 + n1_) - off
+    kmax = fk.size // (2 * N_ENDS)
+    base = (2 * slot + which) * kmax
+    for m in range(kmax):
+        fk[base + m] = 0.0
+    for lag in range(off, off + ln):
+        v = 0.0
+        if o0 <= lag < o0 + n0_:
+            v += (1.0 - w) * tk[t, j, lag - o0]
+        if o1 <= lag < o1 + n1_:
+            v += w * tk[t, j + 1, lag - o1]
+        fk[base + off + ln - 1 - lag] = v  # reversed: the last lag first
+    fi[slot, which, 0] = off
+    fi[slot, which, 1] = ln
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _put(lines, slot, beta):
+    """Design end ``slot`` at ``beta`` and install it without a fade."""
+    bq = quantize(slot, beta, lines.gp)
+    lines.dbeta[slot] = bq
+    _install(lines, slot, 0, bq)
+    _install(lines, slot, 1, bq)
+    lines.fade[slot, 0] = 0
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _switch(n, beta, dual, lines):
+    """Change the string's bridge-side structure at step n (`bowsim_core.moving`): line ->
+    lumped drops what is still on the bridge-side lines and idles the bridge end; lumped ->
+    line lays the last departures into them again (into the steps not yet reached) and
+    computes the bridge-end outputs that the first reads at n - D_XB touch."""
+    rail, fo, thist, gp, tab = lines.rail, lines.fo, lines.thist, lines.gp, lines.tab
+    nr = rail.size // N_LROWS
+    mask = nr - 1
+    nt = thist.size // N_TH
+    nu = lines.uh.size // (2 * N_LROWS)
+    lumped = gp[G_LUMP] == 0.0  # the new structure
+    gp[G_LUMP] = 1.0 if lumped else 0.0
+    gp[G_SWITCHES] += 1.0
+    n_rows = 2 if dual else 1
+    if lumped:
+        _put(lines, E_XN, beta)
+        for r in range(n_rows):
+            row = L_XB if r == 0 else L_YB
+            for m in range(nr):
+                rail[row * nr + m] = 0.0
+        lines.dbeta[E_XB] = np.nan
+        lines.fade[E_XB, 0] = 0
+        return
+    _put(lines, E_XB, beta)
+    _put(lines, E_XN, beta)
+    d_xb = line_delays(beta, gp)[0]
+    back = int(math.ceil(d_xb)) + 4
+    for r in range(n_rows):
+        row, th = (L_XB, TH_XB) if r == 0 else (L_YB, TH_YB)
+        for m in range(n - back, n):
+            i0, j, fr = _phase(m + d_xb, tab)
+            for t in range(tab.shape[1]):
+                if i0 + t >= n:
+                    w = tab[j, t] + fr * (tab[j + 1, t] - tab[j, t])
+                    rail[row * nr + ((i0 + t) & mask)] += w * thist[th * nt + (m & (nt - 1))]
+        for m in range(n - back, n + 1):
+            fo[row * nr + (m & mask)] = _fir(lines.fk, lines.fi, E_XB, 1, lines.uh, row, nu,
+                                             m)
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _control(n, beta, beta_low, torsion, dual, lines):
+    """Control-rate update at the period start n, with ``beta`` the (delayed, smoothed) bow
+    position at n and ``beta_low`` its lowest value over the period: choose the bridge side's
+    structure, then per end finish the last fade and start a new one if the bow position,
+    quantised for that end, moved."""
+    gp, fk, fi, fade, dbeta = lines.gp, lines.fk, lines.fi, lines.fade, lines.dbeta
+    lumped = gp[G_LUMP] != 0.0
+    edge = gp[G_BLINE] * (1.0 + config.MOVING_LINE_HYSTERESIS * lumped)
+    if (beta_low < edge) != lumped:
+        _switch(n, beta, dual, lines)
+        lumped = not lumped
+    kmax = fk.size // (2 * N_ENDS)
+    for slot in range(1 if lumped else 0, N_ENDS if torsion else 2):
+        if fade[slot, 0] != 0:
+            a = 2 * slot * kmax
+            for m in range(kmax):
+                fk[a + m] = fk[a + kmax + m]
+            fi[slot, 0, 0] = fi[slot, 1, 0]
+            fi[slot, 0, 1] = fi[slot, 1, 1]
+            fade[slot, 0] = 0
+        bq = quantize(slot, beta, gp)
+        if bq != dbeta[slot]:
+            _install(lines, slot, 1, bq)
+            fade[slot, 0] = 1
+            fade[slot, 1] = n
+            fade[slot, 2] = config.MOVING_CONTROL_PERIOD
+            dbeta[slot] = bq
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)

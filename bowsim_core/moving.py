@@ -61,6 +61,8 @@ says which at the current beta).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from bowsim_core import config
@@ -96,6 +98,9 @@ from bowsim_core.lines import (
     E_TN,
     E_XB,
     E_XN,
+    G_BLINE,
+    G_BMAX,
+    G_BMIN,
     G_HTF,
     G_HXB_MIN,
     G_HXF,
@@ -104,19 +109,22 @@ from bowsim_core.lines import (
     G_LUMP,
     G_LX,
     G_PROBE,
-    L_XB,
-    L_YB,
+    G_SWITCHES,
     N_ENDS,
     N_GP,
     N_LROWS,
+    N_TABLES,
     N_TH,
-    TH_XB,
-    TH_YB,
-    _fir,
-    _phase,
+    T_TN,
+    T_XB,
+    T_XN,
+    T_XNL,
+    _put,
     line_delays,
     preroll,
     smooth,
+    table_cell,
+    table_of,
 )
 from bowsim_core.reflection import _design
 from bowsim_core.states import STICK
@@ -214,9 +222,86 @@ def end_filter(params, beta: float, slot: int, lumped: bool = False):
     return f
 
 
-def quantum(slot: int) -> float:
-    """Design step in beta of end filter ``slot`` (``config.MOVING_BETA_QUANTUM*``)."""
-    return config.MOVING_BETA_QUANTUM if slot == E_XB else config.MOVING_BETA_QUANTUM_NUT
+class EndTables:
+    """Design tables of the end filters over beta for one parameter set (`bowsim_core.lines`).
+
+    Entries sit at ``config.MOVING_TABLE_STEP_*`` steps in beta and are designed
+    (`end_filter`) when a block first needs them (`fill`), so a run pays only for the bow
+    positions it visits; `tables` keeps them per parameter set for every model.
+    """
+
+    def __init__(self, params) -> None:
+        self.params = params
+        self.torsion = bool(params.features.torsion)
+        lo, hi = beta_range(params)
+        b_line = line_beta(params)
+        top = b_line * (1.0 + config.MOVING_LINE_HYSTERESIS)
+        doms = {T_XB: (b_line, hi), T_XN: (b_line, hi), T_XNL: (lo, top), T_TN: (lo, hi)}
+        steps = {T_XB: config.MOVING_TABLE_STEP_BRIDGE, T_XN: config.MOVING_TABLE_STEP_NUT,
+                 T_XNL: config.MOVING_TABLE_STEP_NUT, T_TN: config.MOVING_TABLE_STEP_NUT}
+        self.domain = np.zeros((N_TABLES, 2))
+        self.tgrid = np.zeros((N_TABLES, 3))
+        for t in range(N_TABLES):
+            step = steps[t]
+            d_lo, d_hi = doms[t]
+            d_lo -= 2.0 * step  # room for the quantised design betas around the edges
+            d_hi += 2.0 * step
+            b0 = np.floor(d_lo / step) * step
+            self.domain[t] = (max(d_lo, lo), min(d_hi, hi))
+            self.tgrid[t] = (b0, step, int(np.ceil((d_hi - b0) / step)) + 2)
+        k_max = int(self.tgrid[:, 2].max())
+        self.tk = np.zeros((N_TABLES, k_max, config.MOVING_FFT_LENGTH // 2))
+        self.ti = np.zeros((N_TABLES, k_max, 2), np.int64)
+        self.filled = np.zeros((N_TABLES, k_max), bool)
+        self.diagnostics: dict[tuple[int, int], dict] = {}
+
+    def _slot(self, t: int) -> tuple[int, bool]:
+        return {T_XB: (E_XB, False), T_XN: (E_XN, False), T_XNL: (E_XN, True),
+                T_TN: (E_TN, False)}[t]
+
+    def fill(self, b_lo: float, b_hi: float) -> int:
+        """Design every entry that a design beta in [b_lo, b_hi] interpolates from; returns
+        how many were new."""
+        new = 0
+        for t in range(N_TABLES):
+            if t == T_TN and not self.torsion:
+                continue
+            d_lo, d_hi = self.domain[t]
+            lo, hi = max(b_lo, d_lo), min(b_hi, d_hi)
+            if lo > hi:
+                continue
+            b0, step, k = self.tgrid[t]
+            j_lo = max(int(np.floor((lo - b0) / step)), 0)
+            j_hi = min(int(np.floor((hi - b0) / step)) + 1, int(k) - 1)
+            for j in range(j_lo, j_hi + 1):
+                if not self.filled[t, j]:
+                    slot, lumped = self._slot(t)
+                    beta = float(np.clip(b0 + j * step, d_lo, d_hi))
+                    f = end_filter(self.params, beta, slot, lumped)
+                    self.tk[t, j, :f.kernel.size] = f.kernel
+                    self.ti[t, j] = (f.offset, f.kernel.size)
+                    self.diagnostics[t, j] = f.diagnostics.as_dict()
+                    self.filled[t, j] = True
+                    new += 1
+        return new
+
+    def taps(self, slot: int, beta: float, lumped: bool) -> np.ndarray:
+        """The dense taps r[0..] of end ``slot`` designed at ``beta`` as the loop installs
+        them (the interpolation of `bowsim_core.lines._install`); for references and tests."""
+        self.fill(beta, beta)
+        t = table_of(slot, lumped)
+        j, w = table_cell(t, beta, self.tgrid)
+        r = np.zeros(config.MOVING_FFT_LENGTH)
+        for jj, ww in ((j, 1.0 - w), (j + 1, w)):
+            o, ln = self.ti[t, jj]
+            r[o:o + ln] += ww * self.tk[t, jj, :ln]
+        return r
+
+
+@functools.lru_cache(maxsize=8)
+def tables(params) -> EndTables:
+    """The shared `EndTables` of a parameter set."""
+    return EndTables(params)
 
 
 class MovingModel:
@@ -226,9 +311,6 @@ class MovingModel:
         or `bowsim_core.model2.FullModel`). Its scalar parameters, flags and junction tables
         are shared; its bank's beta-independent convolvers (hair lines, stick tip: the first
         ``base.n_free``) and their state are used in place, so a take-over continues them.
-
-    Attributes: ``switches`` counts the string's bridge-side structure changes (line <->
-    lumped).
     """
 
     def __init__(self, base) -> None:
@@ -250,30 +332,23 @@ class MovingModel:
         self.gp = _geometry(self.params)
         self.beta_min, self.beta_max = beta_range(self.params)
         self.beta_line = line_beta(self.params)
+        self.gp[G_BMIN], self.gp[G_BMAX], self.gp[G_BLINE] = (self.beta_min, self.beta_max,
+                                                              self.beta_line)
+        self.tables = tables(self.params)
         reach = config.FRAC_DELAY_TAPS + 8
         nr = 1 << int(np.ceil(np.log2(max(self.gp[G_LX], self.gp[G_LT]) + reach)))
         nt = 1 << int(np.ceil(np.log2(2.0 * 0.5 * self.gp[G_LT] + reach)))
         nu = config.MOVING_FFT_LENGTH  # every end filter ends before N/2
+        tb = self.tables
         self.lines = Lines(rail=np.zeros(N_LROWS * nr), uh=np.zeros(N_LROWS * 2 * nu),
                            fo=np.zeros(N_LROWS * nr), thist=np.zeros(N_TH * nt),
                            fk=np.zeros(N_ENDS * 2 * (nu // 2)),
                            fi=np.zeros((N_ENDS, 2, 2), np.int64),
                            fade=np.zeros((N_ENDS, 3), np.int64), gp=self.gp,
-                           tab=frac_delay_table())
-        # 2-D views of the flat rings for the control loop
-        self.rail = self.lines.rail.reshape(N_LROWS, nr)
-        self.fo = self.lines.fo.reshape(N_LROWS, nr)
-        self.uh = self.lines.uh.reshape(N_LROWS, 2 * nu)
-        self.thist = self.lines.thist.reshape(N_TH, nt)
-        self.fk = self.lines.fk.reshape(N_ENDS, 2, nu // 2)
-        self.fi, self.fade, self.tab = self.lines.fi, self.lines.fade, self.lines.tab
+                           tab=frac_delay_table(), tk=tb.tk, ti=tb.ti, tgrid=tb.tgrid,
+                           dbeta=np.full(N_ENDS, np.nan))
         self.beta_s = self.beta0  # smoothed beta (carried)
         self.pending = np.full(config.MOVING_CONTROL_PERIOD, self.beta0)  # delayed beta
-        self.n_ends = N_ENDS if self.torsion else 2
-        self.design_beta = [None] * self.n_ends
-        self.filters = [None] * self.n_ends
-        self.switches = 0
-        self._cache: dict[tuple[int, float, bool], object] = {}
         self._alpha = float(base.pv[P_ALPHA])
 
     @property
@@ -281,96 +356,22 @@ class MovingModel:
         """Whether the string's bridge side is lumped (a §4.3.4 fractional pure delay)."""
         return bool(self.gp[G_LUMP])
 
-    # --- end filters ----------------------------------------------------------------------
-    def _designed(self, slot: int, beta_q: float):
-        key = (slot, beta_q, slot != E_TN and self.lumped)
-        if key not in self._cache:
-            self._cache[key] = end_filter(self.params, beta_q, slot, key[2])
-        return self._cache[key]
-
-    def _install(self, slot: int, which: int, f) -> None:
-        self.fk[slot, which, :] = 0.0
-        self.fk[slot, which, :f.kernel.size] = f.kernel[::-1]
-        self.fi[slot, which] = (f.offset, f.kernel.size)
-
-    def _quantize(self, slot: int, beta: float) -> float:
-        q = quantum(slot)
-        return float(min(max(round(beta / q) * q, self.beta_min), self.beta_max - q))
-
-    def _put(self, slot: int, beta: float) -> None:
-        """Design end ``slot`` at ``beta`` and install it without a fade."""
-        self.design_beta[slot] = self._quantize(slot, beta)
-        self.filters[slot] = self._designed(slot, self.design_beta[slot])
-        self._install(slot, 0, self.filters[slot])
-        self._install(slot, 1, self.filters[slot])
-        self.fade[slot] = 0
-
-    def _slots(self) -> range:
-        """The end filters in use (the bridge end is idle with the bridge side lumped)."""
-        return range(1 if self.lumped else 0, self.n_ends)
-
-    def _bridge_rows(self) -> tuple[tuple[int, int], ...]:
-        """(line row, departure-history row) of each string polarisation's bridge side."""
-        return ((L_XB, TH_XB), (L_YB, TH_YB)) if self.dual else ((L_XB, TH_XB),)
-
-    def _switch(self, n: int, beta: float) -> None:
-        """Change the string's bridge-side structure at step n (module docstring)."""
-        mask = self.rail.shape[1] - 1
-        self.gp[G_LUMP] = 0.0 if self.lumped else 1.0
-        self.switches += 1
-        for slot in (E_XN,) if self.lumped else (E_XB, E_XN):
-            self._put(slot, beta)
-        if self.lumped:  # drop what is still on the lines; the bridge end goes idle
-            for row, _ in self._bridge_rows():
-                self.rail[row] = 0.0
-            self.design_beta[E_XB] = self.filters[E_XB] = None
-            self.fade[E_XB] = 0
-            return
-        # lay the last departures into the lines again, into the steps not yet reached, and
-        # compute the bridge-end outputs that the first reads at n - D_XB touch
-        d_xb = line_delays(beta, self.gp)[0]
-        tm = self.thist.shape[1] - 1
-        back = int(np.ceil(d_xb)) + 4
-        nu = self.uh.shape[1] // 2
-        for row, th in self._bridge_rows():
-            for m in range(n - back, n):
-                i0, j, fr = _phase(m + d_xb, self.tab)
-                w = self.tab[j] + fr * (self.tab[j + 1] - self.tab[j])
-                for t in range(w.size):
-                    if i0 + t >= n:
-                        self.rail[row, (i0 + t) & mask] += w[t] * self.thist[th, m & tm]
-            for m in range(n - back, n + 1):
-                self.fo[row, m & mask] = _fir(self.lines.fk, self.fi, E_XB, 1, self.lines.uh,
-                                              row, nu, m)
-
-    def _control(self, n: int, beta: float, beta_low: float) -> None:
-        """Control-rate update at the period start n, with ``beta`` the (delayed, smoothed)
-        bow position at n and ``beta_low`` its lowest value over the period: choose the
-        bridge side's structure, then per end finish the last fade and start a new one if
-        the bow position, quantised for that end, moved."""
-        edge = self.beta_line * (1.0 + config.MOVING_LINE_HYSTERESIS * self.lumped)
-        if (beta_low < edge) != self.lumped:
-            self._switch(n, beta)
-        for slot in self._slots():
-            if self.fade[slot, 0]:
-                self.fk[slot, 0] = self.fk[slot, 1]
-                self.fi[slot, 0] = self.fi[slot, 1]
-                self.fade[slot, 0] = 0
-            bq = self._quantize(slot, beta)
-            if bq != self.design_beta[slot]:
-                self.filters[slot] = self._designed(slot, bq)
-                self._install(slot, 1, self.filters[slot])
-                self.fade[slot] = (1, n, config.MOVING_CONTROL_PERIOD)
-                self.design_beta[slot] = bq
+    @property
+    def switches(self) -> int:
+        """The bridge side's structure changes (line <-> lumped) so far."""
+        return int(self.gp[G_SWITCHES])
 
     def _start_lines(self, beta: float) -> None:
-        for a in (self.lines.rail, self.lines.fo, self.lines.thist, self.lines.uh):
+        ln = self.lines
+        for a in (ln.rail, ln.fo, ln.thist, ln.uh, ln.fk):
             a[:] = 0.0
+        ln.fade[:] = 0
+        ln.dbeta[:] = np.nan
         self.gp[G_LUMP] = float(beta < self.beta_line)
-        self.design_beta = [None] * self.n_ends
-        self.filters = [None] * self.n_ends
-        for slot in self._slots():
-            self._put(slot, beta)
+        self.gp[G_SWITCHES] = 0.0
+        self.tables.fill(beta - 1e-3, beta + 1e-3)
+        for slot in range(1 if self.lumped else 0, N_ENDS if self.torsion else 2):
+            _put(ln, slot, beta)
         self.beta_s = float(beta)
         self.pending[:] = beta
 
@@ -385,7 +386,7 @@ class MovingModel:
         (modal bridge at rest, e = -d_B), everything else (Y, torsion, hair, modes) zero,
         stick."""
         self._start_lines(self.beta0)
-        p = self.uh.shape[1] // 2 + self.rail.shape[1]
+        p = self.lines.uh.size // (2 * N_LROWS) + self.lines.rail.size // N_LROWS
         d = np.zeros((6, p))
         d[0], d[1] = sawtooth_departures(np.arange(-p, 0), self.fs, self.f0, v_b0, self.beta0)
         self._lay(-p, self.beta0, d)
@@ -449,18 +450,12 @@ class MovingModel:
         bs[:period] = self.pending
         self.beta_s = smooth(beta, self.beta_s, self._alpha, bs[period:])
         self.pending = bs[n:].copy()
+        if n:
+            self.tables.fill(float(bs.min()) - 1e-3, float(bs.max()) + 1e-3)
         out = np.empty((len(FULL_FIELDS), n))
         st = np.empty(n, np.uint8)
-        loop = step_loop(self.core2, True)
-        pos = 0
-        while pos < n:
-            g = n0 + pos
-            if g % period == 0:  # the whole period's beta is known (one period late)
-                self._control(g, float(bs[pos]), float(bs[pos:pos + period].min()))
-            end = min(n, pos + period - g % period)
-            loop(g, Controls(v_b[pos:end], F[pos:end], f_drive[pos:end], bs[pos:end]),
-                 self.bank, self.lines, self.junc, self.scal, out, st, pos)
-            pos = end
+        step_loop(self.core2, True)(n0, Controls(v_b, F, f_drive, bs), self.bank, self.lines,
+                                    self.junc, self.scal, out, st, 0)
         return out, st, bs[:n]
 
     def _probe_on_line(self) -> bool:
@@ -469,12 +464,26 @@ class MovingModel:
         return (g[G_PROBE] - self.pending[0] * g[G_LX] >= config.MOVING_PROBE_MIN_GAP
                 and g[G_LX] - g[G_HXF] - g[G_PROBE] >= config.MOVING_MIN_LINE_DELAY)
 
+    def _filter_diagnostics(self) -> dict:
+        """Design diagnostics of the table entry nearest each end's design beta."""
+        out = {}
+        for slot, beta in enumerate(self.lines.dbeta):
+            if slot == E_TN and not self.torsion or not np.isfinite(beta):
+                continue
+            t = table_of(slot, self.lumped)
+            j, w = table_cell(t, beta, self.tables.tgrid)
+            d = self.tables.diagnostics[t, j + int(round(w))]
+            out[d["name"]] = d
+        return out
+
     def diagnostics(self) -> dict:
         """End-filter design diagnostics at the current design beta, and the line layout."""
         return {"fs": self.fs, "f_c": float(self.params.numerics.f_c), "beta": self.beta_s,
                 "body": self.params.features.body, "probe_delay_s": 0.0,
                 "probe_on_line": bool(self._probe_on_line()),
-                "moving_beta": {"design_beta": list(self.design_beta),
+                "moving_beta": {"design_beta": [None if not np.isfinite(b) else float(b)
+                                                 for b in self.lines.dbeta[:N_ENDS if self.torsion
+                                                                            else 2]],
                                 "beta_min": self.beta_min,
                                 "beta_max": self.beta_max,
                                 "beta_line": self.beta_line,
@@ -484,6 +493,5 @@ class MovingModel:
                                 "control_period": config.MOVING_CONTROL_PERIOD,
                                 "kernel_taps": config.FRAC_DELAY_TAPS,
                                 "kernel_phases": config.FRAC_DELAY_PHASES,
-                                "designs_cached": len(self._cache)},
-                "filters": {f.diagnostics.name: f.diagnostics.as_dict() for f in self.filters
-                            if f is not None}}
+                                "designs_cached": int(self.tables.filled.sum())},
+                "filters": self._filter_diagnostics()}

@@ -1,0 +1,166 @@
+"""The one step-loop source against the previous kernels, and the moving bow against the fixed.
+
+Prints one flat JSON object as its last line (benchmarks/README.md):
+
+* ``base_unify_ratio``, ``full_unify_ratio``: speed of this tree's fixed-beta step loop over
+  the speed of the three hand-kept loops of commit ``UNIFY_BASE`` (the last one before
+  `bowsim_core.kernel.step_loop`), same parameters, measured in interleaved rounds in one
+  run. The old tree is checked out into a temporary `git worktree` and runs in a child
+  process of its own, so no copy of the old kernels stays in this tree.
+* ``moving_fraction_base``, ``moving_fraction_full``: the moving-bow path's rate over the
+  fixed path's at constant beta = 0.1 with the same features (this tree, interleaved).
+* ``moving_sweep_fraction_base``, ``moving_sweep_fraction_full``: the same for a triangle
+  sweep 0.08 -> 0.12 -> 0.08 (the control-rate redesigns and cross-fades run inside the
+  loop, interpolated from the design tables), and ``moving_design_share_*``: the share of the
+  sweep's time spent designing table entries (`bowsim_core.moving.EndTables.fill`), with
+  ``_cold`` the first sweep of the process (every entry it visits is new) and the plain key
+  the median of the later ones.
+
+Each figure is the median over ``ROUNDS`` interleaved rounds; ``*_spread`` is max/min.
+Timings exclude imports, JIT loading and model construction: a child builds the simulator,
+runs one warm-up block, resets, then times ``SIM_S`` simulated seconds in 882-step blocks
+(10 ms of 44.1 kHz output, as the ROS node steps).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+UNIFY_BASE = "c09da96"
+"""The commit before the one step-loop source (issue 13)."""
+SIM_S = 1.0
+ROUNDS = 5
+BLOCK = 882
+
+CHILD = r'''
+import dataclasses, json, sys, time
+import numpy as np
+from bowsim_core.params import ModelParams
+from bowsim_core.simulator import Simulator
+
+def params(kind):
+    p = ModelParams()
+    if kind == "full":
+        p = dataclasses.replace(p, features=dataclasses.replace(
+            p.features, body="modal_2d", dual_polarization=True, hair_longitudinal=True,
+            stick_modes=True))
+    return p
+
+def beta_of(path, n, fs):
+    if path == "sweep":
+        t = np.arange(n) / fs
+        return 0.08 + 0.04 * (1.0 - np.abs(1.0 - t / t[-1] * 2.0))
+    return np.full(n, 0.1)
+
+def run(kind, path, sim_s, block):
+    p = params(kind)
+    fs = p.numerics.fs
+    n = int(sim_s * fs)
+    moving = path != "fixed"
+    beta = beta_of(path, n, fs)
+    sim = Simulator(p, 0.1, moving_beta=moving) if moving else Simulator(p, 0.1)
+    sim.step(block, 0.05, 0.5, **({"beta": beta[:block]} if moving else {}))
+    sim.reset()
+    design = [0.0]
+    if moving:  # time the end-filter designs (table entries filled on first use)
+        from bowsim_core.moving import EndTables
+        orig = EndTables.fill
+        def timed(self, *a):
+            t = time.perf_counter()
+            out = orig(self, *a)
+            design[0] += time.perf_counter() - t
+            return out
+        EndTables.fill = timed
+    t0 = time.perf_counter()
+    for a in range(0, n, block):
+        b = min(block, n - a)
+        if moving:
+            sim.step(b, 0.05, 0.5, beta=beta[a:a + b])
+        else:
+            sim.step(b, 0.05, 0.5)
+    wall = time.perf_counter() - t0
+    if moving:
+        EndTables.fill = orig
+    return {"ns": wall / n * 1e9, "design_share": design[0] / wall}
+
+for line in sys.stdin:
+    kind, path, sim_s, block = line.split()
+    print(json.dumps(run(kind, path, float(sim_s), int(block))), flush=True)
+'''
+
+
+class Child:
+    """A child process of one source tree that times runs on request."""
+
+    def __init__(self, tree: Path) -> None:
+        env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1",
+                   OMP_NUM_THREADS="1")
+        self.proc = subprocess.Popen([sys.executable, "-c", CHILD], cwd=tree, env=env,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    def time(self, kind: str, path: str) -> dict:
+        self.proc.stdin.write(f"{kind} {path} {SIM_S} {BLOCK}\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"benchmark child failed on {kind} {path}")
+        return json.loads(line)
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
+
+
+def _median(xs: list[float]) -> float:
+    s = sorted(xs)
+    return s[len(s) // 2] if len(s) % 2 else 0.5 * (s[len(s) // 2 - 1] + s[len(s) // 2])
+
+
+def main() -> int:
+    figures: dict[str, float] = {"unify_load_avg_1min": round(os.getloadavg()[0], 2)}
+    with tempfile.TemporaryDirectory(prefix="bowsim-unify-") as tmp:
+        old_tree = Path(tmp) / "old"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q",
+                        str(old_tree), UNIFY_BASE], check=True)
+        try:
+            new, old = Child(ROOT), Child(old_tree)
+            ratios: dict[str, list[float]] = {}
+            for kind in ("base", "full"):
+                old.time(kind, "fixed")  # first use: compile / load, designs
+                new.time(kind, "fixed")
+                new.time(kind, "moving")
+                figures[f"moving_design_share_cold_{kind}"] = round(
+                    new.time(kind, "sweep")["design_share"], 3)
+            for _ in range(ROUNDS):
+                for kind in ("base", "full"):
+                    t_old = old.time(kind, "fixed")["ns"]
+                    t_new = new.time(kind, "fixed")["ns"]
+                    t_mov = new.time(kind, "moving")["ns"]
+                    sweep = new.time(kind, "sweep")
+                    for key, val in ((f"{kind}_unify_ratio", t_old / t_new),
+                                     (f"moving_fraction_{kind}", t_new / t_mov),
+                                     (f"moving_sweep_fraction_{kind}", t_new / sweep["ns"]),
+                                     (f"moving_design_share_{kind}", sweep["design_share"]),
+                                     (f"{kind}_ns_per_sample", t_new)):
+                        ratios.setdefault(key, []).append(val)
+            new.close()
+            old.close()
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
+                            str(old_tree)], check=False)
+    for key, vals in ratios.items():
+        figures[key] = round(_median(vals), 3)
+        if "ratio" in key or "fraction" in key:
+            figures[f"{key}_spread"] = round(max(vals) / min(vals), 3)
+    print(json.dumps(figures))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
