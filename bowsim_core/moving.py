@@ -1,62 +1,13 @@
-"""Time-varying bow position, spec §4.5 recommended method (base model only).
+"""Time-varying bow position (spec §4.5, recommended method) for every feature set.
 
-One bidirectional delay line per wave type (X string, torsion) spans the string from bridge
-to nut; the bow junction sits at a movable fractional position and reads its arrivals and
-writes its departures with a band-limited fractional-delay kernel
-(`frac_delay_table`: an 8-tap Kaiser-windowed sinc, 256 phases); the frequency-dependent
-parts of the segment reflection functions (constant-Q loss, dispersion, low-pass) are
-lumped in end filters (§4.3.5), redesigned at control rate (every 256 steps, 344.5 Hz, if the
-smoothed beta moved by a design step: 2e-4 for the bridge end, 5e-4 for the nut ends; designs
-are cached) and cross-faded over one control period (`bowsim_core.kernel_mb`). Waves then
-stay where they are on the string while the bow moves; the smoothed beta (one-pole,
-``CONTROL_SMOOTHING_S``) moves the read/write positions every step. Fixed-beta runs never
-come here (`bowsim_core.simulator.Simulator` switches at the first sample whose beta differs
-from the current one).
-
-Delay split [E] (constants in `bowsim_core.config`): the end filters must stay causal, but a
-segment's dispersive and low-pass precursor arrives up to ~0.45 of its round trip early, so
-each end filter keeps part of the segment's delay:
-
-* X nut end: a fixed one-way delay ``MOVING_HOLD_X_NUT`` x L f_s/c0 (135 samples at
-  88.2 kHz); the X line delay to the nut, (1 - beta) L f_s/c0 - that, follows beta at the
-  physical rate;
-* X bridge end: ``MOVING_HOLD_X_BRIDGE_MIN`` + (1 - ``MOVING_KAPPA_X_BRIDGE``) beta L f_s/c0
-  (9 + 0.5 D_B samples); this share of the bridge-side geometry follows beta only through
-  the control-rate redesign (cross-faded). The X line then carries 0.5 D_B - 9 samples,
-  which must be >= 4 (half the kernel): beta >= beta_line = 0.0865 at 88.2 kHz
-  (`line_beta`). Below, the X bridge side is *lumped* (§4.3.5: the bow's departure reaches
-  the bridge junction in the same step) and its round trip (at most 52 samples) is the
-  §4.3.4 short-segment form, a pure delay, here fractional (read with the 8-tap kernel at
-  n - 2 beta L f_s/c0, so it follows beta every step), with no low-pass and no loss; the
-  X nut-end filter then carries the whole string's constant-Q loss (Q' = Q l_F / L, the
-  §4.3.4 partner correction with the delay kept exact). The fixed-beta path itself falls back
-  to §4.3.4 for the bridge side at beta = 0.017-0.018, 0.024-0.028 and 0.034-0.036 (the
-  designs fail the passivity test there). The structure is chosen at each control period
-  from the lowest beta of that period, with hysteresis (``MOVING_LINE_HYSTERESIS``). A
-  switch re-times the bridge-side content once by the line delay D_XB (4-5 samples, about
-  50 us): line -> lumped drops the departures still on the line, lumped -> line lays the
-  last departures into it again (`MovingModel.switches` counts them);
-* torsion: the bridge-side segment (2.3-29 samples) is a pure fractional delay (§4.3.4 form,
-  no loss, no low-pass; its loss goes to the nut-end filter, which then carries the whole
-  line's constant-Q loss), read with the 8-tap kernel when it is >= 5 samples and with a
-  centred 4-tap Lagrange interpolator down to ``MOVING_MIN_SHORT_DELAY`` = 2 samples; the nut
-  end keeps ``MOVING_HOLD_T_NUT`` samples.
-
-Every control-rate decision must see the whole period it governs, and a streamed run must
-make the same decisions however it is cut into blocks, so the smoothed beta reaches the
-kernel one control period (256 steps, 2.9 ms) late; the ``beta`` output is the delayed one.
-Range (`beta_range`): beta >= 0.0174 at 88.2 kHz with torsion (its short read), else the
-lumped X round trip must be >= 5 samples for the 8-tap read (0.0083); smaller beta raises
-ParameterError.
-The bridge signals lead physical time by the one-way delay kept in the bridge-end filter
-(9 + 0.5 D_B samples with the line, tau_B/2 lumped) instead of tau_B/2. The probe velocity
-is the X velocity at x_p in physical time (``diagnostics["probe_delay_s"] = 0``, where the
-fixed-beta path delays it by |x_p - x_b|/c0): with x_p on the nut-side line, at least
-``MOVING_PROBE_MIN_GAP`` samples (2.1 cm) beyond the bow and 4 short of the virtual nut end,
-it is the sum of the two travelling waves read off the line there (lossless between the
-ends; for the default x_p = 0.2 L that holds for beta <= 0.17). Elsewhere, while the bow is
-at or beyond the probe, it is the bow-point velocity v_tr (``diagnostics["probe_on_line"]``
-says which at the current beta).
+`MovingModel` runs a fixed-beta model's parameters on delay lines that span the string from
+bridge to nut (X, torsion and, with dual polarisation, Y), with the bow junction at a
+fractional position that follows the smoothed beta every step, and end filters (the segment
+reflection functions less the delay the lines carry, §4.3.5) that follow it at control rate
+through design tables (`EndTables`) and cross-fades. The hair lines and the stick tip lie
+along the bow and stay in the convolver bank. Where and why this departs from §4.5 (the delay
+split, the lumped bridge side at small beta, the one-period look-ahead, the range, the bridge
+and probe timing, the tables) is written down once, in docs/moving_bow.md.
 """
 
 from __future__ import annotations

@@ -420,3 +420,37 @@ def test_simulator_node_re_places_the_bow_where_it_cannot_slide(executor, ros_co
     assert beta[0] == 0.015 and beta[int(0.15 * FS_OUT)] == 0.017 and abs(beta[-1] - 0.04) < 1e-9
     assert sim.counters["beta_replaced"] >= 2 and sim.counters["beta_refused"] == 0
     assert sim.sim.moving and sim.counters["non_finite_resets"] == 0
+
+
+@pytest.mark.ros
+@pytest.mark.skipif(importlib.util.find_spec("rclpy") is None, reason="needs rclpy")
+def test_beta_sweep_with_every_feature_slides_the_bow(executor, ros_context, spin):
+    """The shipped beta_sweep.yaml (F = 0.5 N, beta 0.02 -> 0.2 log-spaced over 4 s) with
+    every seed feature on: the bow slides from the first block on (only the run's start
+    re-places it), and every 0.1 s window whose bow positions lie in 0.08 ... 0.125 is
+    Helmholtz. (The map M5 has this force inside the wedge from beta = 0.045; coming from
+    multiple slip below F_min the string stays in double slip up to beta = 0.076, where an
+    offline sweep started from the sawtooth at 0.045 is Helmholtz at once; above about 0.13
+    F_max of this body dips below 0.5 N, as in M5.)"""
+    from bowsim_nodes import messages
+    from tests.test_nodes_graph import graph, run_until
+
+    features = {"features.body": "modal_2d", "features.dual_polarization": True,
+                "features.hair_longitudinal": True, "features.stick_modes": True}
+    n = graph(executor, ros_context, sim={"duration_s": 4.6, **features},
+              gesture={"script": "beta_sweep.yaml", "use_sim_time": True})
+    sim = n["simulator"]
+    run_until(executor, spin, sim, 4.6, timeout=300.0)
+    assert spin(executor, lambda: len(n["probe"].labels) >= 440, 20.0)
+    assert sim.sim.moving and sim.counters["beta_changes"] > 40
+    assert sim.counters["beta_replaced"] == 1 and sim.counters["beta_refused"] == 0
+    assert [k for k in sim.counters if k.startswith("restarts.")] == ["restarts.start"]
+    assert sim.counters["non_finite_resets"] == 0
+    beta = np.concatenate([messages.view(m.beta) for m in n["probe"].contact])
+    inside = 0
+    for m in n["probe"].labels:
+        b = beta[m.window_start_sample:m.window_start_sample + int(0.1 * FS_OUT)]
+        if b.size and 0.08 <= b.min() and b.max() <= 0.125:
+            inside += 1
+            assert m.regime_name == "helmholtz", (m.window_start_sample / FS_OUT, b.mean())
+    assert inside >= 60  # 0.78 s of the sweep: 67 windows at the 10 ms hop
