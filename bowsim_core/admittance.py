@@ -28,6 +28,7 @@ from scipy.signal import find_peaks
 from bowsim_core.body import admittance
 from bowsim_core.data import ModalTable, parse_number
 from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.outputs import atomic_output
 
 COMPONENTS = ("xx", "yy", "xy")
 """The three independent admittances of the 2x2 bridge matrix (Y_yx = Y_xy, reciprocity)."""
@@ -219,15 +220,16 @@ def write_frf(path: str | Path, frf: FRF, comments: Sequence[str] = ()) -> None:
     if frf.synthetic and not any("SYNTHETIC" in c for c in comments):
         comments.insert(0, "SYNTHETIC data")
     if path.suffix.lower() == ".npz":
-        np.savez(path, f_hz=frf.f_hz, Y_xx=frf.Y_xx, Y_yy=frf.Y_yy, Y_xy=frf.Y_xy,
-                 comments=np.array(comments, dtype=str))
+        with atomic_output(path) as tmp:
+            np.savez(tmp, f_hz=frf.f_hz, Y_xx=frf.Y_xx, Y_yy=frf.Y_yy, Y_xy=frf.Y_xy,
+                     comments=np.array(comments, dtype=str))
         return
     if path.suffix.lower() != ".csv":
         raise ParameterError("output", str(path), "a file name ending in .csv or .npz")
     cols = [frf.f_hz]
     for c in COMPONENTS:
         cols += [frf.component(c).real, frf.component(c).imag]
-    with open(path, "w") as fh:
+    with atomic_output(path) as tmp, open(tmp, "w") as fh:
         fh.write("# bowsim FRF (bridge admittance), units: f_hz in Hz, Y in s/kg, e^{+iwt}\n")
         for line in comments:
             fh.write(f"# {line}\n")
@@ -546,7 +548,7 @@ def write_body_table(path: str | Path, table: ModalTable, comments: Sequence[str
     :param table: modal table; ``m_kg`` in kg, ``theta_deg`` in degrees from +X toward +Y.
     :param comments: provenance lines, written as ``# `` comments above the header.
     """
-    with open(path, "w") as fh:
+    with atomic_output(path) as tmp, open(tmp, "w") as fh:
         for line in comments:
             fh.write(f"# {line}\n")
         fh.write("k,name,f_hz,Q,m_kg,theta_deg\n")
@@ -612,7 +614,7 @@ def load_mode_list(path: str | Path) -> tuple[tuple[str, ...], np.ndarray, np.nd
 def write_mode_list(path: str | Path, f_k: np.ndarray, Q_k: np.ndarray,
                     comments: Sequence[str] = ()) -> None:
     """Write a mode list (``k,name,f_hz,Q``) that :func:`load_mode_list` reads."""
-    with open(path, "w") as fh:
+    with atomic_output(path) as tmp, open(tmp, "w") as fh:
         for line in comments:
             fh.write(f"# {line}\n")
         fh.write("k,name,f_hz,Q\n")
@@ -670,7 +672,8 @@ def plot_admittance(path: str | Path, table: ModalTable | None = None,
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp)
     plt.close(fig)
 
 

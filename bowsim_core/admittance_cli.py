@@ -20,6 +20,7 @@ import numpy as np
 from bowsim_core import admittance as adm
 from bowsim_core.data import load_body_table
 from bowsim_core.errors import ParameterError
+from bowsim_core.outputs import InputPath, OutputPath
 
 
 def build_parser(parser: argparse.ArgumentParser) -> None:
@@ -28,34 +29,43 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
 
     fit = sub.add_parser("fit", help="fit masses and angles at fixed f and Q (spec 6.3); "
                                      "write a body table")
-    fit.add_argument("frf", help="measured FRF (.csv or .npz, see docs/admittance.md)")
-    fit.add_argument("--modes", help="CSV with columns f_hz and Q (a body table works); "
-                                     "default: poles from conductance peaks (see 'poles')")
-    fit.add_argument("-o", "--output", required=True, help="body table CSV to write")
+    fit.add_argument("frf", type=InputPath,
+                     help="measured FRF (.csv or .npz, see docs/admittance.md)")
+    fit.add_argument("--modes", type=InputPath,
+                     help="CSV with columns f_hz and Q (a body table works); "
+                          "default: poles from conductance peaks (see 'poles')")
+    fit.add_argument("-o", "--output", type=OutputPath, required=True,
+                     help="body table CSV to write")
     _band_arg(fit)
     fit.add_argument("--fixture-cutoff", type=float, default=adm.FIXTURE_CUTOFF_HZ,
                      metavar="HZ", help="drop modes below this frequency [Hz] "
                                         "(default %(default)g)")
-    fit.add_argument("--plot", action="append", default=[], metavar="FIG",
+    fit.add_argument("--plot", action="append", type=OutputPath, default=[], metavar="FIG",
                      help="also plot measurement vs reconstruction (.png/.svg; repeatable)")
 
     poles = sub.add_parser("poles", help="starter f_k, Q_k from conductance peaks")
-    poles.add_argument("frf", help="measured FRF (.csv or .npz)")
-    poles.add_argument("-o", "--output", required=True, help="mode list CSV to write")
+    poles.add_argument("frf", type=InputPath, help="measured FRF (.csv or .npz)")
+    poles.add_argument("-o", "--output", type=OutputPath, required=True,
+                       help="mode list CSV to write")
     _band_arg(poles)
     poles.add_argument("--min-prominence", type=float, default=0.1,
                        help="peak prominence as a fraction of its height (default %(default)g)")
 
     plot = sub.add_parser("plot", help="|Y| in dB re 1 s/kg, three panels (seed Fig. 1)")
-    plot.add_argument("--table", help="body table CSV (default: the built-in table, "
-                                      "unless only --measured is given)")
-    plot.add_argument("--measured", help="measured FRF (.csv or .npz), drawn solid")
-    plot.add_argument("-o", "--output", action="append", required=True, metavar="FIG",
+    plot.add_argument("--table", type=InputPath,
+                      help="body table CSV (default: the built-in table, "
+                           "unless only --measured is given)")
+    plot.add_argument("--measured", type=InputPath,
+                      help="measured FRF (.csv or .npz), drawn solid")
+    plot.add_argument("-o", "--output", action="append", type=OutputPath, required=True,
+                      metavar="FIG",
                       help=".png or .svg (repeatable)")
 
     synth = sub.add_parser("synth", help="write the Eq. (1') FRF of a table, with optional noise")
-    synth.add_argument("--table", help="body table CSV (default: the built-in table)")
-    synth.add_argument("-o", "--output", required=True, help="FRF file to write (.csv or .npz)")
+    synth.add_argument("--table", type=InputPath,
+                       help="body table CSV (default: the built-in table)")
+    synth.add_argument("-o", "--output", type=OutputPath, required=True,
+                       help="FRF file to write (.csv or .npz)")
     synth.add_argument("--f-min", type=float, default=2.0, help="[Hz] (default %(default)g)")
     synth.add_argument("--f-max", type=float, default=8000.0, help="[Hz] (default %(default)g)")
     synth.add_argument("--df", type=float, default=0.5, help="spacing [Hz] (default %(default)g)")

@@ -2,7 +2,9 @@
 
 Each subcommand module provides ``build_parser(parser)`` (adds its arguments to the given
 ``argparse.ArgumentParser``) and ``run(args) -> int``. Modules are imported only when their
-subcommand runs, so ``bowsim --help`` stays fast.
+subcommand runs, so ``bowsim --help`` stays fast. Path arguments are declared with
+``type=InputPath`` / ``type=OutputPath`` (:mod:`bowsim_core.outputs`); an output that is one
+of the inputs is refused here, for every subcommand, with one line and exit code 2.
 """
 
 from __future__ import annotations
@@ -10,6 +12,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+
+from bowsim_core.outputs import OutputError, check_outputs
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -41,6 +45,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=f"bowsim {name}", description=SUBCOMMANDS[name][1])
     module.build_parser(parser)
     args = parser.parse_args(rest)
+    try:
+        check_outputs(args)
+    except OutputError as exc:
+        print(f"bowsim {name}: error: {exc}", file=sys.stderr)
+        return 2
     return int(module.run(args) or 0)
 
 

@@ -38,6 +38,7 @@ from scipy import signal as sps
 
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.mcap_io import RunReader
+from bowsim_core.outputs import InputPath, OutputPath, atomic_output
 from bowsim_core.trace import VideoTrace, load_trace, resample
 
 STRING = "/sim/string"
@@ -370,7 +371,13 @@ def format_metrics(metrics: dict, labels: tuple[str, str]) -> str:
 
 def log_comparison(result: Comparison, rrd_path: str | os.PathLike,
                    recording_id: str) -> None:
-    """Write the overlaid and side-by-side Rerun views of ``result`` to ``rrd_path``."""
+    """Write the overlaid and side-by-side Rerun views of ``result`` to ``rrd_path`` (which
+    appears only once complete)."""
+    with atomic_output(rrd_path) as tmp:
+        _log_comparison(result, tmp, recording_id)
+
+
+def _log_comparison(result: Comparison, rrd_path: Path, recording_id: str) -> None:
     import rerun as rr
 
     from bowsim_core import viz
@@ -407,9 +414,9 @@ def log_comparison(result: Comparison, rrd_path: str | os.PathLike,
 
 def build_parser(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bowsim compare``."""
-    parser.add_argument("run", help="simulated run (.mcap): the reference")
-    parser.add_argument("other", help="video trace (.csv, see bowsim_core.trace) or a second "
-                        "run (.mcap)")
+    parser.add_argument("run", type=InputPath, help="simulated run (.mcap): the reference")
+    parser.add_argument("other", type=InputPath,
+                        help="video trace (.csv, see bowsim_core.trace) or a second run (.mcap)")
     parser.add_argument("--component", choices=("x", "y"), default="x",
                         help="component used for the alignment (default x)")
     parser.add_argument("--quantity", choices=("displacement", "velocity"), default=None,
@@ -422,7 +429,8 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-lag", type=float, default=0.01, help="lag window +- [s]")
     parser.add_argument("--period-lock", action="store_true",
                         help="search the lag within +-P/2 only (P from the run)")
-    parser.add_argument("--rrd", default=None, help="also write the Rerun comparison view")
+    parser.add_argument("--rrd", type=OutputPath, default=None,
+                        help="also write the Rerun comparison view")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
 
 

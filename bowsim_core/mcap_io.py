@@ -43,6 +43,7 @@ from mcap.writer import CompressionType, Writer
 
 import bowsim_core
 from bowsim_core.errors import DataFileError
+from bowsim_core.outputs import InputPath, OutputPath, atomic_output
 
 PROFILE = "ros2"
 SCHEMA_ENCODING = "ros2msg"
@@ -839,8 +840,9 @@ def recover(source: str | os.PathLike | IO[bytes], output: str | os.PathLike | I
     """Copy every complete, CRC-valid chunk of a damaged run into a new, finalised file.
 
     Schemas, channels (with their metadata) and metadata records are carried over; a
-    ``bowsim_recovery`` metadata record says what was lost. Raises :class:`DataFileError` if
-    the source is not an MCAP file at all or holds no complete chunk.
+    ``bowsim_recovery`` metadata record says what was lost. A path ``output`` appears only
+    once complete. Raises :class:`DataFileError` if the source is not an MCAP file at all or
+    holds no complete chunk.
     """
     src = open(source, "rb") if isinstance(source, (str, os.PathLike)) else source  # noqa: SIM115
     rep = RecoveryReport()
@@ -877,34 +879,39 @@ def recover(source: str | os.PathLike | IO[bytes], output: str | os.PathLike | I
     if not kept:
         raise DataFileError(source, None, f"no complete chunk with messages could be recovered "
                             f"({rep.summary()})")
-    dst = open(output, "wb") if isinstance(output, (str, os.PathLike)) else output  # noqa: SIM115
-    try:
-        w = Writer(dst, compression=CompressionType.ZSTD)
-        w.start(profile=PROFILE, library=LIBRARY)
-        sid = {k: w.register_schema(s.name, s.encoding, s.data) for k, s in schemas.items()}
-        cid = {}
-        for k, c in channels.items():
-            if c.schema_id in sid:
-                cid[k] = w.register_channel(c.topic, c.message_encoding, sid[c.schema_id],
-                                            dict(c.metadata))
-        kept.sort(key=lambda m: m.log_time)
-        for m in kept:
-            if m.channel_id not in cid:
-                rep.orphan_messages += 1
-                continue
-            w.add_message(cid[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
-            rep.messages += 1
-        for md in metadata:
-            w.add_metadata(md.name, dict(md.metadata))
-        w.add_metadata("bowsim_recovery", {
-            "source": str(source), "summary": rep.summary(),
-            "messages": str(rep.messages), "chunks": str(rep.chunks),
-            "bad_chunks": str(rep.bad_chunks)})
-        w.finish()
-    finally:
-        if isinstance(output, (str, os.PathLike)):
-            dst.close()
+    if isinstance(output, (str, os.PathLike)):
+        with atomic_output(output) as tmp, open(tmp, "wb") as dst:
+            _write_recovered(dst, str(source), schemas, channels, metadata, kept, rep)
+    else:
+        _write_recovered(output, str(source), schemas, channels, metadata, kept, rep)
     return rep
+
+
+def _write_recovered(dst: IO[bytes], source: str, schemas: dict[int, Schema],
+                     channels: dict[int, Channel], metadata: list[Metadata],
+                     kept: list[Message], rep: RecoveryReport) -> None:
+    w = Writer(dst, compression=CompressionType.ZSTD)
+    w.start(profile=PROFILE, library=LIBRARY)
+    sid = {k: w.register_schema(s.name, s.encoding, s.data) for k, s in schemas.items()}
+    cid = {}
+    for k, c in channels.items():
+        if c.schema_id in sid:
+            cid[k] = w.register_channel(c.topic, c.message_encoding, sid[c.schema_id],
+                                        dict(c.metadata))
+    kept.sort(key=lambda m: m.log_time)
+    for m in kept:
+        if m.channel_id not in cid:
+            rep.orphan_messages += 1
+            continue
+        w.add_message(cid[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
+        rep.messages += 1
+    for md in metadata:
+        w.add_metadata(md.name, dict(md.metadata))
+    w.add_metadata("bowsim_recovery", {
+        "source": source, "summary": rep.summary(),
+        "messages": str(rep.messages), "chunks": str(rep.chunks),
+        "bad_chunks": str(rep.bad_chunks)})
+    w.finish()
 
 
 def _collect(rec, schemas, channels, kept) -> None:
@@ -922,15 +929,13 @@ def _collect(rec, schemas, channels, kept) -> None:
 
 def build_parser(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bowsim recover``."""
-    parser.add_argument("run", help="damaged .mcap (e.g. the recorder was killed)")
-    parser.add_argument("-o", "--output", required=True, help="recovered .mcap to write")
+    parser.add_argument("run", type=InputPath, help="damaged .mcap (e.g. the recorder was killed)")
+    parser.add_argument("-o", "--output", type=OutputPath, required=True,
+                        help="recovered .mcap to write")
 
 
 def run(args: argparse.Namespace) -> int:
     """``bowsim recover RUN.mcap -o FIXED.mcap``."""
-    if Path(args.output).resolve() == Path(args.run).resolve():
-        print("bowsim recover: the output must differ from the input", file=sys.stderr)
-        return 2
     try:
         rep = recover(args.run, args.output)
     except (DataFileError, OSError) as exc:

@@ -43,6 +43,7 @@ import numpy as np
 import bowsim_core
 from bowsim_core import classifier
 from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.outputs import write_text
 from bowsim_core.params import ModelParams
 from bowsim_core.schelleng_bounds import GridBounds, extract_bounds
 from bowsim_core.states import REGIME_CODE
@@ -298,7 +299,7 @@ def _parse_rows(path: Path, *, repair: bool) -> list[dict]:
     text = path.read_text()
     if repair and text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]
-        path.write_text(text)
+        write_text(path, text)
     lines = text.splitlines()
     if not lines or tuple(lines[0].split(",")) != COLUMNS:
         raise DataFileError(str(path), 1, "header must be " + ",".join(COLUMNS))
@@ -338,7 +339,7 @@ def _start_store(cfg: MapConfig, out: Path, resume: bool) -> dict[tuple[int, int
         versions = _versions()
         if meta["versions"] != versions:
             meta.setdefault("resumed_with_versions", []).append(versions)
-            meta_path.write_text(json.dumps(meta, indent=1) + "\n")
+            write_text(meta_path, json.dumps(meta, indent=1) + "\n")
             print(f"warning: resuming {out} with different software versions: {versions}",
                   file=sys.stderr)
         done = {}
@@ -349,8 +350,8 @@ def _start_store(cfg: MapConfig, out: Path, resume: bool) -> dict[tuple[int, int
     meta = {"format": FORMAT, "config": _jsonable(cfg.identity()),
             "classifier": _jsonable(_classifier_settings()), "versions": _versions(),
             "created_unix": time.time()}
-    meta_path.write_text(json.dumps(meta, indent=1) + "\n")
-    cells_path.write_text(",".join(COLUMNS) + "\n")
+    write_text(meta_path, json.dumps(meta, indent=1) + "\n")
+    write_text(cells_path, ",".join(COLUMNS) + "\n")
     return {}
 
 
@@ -545,8 +546,7 @@ class SchellengMap:
 
     def write_csv(self, path: str | os.PathLike) -> None:
         """Write the table (header ``COLUMNS``)."""
-        Path(path).write_text(",".join(COLUMNS) + "\n"
-                              + "".join(_format_row(r) for r in self.rows))
+        write_text(path, ",".join(COLUMNS) + "\n" + "".join(_format_row(r) for r in self.rows))
 
 
 def load_map(out_dir: str | os.PathLike) -> SchellengMap:

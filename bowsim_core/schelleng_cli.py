@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from bowsim_core.errors import ParameterError
+from bowsim_core.outputs import InputPath, OutputPath, write_text
 
 DEFAULT_OUT = Path("schelleng_out")
 
@@ -57,9 +58,9 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--v-b", type=float, default=0.05, help="bow speed m/s (default 0.05)")
     parser.add_argument("--check-halves", action="store_true",
                         help="classifier stationarity check (two halves must agree)")
-    parser.add_argument("--params", metavar="YAML",
+    parser.add_argument("--params", type=InputPath, metavar="YAML",
                         help="base model parameters (the preset sets the feature toggles)")
-    parser.add_argument("--out", type=Path,
+    parser.add_argument("--out", type=OutputPath,
                         help="output directory (default schelleng_out/<preset>[_fs_off])")
     parser.add_argument("--workers", type=int,
                         help="local processes or LocalCluster workers (default: every core; "
@@ -194,7 +195,7 @@ def _reproduce(args) -> int:
     bad = [n for n in names if n not in PRESETS]
     if bad:
         raise ParameterError("--reproduce", bad[0], "M1..M5 or 'all'")
-    root = args.out or DEFAULT_OUT
+    root = Path(args.out or DEFAULT_OUT)
     needed = sorted(set(names) | {"M1"} | {BASELINES[n] for n in names if n in BASELINES})
     maps, walls = {}, {}
     for name in needed:
@@ -220,8 +221,8 @@ def _reproduce(args) -> int:
             diff = int((base.codes != smap.codes).sum())
             s["changed_vs_baseline"] = {"baseline": BASELINES[name], "cells": diff}
             changed = f"{diff} vs {BASELINES[name]}"
-        (out / "summary.json").write_text(json.dumps(s, indent=1) + "\n")
-        (out / "summary.md").write_text(summary_markdown(s, walls[name]))
+        write_text(out / "summary.json", json.dumps(s, indent=1) + "\n")
+        write_text(out / "summary.md", summary_markdown(s, walls[name]))
         print(summary_markdown(s, walls[name]))
         rig = (f"{s['f_max_vs_rigid_within_one_step']}/{s['f_max_vs_rigid_columns']}"
                if "f_max_vs_rigid_columns" in s else "—")
@@ -229,7 +230,7 @@ def _reproduce(args) -> int:
                      f"{s['helmholtz']} | {s['alf']} | {_fmt(s['f_max_slope'], '.2f')} | "
                      f"{_fmt(s['f_min_slope'], '.2f')} | {rig} | {changed or '—'} |")
     report = root / ("reproduce.md" if args.forward_slip == "on" else "reproduce_fs_off.md")
-    report.write_text("\n".join(table) + "\n")
+    write_text(report, "\n".join(table) + "\n")
     print("\n".join(table))
     print(f"wrote {report} and per-map figures and summaries under {root}")
     return 0
@@ -244,7 +245,7 @@ def run(args) -> int:
         return _reproduce(args)
     if args.compare:
         a, b = (load_map(d) for d in args.compare)
-        stem = (args.out or Path(args.compare[1])) / f"compare_{Path(args.compare[0]).name}"
+        stem = Path(args.out or args.compare[1]) / f"compare_{Path(args.compare[0]).name}"
         paths = plot_compare(a, b, stem, names=tuple(Path(d).name for d in args.compare))
         print("\n".join(str(p) for p in paths))
         return 0
@@ -253,7 +254,7 @@ def run(args) -> int:
         paths = plot_map(smap, Path(args.plot) / "schelleng")
         print("\n".join(str(p) for p in paths))
         return 0
-    out = args.out or _map_dir(DEFAULT_OUT, args.preset, args)
+    out = Path(args.out) if args.out else _map_dir(DEFAULT_OUT, args.preset, args)
     smap, wall = _run_one(args, args.preset, out, args.resume)
     if not smap.complete:
         print(f"{len(smap.rows)} of {smap.betas.size * smap.forces.size} cells stored in {out};"
@@ -261,8 +262,8 @@ def run(args) -> int:
         return 0
     paths = plot_map(smap, out / "schelleng", name=args.preset)
     s = summarize(smap)
-    (out / "summary.json").write_text(json.dumps(s | {"wall_s": wall}, indent=1) + "\n")
-    (out / "summary.md").write_text(summary_markdown(s, wall))
+    write_text(out / "summary.json", json.dumps(s | {"wall_s": wall}, indent=1) + "\n")
+    write_text(out / "summary.md", summary_markdown(s, wall))
     print(summary_markdown(s, wall))
     print("wrote " + ", ".join(str(p) for p in [out / "map.csv", *paths, out / "summary.md"]))
     return 0

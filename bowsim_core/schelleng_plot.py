@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from bowsim_core.outputs import atomic_output  # noqa: E402
 from bowsim_core.params import ModelParams  # noqa: E402
 from bowsim_core.schelleng import SchellengMap  # noqa: E402
 from bowsim_core.schelleng_bounds import analytic_bounds  # noqa: E402
@@ -97,8 +98,9 @@ def _save(fig, stem: str | os.PathLike) -> list[Path]:
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
     for p in paths:
-        fig.savefig(p, dpi=150, bbox_inches="tight", metadata={"Date": None}
-                    if p.suffix == ".svg" else None)
+        with atomic_output(p) as tmp:
+            fig.savefig(tmp, dpi=150, bbox_inches="tight", metadata={"Date": None}
+                        if p.suffix == ".svg" else None)
     plt.close(fig)
     return paths
 

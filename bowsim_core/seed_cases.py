@@ -20,6 +20,7 @@ import dataclasses
 
 import numpy as np
 
+from bowsim_core.outputs import OutputPath, atomic_output
 from bowsim_core.params import ModelParams
 
 __all__ = ["CASES", "run_case", "build_parser", "run"]
@@ -99,7 +100,8 @@ def _plot(name: str, blk, path: str) -> None:
     ax.set_xlabel("time in the last 25 ms (ms)")
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
 
 
@@ -110,7 +112,8 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                              "hair: beta 0.02, F 2.11 N, longitudinal hair (seed Fig. 4a)")
     parser.add_argument("--duration", type=float, default=1.0,
                         help="run length in s (default 1.0; figures use the last 40 %%)")
-    parser.add_argument("--plot", metavar="PNG", help="write a plot of the last 25 ms")
+    parser.add_argument("--plot", type=OutputPath, metavar="PNG",
+                        help="write a plot of the last 25 ms")
 
 
 def run(args: argparse.Namespace) -> int:

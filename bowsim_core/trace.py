@@ -39,6 +39,7 @@ import numpy as np
 import yaml
 from scipy import signal as sps
 
+from bowsim_core import outputs
 from bowsim_core.data import parse_number
 from bowsim_core.errors import DataFileError, ParameterError
 
@@ -259,7 +260,7 @@ def write_trace(path: str | os.PathLike, trace: VideoTrace, unit: str | None = N
               ",".join(["time", *trace.components])]
     cols = [trace.time] + [getattr(trace, c) / scale for c in trace.components]
     lines += [",".join(f"{v:.9g}" for v in row) for row in zip(*cols, strict=True)]
-    Path(path).write_text("\n".join(lines) + "\n")
+    outputs.write_text(path, "\n".join(lines) + "\n")
 
 
 def resample(t_src: np.ndarray, v_src: np.ndarray, fs_src: float, t_new: np.ndarray,

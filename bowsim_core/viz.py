@@ -33,6 +33,7 @@ import rerun.blueprint as rrb
 
 from bowsim_core.errors import DataFileError
 from bowsim_core.mcap_io import BlockSeries, RunReader
+from bowsim_core.outputs import InputPath, OutputPath, atomic_output
 
 APPLICATION_ID = "bowsim"
 SAMPLE, SIM_TIME = "sample", "sim_time"
@@ -328,13 +329,14 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
     """Convert a recorded run to an ``.rrd`` with the bowsim blueprint.
 
     The recording id is the run id, so a video trace logged by ``bowsim compare`` with the
-    same id merges with it in the viewer (§3.1).
+    same id merges with it in the viewer (§3.1). The file appears under ``rrd_path`` only
+    once complete (:func:`~bowsim_core.outputs.atomic_output`).
     """
     rrd_path = Path(rrd_path)
-    with RunReader(mcap_path) as reader:
+    with RunReader(mcap_path) as reader, atomic_output(rrd_path) as tmp:
         run_id = _run_id(reader)
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=run_id)
-        rec.save(rrd_path, default_blueprint=blueprint())
+        rec.save(tmp, default_blueprint=blueprint())
         log = RunLogger(rec, decimate=decimate)
         orbits = 0
         for topic in (STRING, BRIDGE, CONTACT, CONTROLS):  # signals first: output rate known
@@ -442,8 +444,9 @@ def print_open_command(rrd_path: str | os.PathLike) -> str:
 
 def build_parser(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bowsim rrd``."""
-    parser.add_argument("run", help="recorded run (.mcap)")
-    parser.add_argument("-o", "--output", required=True, help=".rrd file to write")
+    parser.add_argument("run", type=InputPath, help="recorded run (.mcap)")
+    parser.add_argument("-o", "--output", type=OutputPath, required=True,
+                        help=".rrd file to write")
     parser.add_argument("--decimate", type=int, default=1,
                         help="keep every N-th sample of the signal series (default 1: all)")
 
