@@ -785,10 +785,28 @@ def _player_data(script: _Script, node: _Y, base_dir, policy: BadInputPolicy) ->
         mapping = CsvMapping(**{r: n.value for r, n in cols.items()}, units=units, **kwargs)
     except (TypeError, ValueError) as exc:
         raise script.error(node.line, f"player_data: {exc}") from None
-    path = Path(file_node.value)
-    if not path.is_absolute() and base_dir is not None:
-        path = Path(base_dir) / path
-    return load_player_csv(path, mapping, script.r, smoothing, policy)
+    return load_player_csv(_player_file(file_node.value, base_dir), mapping, script.r,
+                           smoothing, policy)
+
+
+def _player_file(name: str, base_dir) -> Path:
+    path = Path(name)
+    return Path(base_dir) / path if not path.is_absolute() and base_dir is not None else path
+
+
+def gesture_files(path: str | Path) -> list[Path]:
+    """The files a gesture reads: ``path``, plus the CSV of a ``player_data`` reference
+    (resolved as :func:`load_gesture` does). For provenance hashes; a file that does not
+    parse is listed alone (loading it reports the error)."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return [path]
+    ref = doc.get("player_data") if isinstance(doc, dict) else None
+    if isinstance(ref, dict) and isinstance(ref.get("file"), str):
+        return [path, _player_file(ref["file"], path.parent)]
+    return [path]
 
 
 def load_player_csv(path: str | Path, mapping: CsvMapping,

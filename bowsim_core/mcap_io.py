@@ -8,22 +8,29 @@ never from rclpy.
 * :func:`topic_type_hash` reads the RIHS01 hash (§1.4).
 * :class:`OfferedQos` and :func:`offered_qos_yaml` give the ``offered_qos_profiles`` channel
   metadata as a YAML list in the Jazzy (v9) string form (§1.3).
-* :class:`McapRunWriter` writes raw CDR bytes: profile ``ros2``, zstd chunks, statistics and
-  indexes, ``log_time`` = sim time of the block (read from the header stamp in the raw bytes),
-  ``publish_time`` = wall clock, and a ``bowsim`` provenance metadata record (§1.6).
+* :class:`McapRunWriter` writes raw CDR bytes as rosbag2 does: profile ``ros2``, zstd chunks,
+  statistics and indexes, ``log_time`` = receive time (non-decreasing in file order),
+  ``publish_time`` = the source's stamp (the header stamp in the raw bytes), and the
+  ``rosbag2`` record (§1.1, §1.5) at open and again at close. The run's provenance (the
+  ``bowsim`` record) is written at open and whenever it grows, so a file cut short by
+  ``kill -9`` still says what produced it; the end-of-run counters follow at close
+  (``bowsim_run_end``).
 * :class:`RunReader` reads a run back: contiguous numpy arrays per signal, with gaps reported.
   Decoding uses :class:`CdrDecoder` (``np.frombuffer`` on the CDR layout, no rclpy).
 * :func:`recover` rewrites a truncated or corrupt file (e.g. after ``kill -9``) keeping every
   complete chunk; it is the ``bowsim recover`` subcommand.
 
-Times are integer nanoseconds; sim time starts at 0 (shown as 1970 by tools, see §2.6).
+Times are integer nanoseconds; sim time starts at 0 (shown as 1970 by tools, see §2.6). Readers
+that need sim time use ``publish_time`` or the message stamp, never ``log_time``.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
+import platform
 import re
 import struct
 import subprocess
@@ -31,10 +38,12 @@ import sys
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from importlib import metadata as _dist
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+import yaml
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
@@ -49,6 +58,11 @@ PROFILE = "ros2"
 SCHEMA_ENCODING = "ros2msg"
 MESSAGE_ENCODING = "cdr"
 PROVENANCE_RECORD = "bowsim"
+RUN_END_RECORD = "bowsim_run_end"
+ROSBAG2_RECORD = "rosbag2"
+#: Distributions whose versions go into the provenance (the PyPI names).
+VERSIONED_DISTRIBUTIONS = ("numpy", "numba", "scipy", "mcap", "mcap-ros2-support",
+                           "ros-rclpy", "rerun-sdk", "pyyaml")
 LIBRARY = f"bowsim-recorder/{bowsim_core.__version__}"
 
 # ---------------------------------------------------------------------------------------------
@@ -417,6 +431,22 @@ def git_revision(path: str | os.PathLike | None = None) -> str:
     return rev + ("+dirty" if dirty.strip() else "")
 
 
+def software_versions() -> dict[str, str]:
+    """Versions of Python, bowsim and the packages a recording depends on."""
+    out = {"python": platform.python_version(), "bowsim": bowsim_core.__version__}
+    for dist in VERSIONED_DISTRIBUTIONS:
+        try:
+            out[dist] = _dist.version(dist)
+        except _dist.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 hex digest of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def provenance_from_run_config(cfg: dict[str, Any]) -> dict[str, str]:
     """The ``bowsim`` record entries carried by a decoded ``bowsim_msgs/RunConfig``."""
     return {
@@ -434,6 +464,53 @@ def provenance_from_run_config(cfg: dict[str, Any]) -> dict[str, str]:
 
 
 # ---------------------------------------------------------------------------------------------
+# The rosbag2 metadata record (ros-integration.md §1.5)
+
+
+@dataclass(frozen=True)
+class BagTopic:
+    """One topic of the ``rosbag2`` record: channel metadata as written, and its count."""
+
+    name: str
+    type_name: str
+    offered_qos_profiles: str    # the channel's YAML string
+    type_hash: str
+    message_count: int
+
+
+def rosbag2_record(file_name: str, topics: Sequence[BagTopic], start_ns: int, end_ns: int,
+                   custom_data: dict[str, str]) -> dict[str, str]:
+    """The ``rosbag2`` metadata record: ``serialized_metadata`` = bag metadata version 9.
+
+    ``offered_qos_profiles`` is a YAML sequence inside it (v9), while the channel metadata
+    keeps the string form; ``custom_data`` carries string values only.
+    """
+    count = sum(t.message_count for t in topics)
+    duration = max(0, end_ns - start_ns)
+    doc = {
+        "version": 9,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start_ns},
+        "message_count": count,
+        "topics_with_message_count": [{
+            "topic_metadata": {
+                "name": t.name, "type": t.type_name, "serialization_format": MESSAGE_ENCODING,
+                "offered_qos_profiles": yaml.safe_load(t.offered_qos_profiles) or [],
+                "type_description_hash": t.type_hash},
+            "message_count": t.message_count} for t in topics],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [file_name],
+        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start_ns},
+                   "duration": {"nanoseconds": duration}, "message_count": count}],
+        "custom_data": {str(k): str(v) for k, v in custom_data.items()},
+        "ros_distro": "jazzy",
+    }
+    return {"serialized_metadata": yaml.safe_dump(doc, sort_keys=False)}
+
+
+# ---------------------------------------------------------------------------------------------
 # Writer
 
 
@@ -444,7 +521,7 @@ class TopicStats:
     type_name: str
     messages: int = 0
     last_log_time: int = -1
-    log_time_adjusted: int = 0   # stamps that were not strictly increasing and were bumped
+    log_time_adjusted: int = 0   # receive times moved forward: the clock went backwards
     next_sample: int | None = None
     gaps: int = 0                # discontinuities in first_sample (lost blocks)
     missing_samples: int = 0
@@ -455,14 +532,19 @@ class TopicStats:
 class McapRunWriter:
     """Write one run as a flat rosbag2-compatible ``.mcap`` from raw CDR bytes.
 
-    ``log_time`` = the header stamp (sim time of the first sample), forced strictly increasing
-    per topic; ``publish_time`` = wall clock (``time.time_ns()``) unless given (§1.6).
-    :meth:`finish` writes the ``bowsim`` provenance record, the summary, statistics and
-    indexes; it is idempotent and also runs on ``with`` exit.
+    ``log_time`` = the receive time given to :meth:`write` (default the wall clock), made
+    strictly increasing in file order (+1 ns where the clock stood still; a clock that went
+    backwards is counted in ``log_time_adjusted``); ``publish_time`` = the message's header
+    stamp, or ``log_time`` for types without one (§1.1, §1.6). At open the writer writes the
+    ``rosbag2`` record and the ``bowsim`` provenance record and flushes them to the file;
+    :meth:`update_provenance` writes the grown provenance at once. :meth:`finish` adds the
+    end-of-run counters (``bowsim_run_end``), the final ``rosbag2`` record, the summary,
+    statistics and indexes; it is idempotent and also runs on ``with`` exit.
 
     :param output: path or binary file object (e.g. ``io.BytesIO``).
     :param chunk_size: uncompressed chunk size [bytes].
     :param compression: ``"zstd"``, ``"lz4"`` or ``"none"``.
+    :param provenance: entries for the ``bowsim`` record written at open.
     """
 
     def __init__(self, output: str | os.PathLike | IO[bytes], *, chunk_size: int = 1 << 20,
@@ -474,40 +556,52 @@ class McapRunWriter:
         if isinstance(output, (str, os.PathLike)):
             self._file: IO[bytes] | None = open(output, "wb")  # noqa: SIM115 (closed in finish)
             stream: IO[bytes] = self._file
+            self.file_name = Path(output).name
         else:
             self._file, stream = None, output
+            self.file_name = ""
         self._writer = Writer(stream, chunk_size=chunk_size, compression=comp[compression])
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._channel_meta: dict[str, dict[str, str]] = {}
         self._stamped: dict[str, bool] = {}
         self._block: dict[str, tuple[CdrDecoder, int, str] | None] = {}
         self.topics: dict[str, TopicStats] = {}
         self.provenance: dict[str, str] = {
             "software_version": bowsim_core.__version__,
+            "software_versions": json.dumps(software_versions(), sort_keys=True),
             "git_revision": git_revision(),
             "recorder": LIBRARY,
             "wall_clock_start_ns": str(time.time_ns()),
             "sim_time_epoch": "0 (sim time in ns since the start of the simulation)",
+            "log_time": "receive time on the recorder's clock; publish_time: the message stamp",
         }
-        self.provenance.update(provenance or {})
-        self._last_log_time = 0
+        self.provenance.update({str(k): str(v) for k, v in (provenance or {}).items()})
+        self._first_log_time: int | None = None
+        self._last_receive_time = self._last_log_time = -1
         self._finished = False
+        self._write_start_records()
+
+    def _write_start_records(self) -> None:
+        """``rosbag2`` (no messages yet) and ``bowsim`` records, flushed to the file at once."""
+        start = int(self.provenance["wall_clock_start_ns"])
+        self._writer.add_metadata(ROSBAG2_RECORD, rosbag2_record(
+            self.file_name, [], start, start, self.provenance))
+        self._write_provenance()
+
+    def _write_provenance(self) -> None:
+        self._writer.add_metadata(PROVENANCE_RECORD, dict(self.provenance))
+        self._writer.flush()
 
     def add_topic(self, topic: str, type_name: str,
-                  offered_qos: Sequence[OfferedQos] = (), type_hash: str | None = None,
-                  stamp_is_sim_time: bool = True) -> int:
+                  offered_qos: Sequence[OfferedQos] = (), type_hash: str | None = None) -> int:
         """Register a channel (and its schema once per type); returns the channel id.
 
         :param topic: fully qualified topic name (leading ``/``).
         :param type_name: ``pkg/msg/Type``.
         :param offered_qos: QoS of the publishers seen in discovery.
         :param type_hash: ``RIHS01_...``; read from the share directory if not given.
-        :param stamp_is_sim_time: ``log_time`` is the message's header stamp (the bowsim data
-            contract). False for topics stamped by other clocks (``/diagnostics`` comes with
-            wall-clock stamps from nodes without ``use_sim_time``): their ``log_time`` is the
-            latest sim time written so far. Types without a leading header/stamp always
-            get the latter.
         """
         if not topic.startswith("/"):
             raise ValueError(f"topic = {topic!r} must be fully qualified (start with '/')")
@@ -518,37 +612,49 @@ class McapRunWriter:
             self._schemas[type_name] = self._writer.register_schema(
                 name=type_name, encoding=SCHEMA_ENCODING,
                 data=message_definition(type_name).encode("utf-8"))
+        meta = {"offered_qos_profiles": offered_qos_yaml(offered_qos),
+                "topic_type_hash": type_hash or topic_type_hash(type_name)}
         cid = self._writer.register_channel(
             topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=self._schemas[type_name],
-            metadata={"offered_qos_profiles": offered_qos_yaml(offered_qos),
-                      "topic_type_hash": type_hash or topic_type_hash(type_name)})
+            metadata=meta)
         self._channels[topic] = cid
-        self._stamped[topic] = stamp_is_sim_time and _stamp_first(type_name)
+        self._channel_meta[topic] = meta
+        self._stamped[topic] = _stamp_first(type_name)
         blk = _block_fields(type_name)
         self._block[topic] = (CdrDecoder(type_name), *blk) if blk else None
         self.topics[topic] = TopicStats(type_name)
         return cid
 
-    def write(self, topic: str, data: bytes, publish_time: int | None = None) -> int:
-        """Append one raw CDR message; returns the ``log_time`` used [ns]."""
+    def write(self, topic: str, data: bytes, receive_time: int | None = None) -> int:
+        """Append one raw CDR message; returns the ``log_time`` used [ns].
+
+        :param receive_time: when the recorder received it, on its clock [ns]; default the
+            wall clock (``time.time_ns()``).
+        """
         if self._finished:
             raise ValueError("write() after finish()")
         st = self.topics[topic]
-        log_time = stamp_ns(data) if self._stamped[topic] else self._last_log_time
-        if log_time <= st.last_log_time:  # strictly increasing per topic (§1.6, rosbag2 #2173)
-            log_time = st.last_log_time + 1
-            st.log_time_adjusted += 1
+        log_time = self._log_time(st, time.time_ns() if receive_time is None else receive_time)
         blk = self._block[topic]
         if blk is not None:
             self._check_continuity(st, blk, data)
         self._writer.add_message(
             channel_id=self._channels[topic], log_time=log_time, data=data,
-            publish_time=time.time_ns() if publish_time is None else publish_time, sequence=0)
+            publish_time=stamp_ns(data) if self._stamped[topic] else log_time, sequence=0)
         st.messages += 1
         st.last_log_time = log_time
-        if self._stamped[topic]:
-            self._last_log_time = max(self._last_log_time, log_time)
         return log_time
+
+    def _log_time(self, st: TopicStats, receive_time: int) -> int:
+        """Receive time, strictly increasing in file order (mcap doctor
+        --strict-message-order; players reorder equal times, rosbag2 #2173)."""
+        if self._first_log_time is None:
+            self._first_log_time = receive_time
+        elif receive_time < self._last_receive_time:
+            st.log_time_adjusted += 1
+        self._last_receive_time = receive_time
+        self._last_log_time = max(receive_time, self._last_log_time + 1)
+        return self._last_log_time
 
     @staticmethod
     def _check_continuity(st: TopicStats, blk: tuple[CdrDecoder, int, str], data: bytes) -> None:
@@ -566,26 +672,54 @@ class McapRunWriter:
         st.next_sample = first + n
 
     def update_provenance(self, entries: dict[str, str]) -> None:
-        """Add entries to the ``bowsim`` metadata record written by :meth:`finish`."""
-        self.provenance.update({str(k): str(v) for k, v in entries.items()})
+        """Add entries to the provenance; if that changes it, write the ``bowsim`` record
+        again at once (readers take the last one)."""
+        new = {str(k): str(v) for k, v in entries.items()}
+        if self._finished or all(self.provenance.get(k) == v for k, v in new.items()):
+            return
+        self.provenance.update(new)
+        self._write_provenance()
+
+    def flush(self) -> None:
+        """End the open chunk and flush the file: a crash (``kill -9``) then loses nothing
+        written so far."""
+        if not self._finished:
+            self._writer.flush()
 
     @property
     def dropped_blocks(self) -> int:
         """Blocks missing from the block topics (first_sample discontinuities)."""
         return sum(st.dropped_blocks for st in self.topics.values())
 
+    def _run_end_record(self) -> dict[str, str]:
+        """The ``bowsim_run_end`` record: what the writer counted over the run."""
+        return {
+            "wall_clock_end_ns": str(time.time_ns()),
+            "messages": str(sum(s.messages for s in self.topics.values())),
+            "dropped_blocks": str(self.dropped_blocks),
+            "topics": json.dumps({
+                t: {"type": s.type_name, "messages": s.messages, "gaps": s.gaps,
+                    "missing_samples": s.missing_samples, "resets": s.resets,
+                    "log_time_adjusted": s.log_time_adjusted} for t, s in self.topics.items()}),
+        }
+
+    def _bag_topics(self) -> list[BagTopic]:
+        return [BagTopic(t, s.type_name, self._channel_meta[t]["offered_qos_profiles"],
+                         self._channel_meta[t]["topic_type_hash"], s.messages)
+                for t, s in self.topics.items()]
+
     def finish(self) -> None:
-        """Write provenance, summary, statistics and footer; close a file opened here."""
+        """Write the run-end counters, the final ``rosbag2`` record, summary, statistics and
+        footer; close a file opened here."""
         if self._finished:
             return
         self._finished = True
-        prov = dict(self.provenance)
-        prov["wall_clock_end_ns"] = str(time.time_ns())
-        prov["topics"] = json.dumps({
-            t: {"type": s.type_name, "messages": s.messages, "gaps": s.gaps,
-                "missing_samples": s.missing_samples, "resets": s.resets,
-                "log_time_adjusted": s.log_time_adjusted} for t, s in self.topics.items()})
-        self._writer.add_metadata(PROVENANCE_RECORD, prov)
+        self._writer.add_metadata(RUN_END_RECORD, self._run_end_record())
+        first = (int(self.provenance["wall_clock_start_ns"]) if self._first_log_time is None
+                 else self._first_log_time)
+        self._writer.add_metadata(ROSBAG2_RECORD, rosbag2_record(
+            self.file_name, self._bag_topics(), first, max(self._last_log_time, first),
+            self.provenance))
         self._writer.finish()
         if self._file is not None:
             self._file.close()
@@ -839,10 +973,12 @@ def recover(source: str | os.PathLike | IO[bytes], output: str | os.PathLike | I
             ) -> RecoveryReport:
     """Copy every complete, CRC-valid chunk of a damaged run into a new, finalised file.
 
-    Schemas, channels (with their metadata) and metadata records are carried over; a
-    ``bowsim_recovery`` metadata record says what was lost. A path ``output`` appears only
-    once complete. Raises :class:`DataFileError` if the source is not an MCAP file at all or
-    holds no complete chunk.
+    Schemas, channels (with their metadata) and metadata records (the provenance written at
+    open among them) are carried over, the ``rosbag2`` record is rebuilt for what was kept,
+    and a ``bowsim_recovery`` record says what was lost. A file whose metadata survived but
+    no chunk is recovered with 0 messages. A path ``output`` appears only once complete.
+    Raises :class:`DataFileError` if the source is not an MCAP file or holds neither a
+    complete chunk nor metadata.
     """
     src = open(source, "rb") if isinstance(source, (str, os.PathLike)) else source  # noqa: SIM115
     rep = RecoveryReport()
@@ -876,18 +1012,19 @@ def recover(source: str | os.PathLike | IO[bytes], output: str | os.PathLike | I
     finally:
         if isinstance(source, (str, os.PathLike)):
             src.close()
-    if not kept:
-        raise DataFileError(source, None, f"no complete chunk with messages could be recovered "
-                            f"({rep.summary()})")
+    if not kept and not metadata:
+        raise DataFileError(source, None, f"no complete chunk with messages and no metadata "
+                            f"could be recovered ({rep.summary()})")
     if isinstance(output, (str, os.PathLike)):
         with atomic_output(output) as tmp, open(tmp, "wb") as dst:
-            _write_recovered(dst, str(source), schemas, channels, metadata, kept, rep)
+            _write_recovered(dst, Path(output).name, str(source), schemas, channels, metadata,
+                             kept, rep)
     else:
-        _write_recovered(output, str(source), schemas, channels, metadata, kept, rep)
+        _write_recovered(output, "", str(source), schemas, channels, metadata, kept, rep)
     return rep
 
 
-def _write_recovered(dst: IO[bytes], source: str, schemas: dict[int, Schema],
+def _write_recovered(dst: IO[bytes], file_name: str, source: str, schemas: dict[int, Schema],
                      channels: dict[int, Channel], metadata: list[Metadata],
                      kept: list[Message], rep: RecoveryReport) -> None:
     w = Writer(dst, compression=CompressionType.ZSTD)
@@ -898,19 +1035,33 @@ def _write_recovered(dst: IO[bytes], source: str, schemas: dict[int, Schema],
         if c.schema_id in sid:
             cid[k] = w.register_channel(c.topic, c.message_encoding, sid[c.schema_id],
                                         dict(c.metadata))
-    kept.sort(key=lambda m: m.log_time)
-    for m in kept:
-        if m.channel_id not in cid:
-            rep.orphan_messages += 1
-            continue
-        w.add_message(cid[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
-        rep.messages += 1
+    kept.sort(key=lambda m: m.log_time)  # stable: file order where log times are equal
+    orphans = [m for m in kept if m.channel_id not in cid]
+    kept = [m for m in kept if m.channel_id in cid]
+    rep.orphan_messages, rep.messages = len(orphans), len(kept)
+    # the layout of a recorder's file: rosbag2 and provenance first, counters and rosbag2 last
+    provenance: dict[str, str] = {}
     for md in metadata:
-        w.add_metadata(md.name, dict(md.metadata))
+        if md.name == PROVENANCE_RECORD:
+            provenance = dict(md.metadata)
+    start = kept[0].log_time if kept else int(provenance.get("wall_clock_start_ns", 0))
+    topics = [BagTopic(channels[k].topic, schemas[channels[k].schema_id].name,
+                       channels[k].metadata.get("offered_qos_profiles", "[]"),
+                       channels[k].metadata.get("topic_type_hash", ""),
+                       sum(1 for m in kept if m.channel_id == k)) for k in cid]
+    bag = rosbag2_record(file_name, topics, start, kept[-1].log_time if kept else start,
+                         provenance)
+    w.add_metadata(ROSBAG2_RECORD, bag)
+    for md in metadata:
+        if md.name != ROSBAG2_RECORD:  # rebuilt for what was kept
+            w.add_metadata(md.name, dict(md.metadata))
+    for m in kept:
+        w.add_message(cid[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
     w.add_metadata("bowsim_recovery", {
         "source": source, "summary": rep.summary(),
         "messages": str(rep.messages), "chunks": str(rep.chunks),
         "bad_chunks": str(rep.bad_chunks)})
+    w.add_metadata(ROSBAG2_RECORD, bag)
     w.finish()
 
 

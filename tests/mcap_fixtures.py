@@ -8,18 +8,27 @@ have recognisable shapes; no simulator is needed.
 
 from __future__ import annotations
 
+import io
+import os
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
+import yaml
 from bowsim_nodes.qos import TOPICS
 from bowsim_nodes.recorder_node import offered_qos
+from mcap.reader import make_reader
+from mcap.records import Chunk, Message, Metadata
+from mcap.stream_reader import StreamReader, breakup_chunk
 from rclpy.serialization import serialize_message
 
-from bowsim_core.mcap_io import McapRunWriter
+from bowsim_core.mcap_io import McapRunWriter, stamp_ns
 from bowsim_core.trace import helmholtz_velocity
 from bowsim_nodes import messages
 
 FS = 44100.0
+#: Receive time of message i of :func:`write_run`: ``RECEIVED_AT + i`` [ns] (a wall clock).
+RECEIVED_AT = 1_700_000_000_000_000_000
 BLOCK = 441
 F0 = 146.8
 L = 0.69
@@ -142,6 +151,68 @@ def write_run(output, n_blocks: int = 30, skip: tuple[int, ...] = (), **kw):
             w.add_topic(topic, type_name, [replace(offered_qos(qos), history="unknown", depth=0)])
     sent = [(t, serialize_message(m)) for t, m in graph_messages(n_blocks, skip)]
     for i, (topic, data) in enumerate(sent):
-        w.write(topic, data, publish_time=1_700_000_000_000_000_000 + i)
+        w.write(topic, data, receive_time=RECEIVED_AT + i)
     w.finish()
     return w, sent
+
+
+#: Keys of rosbag2's version-9 bag metadata (ros-integration.md §1.5).
+ROSBAG2_KEYS = ("version", "storage_identifier", "duration", "starting_time", "message_count",
+                "topics_with_message_count", "compression_format", "compression_mode",
+                "relative_file_paths", "files", "custom_data", "ros_distro")
+
+
+def check_rosbag2_conventions(source) -> dict[str, list[dict]]:
+    """Read a recording back and check it is written as rosbag2 writes MCAP (§1.1):
+    ``log_time`` (receive time) non-decreasing in file order, ``publish_time`` = the stamp,
+    a complete v9 ``rosbag2`` record before the first chunk and again, with the counts of
+    the Statistics record, at the end; the ``bowsim`` provenance before the first chunk.
+
+    :param source: path or bytes of a finalised file.
+    :returns: every metadata record by name, in file order.
+    """
+    data = source if isinstance(source, bytes) else Path(source).read_bytes()
+    records: dict[str, list[dict]] = {}
+    before_chunks: set[str] = set()
+    seen_chunk = False
+    last = -1
+    for rec in StreamReader(io.BytesIO(data), emit_chunks=True).records:
+        if isinstance(rec, Metadata):
+            records.setdefault(rec.name, []).append(dict(rec.metadata))
+            if not seen_chunk:
+                before_chunks.add(rec.name)
+        elif isinstance(rec, Chunk):
+            seen_chunk = True
+            for m in breakup_chunk(rec):
+                if isinstance(m, Message):
+                    assert m.log_time >= last, (m.log_time, last)
+                    assert m.publish_time == stamp_ns(m.data)
+                    last = m.log_time
+    assert {"rosbag2", "bowsim"} <= before_chunks, before_chunks
+    assert len(records["rosbag2"]) >= 2
+    summary = make_reader(io.BytesIO(data)).get_summary()
+    stats = summary.statistics
+    counts = {c.topic: stats.channel_message_counts.get(c.id, 0)
+              for c in summary.channels.values()}
+    bag = yaml.safe_load(records["rosbag2"][-1]["serialized_metadata"])
+    assert tuple(bag) == ROSBAG2_KEYS
+    assert bag["version"] == 9 and bag["storage_identifier"] == "mcap"
+    assert bag["ros_distro"] == "jazzy" and bag["compression_format"] == ""
+    assert bag["message_count"] == stats.message_count == sum(counts.values())
+    assert bag["starting_time"]["nanoseconds_since_epoch"] == stats.message_start_time
+    assert bag["duration"]["nanoseconds"] == stats.message_end_time - stats.message_start_time
+    assert {t["topic_metadata"]["name"]: t["message_count"]
+            for t in bag["topics_with_message_count"]} == counts
+    channels = {c.topic: c for c in summary.channels.values()}
+    for t in bag["topics_with_message_count"]:
+        meta, ch = t["topic_metadata"], channels[t["topic_metadata"]["name"]]
+        assert meta["type"] == summary.schemas[ch.schema_id].name
+        assert meta["serialization_format"] == "cdr"
+        assert meta["offered_qos_profiles"] == yaml.safe_load(
+            ch.metadata["offered_qos_profiles"])  # a sequence in v9, a string in the channel
+        assert meta["type_description_hash"] == ch.metadata["topic_type_hash"]
+    assert bag["files"][0]["message_count"] == stats.message_count
+    assert all(isinstance(v, str) for v in bag["custom_data"].values())
+    if not isinstance(source, bytes):
+        assert bag["relative_file_paths"] == [os.path.basename(source)]
+    return records

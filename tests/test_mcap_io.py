@@ -1,5 +1,6 @@
 """MCAP round trips in memory (ros-integration.md §1.14): every record field, rosbag2's schema
-text, QoS YAML, type hash, log/publish times, statistics; damaged files and recovery."""
+text, QoS YAML, type hash, log/publish times, statistics, the rosbag2 and provenance records;
+damaged files and recovery."""
 
 from __future__ import annotations
 
@@ -17,7 +18,14 @@ from bowsim_nodes.qos import TOPICS  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from mcap.records import Chunk  # noqa: E402
 from mcap.stream_reader import StreamReader, breakup_chunk  # noqa: E402
-from mcap_fixtures import BLOCK, FS, helmholtz_block, write_run  # noqa: E402
+from mcap_fixtures import (  # noqa: E402
+    BLOCK,
+    FS,
+    RECEIVED_AT,
+    check_rosbag2_conventions,
+    helmholtz_block,
+    write_run,
+)
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
@@ -125,23 +133,63 @@ def test_round_trip_every_field(run_bytes):
         assert by_topic[topic] == sum(1 for t, _ in sent if t == topic)
     assert st.schema_count == len(summary.schemas) and st.chunk_count == len(summary.chunk_indexes)
     assert summary.chunk_indexes and all(ci.compression == "zstd" for ci in summary.chunk_indexes)
-    # messages: bytes unchanged, log_time = header stamp strictly increasing, publish_time kept
+    # messages: bytes unchanged, log_time = receive time, publish_time = the header stamp
     got = list(r.iter_decoded_messages(log_time_order=False))
     assert [(c.topic, m.data) for _, c, m, _ in got] == sent
-    last: dict[str, int] = {}
     for i, (_schema, c, m, dec) in enumerate(got):
-        assert m.publish_time == 1_700_000_000_000_000_000 + i and m.sequence == 0
+        assert m.log_time == RECEIVED_AT + i and m.sequence == 0
         stamp = dec.clock if c.topic == "/clock" else dec.header.stamp
-        assert m.log_time == stamp.sec * 10**9 + stamp.nanosec
-        assert m.log_time > last.get(c.topic, -1)
-        last[c.topic] = m.log_time
-    assert st.message_start_time == 0 and st.message_end_time == max(last.values())
-    # provenance record
+        assert m.publish_time == stamp.sec * 10**9 + stamp.nanosec
+    assert (st.message_start_time, st.message_end_time) == (RECEIVED_AT,
+                                                            RECEIVED_AT + len(sent) - 1)
+    # provenance at open, counters at close
     meta = {m.name: m.metadata for m in r.iter_metadata()}
     prov = meta["bowsim"]
     assert prov["software_version"] == "0.1.0" and prov["git_revision"]
-    assert json.loads(prov["topics"])["/sim/bridge"]["gaps"] == 1
+    versions = json.loads(prov["software_versions"])
+    assert versions["bowsim"] == "0.1.0" and versions["mcap"] == "1.6.0"
+    end = json.loads(meta["bowsim_run_end"]["topics"])
+    assert end["/sim/bridge"]["gaps"] == 1 and meta["bowsim_run_end"]["dropped_blocks"] == "4"
     assert w.topics["/sim/bridge"].dropped_blocks == 1 and w.dropped_blocks == 4  # 4 block topics
+
+
+def test_rosbag2_record_at_open_and_close(run_bytes):
+    data, w, sent = run_bytes
+    records = check_rosbag2_conventions(data)
+    assert [r["software_version"] for r in records["bowsim"]] == ["0.1.0"]
+    opened, closed = (yaml.safe_load(r["serialized_metadata"]) for r in records["rosbag2"])
+    assert opened["message_count"] == 0 and opened["topics_with_message_count"] == []
+    assert closed["message_count"] == len(sent)
+    bridge = next(t for t in closed["topics_with_message_count"]
+                  if t["topic_metadata"]["name"] == "/sim/bridge")
+    assert bridge["message_count"] == 29
+    assert bridge["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "reliable"
+    assert closed["custom_data"]["git_revision"] == w.provenance["git_revision"]
+
+
+def test_provenance_is_on_disk_from_the_start(tmp_path):
+    """Before any message (as after a kill -9 early in a run), the file holds the header, the
+    rosbag2 record and the provenance; a grown provenance is written at once."""
+    path = tmp_path / "run.mcap"
+    w = mcap_io.McapRunWriter(path, provenance={"gesture_files": '["g.yaml"]'})
+    head = path.read_bytes()
+    w.update_provenance({"run_id": "r1"})
+    w.update_provenance({"run_id": "r1"})  # unchanged: not written again
+    grown = path.read_bytes()
+    recs = []
+    with pytest.raises(Exception):  # noqa: B017,PT011 (no footer yet: reading runs off the end)
+        for rec in StreamReader(io.BytesIO(grown)).records:
+            recs += [rec] if type(rec).__name__ == "Metadata" else []
+    assert [r.name for r in recs] == ["rosbag2", "bowsim", "bowsim"]
+    assert recs[1].metadata["gesture_files"] == '["g.yaml"]' and len(grown) > len(head)
+    assert recs[2].metadata["run_id"] == "r1"
+    rep = mcap_io.recover(path, tmp_path / "fixed.mcap")
+    assert rep.messages == 0 and rep.truncated_at is not None
+    with mcap_io.RunReader(tmp_path / "fixed.mcap") as r:
+        meta = r.metadata()
+        assert meta["bowsim"]["run_id"] == "r1" and meta["bowsim"]["gesture_files"]
+        assert yaml.safe_load(meta["rosbag2"]["serialized_metadata"])["message_count"] == 0
+    w.finish()
 
 
 def _same(ours, *refs):
@@ -203,7 +251,7 @@ def test_reader_arrays_contiguous_with_gaps(run_bytes):
         assert g.sample_rate == 1000.0 and g.n_samples == 300 and len(g.gaps) == 1
         lab = r.table("/classifier/regime")
         assert list(np.unique(lab["regime"])) == [0, 1]
-        assert (lab["log_time"] == lab["stamp_ns"]).all()
+        assert (lab["publish_time"] == lab["stamp_ns"]).all()
         assert r.message_count("/sim/bridge") == 29
         with pytest.raises(DataFileError, match="no topic"):
             r.signals("/nope")
@@ -211,14 +259,16 @@ def test_reader_arrays_contiguous_with_gaps(run_bytes):
             r.signals("/classifier/regime")
 
 
-def test_strictly_increasing_log_time_on_equal_stamps():
+def test_log_time_strictly_increasing_in_file_order():
     from bowsim_nodes import messages
 
     buf = io.BytesIO()
     w = mcap_io.McapRunWriter(buf)
     w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
-    times = [w.write("/clock", serialize_message(messages.clock_msg(5))) for _ in range(3)]
-    assert times == [5, 6, 7] and w.topics["/clock"].log_time_adjusted == 2
+    data = serialize_message(messages.clock_msg(5))
+    times = [w.write("/clock", data, receive_time=t) for t in (100, 100, 100, 50, 200)]
+    assert times == [100, 101, 102, 103, 200]  # a still clock: +1 ns; one going back: counted
+    assert w.topics["/clock"].log_time_adjusted == 1
     with pytest.raises(ValueError, match="fully qualified"):
         w.add_topic("clock2", "rosgraph_msgs/msg/Clock")
     w.finish()
@@ -227,7 +277,7 @@ def test_strictly_increasing_log_time_on_equal_stamps():
         w.write("/clock", serialize_message(messages.clock_msg(9)))
 
 
-def test_wall_clock_stamped_topic_is_logged_at_sim_time():
+def test_publish_time_is_the_stamp_of_any_clock():
     from diagnostic_msgs.msg import DiagnosticArray
 
     from bowsim_nodes import messages
@@ -235,17 +285,18 @@ def test_wall_clock_stamped_topic_is_logged_at_sim_time():
     buf = io.BytesIO()
     w = mcap_io.McapRunWriter(buf)
     w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
-    w.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", stamp_is_sim_time=False)
+    w.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
     diag = DiagnosticArray()
     diag.header.stamp = messages.time_msg(1_797_000_000 * 10**9)  # a wall-clock stamp
-    w.write("/clock", serialize_message(messages.clock_msg(250_000_000)))
-    assert w.write("/diagnostics", serialize_message(diag)) == 250_000_000
-    assert w.write("/diagnostics", serialize_message(diag)) == 250_000_001
-    w.write("/clock", serialize_message(messages.clock_msg(260_000_000)))
+    w.write("/clock", serialize_message(messages.clock_msg(250_000_000)), receive_time=10)
+    w.write("/diagnostics", serialize_message(diag), receive_time=20)
     w.finish()
     buf.seek(0)
-    st = mcap_io.RunReader(buf).summary.statistics
-    assert (st.message_start_time, st.message_end_time) == (250_000_000, 260_000_000)
+    with mcap_io.RunReader(buf) as r:
+        got = [(m.log_time, m.publish_time) for _, m in r.iter_raw()]
+        assert got == [(10, 250_000_000), (20, 1_797_000_000 * 10**9)]
+        assert (r.summary.statistics.message_start_time,
+                r.summary.statistics.message_end_time) == (10, 20)
 
 
 def _chunks_with_end_offsets(data: bytes):
@@ -282,6 +333,7 @@ def test_truncated_file_gives_clear_error_and_recovery_keeps_complete_chunks(chu
     with mcap_io.RunReader(out) as r:
         assert r.summary.statistics.message_count == expected
         assert r.metadata()["bowsim_recovery"]["messages"] == str(expected)
+        assert r.metadata()["bowsim"]["software_version"] == "0.1.0"  # written at open
         assert r.signals("/sim/bridge").gaps == []
         assert "offered_qos_profiles" in r.channel("/sim/bridge").metadata
 
@@ -302,7 +354,7 @@ def test_corrupt_chunk_is_dropped_by_recovery(chunked_run):
 def test_not_mcap_and_empty_recovery_errors(tmp_path):
     with pytest.raises(DataFileError, match="not an MCAP file"):
         mcap_io.recover(io.BytesIO(b"hello world, not mcap"), io.BytesIO())
-    with pytest.raises(DataFileError, match="no complete chunk"):
+    with pytest.raises(DataFileError, match="no complete chunk with messages and no metadata"):
         mcap_io.recover(io.BytesIO(b"\x89MCAP0\r\n\x01\x00"), io.BytesIO())
     p = tmp_path / "x.mcap"
     p.write_bytes(b"garbage")
@@ -317,5 +369,7 @@ def test_recover_cli(tmp_path, chunked_run):
     src.write_bytes(chunked_run[: len(chunked_run) * 2 // 3])
     assert main(["recover", str(src), "-o", str(tmp_path / "fixed.mcap")]) == 0
     assert mcap_io.RunReader(tmp_path / "fixed.mcap").message_count("/sim/string") > 0
+    records = check_rosbag2_conventions(tmp_path / "fixed.mcap")  # laid out like a recording
+    assert records["bowsim"][-1]["software_version"] == "0.1.0"
     (tmp_path / "junk.mcap").write_bytes(b"junk")
     assert main(["recover", str(tmp_path / "junk.mcap"), "-o", str(tmp_path / "f2.mcap")]) == 1

@@ -1,8 +1,9 @@
 """The recorder node: in process with synthetic publishers, and as a subprocess ended by
-SIGINT / SIGTERM (valid file) or SIGKILL (recoverable file)."""
+SIGINT / SIGTERM (valid file) or SIGKILL (recoverable file that keeps its provenance)."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -18,7 +19,13 @@ from bowsim_nodes.qos import TOPICS  # noqa: E402
 from bowsim_nodes.recorder_node import RecorderNode, message_class  # noqa: E402
 from conftest import spin_until  # noqa: E402
 from domain_coordinator import domain_id  # noqa: E402
-from mcap_fixtures import BLOCK, graph_messages, helmholtz_block, run_config_msg  # noqa: E402
+from mcap_fixtures import (  # noqa: E402
+    BLOCK,
+    check_rosbag2_conventions,
+    graph_messages,
+    helmholtz_block,
+    run_config_msg,
+)
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
@@ -46,7 +53,8 @@ def test_recorder_in_process(ctx, tmp_path):
     pubs = _publishers(src)
     pubs["/sim/config"].publish(run_config_msg("inproc-run"))  # latched before the recorder
     rec = RecorderNode(context=ctx, parameter_overrides=[
-        rclpy.parameter.Parameter("output", value=str(out))])
+        rclpy.parameter.Parameter("output", value=str(out)),
+        rclpy.parameter.Parameter("gesture", value="player_synthetic.yaml")])
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(src)
     ex.add_node(rec)
@@ -84,6 +92,16 @@ def test_recorder_in_process(ctx, tmp_path):
         prov = r.metadata()["bowsim"]
         assert prov["run_id"] == "inproc-run" and prov["gesture_source"] == "script:test"
         assert prov["data_file_sha256"] == '["' + "0" * 64 + '"]'
+        assert prov["gesture_frame_id"] == "script:test"  # the source the controls name
+        files = json.loads(prov["gesture_files"])
+        assert [os.path.basename(f) for f in files] == ["player_synthetic.yaml",
+                                                        "player_synthetic.csv"]
+        assert json.loads(prov["gesture_sha256"]) == [mcap_io.file_sha256(f) for f in files]
+        assert json.loads(prov["recorder.topics"]) == list(TOPICS)
+    records = check_rosbag2_conventions(out)
+    # at open: what the recorder knows; then the run's parameters the moment /sim/config came
+    assert "run_id" not in records["bowsim"][0] and "gesture_sha256" in records["bowsim"][0]
+    assert records["bowsim"][1]["run_id"] == "inproc-run"
 
 
 def _publish_blocks(node, ex, n):
@@ -150,3 +168,59 @@ def test_recorder_subprocess_signal(sig, tmp_path, monkeypatch):
     with mcap_io.RunReader(out) as r:
         assert r.message_count("/sim/bridge") == n
         assert r.signals("/sim/bridge").gaps == []
+    check_rosbag2_conventions(out)
+
+
+def test_kill9_half_a_second_in_leaves_a_file_that_says_what_produced_it(tmp_path,
+                                                                        monkeypatch):
+    """kill -9 0.5 s after the recording started (real-time paced blocks): ``bowsim recover``
+    gives a valid file with the provenance written at open and from /sim/config, and the
+    blocks of the flushed chunks."""
+    out, fixed = tmp_path / "run.mcap", tmp_path / "fixed.mcap"
+    with domain_id() as dom:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(dom), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        c = rclpy.Context()
+        rclpy.init(context=c, domain_id=dom)
+        node = Node("synthetic", context=c)
+        ex = SingleThreadedExecutor(context=c)
+        ex.add_node(node)
+        pubs = {t: node.create_publisher(message_class(TOPICS[t][0]), t, TOPICS[t][1])
+                for t in ("/sim/config", "/sim/bridge")}
+        pubs["/sim/config"].publish(run_config_msg("killed-run"))  # latched, as the simulator
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "bowsim_nodes.recorder_node", "--ros-args",
+             "-p", f"output:={out}", "-p", "topics:=['/sim/config', '/sim/bridge']",
+             "-p", "gesture:=crescendo_wedge.yaml"], env=env, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL)
+        try:
+            assert spin_until(ex, lambda: pubs["/sim/bridge"].get_subscription_count() > 0,
+                              timeout=60)
+            t0 = time.monotonic()
+            k = 0
+            while time.monotonic() - t0 < 0.5:  # 10 ms blocks at real time
+                if time.monotonic() - t0 >= k * 0.01:
+                    pubs["/sim/bridge"].publish(messages.bridge_block(helmholtz_block(k * BLOCK)))
+                    k += 1
+                ex.spin_once(timeout_sec=0.001)
+        finally:
+            proc.kill()
+            proc.wait(timeout=20)
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=c)
+    with pytest.raises(DataFileError, match="bowsim recover"):
+        mcap_io.RunReader(out)
+    rep = mcap_io.recover(out, fixed)
+    assert rep.truncated_at is not None and rep.bad_chunks == 0, rep.summary()
+    records = check_rosbag2_conventions(fixed)
+    prov = records["bowsim"][-1]
+    assert prov["run_id"] == "killed-run" and prov["parameters_yaml"].startswith("string:")
+    assert prov["gesture_files"].endswith('crescendo_wedge.yaml"]')
+    assert len(json.loads(prov["gesture_sha256"])[0]) == 64
+    assert prov["git_revision"] and json.loads(prov["software_versions"])["ros-rclpy"] == "7.1.6"
+    assert json.loads(prov["data_file_sha256"]) == ["0" * 64]
+    with mcap_io.RunReader(fixed) as r:  # flushed every 0.25 s: the first blocks are there
+        assert 0 < r.message_count("/sim/bridge") <= k
+        s = r.signals("/sim/bridge")
+        assert s.first_sample == 0 and s.gaps == []

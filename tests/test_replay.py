@@ -1,8 +1,10 @@
-"""Replay: republished bytes and stamps equal the recording; a recorded graph run replayed
-into a fresh classifier reproduces the recorded regime labels exactly."""
+"""Replay: republished bytes and stamps equal the recording; a recorded graph run follows
+rosbag2's MCAP conventions, keeps its provenance, and replayed into a fresh classifier
+reproduces the recorded regime labels exactly."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -16,7 +18,7 @@ from bowsim_nodes.recorder_node import RecorderNode, message_class  # noqa: E402
 from bowsim_nodes.replay_node import ReplayNode  # noqa: E402
 from conftest import spin_until  # noqa: E402
 from domain_coordinator import domain_id  # noqa: E402
-from mcap_fixtures import write_run  # noqa: E402
+from mcap_fixtures import check_rosbag2_conventions, write_run  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -66,9 +68,9 @@ def test_replay_reproduces_bytes_and_stamps(ctx, tmp_path):
     assert elapsed >= 0.9 * 0.29 / 4
     with mcap_io.RunReader(src) as a, mcap_io.RunReader(out) as b:
         for topic in topics:
-            ra = [(m.log_time, m.data) for _, m in a.iter_raw([topic])]
-            rb = [(m.log_time, m.data) for _, m in b.iter_raw([topic])]
-            assert rb == ra, topic  # same CDR bytes, log_time = header stamp both times
+            ra = [(m.publish_time, m.data) for _, m in a.iter_raw([topic])]
+            rb = [(m.publish_time, m.data) for _, m in b.iter_raw([topic])]
+            assert rb == ra, topic  # same CDR bytes, publish_time = header stamp both times
 
 
 def test_replay_loop_and_filters(ctx, tmp_path):
@@ -108,6 +110,21 @@ def graph_run(tmp_path_factory):
             env=env, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return out
+
+
+def test_graph_recording_follows_rosbag2_and_keeps_provenance(graph_run):
+    records = check_rosbag2_conventions(graph_run)
+    prov = records["bowsim"][-1]
+    assert prov["gesture_frame_id"] == "script:crescendo_wedge.yaml"
+    assert json.loads(prov["gesture_files"])[0].endswith("crescendo_wedge.yaml")
+    assert "string:" in prov["parameters_yaml"] and json.loads(prov["data_file_sha256"])
+    assert prov["run_id"] and prov["git_revision"] and json.loads(prov["software_versions"])
+    end = json.loads(records["bowsim_run_end"][-1]["topics"])
+    assert end["/sim/bridge"]["messages"] > 0 and end["/sim/bridge"]["gaps"] == 0
+    with mcap_io.RunReader(graph_run) as r:  # log_time: the recorder's (sim) clock at receipt
+        for topic in ("/sim/bridge", "/gesture/controls"):
+            stamps = [m.publish_time for _, m in r.iter_raw([topic])]
+            assert stamps == sorted(stamps) and stamps[0] == 0, topic
 
 
 def test_replay_into_classifier_reproduces_labels(ctx, graph_run):

@@ -95,7 +95,7 @@ def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
     return {"simulator": sim,
             "gesture": gesture,
             "classifier": {"use_sim_time": fast},
-            "recorder": {"use_sim_time": fast}}
+            "recorder": {"use_sim_time": fast, "gesture": args.gesture}}
 
 
 def events_executor():

@@ -4,22 +4,28 @@ Subscriptions are ``raw=True`` (no deserialisation; ros-integration.md §1.10). 
 channel is registered when its first message arrives, with ``offered_qos_profiles`` and
 ``topic_type_hash`` from discovery (``get_publishers_info_by_topic``, §1.3); so nothing sent
 before registration is lost. Topics of the bowsim contract are subscribed at start-up;
-any other requested topic as soon as discovery shows a publisher. ``log_time`` is the sim
-time in the header stamp (for ``/diagnostics`` and other topics not stamped with sim time:
-the latest sim time recorded), ``publish_time`` the wall clock at receipt (§1.6); the writer is
-:class:`bowsim_core.mcap_io.McapRunWriter`. ``destroy_node`` finalises the file, and ``main``
-turns SIGINT and SIGTERM into an orderly shutdown (:func:`bowsim_nodes.spin.run`), so both leave a
-valid file; after ``kill -9`` use ``bowsim recover``.
+any other requested topic as soon as discovery shows a publisher. As in rosbag2,
+``log_time`` is the receive time on the recorder's clock (sim time with ``use_sim_time``, as
+in fast mode), ``publish_time`` the message's header stamp (§1.1, §1.6); the writer is
+:class:`bowsim_core.mcap_io.McapRunWriter`. The provenance goes into the file when it is
+opened (versions, git revision, recorder settings, the ``gesture`` file and its SHA-256) and
+again as soon as ``/sim/config`` brings the run's parameters and data-file hashes, or the
+controls name their source; the file is flushed every ``flush_period_s``. ``destroy_node``
+finalises the file, and ``main`` turns SIGINT and SIGTERM into an orderly shutdown
+(:func:`bowsim_nodes.spin.run`), so both leave a valid file; after ``kill -9``,
+``bowsim recover`` keeps the provenance and every flushed chunk.
 
 Parameters: ``output`` (path; default ``bowsim_run_<UTC time>.mcap``), ``topics`` (default
 every bowsim topic with ``/clock`` and ``/diagnostics``), ``compression`` (zstd|lz4|none),
-``chunk_size`` [bytes], ``events_executor`` (spin ``main`` on the experimental
-EventsExecutor, §2.1).
+``chunk_size`` [bytes], ``flush_period_s`` (wall clock; 0 = only full chunks),
+``gesture`` (the gesture file of the run, for the provenance), ``events_executor`` (spin
+``main`` on the experimental EventsExecutor, §2.1).
 """
 
 from __future__ import annotations
 
 import importlib
+import json
 import time
 from pathlib import Path
 
@@ -29,14 +35,25 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from bowsim_core.mcap_io import CdrDecoder, McapRunWriter, OfferedQos, provenance_from_run_config
+from bowsim_core.gesture import gesture_files
+from bowsim_core.mcap_io import (
+    CdrDecoder,
+    McapRunWriter,
+    OfferedQos,
+    file_sha256,
+    provenance_from_run_config,
+)
 from bowsim_nodes import spin
+from bowsim_nodes.gesture_node import find_config
 from bowsim_nodes.messages import diagnostic_status, time_msg
-from bowsim_nodes.qos import CONFIG_TOPIC, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, TOPICS
+from bowsim_nodes.qos import (
+    CONFIG_TOPIC,
+    CONTROLS_TOPIC,
+    DIAGNOSTICS_QOS,
+    DIAGNOSTICS_TOPIC,
+    TOPICS,
+)
 
-#: Contract topics whose header stamp is sim time (docs/architecture.md); the others (e.g.
-#: /diagnostics, stamped by each node's clock) are logged at the latest sim time instead.
-SIM_STAMPED = frozenset(TOPICS) - {DIAGNOSTICS_TOPIC}
 #: Subscription depth for recording: absorbs bursts of a fast-mode simulator (§2.4, §2.11).
 RECORD_DEPTH = 1000
 
@@ -84,6 +101,8 @@ class RecorderNode(Node):
         self.declare_parameter("topics", list(TOPICS))
         self.declare_parameter("compression", "zstd")
         self.declare_parameter("chunk_size", 1 << 20)
+        self.declare_parameter("flush_period_s", 0.25)
+        self.declare_parameter("gesture", "")
         self.declare_parameter("events_executor", False)
         self.output = Path(self.get_parameter("output").value)
         self.output.parent.mkdir(parents=True, exist_ok=True)
@@ -91,8 +110,10 @@ class RecorderNode(Node):
                   for t in self.get_parameter("topics").value]
         self.writer = McapRunWriter(
             self.output, chunk_size=int(self.get_parameter("chunk_size").value),
-            compression=str(self.get_parameter("compression").value))
+            compression=str(self.get_parameter("compression").value),
+            provenance=self._start_provenance(wanted))
         self._config_decoder = CdrDecoder(TOPICS[CONFIG_TOPIC][0])
+        self._controls_decoder = CdrDecoder(TOPICS[CONTROLS_TOPIC][0])
         self._subs = {}
         self._types: dict[str, str] = {}
         self._pending = [t for t in wanted if t not in TOPICS]
@@ -103,10 +124,36 @@ class RecorderNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self._pending:
             self._discovery_timer = self.create_timer(0.2, self._discover, clock=steady)
+        flush_s = float(self.get_parameter("flush_period_s").value)
+        if flush_s > 0:
+            self._flush_timer = self.create_timer(flush_s, self.writer.flush, clock=steady)
         self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                DIAGNOSTICS_QOS)
         self._diag_timer = self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"recording {len(wanted)} topics to {self.output}")
+
+    def _start_provenance(self, topics: list[str]) -> dict[str, str]:
+        """What the recorder knows when it opens the file: its settings and the gesture."""
+        prov = {f"recorder.{name}": str(self.get_parameter(name).value)
+                for name in ("output", "compression", "chunk_size", "flush_period_s")}
+        prov["recorder.topics"] = json.dumps(topics)
+        script = str(self.get_parameter("gesture").value)
+        if script:
+            files = gesture_files(find_config(script))
+            prov["gesture_files"] = json.dumps([str(f) for f in files])
+            prov["gesture_sha256"] = json.dumps(
+                [file_sha256(f) if f.is_file() else "missing" for f in files])
+        return prov
+
+    def _note_provenance(self, topic: str, data: bytes) -> None:
+        """Run parameters and data-file hashes from /sim/config; the gesture's source from
+        the controls' frame_id (written at once when new)."""
+        if topic == CONFIG_TOPIC:
+            self.writer.update_provenance(
+                provenance_from_run_config(self._config_decoder.decode(data)))
+        elif topic == CONTROLS_TOPIC:
+            head = self._controls_decoder.decode(data, max_fields=1)["header"]
+            self.writer.update_provenance({"gesture_frame_id": head["frame_id"]})
 
     def _subscribe(self, topic: str, type_name: str, qos: QoSProfile) -> None:
         self._subs[topic] = self.create_subscription(
@@ -129,16 +176,13 @@ class RecorderNode(Node):
         type_hash = str(infos[0].topic_type_hash) if infos else None
         self.writer.add_topic(topic, self._types[topic],
                               [offered_qos(i.qos_profile) for i in infos],
-                              type_hash if type_hash and type_hash.startswith("RIHS01_") else None,
-                              stamp_is_sim_time=topic in SIM_STAMPED)
+                              type_hash if type_hash and type_hash.startswith("RIHS01_") else None)
 
     def _on_message(self, topic: str, data: bytes) -> None:
         if topic not in self.writer.topics:
             self._register(topic)
-        self.writer.write(topic, data)
-        if topic == CONFIG_TOPIC:
-            self.writer.update_provenance(
-                provenance_from_run_config(self._config_decoder.decode(data)))
+        self.writer.write(topic, data, self.get_clock().now().nanoseconds)
+        self._note_provenance(topic, data)
 
     def _publish_diagnostics(self) -> None:
         stats = self.writer.topics

@@ -1,10 +1,13 @@
 """The ``replay`` node: republish a recorded run's topics, raw CDR bytes, with ``/clock``.
 
-Messages go out in ``log_time`` order (= sim time, ros-integration.md §1.6), paced by the wall
-clock at ``rate`` x real time (``rate: 0`` = as fast as possible, one message per executor
-turn), optionally looping. Before the messages of each new sim time it publishes
-``/clock`` with that time (the recorded ``/clock`` is not replayed), so consumers with
-``use_sim_time`` follow the recording, as ``ros2 bag play --clock`` does. Publishers use the
+Messages go out in the recorded order (``log_time``, the recorder's receive time,
+ros-integration.md §1.1), paced by their sim time at ``rate`` x real time (``rate: 0`` = as
+fast as possible, one message per executor turn), optionally looping. A message's sim time is
+its stamp (``publish_time``) on the contract topics stamped with sim time, else the sim time
+reached so far; it never goes backwards within a pass (controls recorded ahead of the blocks
+move it forward early). Before the messages of each new sim time it publishes ``/clock`` with
+that time (the recorded ``/clock`` is not replayed), so consumers with ``use_sim_time`` follow
+the recording. Publishers use the
 recorded QoS (reliability and durability of the recorded publishers when they agree, so the
 latched ``/sim/config`` stays latched), ``publisher.publish(bytes)`` sends the bytes unchanged
 (§1.10).
@@ -27,8 +30,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from bowsim_core.mcap_io import RunReader
 from bowsim_nodes import spin
 from bowsim_nodes.messages import clock_msg
-from bowsim_nodes.qos import CLOCK_QOS, CLOCK_TOPIC, TOPICS
+from bowsim_nodes.qos import CLOCK_QOS, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, TOPICS
 from bowsim_nodes.recorder_node import message_class
+
+#: Contract topics whose header stamp is sim time (``/diagnostics`` carries each node's clock).
+SIM_STAMPED = frozenset(TOPICS) - {DIAGNOSTICS_TOPIC}
 
 #: Timer period of the pacing loop at ``rate > 0`` [s] (wall clock).
 TICK_S = 0.002
@@ -107,20 +113,27 @@ class ReplayNode(Node):
     def _start(self) -> None:
         self._iter = self.reader.iter_raw(self.topics)
         self._next = next(self._iter, None)
-        self._t0_log = self._next[1].log_time if self._next else 0
+        self._sim_ns = 0
+        self._sim_ns = self._t0_sim = self._sim_time() if self._next else 0
         self._t0_wall = time.monotonic()
         self._last_clock = -1
+
+    def _sim_time(self) -> int:
+        """Sim time of the next message [ns] (see the module docstring)."""
+        topic, m = self._next
+        return max(self._sim_ns, m.publish_time) if topic in SIM_STAMPED else self._sim_ns
 
     def _tick(self) -> None:
         if self.done:
             return
-        now = (time.monotonic() - self._t0_wall) * 1e9 * self.rate + self._t0_log
+        now = (time.monotonic() - self._t0_wall) * 1e9 * self.rate + self._t0_sim
         budget = FAST_BATCH if self.rate == 0 else None
-        while self._next is not None and (self.rate == 0 or self._next[1].log_time <= now):
+        while self._next is not None and (self.rate == 0 or self._sim_time() <= now):
             topic, m = self._next
-            if self._clock_pub is not None and m.log_time > self._last_clock:
-                self._clock_pub.publish(clock_msg(m.log_time))
-                self._last_clock = m.log_time
+            self._sim_ns = self._sim_time()
+            if self._clock_pub is not None and self._sim_ns > self._last_clock:
+                self._clock_pub.publish(clock_msg(self._sim_ns))
+                self._last_clock = self._sim_ns
             self._pubs[topic].publish(bytes(m.data))
             self.published[topic] += 1
             self._next = next(self._iter, None)
