@@ -50,6 +50,8 @@ from bowsim_core.lines import (
     _read_short,
     _write,
     line_delays,
+    line_velocity,
+    string_arrivals,
 )
 from bowsim_core.states import FREE
 
@@ -183,6 +185,13 @@ def no_lines() -> Lines:
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _pair(ci, head, outbuf, hist, nh, c1, c2, n):
+    """Outputs of convolvers c1 and c2 at step n (`bowsim_core.fftconv._arrival`)."""
+    return (_arrival(ci, head, outbuf, hist, nh, c1, n),
+            _arrival(ci, head, outbuf, hist, nh, c2, n))
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _one_pole(s, x, alpha):
     """One step of the one-pole control smoothing (§4.5): s + alpha (x - s)."""
     return s + alpha * (x - s)
@@ -298,12 +307,10 @@ def _make_step_loop(core2: bool, moving: bool):
         prev = istate[I_STATE]
         b_min = _min_block(ci)
         # moving bow (§4.5): ring masks, structure and the probe's place on the nut-side line
-        rail, gp, tab, fo, uh, thist = (lines.rail, lines.gp, lines.tab, lines.fo, lines.uh,
-                                        lines.thist)
+        gp, tab, fo, thist = lines.gp, lines.tab, lines.fo, lines.thist
         nr = fo.size // N_LROWS
         mask = nr - 1
         nt = thist.size // N_TH
-        nu = uh.size // (2 * N_LROWS)
         lumped = moving and gp[G_LUMP] != 0.0  # changes only at control rate
         period = config.MOVING_CONTROL_PERIOD
         sigma_B = 1.0 if modal else -1.0  # the lumped bridge side's sign (§4.3.4)
@@ -328,42 +335,29 @@ def _make_step_loop(core2: bool, moving: bool):
             a_FY = 0.0
             if moving:
                 dxb, dxf, dtb2, dtf = line_delays(bt, gp)
-                p_b = n - 2.0 * bt * gp[G_LX]
-                if lumped:
-                    a_B = sigma_B * _read(uh, L_XB * 2 * nu, nu - 1, p_b, tab)
-                else:
-                    a_B = _read(fo, L_XB * nr, mask, n - dxb, tab)
-                a_F = _read(fo, L_XN * nr, mask, n - dxf, tab)
+                a_B, a_F = string_arrivals(lines, L_XB, L_XN, n, bt, dxb, dxf, lumped, sigma_B)
                 if torsion:
                     if dtb2 >= sinc_min:
                         b_B = -_read(thist, TH_T * nt, nt - 1, n - dtb2, tab)
                     else:
-                        b_B = -_read_short(thist, TH_T * nt, nt - 1, n - dtb2,
-                                           n)
+                        b_B = -_read_short(thist, TH_T * nt, nt - 1, n - dtb2, n)
                     b_F = _read(fo, L_TN * nr, mask, n - dtf, tab)
                 if dual:
-                    if lumped:
-                        a_BY = sigma_B * _read(uh, L_YB * 2 * nu, nu - 1, p_b, tab)
-                    else:
-                        a_BY = _read(fo, L_YB * nr, mask, n - dxb, tab)
-                    a_FY = _read(fo, L_YN * nr, mask, n - dxf, tab)
+                    a_BY, a_FY = string_arrivals(lines, L_YB, L_YN, n, bt, dxb, dxf, lumped,
+                                                 sigma_B)
             else:
-                a_B = _arrival(ci, head, outbuf, hist, nh, c_xb, n)
-                a_F = _arrival(ci, head, outbuf, hist, nh, c_xf, n)
+                a_B, a_F = _pair(ci, head, outbuf, hist, nh, c_xb, c_xf, n)
                 if torsion:
-                    b_B = _arrival(ci, head, outbuf, hist, nh, c_tb, n)
-                    b_F = _arrival(ci, head, outbuf, hist, nh, c_tf, n)
+                    b_B, b_F = _pair(ci, head, outbuf, hist, nh, c_tb, c_tf, n)
                 if dual:
-                    a_BY = _arrival(ci, head, outbuf, hist, nh, c_yb, n)
-                    a_FY = _arrival(ci, head, outbuf, hist, nh, c_yf, n)
+                    a_BY, a_FY = _pair(ci, head, outbuf, hist, nh, c_yb, c_yf, n)
             # 3. bilateral Y contact (§7.3, Eq. 7-8), solved before the X friction
             d_BY = 0.0
             d_FY = 0.0
             F_fluc = 0.0
             V_match = 0.0
             if dual:
-                c_fr = _arrival(ci, head, outbuf, hist, nh, c_cfr, n)
-                c_tip = _arrival(ci, head, outbuf, hist, nh, c_ctip, n)
+                c_fr, c_tip = _pair(ci, head, outbuf, hist, nh, c_cfr, c_ctip, n)
                 V_Yh = a_BY + a_FY
                 V_match = w_s * V_Yh + w_h * (c_fr + c_tip)  # (7)
                 F_fluc = 2.0 * Z0 * (V_match - V_Yh)  # (8), force of the hair on the string
@@ -377,8 +371,7 @@ def _make_step_loop(core2: bool, moving: bool):
             u_fr = 0.0
             u_tip = 0.0
             if hair_l:
-                u_fr = _arrival(ci, head, outbuf, hist, nh, c_ufr, n)
-                u_tip = _arrival(ci, head, outbuf, hist, nh, c_utip, n)
+                u_fr, u_tip = _pair(ci, head, outbuf, hist, nh, c_ufr, c_utip, n)
             u_h = u_fr + u_tip
             # 4. X friction on the load line (L1), F_eff = max(0, F_nom + F_fluc)
             v_h = a_B + a_F + b_B + b_F
@@ -450,11 +443,9 @@ def _make_step_loop(core2: bool, moving: bool):
                 d_p = gp[G_LX] - gp[G_HXF] - gp[G_PROBE]
                 if (gp[G_PROBE] - bt * gp[G_LX] >= config.MOVING_PROBE_MIN_GAP
                         and d_p >= config.MOVING_MIN_LINE_DELAY):
-                    v_px = (_read(rail, L_XN * nr, mask, n + d_p, tab)
-                            + _read(fo, L_XN * nr, mask, n - d_p, tab))
+                    v_px = line_velocity(lines, L_XN, n, d_p)
                     if dual:
-                        v_py = (_read(rail, L_YN * nr, mask, n + d_p, tab)
-                                + _read(fo, L_YN * nr, mask, n - d_p, tab))
+                        v_py = line_velocity(lines, L_YN, n, d_p)
             else:
                 if c_p >= 0:
                     v_px = _arrival(ci, head, outbuf, hist, nh, c_p, n)

@@ -135,6 +135,31 @@ def _splat(ring, base, mask, p, value, tab):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def string_arrivals(lines, row_b, row_n, n, beta, dxb, dxf, lumped, sigma_B):
+    """(a_B, a_F) of one string polarisation at step n, read off its lines at the bow's
+    fractional positions; with the bridge side lumped, a_B is its §4.3.4 fractional pure
+    delay of the bridge-output history, sign ``sigma_B``."""
+    fo, uh, tab = lines.fo, lines.uh, lines.tab
+    nr = fo.size // N_LROWS
+    nu = uh.size // (2 * N_LROWS)
+    if lumped:
+        a_B = sigma_B * _read(uh, row_b * 2 * nu, nu - 1, n - 2.0 * beta * lines.gp[G_LX], tab)
+    else:
+        a_B = _read(fo, row_b * nr, nr - 1, n - dxb, tab)
+    return a_B, _read(fo, row_n * nr, nr - 1, n - dxf, tab)
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def line_velocity(lines, row_n, n, d_p):
+    """String velocity at step n where the line ``row_n`` toward the nut is d_p samples of
+    travel short of its virtual end: the wave that will arrive there d_p later plus the wave
+    that left the end d_p ago."""
+    nr = lines.fo.size // N_LROWS
+    return (_read(lines.rail, row_n * nr, nr - 1, n + d_p, lines.tab)
+            + _read(lines.fo, row_n * nr, nr - 1, n - d_p, lines.tab))
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _fir(fk, fi, slot, which, uh, row, nu, k):
     """Output at step k of end filter ``slot`` (``which``: 0 old, 1 new) on the input ring of
     line row ``row``. Unsigned indices: the tap loop vectorises (signed ones were 4-5x
