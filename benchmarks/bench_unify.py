@@ -17,7 +17,8 @@ Prints one flat JSON object as its last line (benchmarks/README.md):
   the median of the later ones.
 
 Each figure is the median over ``ROUNDS`` interleaved rounds; ``*_spread`` is max/min.
-Timings exclude imports, JIT loading and model construction: a child builds the simulator,
+Times are the child's CPU time (single-threaded), which a busy machine disturbs less than
+wall time. Timings exclude imports, JIT loading and model construction: a child builds the simulator,
 runs one warm-up block, resets, then times ``SIM_S`` simulated seconds in 882-step blocks
 (10 ms of 44.1 kHz output, as the ROS node steps).
 """
@@ -35,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 UNIFY_BASE = "c09da96"
 """The commit before the one step-loop source (issue 13)."""
 SIM_S = 1.0
-ROUNDS = 5
+ROUNDS = 7
 BLOCK = 882
 
 CHILD = r'''
@@ -72,22 +73,22 @@ def run(kind, path, sim_s, block):
         from bowsim_core.moving import EndTables
         orig = EndTables.fill
         def timed(self, *a):
-            t = time.perf_counter()
+            t = time.process_time()
             out = orig(self, *a)
-            design[0] += time.perf_counter() - t
+            design[0] += time.process_time() - t
             return out
         EndTables.fill = timed
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for a in range(0, n, block):
         b = min(block, n - a)
         if moving:
             sim.step(b, 0.05, 0.5, beta=beta[a:a + b])
         else:
             sim.step(b, 0.05, 0.5)
-    wall = time.perf_counter() - t0
+    cpu = time.process_time() - t0
     if moving:
         EndTables.fill = orig
-    return {"ns": wall / n * 1e9, "design_share": design[0] / wall}
+    return {"ns": cpu / n * 1e9, "design_share": design[0] / cpu}
 
 for line in sys.stdin:
     kind, path, sim_s, block = line.split()

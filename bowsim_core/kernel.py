@@ -45,7 +45,8 @@ from bowsim_core.lines import (
     N_TH,
     TH_T,
     _control,
-    _ends,
+    _inputs,
+    _outputs,
     _read,
     _read_short,
     _write,
@@ -327,6 +328,8 @@ def _make_step_loop(core2: bool, moving: bool):
                 # is known, one period late (`bowsim_core.moving`)
                 _control(n, bt, beta[i:i + period].min(), torsion, dual, lines)
                 lumped = gp[G_LUMP] != 0.0
+            if moving:
+                _outputs(n, torsion, dual, lines)
             # 2. arrivals at the bow (§4.1, §4.2): reflection functions, or the lines read at
             # the bow's fractional positions (§4.5)
             b_B = 0.0
@@ -413,9 +416,9 @@ def _make_step_loop(core2: bool, moving: bool):
                 V_x = 0.0
             if moving:  # the waves leaving the bridge (rigid: sigma = -1 is in the end filter)
                 if modal:
-                    _ends(n, V_x - i_x, V_y - i_y, torsion, dual, lines)
+                    _inputs(n, V_x - i_x, V_y - i_y, torsion, dual, lines)
                 else:
-                    _ends(n, i_x, i_y, torsion, dual, lines)
+                    _inputs(n, i_x, i_y, torsion, dual, lines)
             elif modal:
                 _push(hist, nh, CH_E, n, V_x - d_B)
                 if dual:

@@ -221,16 +221,13 @@ def _take(rail, row, nr, k, uh, nu, m):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _ends(n, u_x, u_y, torsion, dual, lines):
-    """Store the end-filter inputs of step n (``u_x``, ``u_y``: the string waves leaving the
-    bridge junction; the waves arriving at the nut) and compute every end's output at step
-    n + 1, cross-faded over the control period (§4.5)."""
-    rail, uh, fo, fk, fi, fade, gp = (lines.rail, lines.uh, lines.fo, lines.fk, lines.fi,
-                                      lines.fade, lines.gp)
+def _inputs(n, u_x, u_y, torsion, dual, lines):
+    """Store the end-filter inputs of step n: ``u_x``, ``u_y`` (the string waves leaving the
+    bridge junction) and the waves arriving at the nut (consumed from the lines)."""
+    rail, uh = lines.rail, lines.uh
     nr = rail.size // N_LROWS
-    mask = nr - 1
     nu = uh.size // (2 * N_LROWS)
-    k = n & mask
+    k = n & (nr - 1)
     m = n & (nu - 1)
     uh[2 * nu * L_XB + m] = u_x
     uh[2 * nu * L_XB + m + nu] = u_x
@@ -241,7 +238,15 @@ def _ends(n, u_x, u_y, torsion, dual, lines):
         uh[2 * nu * L_YB + m] = u_y
         uh[2 * nu * L_YB + m + nu] = u_y
         _take(rail, L_YN, nr, k, uh, nu, m)
-    k1 = n + 1
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _outputs(n, torsion, dual, lines):
+    """Every end's output at step n (from inputs up to n - 1, after the control-rate update
+    of step n), cross-faded over the control period (§4.5)."""
+    uh, fo, fk, fi, fade, gp = lines.uh, lines.fo, lines.fk, lines.fi, lines.fade, lines.gp
+    nr = fo.size // N_LROWS
+    nu = uh.size // (2 * N_LROWS)
     lumped = gp[G_LUMP] != 0.0
     for row in range(N_LROWS):
         bridge = row == L_XB or row == L_YB
@@ -249,14 +254,13 @@ def _ends(n, u_x, u_y, torsion, dual, lines):
                 or (row >= L_YB and not dual)):
             continue
         slot = row if row < N_ENDS else row - N_ENDS  # Y rows use the X designs (§7.1)
-        w = 1.0
+        y = _fir(fk, fi, slot, 1, uh, row, nu, n)
         if fade[slot, 0] != 0:
-            w = min(1.0, (k1 - fade[slot, 1]) / fade[slot, 2])
-        y = _fir(fk, fi, slot, 1, uh, row, nu, k1)
-        if w < 1.0:
-            y0 = _fir(fk, fi, slot, 0, uh, row, nu, k1)
-            y = y0 + w * (y - y0)
-        fo[row * nr + (k1 & mask)] = y
+            w = min(1.0, (n - fade[slot, 1]) / fade[slot, 2])
+            if w < 1.0:
+                y0 = _fir(fk, fi, slot, 0, uh, row, nu, n)
+                y = y0 + w * (y - y0)
+        fo[row * nr + (n & (nr - 1))] = y
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
@@ -402,12 +406,13 @@ def preroll(n0, beta, d, torsion, dual, passive, lines):
     """
     for i in range(d.shape[1]):
         n = n0 + i
+        _outputs(n, torsion, dual, lines)
         i_x, i_y = _write(n, beta, d[0, i], d[1, i], d[2, i], d[3, i], d[4, i], d[5, i],
                           torsion, dual, lines)
         if passive:
-            _ends(n, -i_x, -i_y, torsion, dual, lines)
+            _inputs(n, -i_x, -i_y, torsion, dual, lines)
         else:
-            _ends(n, i_x, i_y, torsion, dual, lines)
+            _inputs(n, i_x, i_y, torsion, dual, lines)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)

@@ -686,10 +686,22 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0, fixed=None
         bow.extend(n_total - n_first)
     Z0, Zt, Zeff, Zc = _impedances(params)
 
+    def outputs(n, fades):
+        """The ends' outputs at step n (inputs up to n - 1), after the control-rate update of
+        step n."""
+        k = B0 + n
+        for u, out_, slot in ends:
+            old, new, start = fades[slot]
+            if new is None:  # the idle bridge end
+                continue
+            w = min(1.0, (n - start) / M)
+            y_new = fir(new, u, k)
+            out_[k] = y_new if w >= 1.0 else fir(old, u, k) + w * (y_new - fir(old, u, k))
+
     def lines(n, b, dep, live, fades):
         """Write the departures (d_B, d_F, d_B^Y, d_F^Y, t_B, t_F) of step n, run the bridge
-        (or, not ``live``, the passive one of the pre-roll), store the end-filter inputs and
-        compute the ends' outputs at n + 1; returns the bridge's (F, V)."""
+        (or, not ``live``, the passive one of the pre-roll) and store the end-filter inputs;
+        returns the bridge's (F, V)."""
         k = B0 + n
         dxb, dxf, _, dtf = delays(b)
         i_br = [0.0, 0.0]
@@ -711,14 +723,6 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0, fixed=None
         for y, p_ in enumerate(pols):
             p_.uB[k], p_.uN[k] = u_br[y], p_.TN[k]
         uTN[k] = TTN[k]
-        for u, out_, slot in ends:
-            old, new, start = fades[slot]
-            if new is None:  # the idle bridge end
-                continue
-            w = min(1.0, (n + 1 - start) / M)
-            y_new = fir(new, u, k + 1)
-            out_[k + 1] = y_new if w >= 1.0 else fir(old, u, k + 1) + w * (
-                y_new - fir(old, u, k + 1))
         return Fb, Vb
 
     def design_taps(e, b):  # the string's bridge end is idle (None) while lumped
@@ -742,6 +746,7 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0, fixed=None
             dep = np.zeros(6)
             dep[0] = -_sawtooth_naive(t + 0.5 * b0 / s.f0, s.f0, vb0, b0)
             dep[1] = _sawtooth_naive(t - 0.5 * b0 / s.f0, s.f0, vb0, b0)
+        outputs(m, fades)
         lines(m, b0, dep, False, fades)
     alpha = 1 - math.exp(-1 / (smoothing_s * fs)) if smoothing_s > 0 else 1.0
     b_used = np.full(n_total + M, b0)  # smoothed beta, used one control period late
@@ -788,6 +793,7 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0, fixed=None
                 if quant(b_s, e) != design[e]:
                     design[e] = quant(b_s, e)
                     fades[e] = (new, design_taps(e, design[e]), n)
+        outputs(n, fades)
         dxb, dxf, dtb2, dtf = delays(b_s)
         a = []  # (a_B, a_F) per polarisation
         for p_ in pols:
