@@ -61,6 +61,10 @@ N_LROWS = 5
 TH_T, TH_XB, TH_YB = range(3)
 N_TH = 3
 
+# --- the band-limited fractional-delay kernel (`bowsim_core.moving.frac_delay_table`)
+TAPS = config.FRAC_DELAY_TAPS
+PHASES = config.FRAC_DELAY_PHASES
+
 # --- end-filter design slots ------------------------------------------------------------------
 E_XB, E_XN, E_TN = 0, 1, 2
 N_ENDS = 3
@@ -93,10 +97,9 @@ def _phase(p, tab):
     """Where the band-limited kernel sits at the fractional step p: (first step, phase row j
     of ``tab``, fraction toward row j + 1)."""
     fl = math.floor(p)
-    nph = tab.shape[0] - 1
-    x = (p - fl) * nph
-    j = min(int(x), nph - 1)
-    return int(fl) - 3, j, x - j
+    x = (p - fl) * PHASES
+    j = min(int(x), PHASES - 1)
+    return int(fl) - (TAPS // 2 - 1), j, x - j
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
@@ -105,7 +108,7 @@ def _read(ring, base, mask, p, tab):
     mask + 1, indexed by step)."""
     i0, j, fr = _phase(p, tab)
     acc = 0.0
-    for t in range(tab.shape[1]):
+    for t in range(TAPS):  # a constant trip count: the loop unrolls
         w = tab[j, t] + fr * (tab[j + 1, t] - tab[j, t])
         acc += w * ring[base + ((i0 + t) & mask)]
     return acc
@@ -129,7 +132,7 @@ def _splat(ring, base, mask, p, value, tab):
     """Add ``value`` to the ring at ``ring[base:]`` at the fractional step p (the transpose of
     `_read`)."""
     i0, j, fr = _phase(p, tab)
-    for t in range(tab.shape[1]):
+    for t in range(TAPS):
         w = tab[j, t] + fr * (tab[j + 1, t] - tab[j, t])
         ring[base + ((i0 + t) & mask)] += w * value
 
@@ -357,7 +360,7 @@ def _switch(n, beta, dual, lines):
         row, th = (L_XB, TH_XB) if r == 0 else (L_YB, TH_YB)
         for m in range(n - back, n):
             i0, j, fr = _phase(m + d_xb, tab)
-            for t in range(tab.shape[1]):
+            for t in range(TAPS):
                 if i0 + t >= n:
                     w = tab[j, t] + fr * (tab[j + 1, t] - tab[j, t])
                     rail[row * nr + ((i0 + t) & mask)] += w * thist[th * nt + (m & (nt - 1))]
