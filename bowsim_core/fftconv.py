@@ -30,8 +30,7 @@ convolvers and channels):
 * state: ``fdl`` (frequency-domain delay line of segment spectra) and ``outbuf`` (the tail
   output of the current block).
 
-`_arrival` and `_push` are inlined into the step loops of `bowsim_core.kernel` and
-`bowsim_core.kernel2`. numba's on-disk cache does not track that dependency by itself;
+`_arrival` and `_push` are inlined into the step loop of `bowsim_core.kernel`. numba's on-disk cache does not track that dependency by itself;
 `bowsim_core` keys the cache directory on the source of all its modules (see
 `bowsim_core._key_numba_cache_on_sources`), so an edit here recompiles the step loops.
 """
