@@ -18,9 +18,9 @@ Prints one flat JSON object as its last line (benchmarks/README.md):
 
 Each figure is the median over ``ROUNDS`` interleaved rounds; ``*_spread`` is max/min.
 Times are the child's CPU time (single-threaded), which a busy machine disturbs less than
-wall time. Timings exclude imports, JIT loading and model construction: a child builds the simulator,
-runs one warm-up block, resets, then times ``SIM_S`` simulated seconds in 882-step blocks
-(10 ms of 44.1 kHz output, as the ROS node steps).
+wall time. Timings exclude imports, JIT loading and model construction: a child builds the
+simulator, runs one warm-up block, resets, then times ``SIM_S`` simulated seconds in 882-step
+blocks (10 ms of 44.1 kHz output, as the ROS node steps).
 """
 
 from __future__ import annotations

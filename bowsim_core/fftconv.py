@@ -30,9 +30,10 @@ convolvers and channels):
 * state: ``fdl`` (frequency-domain delay line of segment spectra) and ``outbuf`` (the tail
   output of the current block).
 
-`_arrival` and `_push` are inlined into the step loop of `bowsim_core.kernel`. numba's on-disk cache does not track that dependency by itself;
-`bowsim_core` keys the cache directory on the source of all its modules (see
-`bowsim_core._key_numba_cache_on_sources`), so an edit here recompiles the step loops.
+`_arrival` and `_push` are inlined into the step loop of `bowsim_core.kernel`. numba's
+on-disk cache does not track that dependency by itself; `bowsim_core` keys the cache directory
+on the source of all its modules (see `bowsim_core._key_numba_cache_on_sources`), so an edit
+here recompiles the step loop.
 """
 
 from __future__ import annotations

@@ -249,9 +249,9 @@ class EndTables:
         return r
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=4)
 def tables(params) -> EndTables:
-    """The shared `EndTables` of a parameter set."""
+    """The shared `EndTables` of a parameter set (up to 14 MB each at 88.2 kHz)."""
     return EndTables(params)
 
 
