@@ -248,14 +248,20 @@ def test_non_finite_state_is_reported_and_reset(executor, ros_context, spin, mon
         return blk
 
     monkeypatch.setattr(sim.sim, "step", poisoned)
-    before = len(probe.contact)
-    assert spin(executor, lambda: sim.counters["non_finite_resets"] == 1, 5.0)
-    assert spin(executor, lambda: len(probe.contact) >= before + 3, 5.0)
+    block = sim.block_size
+
+    def restarted_twice() -> bool:
+        """Two blocks of the restarted run are in: the blocks in flight before the poisoned
+        one (published first, in order) do not count."""
+        firsts = [m.first_sample for m in probe.contact]
+        return 0 in firsts[1:] and len(firsts) >= firsts.index(0, 1) + 2
+
+    assert spin(executor, restarted_twice, 10.0)
+    assert sim.counters["non_finite_resets"] == 1
     for m in probe.contact:
         assert np.isfinite(messages.view(m.friction_force)).all()
     firsts = [m.first_sample for m in probe.contact]
     restart = firsts.index(0, 1)  # the poisoned block was not published; the run restarted
-    block = sim.block_size
     assert firsts[:restart] == list(range(0, block * restart, block))
     assert firsts[restart:restart + 2] == [0, block]
     assert len(probe.configs) >= 2  # config republished on reset
