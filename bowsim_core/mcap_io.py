@@ -445,10 +445,24 @@ class TopicStats:
     last_log_time: int = -1
     log_time_adjusted: int = 0   # stamps that were not strictly increasing and were bumped
     next_sample: int | None = None
-    gaps: int = 0                # discontinuities in first_sample (lost blocks)
-    missing_samples: int = 0
+    gaps: int = 0                # discontinuities in first_sample (lost blocks), a missing
+    missing_samples: int = 0     # start (first block after sample 0) and a missing end
     dropped_blocks: int = 0      # missing_samples / block length at each gap
     resets: int = 0              # first_sample went backwards (simulator reset)
+    block_length: int = 0        # samples in the last block
+
+    def count_gap(self, missing: int, block_length: int) -> None:
+        """Count ``missing`` samples lost in one gap of blocks of ``block_length``."""
+        self.gaps += 1
+        self.missing_samples += missing
+        self.dropped_blocks += -(-missing // max(block_length, 1))
+
+    def count_missing_end(self, end_sample: int, block_length: int) -> None:
+        """The source published up to ``end_sample`` (exclusive) in its current run: count what
+        never arrived after the last recorded block (the whole run if none did) as a gap."""
+        last = self.next_sample or 0
+        if end_sample > last:
+            self.count_gap(end_sample - last, self.block_length or block_length)
 
 
 class McapRunWriter:
@@ -555,14 +569,13 @@ class McapRunWriter:
         head = dec.decode(data, max_fields=n_fields)
         first = int(head["first_sample"])
         n = len(head[dec.fields[n_fields - 1]])
-        if st.next_sample is not None and first != st.next_sample:
-            if first < st.next_sample:
-                st.resets += 1
-            else:
-                st.gaps += 1
-                st.missing_samples += first - st.next_sample
-                st.dropped_blocks += -(-(first - st.next_sample) // max(n, 1))
+        expected = 0 if st.next_sample is None else st.next_sample  # a run starts at sample 0
+        if first < expected:
+            st.resets += 1
+        elif first > expected:
+            st.count_gap(first - expected, n)
         st.next_sample = first + n
+        st.block_length = n
 
     def update_provenance(self, entries: dict[str, str]) -> None:
         """Add entries to the ``bowsim`` metadata record written by :meth:`finish`."""

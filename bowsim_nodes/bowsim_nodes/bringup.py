@@ -7,6 +7,9 @@ For environments without ``ros2 launch`` (this one): the same nodes, parameters 
     python -m bowsim_nodes.bringup --gesture crescendo_wedge.yaml --mode fast --duration 6.3 \\
         --features body=rigid,torsion=false --record on -- --ros-args -p recorder.output:=x.mcap
 
+At exit it prints one line: blocks simulated, published, recorded and lost, overruns and
+control messages lost (``bowsim_nodes.summary``); ``--strict`` makes any loss exit 1.
+
 Arguments after ``--`` go to rclpy (``--ros-args --params-file f.yaml`` etc.). In fast mode
 the other nodes run with ``use_sim_time`` (the simulator publishes ``/clock``), the simulator
 publishes 100 ms blocks (its fast-mode ``block_size`` default) and the gesture node sends
@@ -31,7 +34,8 @@ import time
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from bowsim_nodes import spin
+from bowsim_core.gesture import CONTROL_RATE_DEFAULT
+from bowsim_nodes import qos, spin, summary
 
 FEATURE_NAMES = ("body", "dual_polarization", "hair_longitudinal", "stick_modes", "torsion",
                  "bending_stiffness", "forward_slip")
@@ -77,6 +81,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                         help="stop after this much sim time [s] (0 = until Ctrl-C)")
     parser.add_argument("--params-file", dest="params_file", default="",
                         help="ROS params file for every node (keys /**/simulator: etc.)")
+    parser.add_argument("--output", default="",
+                        help="with --record on: the recording's path (default: the recorder's "
+                             "bowsim_run_<UTC time>.mcap)")
+    parser.add_argument("--strict", action="store_true",
+                        help="exit 1 if any block or control message was lost (the summary "
+                             "line printed at exit counts them)")
     return parser
 
 
@@ -86,16 +96,26 @@ block instead of ten; the samples are the same)."""
 
 
 def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
-    """Parameters per node name, from the bringup/launch arguments."""
+    """Parameters per node name, from the bringup/launch arguments.
+
+    The simulator and the gesture wait for the nodes started with them (``wait_for``,
+    bowsim_nodes.handshake); the controls' history is sized from the gesture's lead.
+    """
     fast = args.mode == "fast"
-    sim = {"mode": args.mode, "duration_s": float(args.duration), **parse_features(args.features)}
-    gesture = {"script": args.gesture, "use_sim_time": fast}
+    recorder = ["recorder"] if args.record == "on" else []
+    per_message = FAST_CONTROL_SAMPLES if fast else qos.SAMPLES_PER_MESSAGE_DEFAULT
+    sim = {"mode": args.mode, "duration_s": float(args.duration), **parse_features(args.features),
+           "wait_for": ",".join(["classifier", "gesture", *recorder]),
+           "controls_depth": qos.controls_depth(qos.LEAD_S_DEFAULT, CONTROL_RATE_DEFAULT,
+                                                per_message)}
+    gesture = {"script": args.gesture, "use_sim_time": fast,
+               "wait_for": ",".join(["simulator", *recorder])}
     if fast:
         gesture["samples_per_message"] = FAST_CONTROL_SAMPLES
     return {"simulator": sim,
             "gesture": gesture,
             "classifier": {"use_sim_time": fast},
-            "recorder": {"use_sim_time": fast}}
+            "recorder": {"use_sim_time": fast, **({"output": args.output} if args.output else {})}}
 
 
 def events_executor():
@@ -163,14 +183,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bowsim bringup: {exc}", file=sys.stderr)
         return 2
     made = factories(args)
-    simulator: list = []
-
+    nodes: dict = {}
     finished_at: list[float] = []
 
     def done() -> bool:
-        """True once the simulator has stopped at --duration and the rest of the graph has had
-        DRAIN_S of wall time to take the last blocks (classifier labels, recorder)."""
-        if not (args.duration > 0 and simulator and simulator[0].sim_time_s >= args.duration):
+        """True once the simulator has finished its run at --duration and the rest of the graph
+        has had DRAIN_S of wall time to take the last blocks (classifier labels, recorder)."""
+        if not ("simulator" in nodes and nodes["simulator"].run_finished):
             return False
         if not finished_at:
             finished_at.append(time.monotonic())
@@ -179,13 +198,19 @@ def main(argv: list[str] | None = None) -> int:
     def track(factory):
         def make():
             node = factory()
-            if node.get_name() == "simulator":
-                simulator.append(node)
+            nodes[node.get_name()] = node
             return node
         return make
 
-    return spin.run([track(f) for f in made], [sys.argv[0], *ros_args], until=done,
+    code = spin.run([track(f) for f in made], [sys.argv[0], *ros_args], until=done,
                     executor_for=lambda nodes: make_executor(args.mode))
+    if code or "simulator" not in nodes:
+        return code
+    recorder = nodes.get("recorder")
+    run = summary.from_status(nodes["simulator"].status_values(),
+                              recorder.writer.topics if recorder else None)
+    print(run.line(), flush=True)
+    return run.exit_code(args.strict)
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ from bowsim_msgs.msg import BowControl
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
@@ -46,7 +47,7 @@ from bowsim_core.gesture import (
     constant_track,
     load_gesture,
 )
-from bowsim_nodes import descriptors, messages, qos, spin
+from bowsim_nodes import descriptors, handshake, messages, qos, spin
 
 POLICY_PARAMS = ("bad_input", "max_force_slew", "max_velocity_slew", "max_beta_slew")
 KNOBS = ("force", "velocity", "beta")
@@ -102,12 +103,14 @@ class GestureNode(Node):
         self.rate = descriptors.declare(self, "control_rate", CONTROL_RATE_DEFAULT,
                                         "control samples per second", "Hz", 1.0, 1e5,
                                         read_only=True)
-        self.block = descriptors.declare(self, "samples_per_message", 10,
+        self.block = descriptors.declare(self, "samples_per_message",
+                                         qos.SAMPLES_PER_MESSAGE_DEFAULT,
                                          "control samples per BowControl message", "", 1,
                                          10_000, read_only=True)
-        self.lead_s = descriptors.declare(self, "lead_s", 0.3, "how far ahead of the "
-                                          "simulator's sim time controls are published", "s",
-                                          0.0, 1.0)
+        self.lead_s = descriptors.declare(self, "lead_s", qos.LEAD_S_DEFAULT, "how far ahead "
+                                          "of the simulator's sim time controls are published "
+                                          "(its value at start sizes the controls' history, "
+                                          "qos.controls_depth)", "s", 0.0, 1.0)
         declare_policy(self)
         values = {n: self.get_parameter(n).value for n in POLICY_PARAMS}
         self.sanitizer = ControlSanitizer(policy_from(values))
@@ -118,9 +121,11 @@ class GestureNode(Node):
         self._next = 0  # next gesture sample to publish
         self.published = 0
         self.restarts = 0
-        self.pub = self.create_publisher(BowControl, qos.CONTROLS_TOPIC, qos.CONTROLS_QOS)
+        self.pub = self.create_publisher(BowControl, qos.CONTROLS_TOPIC, qos.controls_qos(
+            qos.controls_depth(self.lead_s, self.rate, self.block)))
         self.diag_pub = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS_TOPIC,
                                               qos.DIAGNOSTICS_QOS)
+        self.handshake = handshake.Handshake(self, {qos.CONTROLS_TOPIC: self.pub})
         self.create_subscription(ClockMsg, qos.CLOCK_TOPIC, self._on_clock, qos.CLOCK_QOS)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -200,6 +205,8 @@ class GestureNode(Node):
         if self._origin_ns is None:
             self.get_logger().info("waiting for the simulator's /clock", once=True)
             return
+        if not self.handshake.ready():  # wait_for: the simulator and the recorder
+            return
         horizon = self._sim_now_ns + round(self.lead_s * 1e9)  # integer ns: no float edge
         while self._sample_ns(self._next) <= horizon:
             force, velocity, beta = self.track.block(self._next, self.block)
@@ -209,7 +216,7 @@ class GestureNode(Node):
             if result.accepted:
                 self.pub.publish(messages.bow_control(
                     self._sample_ns(self._next), self._next, self.rate, result.force,
-                    result.velocity, result.beta, self.track.source))
+                    result.velocity, result.beta, self.track.source, sequence=self.published))
                 self.published += 1
             self._next += self.block
 
@@ -228,6 +235,14 @@ class GestureNode(Node):
         msg.status = [messages.diagnostic_status(
             "bowsim/gesture", level, "bad control input seen" if bad else "ok", values)]
         self.diag_pub.publish(msg)
+
+
+    def destroy_node(self) -> None:
+        """Send the final counts and wait (up to 1 s) until the subscribers have every
+        control message, then destroy the node."""
+        self._diagnostics()
+        self.pub.wait_for_all_acked(Duration(seconds=1.0))
+        super().destroy_node()
 
 
 def main(args=None) -> int:

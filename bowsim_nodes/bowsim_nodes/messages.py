@@ -105,7 +105,7 @@ def contact_block(blk) -> ContactBlock:
 
 
 def bow_control(stamp_ns: int, first_sample: int, control_rate: float, force, velocity, beta,
-                frame_id: str) -> BowControl:
+                frame_id: str, sequence: int = 0) -> BowControl:
     """BowControl block: control sample 0 at sim time ``stamp_ns`` [ns].
 
     :param first_sample: index of control sample 0 counted from the start of the gesture.
@@ -113,10 +113,12 @@ def bow_control(stamp_ns: int, first_sample: int, control_rate: float, force, ve
     :param force: nominal bow force per control sample [N].
     :param velocity: bow speed per control sample [m/s].
     :param beta: bow position per control sample [1].
+    :param sequence: messages the publisher sent before this one.
     """
     msg = BowControl()
     msg.header.stamp = time_msg(stamp_ns)
     msg.header.frame_id = frame_id
+    msg.sequence = int(sequence)
     msg.first_sample = int(first_sample)
     msg.control_rate = float(control_rate)
     msg.force = doubles(force)

@@ -8,7 +8,11 @@ sized depth (no KEEP_ALL), continuity checked with ``first_sample``; ``/sim/conf
 
 from __future__ import annotations
 
+import math
+
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from bowsim_core.gesture import CONTROL_RATE_DEFAULT
 
 
 def _reliable(depth: int, durability: DurabilityPolicy = DurabilityPolicy.VOLATILE) -> QoSProfile:
@@ -16,7 +20,30 @@ def _reliable(depth: int, durability: DurabilityPolicy = DurabilityPolicy.VOLATI
                       reliability=ReliabilityPolicy.RELIABLE, durability=durability)
 
 
-CONTROLS_QOS = _reliable(100)
+CONTROLS_STALL_S = 3.0
+"""How long the controls' history must bridge [s]: a busy subscriber's executor, or the
+repair of a message lost on the way (Fast DDS's default heartbeat period of a reliable writer
+is 3 s), on top of a gesture's burst of ``lead_s``."""
+
+
+def controls_depth(lead_s: float, control_rate: float, samples_per_message: int) -> int:
+    """KEEP_LAST depth of ``/gesture/controls`` for a gesture ``lead_s`` ahead [s], at
+    ``control_rate`` [Hz] with ``samples_per_message``: its burst (``lead_s`` at once at a start,
+    a reset or a new script) and ``CONTROLS_STALL_S`` more."""
+    return max(10, math.ceil((lead_s + CONTROLS_STALL_S) * control_rate / samples_per_message))
+
+
+def controls_qos(depth: int) -> QoSProfile:
+    """QoS of ``/gesture/controls`` with history ``depth`` (:func:`controls_depth`)."""
+    return _reliable(depth)
+
+
+LEAD_S_DEFAULT = 0.3
+"""The gesture node's default ``lead_s`` [s]."""
+SAMPLES_PER_MESSAGE_DEFAULT = 10
+"""The gesture node's default ``samples_per_message``."""
+CONTROLS_QOS = controls_qos(controls_depth(LEAD_S_DEFAULT, CONTROL_RATE_DEFAULT,
+                                           SAMPLES_PER_MESSAGE_DEFAULT))
 SIGNAL_QOS = _reliable(100)
 CONFIG_QOS = _reliable(1, DurabilityPolicy.TRANSIENT_LOCAL)
 REGIME_QOS = _reliable(50)
@@ -47,3 +74,19 @@ TOPICS: dict[str, tuple[str, QoSProfile]] = {
     CLOCK_TOPIC: ("rosgraph_msgs/msg/Clock", CLOCK_QOS),
     DIAGNOSTICS_TOPIC: ("diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS),
 }
+
+SIGNAL_TOPICS = (STRING_TOPIC, BRIDGE_TOPIC, CONTACT_TOPIC)
+"""The simulator's block topics (``first_sample`` streams)."""
+SUBSCRIBES: dict[str, tuple[str, ...]] = {
+    "simulator": (CONTROLS_TOPIC,),
+    "gesture": (CLOCK_TOPIC,),
+    "classifier": (CONFIG_TOPIC, BRIDGE_TOPIC, CONTACT_TOPIC),
+    "recorder": tuple(TOPICS),
+    "rerun_bridge": (CONTROLS_TOPIC, *SIGNAL_TOPICS, CONFIG_TOPIC, REGIME_TOPIC,
+                     REGIME_CHANGE_TOPIC),
+}
+"""Node name -> the topics it subscribes to (what a start-up handshake waits for; a test checks
+it against the nodes). Another node name is waited for on the data topics: the block topics
+and ``/gesture/controls``."""
+DATA_TOPICS = (*SIGNAL_TOPICS, CONTROLS_TOPIC)
+

@@ -30,13 +30,23 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from bowsim_core.mcap_io import CdrDecoder, McapRunWriter, OfferedQos, provenance_from_run_config
-from bowsim_nodes import spin
+from bowsim_nodes import spin, summary
 from bowsim_nodes.messages import diagnostic_status, time_msg
-from bowsim_nodes.qos import CONFIG_TOPIC, DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, TOPICS
+from bowsim_nodes.qos import (
+    CONFIG_TOPIC,
+    DIAGNOSTICS_QOS,
+    DIAGNOSTICS_TOPIC,
+    SIGNAL_TOPICS,
+    TOPICS,
+)
 
 #: Contract topics whose header stamp is sim time (docs/architecture.md); the others (e.g.
 #: /diagnostics, stamped by each node's clock) are logged at the latest sim time instead.
 SIM_STAMPED = frozenset(TOPICS) - {DIAGNOSTICS_TOPIC}
+#: The counts of the simulator's /diagnostics status that the recording keeps.
+SIMULATOR_COUNTS = ("run_id", "run_finished", "blocks_simulated", "blocks_published",
+                    "published_end_sample", "overruns", "late_blocks", "controls_received",
+                    "controls_lost", "controls_late", "control_underruns", "wait_for_missing")
 #: Subscription depth for recording: absorbs bursts of a fast-mode simulator (§2.4, §2.11).
 RECORD_DEPTH = 1000
 
@@ -106,6 +116,7 @@ class RecorderNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                DIAGNOSTICS_QOS)
         self._diag_timer = self.create_timer(1.0, self._publish_diagnostics, clock=steady)
+        self._watch_simulator()
         self.get_logger().info(f"recording {len(wanted)} topics to {self.output}")
 
     def _subscribe(self, topic: str, type_name: str, qos: QoSProfile) -> None:
@@ -146,6 +157,7 @@ class RecorderNode(Node):
                   "messages": sum(s.messages for s in stats.values()),
                   "dropped_blocks": self.writer.dropped_blocks,
                   "gaps": sum(s.gaps for s in stats.values()),
+                  "missing_samples": sum(s.missing_samples for s in stats.values()),
                   "resets": sum(s.resets for s in stats.values())}
         level = DiagnosticStatus.OK if not values["dropped_blocks"] else DiagnosticStatus.WARN
         msg = DiagnosticArray()
@@ -156,9 +168,47 @@ class RecorderNode(Node):
                                         else "blocks lost (first_sample gaps)", values)]
         self._diag_pub.publish(msg)
 
+    # -- the run's end: a missing end counted, the simulator's counts, the summary line --------
+
+    def _watch_simulator(self) -> None:
+        """Keep the simulator's latest ``/diagnostics`` values (its final ones at the end of
+        its run): where its last block ended, and the counts for the summary."""
+        self.print_summary, self.strict = summary.declare(self)
+        self.exit_code = 0  # of the process (spin.run), set at destroy_node
+        self.simulator_status: dict[str, str] = {}
+
+        def take(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                if status.name == summary.SIMULATOR_STATUS:
+                    self.simulator_status = {kv.key: kv.value for kv in status.values}
+
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, take, DIAGNOSTICS_QOS)
+
+    def _account_end(self) -> None:
+        """Count the blocks the simulator published after the last recorded one (or all of
+        them, on a signal topic that recorded nothing) as a gap; add its counts to the
+        provenance."""
+        status = self.simulator_status
+        if not status:
+            return
+        end, block = int(status["published_end_sample"]), int(status["block_size"])
+        for topic in SIGNAL_TOPICS:
+            if topic in self._types:
+                if topic not in self.writer.topics:
+                    self._register(topic)
+                self.writer.topics[topic].count_missing_end(end, block)
+        self.writer.update_provenance({f"simulator.{k}": status[k] for k in SIMULATOR_COUNTS
+                                       if k in status})
+
     def destroy_node(self) -> None:
-        """Finalise the ``.mcap`` (summary, statistics, provenance), then destroy the node."""
+        """Finalise the ``.mcap`` (summary, statistics, provenance), print the run's summary
+        line if asked to, then destroy the node."""
+        self._account_end()
         self.writer.finish()
+        if self.print_summary:
+            run = summary.from_status(self.simulator_status, self.writer.topics)
+            print(run.line(), flush=True)
+            self.exit_code = run.exit_code(self.strict)
         super().destroy_node()
 
 

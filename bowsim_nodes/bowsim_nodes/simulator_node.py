@@ -64,6 +64,7 @@ from bowsim_msgs.msg import BowControl, BridgeBlock, ContactBlock, RunConfig, St
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
@@ -73,7 +74,7 @@ from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.gesture import ControlBuffer, ControlSanitizer
 from bowsim_core.params import ModelParams
 from bowsim_core.simulator import Decimator, Simulator, non_finite_fields
-from bowsim_nodes import descriptors, messages, qos, spin
+from bowsim_nodes import descriptors, handshake, messages, qos, spin, summary
 from bowsim_nodes.gesture_node import POLICY_PARAMS, declare_policy, policy_from
 
 # ModelParams field -> (unit, description, low, high). Ranges are the node's accepted ranges
@@ -140,6 +141,8 @@ WATCHDOG_S = 0.02
 """Period of the timer that wakes a sleeping step timer (timeouts, new duration_s) [s]."""
 SIM_CACHE = 8
 """Models kept per bow position (rebuilding costs the reflection-function design)."""
+ACK_WAIT_S = 1.0
+"""At shutdown: longest wait per publisher for its subscribers to acknowledge [s]."""
 
 
 def _ros_value(name: str, value):
@@ -193,8 +196,13 @@ class SimulatorNode(Node):
         self.realtime_lead = d(self, "realtime_lead_blocks", 2, "realtime mode: blocks "
                                "computed ahead of the wall clock (absorbs timer jitter)", "",
                                0, 100, read_only=True)
-        self.gesture_timeout_s = d(self, "gesture_timeout_s", 2.0, "fast mode: longest wait "
-                                   "for controls covering the next block", "s", 0.0, 3600.0)
+        self.gesture_timeout_s = d(self, "gesture_timeout_s", 2.0, "longest wait for controls "
+                                   "covering the next block (realtime mode: the first block of "
+                                   "a run)", "s", 0.0, 3600.0)
+        controls_depth = d(self, "controls_depth", qos.CONTROLS_QOS.depth, "history depth of "
+                           "the controls subscription (qos.controls_depth of the gesture's "
+                           "lead_s, control_rate and samples_per_message)", "", 1, 100_000,
+                           read_only=True)
         self.beta_tolerance = d(self, "beta_tolerance", 1e-3, "relative change of beta that "
                                 "moves the bow (switches to the moving-bow model)", "1",
                                 0.0, 1.0)
@@ -202,6 +210,8 @@ class SimulatorNode(Node):
                      "process's Python thread switch interval (0 keeps Python's)", "s", 0.0,
                      0.1, read_only=True)
         d(self, "reset", False, "set to true to restart from the sawtooth at sample 0")
+        self.print_summary, self.strict = summary.declare(self)
+        self.exit_code = 0  # of the process (spin.run), set at destroy_node
         declare_policy(self)
         defaults = ModelParams().to_dict()
         for name, (unit, text, lo, hi) in MODEL_PARAMS.items():
@@ -245,7 +255,12 @@ class SimulatorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS_TOPIC,
                                               qos.DIAGNOSTICS_QOS)
         self.create_subscription(BowControl, qos.CONTROLS_TOPIC, self._on_controls,
-                                 qos.CONTROLS_QOS)
+                                 qos.controls_qos(controls_depth))
+        self.handshake = handshake.Handshake(self, {
+            qos.STRING_TOPIC: self.pub_string, qos.BRIDGE_TOPIC: self.pub_bridge,
+            qos.CONTACT_TOPIC: self.pub_contact, qos.CONFIG_TOPIC: self.pub_config,
+            qos.CLOCK_TOPIC: self.pub_clock, qos.DIAGNOSTICS_TOPIC: self.pub_diag})
+        self._next_sequence: int | None = None  # of the controls stream
         self.create_service(Trigger, "~/reset", self._on_reset_service)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
@@ -257,6 +272,7 @@ class SimulatorNode(Node):
         self.wake_timer = self.create_timer(WATCHDOG_S, self._wake, clock=steady)
         self.diag_timer = self.create_timer(1.0, self._diagnostics, clock=steady)
         self._wall0 = time.monotonic()
+        self._ready_at: float | None = None  # when the handshake was done
         self.get_logger().info(
             f"{self.mode} mode, {self.block_size} samples per block at "
             f"{self.params.numerics.output_rate:g} Hz (f_s = {self.fs:g} Hz), run {self.run_id}"
@@ -285,6 +301,7 @@ class SimulatorNode(Node):
         """Wait for the blocks on the worker thread and drop them (a restart follows)."""
         while self._inflight:
             self._inflight.popleft().result()
+            self.counters["dropped_in_flight"] += 1
 
     def _flush(self) -> None:
         """Wait for the blocks on the worker thread and publish them (the run goes on)."""
@@ -292,9 +309,18 @@ class SimulatorNode(Node):
             self._publish_block(self._inflight.popleft().result())
 
     def destroy_node(self) -> None:
+        """Drop the blocks in flight, send the final counts and wait (up to ``ACK_WAIT_S``
+        each) until the subscribers have what was published."""
         self._join()
         if self._worker is not None:
             self._worker.shutdown(wait=True)
+        self._diagnostics()
+        for pub in (self.pub_string, self.pub_bridge, self.pub_contact, self.pub_diag):
+            pub.wait_for_all_acked(Duration(seconds=ACK_WAIT_S))
+        if self.print_summary:  # nothing records: the line has no recorded blocks
+            run = summary.from_status(self.status_values(), None)
+            print(run.line(), flush=True)
+            self.exit_code = run.exit_code(self.strict)
         super().destroy_node()
 
     def _restart(self, why: str) -> None:
@@ -309,7 +335,9 @@ class SimulatorNode(Node):
         self._blocks = 0
         self._wait_since: float | None = None
         self._seen_controls = False
-        self._starved = False  # fast mode: gave up waiting for the gesture
+        self._starved = False  # gave up waiting for the gesture
+        self._final_sent = False  # the diagnostics at the end of the run (duration_s)
+        self.published_end_sample = 0  # output sample after the run's last published block
         self.counters["restarts." + why] += 1
         self.pub_config.publish(self._run_config())
         if self.publish_clock:  # sim time back to 0: gestures following /clock restart now
@@ -340,6 +368,7 @@ class SimulatorNode(Node):
 
     def _on_controls(self, msg: BowControl) -> None:
         self.counters["controls_received"] += 1
+        self._count_sequence(msg.sequence)
         force, velocity, beta = (messages.view(msg.force), messages.view(msg.velocity),
                                  messages.view(msg.beta))
         if not (force.size == velocity.size == beta.size >= 1) or not (msg.control_rate > 0):
@@ -356,6 +385,9 @@ class SimulatorNode(Node):
             self._seen_controls = True
             self._starved = False
             t0 = messages.time_ns(msg.header.stamp) / 1e9
+            committed = self.n + len(self._inflight) * self.n_step  # computed or under way
+            if messages.time_ns(msg.header.stamp) < messages.sample_time_ns(committed, self.fs):
+                self.counters["controls_late"] += 1
             self.buffer.insert(t0, msg.control_rate, result.force, result.velocity, result.beta)
             self._wake()
             if self.mode == "realtime" and t0 <= self.sim_time_s and self._anchor is not None:
@@ -366,6 +398,20 @@ class SimulatorNode(Node):
                 if self._blocks < due and not self._finished():
                     self._step_block()
 
+    def _count_sequence(self, sequence: int) -> None:
+        """Count the BowControl messages lost before this one (``sequence`` jumped; a first
+        message with sequence k > 0: k sent before the subscription was matched). A step back
+        is a new stream: another publisher, or the same one restarted."""
+        expected = self._next_sequence if self._next_sequence is not None else 0
+        if sequence > expected:
+            self.counters["controls_lost"] += sequence - expected
+            self.get_logger().warning(
+                f"{sequence - expected} control message(s) lost before sequence {sequence}",
+                throttle_duration_sec=1.0)
+        elif sequence < expected:
+            self.counters["control_streams"] += 1
+        self._next_sequence = sequence + 1
+
     # -- stepping ----------------------------------------------------------------------------
 
     def _finished(self, n0: int | None = None) -> bool:
@@ -374,6 +420,9 @@ class SimulatorNode(Node):
         return self.duration_s > 0 and n0 >= self.duration_s * self.fs
 
     def _tick(self) -> None:
+        if self._blocks == 0 and not self._may_start():
+            self._sleep()  # the watchdog looks again
+            return
         if self.mode == "fast":
             self._fast_turn()
             return
@@ -426,6 +475,16 @@ class SimulatorNode(Node):
         if self._inflight and self._inflight[0].done():
             self.timer.reset()  # its wake-up may have come before the cancel above
 
+    def _may_start(self) -> bool:
+        """Whether the first block of a run may be computed: once the start-up handshake is
+        done (``wait_for``) and, in realtime mode, the gesture's first controls cover it (fast
+        mode waits for controls before every block)."""
+        if not self.handshake.ready():
+            return False
+        if self._ready_at is None:
+            self._ready_at = time.monotonic()
+        return self.mode == "fast" or self._controls_ready(self.n)
+
     def _sleep(self) -> None:
         """Stop the step timer (no busy loop while waiting or finished)."""
         self.timer.cancel()
@@ -437,8 +496,8 @@ class SimulatorNode(Node):
             self.timer.reset()
 
     def _controls_ready(self, n0: int) -> bool:
-        """Fast mode: wait for controls covering the block at sample ``n0`` while a gesture
-        is there.
+        """Wait for controls covering the block at sample ``n0`` while a gesture is there
+        (fast mode: every block; realtime mode: the first of a run).
 
         A gesture that stops sending for ``gesture_timeout_s`` is given up on (counted as a
         control underrun): the run goes on holding the last controls until a block arrives.
@@ -449,7 +508,7 @@ class SimulatorNode(Node):
             return True
         now = time.monotonic()
         if not self._seen_controls and self.count_publishers(qos.CONTROLS_TOPIC) == 0:
-            if now - self._wall0 > self.gesture_timeout_s:
+            if now - self._ready_at > self.gesture_timeout_s:
                 self._starved = True  # no gesture at all: run on the defaults
             return self._starved
         if self._wait_since is None:
@@ -546,6 +605,12 @@ class SimulatorNode(Node):
         if self.publish_clock:
             self.pub_clock.publish(messages.clock_msg(
                 messages.sample_time_ns(out.first_sample + len(out), out.sample_rate)))
+        self.counters["published"] += 1
+        self.published_end_sample = out.first_sample + len(out)
+        if self._finished() and not self._inflight and not self._final_sent:
+            self._final_sent = True  # the end of the run (duration_s): counts at once
+            self.get_logger().info(f"run finished at t = {self.sim_time_s:.3f} s")
+            self._diagnostics()
 
     def _fail(self, why: str) -> None:
         self.counters["non_finite_resets"] += 1
@@ -596,6 +661,7 @@ class SimulatorNode(Node):
                 self._values[p.name] = p.value
             elif p.name == "duration_s":
                 self.duration_s = p.value
+                self._final_sent = self._final_sent and self._finished()
             elif p.name == "beta_tolerance":
                 self.beta_tolerance = p.value
             elif p.name == "gesture_timeout_s":
@@ -616,19 +682,27 @@ class SimulatorNode(Node):
         elif any(p.name == "reset" and p.value for p in params):
             self._restart("parameter")
 
-    def _diagnostics(self) -> None:
+    def status_values(self) -> dict[str, object]:
+        """The counters and state that ``/diagnostics`` reports (key -> value)."""
         c = self.counters
         wall = time.monotonic() - self._wall0
         sim_s = self.n / self.fs
         steps = np.array(self.step_ms) if self.step_ms else np.zeros(1)
         values = {"mode": self.mode, "run_id": self.run_id, "sim_time_s": f"{sim_s:.6f}",
                   "block_size": self.block_size, "blocks": c["blocks"],
+                  "blocks_simulated": self.blocks_simulated,
+                  "blocks_published": c["published"],
+                  "published_end_sample": self.published_end_sample,
+                  "run_finished": self._final_sent,
                   "overruns": c["overruns"],
                   "late_blocks": c["late_blocks"],
                   "skipped_ticks": c["skipped_ticks"],
                   "control_underruns": c["control_underruns"],
                   "controls_received": c["controls_received"],
                   "controls_malformed": c["controls_malformed"],
+                  "controls_lost": c["controls_lost"], "controls_late": c["controls_late"],
+                  "control_streams": c["control_streams"],
+                  "wait_for_missing": ", ".join(self.handshake.missing_at_start) or "none",
                   "rejected_blocks": self.sanitizer.rejected_blocks,
                   "clamped_blocks": self.sanitizer.clamped_blocks,
                   "beta": f"{self.sim.beta:.6g}", "beta_changes": c["beta_changes"],
@@ -638,15 +712,34 @@ class SimulatorNode(Node):
                   "wall_s": f"{wall:.3f}"}
         values.update({f"bad_input.{k}": v for k, v in self.sanitizer.counts.items()})
         values.update({k: v for k, v in c.items() if k.startswith("restarts.")})
-        problems = c["overruns"] + c["non_finite_resets"] + sum(self.sanitizer.counts.values())
+        return values
+
+    def _diagnostics(self) -> None:
+        c = self.counters
+        values = self.status_values()
+        problems = (c["overruns"] + c["non_finite_resets"] + sum(self.sanitizer.counts.values())
+                    + c["controls_lost"] + len(self.handshake.missing_at_start))
         level = DiagnosticStatus.ERROR if c["non_finite_resets"] else (
             DiagnosticStatus.WARN if problems else DiagnosticStatus.OK)
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [messages.diagnostic_status(
-            "bowsim/simulator", level, "ok" if level == DiagnosticStatus.OK else
-            "see overruns / bad_input / non_finite_resets", values)]
+            summary.SIMULATOR_STATUS, level, "ok" if level == DiagnosticStatus.OK else
+            "see overruns / bad_input / non_finite_resets / controls_lost / wait_for_missing",
+            values)]
         self.pub_diag.publish(msg)
+
+    @property
+    def blocks_simulated(self) -> int:
+        """Blocks the model computed: counted into the run, refused as non-finite, or
+        dropped from the worker's queue at a restart or shutdown."""
+        c = self.counters
+        return c["blocks"] + c["non_finite_resets"] + c["dropped_in_flight"]
+
+    @property
+    def run_finished(self) -> bool:
+        """Whether the run reached ``duration_s`` and its last block went out."""
+        return self._final_sent
 
     @property
     def sim_time_s(self) -> float:
@@ -667,7 +760,15 @@ class SimulatorNode(Node):
 def main(args=None) -> int:
     """Entry point of ``ros2 run bowsim_nodes simulator``."""
     from bowsim_nodes import bringup
-    return spin.run([SimulatorNode], args,
+
+    made: list[SimulatorNode] = []
+
+    def make() -> SimulatorNode:
+        made.append(SimulatorNode())
+        return made[0]
+
+    # with duration_s > 0 the process exits once the run is over (the launch file's lifecycle)
+    return spin.run([make], args, until=lambda: bool(made) and made[0].run_finished,
                     executor_for=lambda nodes: bringup.make_executor(nodes[0].mode))
 
 

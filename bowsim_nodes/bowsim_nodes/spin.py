@@ -34,7 +34,8 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
     :param until: optional predicate checked between callbacks; spinning stops when it is true.
     :param executor_for: builds the executor from the created nodes (default: a
         SingleThreadedExecutor, §2.1).
-    :returns: the process exit code: 0, or 1 when a node refused its configuration.
+    :returns: the process exit code: 0; 1 when a node refused its configuration; else the
+        largest ``exit_code`` a node set by the end of its ``destroy_node`` (``--strict``).
     """
     stop: list[int] = []
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
@@ -64,4 +65,4 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
         rclpy.try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    return 0
+    return max((getattr(node, "exit_code", 0) for node in nodes), default=0)

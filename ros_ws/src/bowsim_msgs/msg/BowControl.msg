@@ -7,6 +7,9 @@
 
 # stamp: sim time of control sample 0. frame_id: the gesture source, e.g. "script:crescendo.yaml", "csv:player.csv", "live".
 std_msgs/Header header
+# Messages this publisher sent before this one: 0, 1, 2, ... without gaps, never reset (a gesture
+# restart keeps counting). The simulator counts a jump as lost messages; a step back starts a new stream.
+uint64 sequence
 # Index of control sample 0 on the control-rate timeline, counted from the start of the gesture [samples].
 uint64 first_sample
 # Control samples per second [Hz], > 0.
