@@ -1,37 +1,69 @@
 """Launch the bowsim experiment graph on a ROS 2 Jazzy install (one process per node).
 
     ros2 launch bowsim_nodes experiment.launch.py gesture:=crescendo_wedge.yaml mode:=fast \
-        features:=body=rigid record:=on duration:=6.3
+        features:=body=rigid record:=on duration:=6.3 output:=run.mcap strict:=true
 
 The arguments and the parameters they set are those of ``python -m bowsim_nodes.bringup``
 (the in-process composition for machines without ``launch``): both use
-``bowsim_nodes.bringup.node_parameters``.
+``bowsim_nodes.bringup.node_parameters``. Lifecycle: every node is required. With
+``duration`` the simulator exits at the end of its run and the launch shuts down (exit 0);
+any other exit of a required node (a crash, a refused configuration, the simulator without
+``duration``) ends the launch with a non-zero code. At exit the recorder (or, with
+``record:=off``, the simulator) prints the run's summary line; with ``strict:=true`` a lost
+block or control message makes it exit 1, and so the launch.
 """
 
 import argparse
 
 from bowsim_nodes.bringup import build_parser, node_parameters
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-ARGUMENTS = ("gesture", "mode", "features", "record", "duration", "params_file")
+ARGUMENTS = ("gesture", "mode", "features", "record", "duration", "params_file", "output",
+             "strict")
+
+
+class RequiredNodeExited(RuntimeError):
+    """A required node exited; raised in an event handler, it makes the launch exit 1."""
+
+
+def _on_exit(name: str, duration: float):
+    def handle(event, context):
+        code = event.returncode
+        if name == "simulator" and code == 0 and duration > 0 and not context.is_shutdown:
+            return [EmitEvent(event=Shutdown(reason=f"the run reached duration {duration:g} s"))]
+        if code == 0 and context.is_shutdown:
+            return None  # stopped by the shutdown
+        raise RequiredNodeExited(f"required node {name} exited with code {code}")
+    return handle
 
 
 def _nodes(context):
     values = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
-    args = argparse.Namespace(**{**values, "duration": float(values["duration"])})
+    args = argparse.Namespace(**{**values, "duration": float(values["duration"]),
+                                 "strict": values["strict"].lower() in ("true", "1", "on")})
     params = node_parameters(args)
     names = ["classifier", "simulator", "gesture"] + (["recorder"] if args.record == "on" else [])
+    reporter = "recorder" if args.record == "on" else "simulator"
+    params[reporter].update({"summary": True, "strict": args.strict})
     extra = [args.params_file] if args.params_file else []
-    return [Node(package="bowsim_nodes", executable=name, name=name, output="screen",
-                 parameters=extra + [params[name]]) for name in names]
+    actions = []
+    for name in names:
+        node = Node(package="bowsim_nodes", executable=name, name=name, output="screen",
+                    parameters=extra + [params[name]])
+        actions += [node, RegisterEventHandler(OnProcessExit(
+            target_action=node, on_exit=_on_exit(name, args.duration)))]
+    return actions
 
 
 def generate_launch_description():
     defaults = {a.dest: a for a in build_parser()._actions if a.dest in ARGUMENTS}
-    declared = [DeclareLaunchArgument(name, default_value=str(defaults[name].default),
+    declared = [DeclareLaunchArgument(name, default_value=str(defaults[name].default).lower()
+                                      if name == "strict" else str(defaults[name].default),
                                       description=defaults[name].help)
                 for name in ARGUMENTS]
     return LaunchDescription(declared + [OpaqueFunction(function=_nodes)])
