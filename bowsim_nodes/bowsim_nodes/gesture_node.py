@@ -20,7 +20,9 @@ simulator reset) the gesture starts again from its beginning. Nothing is publish
 the first ``/clock``: the gesture starts at the sim time it first hears, so one that joins a
 running simulator starts there, and none of its blocks go out before the simulator can have
 matched it (a fast-mode simulator repeats ``/clock`` while it waits for its first controls;
-with ``publish_clock`` off the gesture waits, and says so once). Outgoing blocks
+with ``publish_clock`` off the gesture waits, and says so once), nor before the nodes named in
+``wait_for`` are matched (:mod:`bowsim_nodes.handshake`). Every message carries ``sequence``
+(messages sent before it), so a subscriber counts what it lost. Outgoing blocks
 pass the bad-input policy (clamp or reject, counted, logged once per burst); ``/diagnostics``
 reports the counts at 1 Hz.
 """
@@ -238,10 +240,11 @@ class GestureNode(Node):
 
 
     def destroy_node(self) -> None:
-        """Send the final counts and wait (up to 1 s) until the subscribers have every
-        control message, then destroy the node."""
+        """Send the final counts and wait (up to 1 s each) until the subscribers have every
+        control message and the counts, then destroy the node."""
         self._diagnostics()
-        self.pub.wait_for_all_acked(Duration(seconds=1.0))
+        for pub in (self.pub, self.diag_pub):
+            pub.wait_for_all_acked(Duration(seconds=1.0))
         super().destroy_node()
 
 

@@ -11,6 +11,11 @@ the latest sim time recorded), ``publish_time`` the wall clock at receipt (§1.6
 turns SIGINT and SIGTERM into an orderly shutdown (:func:`bowsim_nodes.spin.run`), so both leave a
 valid file; after ``kill -9`` use ``bowsim recover``.
 
+Block counts per topic (gaps, missing samples) include a missing start (the first block
+after sample 0) and a missing end: the simulator's last ``/diagnostics`` says where its last
+published block ended, and its counts go into the metadata. With ``summary`` the node prints
+the run's summary line at exit (:mod:`bowsim_nodes.summary`; ``strict``: exit 1 on a loss).
+
 Parameters: ``output`` (path; default ``bowsim_run_<UTC time>.mcap``), ``topics`` (default
 every bowsim topic with ``/clock`` and ``/diagnostics``), ``compression`` (zstd|lz4|none),
 ``chunk_size`` [bytes], ``events_executor`` (spin ``main`` on the experimental

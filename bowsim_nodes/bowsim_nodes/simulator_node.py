@@ -42,6 +42,14 @@ refuses the β (below its β_min = 0.0174, or a core II feature set), the node r
 bow instead: a model built for the block's first β, starting from the §11 sawtooth while the
 sample count runs on (``beta_replaced``; ``beta_refused`` if even that fails).
 
+Start and end: the first block waits for the start-up handshake (``wait_for``,
+:mod:`bowsim_nodes.handshake`) and, in both modes, for the gesture's first controls while a
+gesture publisher exists. Control messages are counted: ``controls_lost`` from ``sequence``
+jumps, ``controls_late`` when stamped inside a block already computed; the subscription's depth
+is ``controls_depth`` (sized from the gesture's lead). At the end of the run (``duration_s``)
+and at shutdown the node publishes its counts (``run_finished``, ``published_end_sample``), and
+the executable exits once the run is over.
+
 Robustness: incoming controls pass the bad-input policy (clamp or reject, counted, logged once
 per burst); a block with a non-finite value is never published: the error is reported and the
 simulation reset.
