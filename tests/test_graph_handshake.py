@@ -92,6 +92,24 @@ def test_handshake_timeout_names_who_is_missing(executor, ros_context, spin):
     assert sim.status_values()["wait_for_missing"] == ", ".join(missing)
 
 
+def test_classifier_holds_its_labels_until_the_named_node_is_matched(executor, ros_context,
+                                                                     spin):
+    from test_nodes_graph import Probe
+
+    sim = SimulatorNode(context=ros_context, parameter_overrides=p(
+        mode="fast", **{"features.body": "rigid", "duration_s": 0.3, "gesture_timeout_s": 0.0}))
+    classifier = ClassifierNode(context=ros_context, parameter_overrides=p(wait_for="probe"))
+    for node in (sim, classifier):
+        executor.add_node(node)
+    assert spin(executor, lambda: classifier.counters["blocks"] == 3, 10.0)
+    assert len(classifier._held) > 0  # labels of the whole run, held
+    probe = Probe(context=ros_context)
+    executor.add_node(probe)
+    assert spin(executor, lambda: len(probe.labels) == 21, 5.0)  # windows ending 0.1 .. 0.3 s
+    assert [m.window_end_sample for m in probe.labels] == list(range(4410, 3 * 4410 + 1, 441))
+    assert probe.changes and probe.changes[0].window_end_sample == 4410
+
+
 def test_controls_lost_and_late_are_counted(executor, ros_context, spin):
     sim = SimulatorNode(context=ros_context, parameter_overrides=p(
         mode="fast", **{"features.body": "rigid", "gesture_timeout_s": 0.2}))

@@ -98,8 +98,9 @@ block instead of ten; the samples are the same)."""
 def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
     """Parameters per node name, from the bringup/launch arguments.
 
-    The simulator and the gesture wait for the nodes started with them (``wait_for``,
-    bowsim_nodes.handshake); the controls' history is sized from the gesture's lead.
+    The simulator, the gesture and the classifier wait for the nodes started with them that
+    take their topics (``wait_for``, bowsim_nodes.handshake); the controls' history is sized
+    from the gesture's lead.
     """
     fast = args.mode == "fast"
     recorder = ["recorder"] if args.record == "on" else []
@@ -114,7 +115,7 @@ def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
         gesture["samples_per_message"] = FAST_CONTROL_SAMPLES
     return {"simulator": sim,
             "gesture": gesture,
-            "classifier": {"use_sim_time": fast},
+            "classifier": {"use_sim_time": fast, "wait_for": ",".join(recorder)},
             "recorder": {"use_sim_time": fast, **({"output": args.output} if args.output else {})}}
 
 
@@ -160,7 +161,20 @@ def factories(args: argparse.Namespace,
 
 
 DRAIN_S = 0.5
-"""Wall time the graph keeps spinning after the simulator stopped at --duration [s]."""
+"""Wall time the graph keeps spinning after the simulator stopped at --duration [s], at least
+(classifier labels)."""
+DRAIN_MAX_S = 10.0
+"""... and at most, while the recorder has not yet taken the last published block [s]."""
+
+
+def recorded_to(recorder, end_sample: int) -> bool:
+    """Whether ``recorder`` (None: nothing records) has every signal topic up to
+    ``end_sample``."""
+    if recorder is None:
+        return True
+    stats = recorder.writer.topics
+    return all(t in stats and (stats[t].next_sample or 0) >= end_sample
+               for t in qos.SIGNAL_TOPICS)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -188,12 +202,16 @@ def main(argv: list[str] | None = None) -> int:
 
     def done() -> bool:
         """True once the simulator has finished its run at --duration and the rest of the graph
-        has had DRAIN_S of wall time to take the last blocks (classifier labels, recorder)."""
-        if not ("simulator" in nodes and nodes["simulator"].run_finished):
+        has taken the last blocks: DRAIN_S of wall time, and the recorder has them all (or
+        DRAIN_MAX_S has passed; the summary line then counts what it lacks)."""
+        sim = nodes.get("simulator")
+        if not (sim and sim.run_finished):
             return False
         if not finished_at:
             finished_at.append(time.monotonic())
-        return time.monotonic() - finished_at[0] > DRAIN_S
+        waited = time.monotonic() - finished_at[0]
+        return waited > DRAIN_MAX_S or (
+            waited > DRAIN_S and recorded_to(nodes.get("recorder"), sim.published_end_sample))
 
     def track(factory):
         def make():

@@ -11,6 +11,9 @@ the buffered samples and is published as one ``unknown`` label spanning the miss
 (``window_start`` = the expected sample, ``window_end`` = the one received) and counted; a
 restart of the simulation (``first_sample`` back to a smaller value, or a new run config)
 starts the classifier afresh. Blocks that lose their partner on the other topic are counted.
+
+Labels are held, in order, until the nodes named in ``wait_for`` are matched on the label
+topics (:mod:`bowsim_nodes.handshake`; the bringup and the launch file name the recorder).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from rclpy.node import Node
 
 from bowsim_core import classifier
 from bowsim_core.classifier import StreamingClassifier
-from bowsim_nodes import descriptors, messages, qos, spin
+from bowsim_nodes import descriptors, handshake, messages, qos, spin
 
 PENDING_MAX = 64
 """Blocks kept while waiting for their partner on the other topic."""
@@ -53,6 +56,11 @@ class ClassifierNode(Node):
                                                 qos.REGIME_CHANGE_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS_TOPIC,
                                               qos.DIAGNOSTICS_QOS)
+        self.handshake = handshake.Handshake(self, {qos.REGIME_TOPIC: self.pub_regime,
+                                                    qos.REGIME_CHANGE_TOPIC: self.pub_change})
+        self._held: list[tuple[object, RegimeLabel]] = []  # (publisher, label) until matched
+        self.release_timer = None if self.handshake.done else self.create_timer(
+            0.05, self._release, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(RunConfig, qos.CONFIG_TOPIC, self._on_config, qos.CONFIG_QOS)
         self.create_subscription(BridgeBlock, qos.BRIDGE_TOPIC, self._on_bridge, qos.SIGNAL_QOS)
         self.create_subscription(ContactBlock, qos.CONTACT_TOPIC, self._on_contact,
@@ -131,16 +139,31 @@ class ClassifierNode(Node):
                     f"{label.window_end} ({label.window_end - label.window_start} samples "
                     "lost); published as 'unknown', classification restarts")
             msg = messages.regime_label(label, rate)
-            self.pub_regime.publish(msg)
+            self._publish(self.pub_regime, msg)
             self.regimes[label.regime] += 1
             if label.regime != self._previous:
-                self.pub_change.publish(msg)
+                self._publish(self.pub_change, msg)
                 self.counters["changes"] += 1
                 self.get_logger().info(
                     f"regime {label.regime} in the window ending at t = "
                     f"{label.window_end / rate:.3f} s (q = {label.q:.3f}, k = {label.k:.2f}, "
                     f"d = {label.d:.3f}, confidence {label.confidence:.2f})")
                 self._previous = label.regime
+
+    def _publish(self, pub, msg: RegimeLabel) -> None:
+        """Publish a label, or hold it until the handshake is done (order kept)."""
+        self._held.append((pub, msg))
+        self._release()
+
+    def _release(self) -> None:
+        """Publish the held labels once the ``wait_for`` nodes are matched."""
+        if not self.handshake.ready():
+            return
+        for pub, msg in self._held:
+            pub.publish(msg)
+        self._held.clear()
+        if self.release_timer is not None:
+            self.release_timer.cancel()
 
     def _diagnostics(self) -> None:
         c = self.counters

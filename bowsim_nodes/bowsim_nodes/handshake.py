@@ -5,7 +5,8 @@ bringup and the launch file set it to the nodes they start). A named node is mat
 once discovery shows its subscription there and the publisher's matched-subscription count
 covers every subscription discovery shows on that topic (rclpy gives no per-endpoint match
 state). The topics are those of ``qos.SUBSCRIBES`` for the node, among the ones the waiting
-node publishes; any other name is waited for on the data topics (``qos.DATA_TOPICS``). After
+node publishes; any other name is waited for on the data topics among them
+(``qos.DATA_TOPICS``), or on all of them if there is none (the classifier's labels). After
 ``wait_for_timeout_s`` the node starts anyway and says who is missing (an error, counted).
 """
 
@@ -50,8 +51,9 @@ class Handshake:
         self.done = not self.wait_for
 
     def _topics(self, name: str) -> list[str]:
-        wanted = qos.SUBSCRIBES.get(name, qos.DATA_TOPICS)
-        return [t for t in self.publishers if t in wanted]
+        if name in qos.SUBSCRIBES:
+            return [t for t in self.publishers if t in qos.SUBSCRIBES[name]]
+        return [t for t in self.publishers if t in qos.DATA_TOPICS] or list(self.publishers)
 
     def missing(self) -> list[str]:
         """What is not matched yet, one phrase per node and topic."""

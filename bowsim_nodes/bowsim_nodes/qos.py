@@ -86,7 +86,8 @@ SUBSCRIBES: dict[str, tuple[str, ...]] = {
                      REGIME_CHANGE_TOPIC),
 }
 """Node name -> the topics it subscribes to (what a start-up handshake waits for; a test checks
-it against the nodes). Another node name is waited for on the data topics: the block topics
-and ``/gesture/controls``."""
+it against the nodes). Another node name is waited for on the data topics (the block topics
+and ``/gesture/controls``) among the waiting node's, else on all of them
+(bowsim_nodes.handshake)."""
 DATA_TOPICS = (*SIGNAL_TOPICS, CONTROLS_TOPIC)
 
