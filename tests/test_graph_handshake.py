@@ -101,11 +101,14 @@ def test_classifier_holds_its_labels_until_the_named_node_is_matched(executor, r
     classifier = ClassifierNode(context=ros_context, parameter_overrides=p(wait_for="probe"))
     for node in (sim, classifier):
         executor.add_node(node)
-    assert spin(executor, lambda: classifier.counters["blocks"] == 3, 10.0)
+    assert spin(executor, lambda: classifier.counters["blocks"] == 3, 30.0), (
+        classifier.counters, sim.counters)
     assert len(classifier._held) > 0  # labels of the whole run, held
     probe = Probe(context=ros_context)
     executor.add_node(probe)
-    assert spin(executor, lambda: len(probe.labels) == 21, 5.0)  # windows ending 0.1 .. 0.3 s
+    assert spin(executor, lambda: len(probe.labels) == 21, 10.0), (  # windows to 0.3 s
+        [m.window_end_sample for m in probe.labels], classifier.handshake.missing(),
+        len(classifier._held))
     assert [m.window_end_sample for m in probe.labels] == list(range(4410, 3 * 4410 + 1, 441))
     assert probe.changes and probe.changes[0].window_end_sample == 4410
 

@@ -122,6 +122,7 @@ class GestureNode(Node):
         self._origin_ns: int | None = None  # sim time of gesture sample 0; None until /clock
         self._next = 0  # next gesture sample to publish
         self.published = 0
+        self._final = False
         self.restarts = 0
         self.pub = self.create_publisher(BowControl, qos.CONTROLS_TOPIC, qos.controls_qos(
             qos.controls_depth(self.lead_s, self.rate, self.block)))
@@ -226,6 +227,7 @@ class GestureNode(Node):
         s = self.sanitizer
         bad = sum(s.counts.values()) + sum(self.track.violations.values())
         values = {"source": self.track.source, "messages_published": self.published,
+                  "final": self._final,
                   "gesture_sample": self._next, "sim_time_s": f"{self._sim_now_ns / 1e9:.6f}",
                   "restarts": self.restarts, "rejected_blocks": s.rejected_blocks,
                   "clamped_blocks": s.clamped_blocks, "policy": s.policy.mode}
@@ -242,6 +244,7 @@ class GestureNode(Node):
     def destroy_node(self) -> None:
         """Send the final counts and wait (up to 1 s each) until the subscribers have every
         control message and the counts, then destroy the node."""
+        self._final = True  # nothing is published after these counts
         self._diagnostics()
         for pub in (self.pub, self.diag_pub):
             pub.wait_for_all_acked(Duration(seconds=1.0))

@@ -262,8 +262,8 @@ class SimulatorNode(Node):
         self.pub_clock = self.create_publisher(ClockMsg, qos.CLOCK_TOPIC, qos.CLOCK_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, qos.DIAGNOSTICS_TOPIC,
                                               qos.DIAGNOSTICS_QOS)
-        self.create_subscription(BowControl, qos.CONTROLS_TOPIC, self._on_controls,
-                                 qos.controls_qos(controls_depth))
+        self._controls_sub = self.create_subscription(
+            BowControl, qos.CONTROLS_TOPIC, self._take_controls, qos.controls_qos(controls_depth))
         self.handshake = handshake.Handshake(self, {
             qos.STRING_TOPIC: self.pub_string, qos.BRIDGE_TOPIC: self.pub_bridge,
             qos.CONTACT_TOPIC: self.pub_contact, qos.CONFIG_TOPIC: self.pub_config,
@@ -374,6 +374,24 @@ class SimulatorNode(Node):
 
     # -- controls ----------------------------------------------------------------------------
 
+    def _take_controls(self, msg: BowControl) -> None:
+        """The subscription's callback: this message and every one waiting behind it."""
+        self._on_controls(msg)
+        self._drain_controls()
+
+    def _drain_controls(self) -> None:
+        """Handle every control message waiting in the subscription.
+
+        rclpy's SingleThreadedExecutor takes one message per subscription per turn, and in
+        realtime mode under load the step timer takes the turns: a 30 s run beside a busy loop
+        per core lost 380 of 3034 messages from a 330-deep history. So the callback and every
+        realtime tick take all that is there (as the executor takes one: ``take_message``).
+        """
+        sub = self._controls_sub
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                self._on_controls(taken[0])
+
     def _on_controls(self, msg: BowControl) -> None:
         self.counters["controls_received"] += 1
         self._count_sequence(msg.sequence)
@@ -437,6 +455,7 @@ class SimulatorNode(Node):
         if self._finished():
             self._sleep()
             return
+        self._drain_controls()
         now = time.monotonic()
         if self._anchor is None:  # (re)start the pacing at the current block
             self._anchor = now - self._blocks * self.block_s
