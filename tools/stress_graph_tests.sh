@@ -4,10 +4,10 @@
 # tests' time and loads the whole machine):
 #   tools/stress_graph_tests.sh [N] [pytest args...]   (default: the graph and executable tests)
 # Logs of failed rounds are kept in $TMPDIR/bowsim-stress.*; exit status 1 if any round failed.
-set -uo pipefail
-cd "$(dirname "${BASH_SOURCE[0]}")/.."
+cd "$(dirname "${BASH_SOURCE[0]}")/.." || exit 1
 # shellcheck disable=SC1091
-. tools/env.sh
+. tools/env.sh  # before set -u: colcon's local_setup.bash reads unset variables
+set -uo pipefail
 rounds=${1:-20}
 shift $(($# > 0 ? 1 : 0))
 tests=("$@")
