@@ -623,7 +623,7 @@ def test_fast_mode_blocks_carry_the_realtime_stream(executor, ros_context, spin,
 
 
 def test_realtime_paces_and_applies_live_controls_in_the_next_block(executor, ros_context,
-                                                                     spin):
+                                                                     spin, monkeypatch):
     n = graph(executor, ros_context, classifier=False,
               sim={"mode": "realtime", "default_force": 0.5, "default_beta": 0.1})
     sim, probe = n["simulator"], n["probe"]
@@ -631,8 +631,23 @@ def test_realtime_paces_and_applies_live_controls_in_the_next_block(executor, ro
     wall0, sim0 = time.monotonic(), sim.sim_time_s
     spin(executor, lambda: False, 0.3)
     rate = (sim.sim_time_s - sim0) / (time.monotonic() - wall0)
-    assert 0.5 < rate < 1.5, rate  # paced by the wall clock, not free-running
-    t_ns = probe.clock[-1]
+    # paced by the wall clock, not free-running; slower only where it had to skip ahead
+    assert rate < 1.5 and (rate > 0.5 or sim.counters["skipped_ticks"]), (rate, sim.counters)
+    received_at: list[int] = []  # the internal sample the simulator is at when it takes it
+    computed: list[tuple[int, float]] = []  # (first internal sample, largest force) per block
+    take, compute = sim._on_controls, sim._compute
+
+    def on_controls(msg):
+        received_at.append(sim.n)
+        take(msg)
+
+    def on_compute(n0, force, *rest):
+        computed.append((n0, float(force.max())))
+        return compute(n0, force, *rest)
+
+    monkeypatch.setattr(sim, "_on_controls", on_controls)
+    monkeypatch.setattr(sim, "_compute", on_compute)
+    t_ns = probe.clock[-1]  # stamped at the latest /clock the probe has seen
     probe.controls.publish(messages.bow_control(t_ns, 0, 1000.0, [0.45], [0.05], [0.1], "live"))
     first = round(t_ns * FS_OUT / 1e9)
 
@@ -641,9 +656,11 @@ def test_realtime_paces_and_applies_live_controls_in_the_next_block(executor, ro
 
     assert spin(executor, lambda: bool(changed()), 5.0)
     m = changed()[0]
-    # applied from the next block computed (the simulator runs up to lead + 1 blocks ahead
-    # of what the probe has seen), never in the past
-    assert first <= m.first_sample <= first + 441 * (sim.realtime_lead + 2)
+    # applied from the next block computed after it arrived (under load the simulator may be
+    # some blocks past the /clock the probe has taken), never in the past
+    after = [(n0, f) for n0, f in computed if n0 >= received_at[0]]
+    assert after[0] == (received_at[0], 0.45), (received_at, computed[-8:])
+    assert first <= m.first_sample == received_at[0] // sim.decimation
     f = messages.view(m.nominal_force)  # 13.5 output samples of half-band delay, then 2 ms
     assert f[13] == 0.5 and f[14] < 0.5 and abs(f[-1] - 0.45) < 1e-3  # smoothing to 0.45
     for earlier in probe.contact:
