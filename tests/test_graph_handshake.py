@@ -96,10 +96,11 @@ def test_classifier_holds_its_labels_until_the_named_node_is_matched(executor, r
                                                                      spin):
     from test_nodes_graph import Probe
 
+    # the classifier first, as in the bringup: it then has the run's config before a block
+    classifier = ClassifierNode(context=ros_context, parameter_overrides=p(wait_for="probe"))
     sim = SimulatorNode(context=ros_context, parameter_overrides=p(
         mode="fast", **{"features.body": "rigid", "duration_s": 0.3, "gesture_timeout_s": 0.0}))
-    classifier = ClassifierNode(context=ros_context, parameter_overrides=p(wait_for="probe"))
-    for node in (sim, classifier):
+    for node in (classifier, sim):
         executor.add_node(node)
     assert spin(executor, lambda: classifier.counters["blocks"] == 3, 30.0), (
         classifier.counters, sim.counters)
