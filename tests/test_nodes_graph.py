@@ -36,6 +36,7 @@ from bowsim_nodes.simulator_node import (  # noqa: E402
 from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
@@ -56,10 +57,11 @@ class Probe(Node):
         self.changes: list[RegimeLabel] = []
         self.configs: list[RunConfig] = []
         self.clock: list[int] = []
-        self.create_subscription(ContactBlock, qos.CONTACT_TOPIC, self.contact.append,
-                                 qos.SIGNAL_QOS)
-        self.create_subscription(BridgeBlock, qos.BRIDGE_TOPIC, self.bridge.append,
-                                 qos.SIGNAL_QOS)
+        # deep: the executor gives this node one message per topic per turn, and a loaded
+        # realtime simulator catching up publishes several blocks in one turn
+        deep = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(ContactBlock, qos.CONTACT_TOPIC, self.contact.append, deep)
+        self.create_subscription(BridgeBlock, qos.BRIDGE_TOPIC, self.bridge.append, deep)
         self.create_subscription(RegimeLabel, qos.REGIME_TOPIC, self.labels.append,
                                  qos.REGIME_QOS)
         self.create_subscription(RegimeLabel, qos.REGIME_CHANGE_TOPIC, self.changes.append,
