@@ -441,7 +441,10 @@ def test_beta_sweep_with_every_feature_slides_the_bow(executor, ros_context, spi
               gesture={"script": "beta_sweep.yaml", "use_sim_time": True})
     sim = n["simulator"]
     run_until(executor, spin, sim, 4.6, timeout=300.0)
-    assert spin(executor, lambda: len(n["probe"].labels) >= 440, 20.0)
+    labels = n["probe"].labels
+    last = int(4.5 * FS_OUT)  # the start of the run's last 0.1 s window
+    assert spin(executor, lambda: labels and labels[-1].window_start_sample >= last, 20.0)
+    assert len(labels) == int((4.6 - 0.1) * 100) + 1  # every window at the 10 ms hop
     assert sim.sim.moving and sim.counters["beta_changes"] > 40
     assert sim.counters["beta_replaced"] == 1 and sim.counters["beta_refused"] == 0
     assert [k for k in sim.counters if k.startswith("restarts.")] == ["restarts.start"]

@@ -58,12 +58,12 @@ class Probe(Node):
         self.configs: list[RunConfig] = []
         self.clock: list[int] = []
         # deep: the executor gives this node one message per topic per turn, and a loaded
-        # realtime simulator catching up publishes several blocks in one turn
+        # realtime simulator catching up publishes several blocks in one turn (the classifier
+        # ten labels per fast-mode block)
         deep = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(ContactBlock, qos.CONTACT_TOPIC, self.contact.append, deep)
         self.create_subscription(BridgeBlock, qos.BRIDGE_TOPIC, self.bridge.append, deep)
-        self.create_subscription(RegimeLabel, qos.REGIME_TOPIC, self.labels.append,
-                                 qos.REGIME_QOS)
+        self.create_subscription(RegimeLabel, qos.REGIME_TOPIC, self.labels.append, deep)
         self.create_subscription(RegimeLabel, qos.REGIME_CHANGE_TOPIC, self.changes.append,
                                  qos.REGIME_CHANGE_QOS)
         self.create_subscription(RunConfig, qos.CONFIG_TOPIC, self.configs.append,
