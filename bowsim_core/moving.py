@@ -218,15 +218,14 @@ class EndTables:
             if t == T_TN and not self.torsion:
                 continue
             d_lo, d_hi = self.domain[t]
-            lo, hi = max(b_lo, d_lo), min(b_hi, d_hi)
-            if lo > hi:
-                continue
-            b0, step, k = self.tgrid[t]
-            j_lo = max(int(np.floor((lo - b0) / step)), 0)
-            j_hi = min(int(np.floor((hi - b0) / step)) + 1, int(k) - 1)
+            # the entries `bowsim_core.lines.table_cell` takes for any beta in the range (it
+            # clamps to the grid; entries beyond the domain repeat its edge design)
+            j_lo = table_cell(t, b_lo, self.tgrid)[0]
+            j_hi = table_cell(t, b_hi, self.tgrid)[0] + 1
             for j in range(j_lo, j_hi + 1):
                 if not self.filled[t, j]:
                     slot, lumped = self._slot(t)
+                    b0, step, _ = self.tgrid[t]
                     beta = float(np.clip(b0 + j * step, d_lo, d_hi))
                     f = end_filter(self.params, beta, slot, lumped)
                     self.tk[t, j, :f.kernel.size] = f.kernel
