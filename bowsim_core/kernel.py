@@ -337,7 +337,8 @@ def _make_step_loop(core2: bool, moving: bool):
             a_BY = 0.0
             a_FY = 0.0
             if moving:
-                dxb, dxf, dtb2, dtf = line_delays(bt, gp)
+                delays = line_delays(bt, gp)
+                dxb, dxf, dtb2, dtf = delays
                 a_B, a_F = string_arrivals(lines, L_XB, L_XN, n, bt, dxb, dxf, lumped, sigma_B)
                 if torsion:
                     if dtb2 >= sinc_min:
@@ -404,7 +405,8 @@ def _make_step_loop(core2: bool, moving: bool):
             i_x = d_B
             i_y = d_BY
             if moving:
-                i_x, i_y = _write(n, bt, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual, lines)
+                i_x, i_y = _write(n, delays, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual,
+                                  lines)
             F_y = 2.0 * Z0 * i_y
             V_y = 0.0
             if modal and core2:

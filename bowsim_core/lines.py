@@ -179,16 +179,16 @@ def _fir(fk, fi, slot, which, uh, row, nu, k):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _write(n, beta, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual, lines):
-    """Write the bow's departures of step n into the lines; return the string waves (X, Y)
-    arriving at the bridge junction at step n: the lines' bridge ends, or (lumped) this step's
-    departures toward the bridge (§4.3.5)."""
+def _write(n, delays, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual, lines):
+    """Write the bow's departures of step n into the lines at the bow's `line_delays`
+    ``delays``; return the string waves (X, Y) arriving at the bridge junction at step n: the
+    lines' bridge ends, or (lumped) this step's departures toward the bridge (§4.3.5)."""
     rail, thist, gp, tab = lines.rail, lines.thist, lines.gp, lines.tab
     nr = rail.size // N_LROWS
     mask = nr - 1
     nt = thist.size // N_TH
     lumped = gp[G_LUMP] != 0.0
-    dxb, dxf, _, dtf = line_delays(beta, gp)
+    dxb, dxf, _, dtf = delays
     if not lumped:
         _splat(rail, L_XB * nr, mask, n + dxb, d_B, tab)
     _splat(rail, L_XN * nr, mask, n + dxf, d_F, tab)
@@ -407,10 +407,11 @@ def preroll(n0, beta, d, torsion, dual, passive, lines):
     The bridge is passive: rigid, or (``passive``) the modal bridge at rest with e = -i, as
     in §11.
     """
+    delays = line_delays(beta, lines.gp)
     for i in range(d.shape[1]):
         n = n0 + i
         _outputs(n, torsion, dual, lines)
-        i_x, i_y = _write(n, beta, d[0, i], d[1, i], d[2, i], d[3, i], d[4, i], d[5, i],
+        i_x, i_y = _write(n, delays, d[0, i], d[1, i], d[2, i], d[3, i], d[4, i], d[5, i],
                           torsion, dual, lines)
         if passive:
             _inputs(n, -i_x, -i_y, torsion, dual, lines)
