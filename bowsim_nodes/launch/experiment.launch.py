@@ -10,7 +10,10 @@ The arguments and the parameters they set are those of ``python -m bowsim_nodes.
 any other exit of a required node (a crash, a refused configuration, the simulator without
 ``duration``) ends the launch with a non-zero code. At exit the recorder (or, with
 ``record:=off``, the simulator) prints the run's summary line; with ``strict:=true`` a lost
-block or control message makes it exit 1, and so the launch.
+block or control message makes it exit 1, and so the launch. At the shutdown each node gets
+``sigterm_timeout`` seconds (default 30, launch's own is 5) to finish after its SIGINT: the
+recorder closes its file then, and on a loaded machine that took longer than 5 s, so launch's
+SIGTERM (and its SIGKILL 5 s later) cut a complete run short with a non-zero exit.
 """
 
 import argparse
@@ -23,6 +26,7 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+SIGTERM_TIMEOUT_S = 30
 ARGUMENTS = ("gesture", "mode", "features", "record", "duration", "params_file", "output",
              "strict")
 
@@ -66,4 +70,7 @@ def generate_launch_description():
                                       if name == "strict" else str(defaults[name].default),
                                       description=defaults[name].help)
                 for name in ARGUMENTS]
+    declared.append(DeclareLaunchArgument(  # read by every ExecuteProcess (launch's default: 5)
+        "sigterm_timeout", default_value=str(SIGTERM_TIMEOUT_S),
+        description="seconds a node has to finish after the shutdown's SIGINT before SIGTERM"))
     return LaunchDescription(declared + [OpaqueFunction(function=_nodes)])
