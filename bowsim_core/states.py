@@ -12,7 +12,8 @@ FREE = 3  # F_eff = 0
 
 STATE_NAMES = ("stick", "slip_backward", "slip_forward", "free")
 
-# Oscillation regimes (spec section 14).
+# Oscillation regimes (spec section 14); "free" (step 0, bow lifted or stopped) came last, so
+# the earlier codes kept their values.
 REGIMES = (
     "helmholtz",
     "multiple_slip",
@@ -23,5 +24,6 @@ REGIMES = (
     "stuck",
     "continuous_slip",
     "unknown",
+    "free",
 )
 REGIME_CODE = {name: code for code, name in enumerate(REGIMES)}

@@ -20,6 +20,8 @@ uint8 STUCK = 6
 uint8 CONTINUOUS_SLIP = 7
 # Unknown: not classified, e.g. a window that spans a gap in the data.
 uint8 UNKNOWN = 8
+# Free: the bow is lifted (F_nom < 1 mN) or stopped (|v_b| < 1 mm/s) over the whole window; the string rings freely.
+uint8 FREE = 9
 
 # stamp: sim time of the end of the window. frame_id: "classifier".
 std_msgs/Header header
