@@ -11,6 +11,17 @@ One implementation, :func:`classify_window`, with two front ends:
 
 The thresholds are the spec's [E] choices (§14); they are named module constants below.
 
+Bow lifted or stopped
+---------------------
+§14 step 0 (revision 3) comes before every other rule: a window in which the bow is lifted
+(F_nom < ``FREE_F_NOM`` = 1 mN at every sample) or stopped (|v_b| < ``FREE_V_B`` = 1 mm/s at
+every sample) is ``free``. The string then rings on its own (the end of a note), and the §14
+rules, which assume a bow in contact and moving, do not apply: with v_b = 0 the ``decayed``
+threshold is 0, and the one-pole smoothing of a released force (§4.5) leaves F_nom small but
+positive, so the contact keeps slipping and the window would read as ``multiple_slip`` or
+``continuous_slip``. A window that holds any sample of the note is labelled by the §14 rules.
+Without F_nom (the fixed force of a Schelleng map) only v_b is checked.
+
 Confidence
 ----------
 ``Label.confidence`` in [0, 1] is the *decision margin*: how far the window's features lie
@@ -27,8 +38,11 @@ confidence 1 means every condition holds with at least its full tolerance to spa
   one-sided condition (k ≥ 1.1, q ≥ 1.2, k < 1.5, d outside the Helmholtz interval) the
   distance past its bound over that condition's tolerance (0.1 for q and k, the Helmholtz
   interval's distance from β for d), each clipped to [0, 1];
+* ``free``: how far below its threshold the control stayed, 1 − max F_nom / FREE_F_NOM or
+  1 − max |v_b| / FREE_V_B, the larger of the two;
 * ``stuck``: 1 (no slip sample is an exact statement);
-* ``decayed`` because the bow is off the string (> 98 % free samples): (free − 0.98) / 0.02;
+* ``decayed`` because the contact is free (F_eff = 0 in > 98 % of the samples):
+  (free − 0.98) / 0.02;
 * ``continuous_slip``: (d − 0.98) / 0.02; ``decayed``: 1 − RMS / RMS_threshold;
 * ``aperiodic`` without an accepted period: 1 − max(r_max, 0) (the best correlation peak);
   with a period that fits no rule: the smallest distance of (q, k) to any rule's region over
@@ -61,6 +75,22 @@ __all__ = [
 # --- thresholds of spec §14 [E] ----------------------------------------------------------
 RUN_WINDOW_FRACTION = 0.4
 """classify_run analyses the last 0.4 of the run (0.4 s of a 1 s run)."""
+FREE_F_NOM = 1e-3
+"""Step 0: F_nom below this [N] at every sample of the window is ``free`` (bow lifted) [E].
+
+Absolute, not relative to the window's force, because a lifted bow has no force scale of its
+own. 1 mN is 1 % of the smallest force of a Schelleng map (0.1 N, §15.1); the friction it
+allows, at most μ_s × 1 mN = 0.8 mN, is 0.5 % of the Helmholtz bridge-force RMS
+2 Z0 v_b / (β √12) = 0.16 N at β = 0.1, v_b = 0.05 m/s. The 2 ms control smoothing (§4.5)
+takes a force released from 0.5 N below it in 12 ms.
+"""
+FREE_V_B = 1e-3
+"""Step 0: |v_b| below this [m/s] at every sample of the window is ``free`` (bow stopped) [E].
+
+Absolute, like FREE_F_NOM. 1 mm/s is 2 % of the default bow speed 0.05 m/s and far below the
+few cm/s of the slowest playing; the §14 thresholds scale with v_b (the Helmholtz bridge-force
+RMS is under 3.2 mN at β = 0.1) and vanish at v_b = 0.
+"""
 CONTINUOUS_SLIP_DUTY = 0.98
 """Slip duty above this is ``continuous_slip``."""
 DECAYED_RMS_FRACTION = 0.05
@@ -272,19 +302,59 @@ def _check_signals(bridge_force_x, state) -> tuple[np.ndarray, np.ndarray]:
     return F, s
 
 
-def _check_rates(fs, f0, beta, v_b, f_c, Z0):
+def _check_rates(fs, f0, beta, f_c, Z0):
     fs = _check_scalar("fs", fs, 0.0, math.inf, "(0, inf) Hz")
     f0 = _check_scalar("f0", f0, 0.0, fs / 2, f"(0, fs/2 = {fs / 2:g}) Hz")
     beta = _check_scalar("beta", beta, 0.0, 0.5, "(0, 0.5)")
-    v_b = _check_scalar("v_b", v_b, -math.inf, math.inf, "finite values (m/s)")
     f_c = _check_scalar("f_c", f_c, 0.0, math.inf, "(0, inf) Hz")
     Z0 = _check_scalar("Z0", Z0, 0.0, math.inf, "(0, inf) N s/m")
-    return fs, f0, beta, v_b, f_c, Z0
+    return fs, f0, beta, f_c, Z0
 
 
-def classify_window(bridge_force_x, state, fs: float, f0: float, beta: float, v_b: float,
-                    f_c: float, *, Z0: float = Z0_DEFAULT, window_start: int = 0) -> Label:
-    """Classify one window of a bowed-string signal (spec §14 steps 1-4).
+def _control(name: str, value, n: int, lo: float, hi: float, unit: str):
+    """A control that is a number or one value per sample (shape (n,)), each in (lo, hi):
+    returned as a float or a float64 array."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim and arr.shape != (n,):
+        raise ParameterError(name, arr.shape, f"({n},)", message=f"{name} has shape "
+                             f"{arr.shape}; allowed: a number, or one value per sample, shape "
+                             f"({n},) like bridge_force_x")
+    bad = ~(np.isfinite(arr) & (arr > lo) & (arr < hi))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        allowed = (f"({lo:g}, {hi:g}) {unit}".rstrip() if math.isfinite(hi)
+                   else f"finite values ({unit})")
+        raise ParameterError(f"{name}[{i}]" if arr.ndim else name, float(arr.flat[i]), allowed)
+    return arr if arr.ndim else float(arr)
+
+
+def _controls(n: int, v_b, F_nom):
+    """v_b [m/s] and F_nom [N] (None, not known, stays None) checked as :func:`_control`s."""
+    v_b = _control("v_b", v_b, n, -math.inf, math.inf, "m/s")
+    if F_nom is not None:
+        F_nom = _control("F_nom", F_nom, n, -math.inf, math.inf, "N")
+    return v_b, F_nom
+
+
+def _per_window(x, starts, n: int, reduce) -> np.ndarray:
+    """reduce(x[a:a+n]) for each window start a; a number holds in every window."""
+    if np.ndim(x) == 0:
+        return np.full(len(starts), float(x))
+    return np.array([reduce(x[a:a + n]) for a in starts], dtype=np.float64)
+
+
+def _window_controls(starts, n: int, beta, v_b, F_nom) -> tuple[np.ndarray, ...]:
+    """Per window (numbers or per-sample arrays in): mean β and |mean v_b| for the §14 rules,
+    max |v_b| [m/s] and max F_nom [N] for step 0 (+inf where F_nom is None or inf)."""
+    return (_per_window(beta, starts, n, np.mean), np.abs(_per_window(v_b, starts, n, np.mean)),
+            _per_window(np.abs(v_b), starts, n, np.max),
+            _per_window(math.inf if F_nom is None else F_nom, starts, n, np.max))
+
+
+def classify_window(bridge_force_x, state, fs: float, f0: float, beta: float, v_b,
+                    f_c: float, *, Z0: float = Z0_DEFAULT, window_start: int = 0,
+                    F_nom=None) -> Label:
+    """Classify one window of a bowed-string signal (spec §14 steps 0-4).
 
     Parameters
     ----------
@@ -292,34 +362,40 @@ def classify_window(bridge_force_x, state, fs: float, f0: float, beta: float, v_
         Bridge force F_br,X [N] at ``fs``.
     state : array_like of int, shape (N,)
         Contact state per sample (``bowsim_core.states``: stick, slip-, slip+, free). Free
-        samples (F_eff = 0) count as non-stick; a window more than 98 % free (the bow off
-        the string) is ``decayed`` (free decay), before the other rules.
+        samples (F_eff = 0) count as non-stick; a window more than 98 % free is ``decayed``
+        (free decay), before the rules of step 1.
     fs : float
         Sample rate of the signals [Hz].
     f0 : float
         Nominal fundamental [Hz]; N0 = fs / f0 samples per period.
     beta : float
         Relative bow position β, in (0, 0.5).
-    v_b : float
-        Bow speed [m/s]; its magnitude sets the decayed threshold.
+    v_b : float or array_like, shape (N,)
+        Bow speed [m/s], or its value per sample: |mean v_b| sets the decayed threshold, and
+        |v_b| < FREE_V_B at every sample is ``free`` (step 0).
     f_c : float
         Low-pass cut-off of the reflection functions [Hz] (widens the Helmholtz duty bound).
     Z0 : float, optional
         String impedance [N s/m] for the decayed threshold 0.05 × 2 Z0 |v_b| / (β √12).
     window_start : int, optional
         Absolute index of the first sample, copied into the label.
+    F_nom : float or array_like, shape (N,), optional
+        Nominal bow force [N], or its value per sample: F_nom < FREE_F_NOM at every sample
+        is ``free`` (step 0). None (the default): not known, only v_b is checked.
 
     Returns
     -------
     Label
     """
     F, s = _check_signals(bridge_force_x, state)
-    fs, f0, beta, v_b, f_c, Z0 = _check_rates(fs, f0, beta, v_b, f_c, Z0)
+    fs, f0, beta, f_c, Z0 = _check_rates(fs, f0, beta, f_c, Z0)
+    v_b, F_nom = _controls(F.size, v_b, F_nom)
     need = min_window(fs, f0)
     if F.size < need:
         raise ParameterError("window length", F.size, f">= {need} samples "
                              f"(4.5 + 1 nominal periods at fs = {fs:g} Hz)")
-    return _classify_windows(F, s, [0], F.size, fs / f0, [beta], [abs(v_b)], f0 / f_c, Z0,
+    return _classify_windows(F, s, [0], F.size, fs / f0,
+                             _window_controls([0], F.size, beta, v_b, F_nom), f0 / f_c, Z0,
                              int(window_start))[0]
 
 
@@ -342,19 +418,19 @@ def min_window(fs: float, f0: float) -> int:
     return int(math.floor(LAG_MAX * N0)) + 2 + int(N0)
 
 
-def _classify_windows(F, s, starts, n, N0, betas, v_bs, f0_over_fc, Z0, origin) -> list[Label]:
-    """Labels of the windows F[a:a+n], s[a:a+n] for a in ``starts`` (§14 steps 1-4).
+def _classify_windows(F, s, starts, n, N0, controls, f0_over_fc, Z0, origin) -> list[Label]:
+    """Labels of the windows F[a:a+n], s[a:a+n] for a in ``starts`` (§14 steps 0-4).
 
-    ``betas`` and ``v_bs`` hold each window's β and |v_b| [m/s]; the window at ``a`` is labelled
-    with the absolute start ``origin + a``. The features and decisions are GIL-free numba
-    passes; the autocorrelations of all windows that reach step 3 are one batched FFT.
+    ``controls`` is :func:`_window_controls` of the windows: each one's β, |v_b| [m/s],
+    max |v_b| [m/s] and max F_nom [N]; the window at ``a`` is labelled with the absolute start
+    ``origin + a``. The features and decisions are GIL-free numba passes; the
+    autocorrelations of all windows that reach step 3 are one batched FFT.
     """
     starts = np.asarray(starts, dtype=np.int64)
-    betas = np.asarray(betas, dtype=np.float64)
+    betas, v_bs, v_b_max, F_nom_max = controls
     nonstick, free, mean, energy, n_slip = _window_stats(F, s, starts, n)
     out = np.zeros((starts.size, N_OUT))  # code, q, k, d, rho, m, confidence per window
-    periodic = _trivial(n, nonstick, free, energy, betas, np.asarray(v_bs, dtype=np.float64),
-                        Z0, out)
+    periodic = _trivial(n, nonstick, free, energy, betas, v_bs, v_b_max, F_nom_max, Z0, out)
     rows = np.flatnonzero(periodic)
     if rows.size:  # steps 2-3: slip episodes (counted above) and period
         lag_lo, lag_hi = int(math.ceil(LAG_MIN * N0)), int(math.floor(LAG_MAX * N0))
@@ -371,19 +447,25 @@ N_OUT = 7
 _HELMHOLTZ, _MULTIPLE_SLIP, _APERIODIC, _ALF, _RAMAN, _DECAYED, _STUCK, _CONTINUOUS = (
     REGIME_CODE[name] for name in ("helmholtz", "multiple_slip", "aperiodic", "alf",
                                    "raman_higher", "decayed", "stuck", "continuous_slip"))
+_FREE_REGIME = REGIME_CODE["free"]  # the regime; ``FREE`` is the contact state
 _RAMAN_ORDERS = np.array(RAMAN_ORDERS, dtype=np.float64)
 
 
 @numba.njit(cache=True, nogil=True)
-def _trivial(n, nonstick, free, energy, betas, v_bs, Z0, out):
-    """§14 step 1 per window: ``decayed`` (bow lifted, or RMS below the threshold), ``stuck``
-    or ``continuous_slip`` into ``out``; returns which windows go on to steps 2-4."""
+def _trivial(n, nonstick, free, energy, betas, v_bs, v_b_max, F_nom_max, Z0, out):
+    """§14 steps 0-1 per window: ``free`` (F_nom or |v_b| below its threshold throughout),
+    then ``decayed`` (contact free, or RMS below the threshold), ``stuck`` or
+    ``continuous_slip`` into ``out``; returns which windows go on to steps 2-4."""
     go_on = np.zeros(nonstick.size, np.bool_)
     for w in range(nonstick.size):
         d = nonstick[w] / n
         f_free = free[w] / n
         out[w, 3] = d
-        if f_free > CONTINUOUS_SLIP_DUTY:  # the bow is off the string: free decay, not slip
+        lifted = 1.0 - F_nom_max[w] / FREE_F_NOM  # > 0: F_nom < FREE_F_NOM at every sample
+        stopped = 1.0 - v_b_max[w] / FREE_V_B
+        if lifted > 0.0 or stopped > 0.0:  # step 0: the string rings freely
+            _put(out, w, _FREE_REGIME, max(lifted, stopped))
+        elif f_free > CONTINUOUS_SLIP_DUTY:  # F_eff = 0: free decay, not slip
             _put(out, w, _DECAYED, (f_free - CONTINUOUS_SLIP_DUTY) / (1.0 - CONTINUOUS_SLIP_DUTY))
         elif nonstick[w] == 0:
             _put(out, w, _STUCK, 1.0)
@@ -469,14 +551,14 @@ def _decide(r, rows, lag_lo, lag_hi, n, nonstick, n_slip, betas, N0, f0_over_fc,
             _put(out, w, _APERIODIC, dist, q, k, rho)
 
 
-def classify_run(bridge_force_x, state, fs: float, f0: float, beta: float, v_b: float,
+def classify_run(bridge_force_x, state, fs: float, f0: float, beta: float, v_b,
                  f_c: float, *, Z0: float = Z0_DEFAULT, check_halves: bool = False,
-                 first_sample: int = 0) -> Label:
+                 first_sample: int = 0, F_nom=None) -> Label:
     """Classify a whole run from its last 0.4 (spec §14 "Window").
 
     Parameters
     ----------
-    bridge_force_x, state, fs, f0, beta, v_b, f_c, Z0
+    bridge_force_x, state, fs, f0, beta, v_b, f_c, Z0, F_nom
         As in :func:`classify_window`; the arrays hold the whole run.
     check_halves : bool, optional
         Stationarity check: classify the two halves of the window too, and label the run
@@ -491,16 +573,20 @@ def classify_run(bridge_force_x, state, fs: float, f0: float, beta: float, v_b: 
         With ``window_start``/``window_end`` the analysed window.
     """
     F, s = _check_signals(bridge_force_x, state)
+    v_b, F_nom = _controls(F.size, v_b, F_nom)
     n_win = int(round(RUN_WINDOW_FRACTION * F.size))
     lo = F.size - n_win
-    whole = classify_window(F[lo:], s[lo:], fs, f0, beta, v_b, f_c, Z0=Z0,
-                            window_start=first_sample + lo)
+
+    def window(a: int, b: int) -> Label:
+        part = [x[a:b] if np.ndim(x) else x for x in (v_b, F_nom)]
+        return classify_window(F[a:b], s[a:b], fs, f0, beta, part[0], f_c, Z0=Z0,
+                               window_start=first_sample + a, F_nom=part[1])
+
+    whole = window(lo, F.size)
     if not check_halves:
         return whole
     mid = lo + n_win // 2
-    halves = [classify_window(F[a:b], s[a:b], fs, f0, beta, v_b, f_c, Z0=Z0,
-                              window_start=first_sample + a)
-              for a, b in ((lo, mid), (mid, F.size))]
+    halves = [window(lo, mid), window(mid, F.size)]
     if halves[0].regime == halves[1].regime:
         return whole
     return dataclasses.replace(whole, regime="aperiodic", code=REGIME_CODE["aperiodic"], m=0,
@@ -535,7 +621,7 @@ class StreamingClassifier:
 
     def __init__(self, fs: float, f0: float, f_c: float, window_s: float = 0.1,
                  hop_s: float = 0.01, *, Z0: float = Z0_DEFAULT) -> None:
-        self.fs, self.f0, _, _, self.f_c, self.Z0 = _check_rates(fs, f0, 0.1, 0.0, f_c, Z0)
+        self.fs, self.f0, _, self.f_c, self.Z0 = _check_rates(fs, f0, 0.1, f_c, Z0)
         self.window = int(round(_check_scalar("window_s", window_s, 0.0, math.inf,
                                               "(0, inf) s") * self.fs))
         self.hop = int(round(_check_scalar("hop_s", hop_s, 0.0, math.inf, "(0, inf) s")
@@ -558,8 +644,10 @@ class StreamingClassifier:
         self._s = np.empty(0, dtype=np.uint8)
         self._beta = np.empty(0)
         self._vb = np.empty(0)
+        self._F_nom = np.empty(0)  # +inf where not known
 
-    def push(self, first_sample: int, bridge_force_x, state, beta, v_b) -> list[Label]:
+    def push(self, first_sample: int, bridge_force_x, state, beta, v_b,
+             F_nom=None) -> list[Label]:
         """Add one block and classify every window it completes.
 
         Parameters
@@ -571,8 +659,12 @@ class StreamingClassifier:
         state : array_like of int, shape (n,)
             Contact state per sample.
         beta, v_b : float or array_like, shape (n,)
-            Relative bow position and bow speed [m/s] per sample (or constant); a window
-            uses their means.
+            Relative bow position and bow speed [m/s] per sample (or constant); the §14
+            rules use a window's means, step 0 its largest |v_b|.
+        F_nom : float or array_like, shape (n,), optional
+            Nominal bow force [N] per sample (or constant); step 0 uses a window's largest.
+            None: not known for this block (its samples never make a window ``free`` by
+            force).
 
         Returns
         -------
@@ -583,8 +675,8 @@ class StreamingClassifier:
         """
         F, s = _check_signals(bridge_force_x, state)
         n = F.size
-        beta = self._control("beta", beta, n, 0.0, 0.5)
-        v_b = self._control("v_b", v_b, n, -math.inf, math.inf)
+        beta = _control("beta", beta, n, 0.0, 0.5, "")
+        v_b, F_nom = _controls(n, v_b, F_nom)
         first_sample = int(first_sample)
         labels: list[Label] = []
         if self._expected is not None and first_sample != self._expected:
@@ -597,33 +689,24 @@ class StreamingClassifier:
         self._expected = first_sample + n
         self._F = np.concatenate((self._F, F))
         self._s = np.concatenate((self._s, s.astype(np.uint8)))
-        self._beta = np.concatenate((self._beta, beta))
-        self._vb = np.concatenate((self._vb, v_b))
+        self._beta = np.concatenate((self._beta, np.broadcast_to(beta, (n,))))
+        self._vb = np.concatenate((self._vb, np.broadcast_to(v_b, (n,))))
+        self._F_nom = np.concatenate((self._F_nom, np.broadcast_to(
+            math.inf if F_nom is None else F_nom, (n,))))
         buf_end = self._buf_start + self._F.size
         starts = []  # buffer offsets of the windows this block completes
         while self._next_end <= buf_end:
             starts.append(self._next_end - self.window - self._buf_start)
             self._next_end += self.hop
         if starts:
-            W = self.window
-            labels += _classify_windows(
-                self._F, self._s, starts, W, self.fs / self.f0,
-                [float(self._beta[a:a + W].mean()) for a in starts],
-                [abs(float(self._vb[a:a + W].mean())) for a in starts], self.f0 / self.f_c,
-                self.Z0, self._buf_start)
+            controls = _window_controls(starts, self.window, self._beta, self._vb, self._F_nom)
+            labels += _classify_windows(self._F, self._s, starts, self.window,
+                                        self.fs / self.f0, controls, self.f0 / self.f_c,
+                                        self.Z0, self._buf_start)
         drop = self._next_end - self.window - self._buf_start  # keep only what is still needed
         if drop > 0:
             self._F, self._s = self._F[drop:], self._s[drop:]
             self._beta, self._vb = self._beta[drop:], self._vb[drop:]
+            self._F_nom = self._F_nom[drop:]
             self._buf_start += drop
         return labels
-
-    @staticmethod
-    def _control(name: str, value, n: int, lo: float, hi: float) -> np.ndarray:
-        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)).copy()
-        bad = ~(np.isfinite(arr) & (arr > lo) & (arr < hi))
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise ParameterError(f"{name}[{i}]", float(arr[i]),
-                                 f"({lo:g}, {hi:g})" if math.isfinite(hi) else "finite values")
-        return arr

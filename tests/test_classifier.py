@@ -153,6 +153,30 @@ def test_stuck_decayed_continuous_slip():
     assert lifted.regime == "decayed" and lifted.d == 1.0 and lifted.confidence == 1.0
 
 
+def test_free_thresholds_come_first():
+    """§14 step 0: F_nom < 1 mN or |v_b| < 1 mm/s at every sample is ``free``, before the
+    other rules; the confidence is how far below its threshold the control stayed."""
+    beta = 0.1
+    F, s = stick_slip(W, N0, [(0.0, beta, 1.0)], beta)  # Helmholtz motion
+    assert classify(F, s, beta, F_nom=1.1e-3).regime == "helmholtz"
+    lifted = classify(F, s, beta, F_nom=0.9e-3)
+    assert (lifted.regime, lifted.code) == ("free", REGIME_CODE["free"])
+    assert lifted.confidence == pytest.approx(0.1)
+    assert classify_window(F, s, FS, F0, beta, -1.1e-3, FC, Z0=Z0).regime == "helmholtz"
+    stopped = classify_window(F, s, FS, F0, beta, -0.9e-3, FC, Z0=Z0, F_nom=0.5)
+    assert stopped.regime == "free" and stopped.confidence == pytest.approx(0.1)
+    # at every sample: one sample of the note left in the window keeps the §14 rules
+    F_nom = np.zeros(W)
+    F_nom[-1] = 0.5
+    assert classify(F, s, beta, F_nom=F_nom).regime == "helmholtz"
+    v_b = np.full(W, 1e-4)
+    v_b[0] = VB
+    assert classify_window(F, s, FS, F0, beta, v_b, FC, Z0=Z0).regime == "helmholtz"
+    # before step 1: no slip, or a free contact, with the bow lifted is free
+    for state in (np.zeros(W, np.uint8), np.full(W, FREE, np.uint8)):
+        assert classify(F, state, beta, F_nom=0.0).regime == "free"
+
+
 def naive_slip_episodes(state):
     runs = []  # [start, end) of maximal non-stick runs
     for i, st in enumerate(state):
@@ -258,6 +282,7 @@ def test_classify_run_uses_last_fraction_and_halves():
     [
         ({"beta": 0.7}, "beta"),
         ({"beta": float("nan")}, "beta"),
+        ({"v_b": float("inf")}, "v_b"),
         ({"fs": -1.0}, "fs"),
         ({"f_c": 0.0}, "f_c"),
     ],
@@ -280,6 +305,16 @@ def test_bad_arrays():
         classify(np.zeros(W), np.full(W, 7), 0.1)
     with pytest.raises(ParameterError, match="window length"):
         classify(np.zeros(2000), np.zeros(2000, np.uint8), 0.1)
+    F[17] = 0.0  # the controls: each message names the argument, its value and what is allowed
+    with pytest.raises(ParameterError, match=r"^F_nom = nan is outside the allowed range "
+                                             r"finite values \(N\)$"):
+        classify(F, s, 0.1, F_nom=float("nan"))
+    F_nom = np.zeros(W)
+    F_nom[5] = -np.inf
+    with pytest.raises(ParameterError, match=r"^F_nom\[5\] = -inf"):
+        classify_run(F, s, FS, F0, 0.1, VB, FC, F_nom=F_nom)
+    with pytest.raises(ParameterError, match=rf"^v_b has shape \(3,\); .* shape \({W},\)"):
+        classify_window(F, s, FS, F0, 0.1, np.ones(3), FC)
     with pytest.raises(ParameterError, match="window_s"):
         StreamingClassifier(FS, F0, FC, window_s=0.02)
 
@@ -382,3 +417,95 @@ def test_simulated_runs():
     high = simulate(p, 0.5, VB, 2.5, beta).internal
     lab = classify_run(high.bridge_force_x, high.state, fs, f0, beta, VB, f_c, Z0=p.string.Z0)
     assert lab.regime != "helmholtz"
+
+
+# --- the end of a note (§14 step 0) on simulated gestures ------------------------------------
+NOTE_S = 0.4  # the bowed note [s], then the gesture's last segments
+RELEASE_S = 0.02
+RING_S = 0.5
+SETTLED_S = 0.05
+"""Windows that start this long after the release's end are ``free``: 25 time constants of the
+2 ms control smoothing (§4.5) take the released F_nom and v_b far below 1 mN and 1 mm/s."""
+
+
+def gesture_run(*segments: str):
+    """A rigid-body run of a gesture script at β = 0.1, F_nom = 0.4 F_max,hyp, v_b = VB,
+    played as the simulator node plays it (control samples through a ControlBuffer,
+    interpolated to f_s); returns (params, SignalBlock at f_s)."""
+    from bowsim_core.gesture import ControlBuffer, parse_gesture
+    from bowsim_core.params import ModelParams
+    from bowsim_core.schelleng_bounds import f_max_hyperbolic
+    from bowsim_core.simulator import Simulator
+
+    p = ModelParams.from_dict({"features": {"body": "rigid"}})
+    beta, fr = 0.1, p.friction
+    F = float(0.4 * f_max_hyperbolic(beta, p.string.Z_eff, VB, fr.mu_s - fr.mu_d, fr.v0))
+    text = f"start: {{force: {F}, velocity: {VB}, beta: {beta}}}\nsegments:\n" + "".join(
+        f"  - {seg}\n" for seg in segments)
+    track = parse_gesture(text, "note.yaml")
+    buf = ControlBuffer((F, VB, beta))
+    buf.insert(0.0, track.control_rate, track.force, track.velocity, track.beta)
+    sim = Simulator(p, beta)
+    force, v_b, _ = buf.sample(np.arange(int(round(track.duration * sim.fs))) / sim.fs)
+    return p, sim.step(force.size, v_b, force)
+
+
+def stream(p, blk) -> list[Label]:
+    """The run through a StreamingClassifier in 10 ms blocks with its controls, as the
+    classifier node feeds it."""
+    sc = StreamingClassifier(blk.sample_rate, p.string.f0, p.numerics.f_c, Z0=p.string.Z0)
+    labels, n = [], int(0.01 * blk.sample_rate)
+    for a in range(0, len(blk), n):
+        sl = slice(a, a + n)
+        labels += sc.push(a, blk.bridge_force_x[sl], blk.state[sl], blk.beta[sl],
+                          blk.nominal_bow_velocity[sl], F_nom=blk.nominal_force[sl])
+    return labels
+
+
+def offline(p, blk) -> Label:
+    return classify_run(blk.bridge_force_x, blk.state, blk.sample_rate, p.string.f0, 0.1,
+                        blk.nominal_bow_velocity, p.numerics.f_c, Z0=p.string.Z0,
+                        F_nom=blk.nominal_force)
+
+
+@pytest.mark.parametrize("end", [
+    "ramp: {duration: 0.02, force: 0.0, velocity: 0.0, shape: linear}",  # released
+    "ramp: {duration: 0.02, force: 0.0, shape: linear}",  # lifted, the arm still moving
+    "ramp: {duration: 0.02, velocity: 0.0, shape: linear}",  # stopped, still pressing
+], ids=["release", "lift", "stop"])
+def test_note_ending_in_a_release_is_free_after_it(end):
+    """F_nom and/or v_b ramp to 0 after a Helmholtz note and the string rings: the windows
+    after the release are ``free`` (offline and streaming), the note's are Helmholtz."""
+    p, blk = gesture_run(f"hold: {{duration: {NOTE_S}}}", end, f"hold: {{duration: {RING_S}}}")
+    fs = blk.sample_rate
+    lab = offline(p, blk)  # the last 0.4 of the run: 0.37 s of ringing
+    assert lab.window_start >= (NOTE_S + RELEASE_S + SETTLED_S) * fs
+    assert lab.regime == "free" and lab.confidence > 0.99
+    labels = stream(p, blk)
+    assert labels[-1].window_end == len(blk)
+    note = [lb for lb in labels if 0.2 * fs <= lb.window_start and lb.window_end <= NOTE_S * fs]
+    after = [lb for lb in labels if lb.window_start >= (NOTE_S + RELEASE_S + SETTLED_S) * fs]
+    assert note and all(lb.regime == "helmholtz" for lb in note)
+    assert after and all(lb.regime == "free" and lb.confidence > 0.99 for lb in after)
+    # the label changes once, from the note's regimes to free, and stays
+    first_free = next(i for i, lb in enumerate(labels) if lb.regime == "free")
+    assert labels[first_free].window_start >= NOTE_S * fs
+    assert all(lb.regime == "free" for lb in labels[first_free:])
+
+
+@pytest.mark.parametrize("segments", [
+    ("hold: {duration: 0.9}",),
+    ("hold: {duration: 0.4}", "bow_change: {duration: 0.02}", "hold: {duration: 0.5}"),
+], ids=["held", "bow_change"])
+def test_bowed_note_is_never_free(segments):
+    """A note that stays bowed, also through a bow change (v_b passes 0 within 20 ms), is
+    never ``free``, offline or streaming; its steady windows before any change are Helmholtz,
+    and the run's last 0.4 (the new stroke) is Helmholtz again."""
+    p, blk = gesture_run(*segments)
+    fs = blk.sample_rate
+    assert offline(p, blk).regime == "helmholtz"
+    labels = stream(p, blk)
+    assert labels[-1].window_end == len(blk)
+    assert [lb.regime for lb in labels].count("free") == 0
+    steady = [lb for lb in labels if 0.2 * fs <= lb.window_start and lb.window_end <= NOTE_S * fs]
+    assert steady and all(lb.regime == "helmholtz" for lb in steady)
