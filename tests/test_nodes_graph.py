@@ -152,6 +152,31 @@ def test_seed_case_script_is_labelled_as_its_file_says(executor, ros_context, sp
     assert sum(counts.values()) >= 50 and counts[regime] >= 0.9 * sum(counts.values()), counts
 
 
+@pytest.mark.parametrize("release", ["force: 0.0, velocity: 0.0", "force: 0.0"],
+                         ids=["released", "lifted"])
+def test_note_ending_in_a_release_is_labelled_free(executor, ros_context, spin, tmp_path,
+                                                   release):
+    """A Helmholtz note whose F_nom (and v_b) ramp to 0 at 0.40-0.42 s: the node labels every
+    window after the release ``free`` (§14 step 0), and the note Helmholtz. The lifted bow
+    keeps moving, so its windows are ``free`` by the F_nom the node passes on."""
+    script = tmp_path / "release.yaml"
+    script.write_text("start: {force: 0.4, velocity: 0.05, beta: 0.1}\nsegments:\n"
+                      "  - hold: {duration: 0.4}\n"
+                      f"  - ramp: {{duration: 0.02, {release}, shape: linear}}\n"
+                      "  - hold: {duration: 0.5}\n")
+    n = graph(executor, ros_context, sim={"duration_s": 0.9},
+              gesture={"script": str(script), "use_sim_time": True})
+    run_until(executor, spin, n["simulator"], 0.9)
+    assert spin(executor, lambda: len(n["probe"].labels) >= 81, 5.0)  # (0.9 - 0.1) / 0.01 + 1
+    labels = n["probe"].labels
+    note = [m for m in labels
+            if m.window_start_sample >= 0.2 * FS_OUT and m.window_end_sample <= 0.4 * FS_OUT]
+    after = [m for m in labels if m.window_start_sample >= 0.47 * FS_OUT]  # 25 x 2 ms smoothing
+    assert note and {m.regime_name for m in note} == {"helmholtz"}
+    assert after and {(m.regime, m.regime_name) for m in after} == {(RegimeLabel.FREE, "free")}
+    assert n["probe"].changes[-1].regime_name == "free"
+
+
 def test_simulator_parameters_validated_with_reasons(executor, ros_context, spin):
     n = graph(executor, ros_context, classifier=False, sim={"gesture_timeout_s": 0.2})
     sim = n["simulator"]

@@ -1,10 +1,11 @@
 """Classifier node: regime labels of the live signal stream (spec §14, sliding windows).
 
 It pairs ``/sim/bridge`` and ``/sim/contact`` blocks by ``first_sample``, feeds F_br,X, the
-contact state, β and v_b to ``bowsim_core.classifier.StreamingClassifier`` and publishes one
-``RegimeLabel`` per window (``window_s`` long, every ``hop_s``) on ``/classifier/regime``,
-plus the label on ``/classifier/regime_change`` whenever the regime differs from the previous
-window's. f0, f_c and Z0 come from the latched ``/sim/config``.
+contact state, β, v_b and F_nom to ``bowsim_core.classifier.StreamingClassifier`` (a lifted
+or stopped bow is ``free``, spec §14 step 0) and publishes one ``RegimeLabel`` per window
+(``window_s`` long, every ``hop_s``) on ``/classifier/regime``, plus the label on
+``/classifier/regime_change`` whenever the regime differs from the previous window's. f0, f_c
+and Z0 come from the latched ``/sim/config``.
 
 Data loss is reported, never labelled across: a jump in ``first_sample`` (a lost block) drops
 the buffered samples and is published as one ``unknown`` label spanning the missing samples
@@ -94,7 +95,7 @@ class ClassifierNode(Node):
     def _on_contact(self, msg: ContactBlock) -> None:
         self._store(msg.first_sample, msg.sample_rate, "contact",
                     (messages.view(msg.state, dtype="uint8"), messages.view(msg.beta),
-                     messages.view(msg.nominal_bow_velocity)))
+                     messages.view(msg.nominal_bow_velocity), messages.view(msg.nominal_force)))
 
     def _store(self, first: int, rate: float, kind: str, data) -> None:
         entry = self._pending.setdefault(first, {})
@@ -106,7 +107,7 @@ class ClassifierNode(Node):
             self._pending.pop(next(iter(self._pending)))
             self.counters["unpaired_blocks"] += 1
 
-    def _classify(self, first: int, rate: float, force_x, state, beta, v_b) -> None:
+    def _classify(self, first: int, rate: float, force_x, state, beta, v_b, F_nom) -> None:
         if self.sc is None:
             self.counters["blocks_before_config"] += 1
             return
@@ -121,7 +122,7 @@ class ClassifierNode(Node):
         self._last_first = first
         self.counters["blocks"] += 1
         try:
-            labels = self.sc.push(first, force_x, state, beta, v_b)
+            labels = self.sc.push(first, force_x, state, beta, v_b, F_nom)
         except ValueError as exc:  # e.g. a foreign publisher's beta outside (0, 0.5)
             self.counters["rejected_blocks"] += 1
             self.get_logger().warning(f"block at sample {first} not classified: {exc}",
