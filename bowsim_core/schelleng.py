@@ -279,9 +279,9 @@ def _versions() -> dict:
 
 
 def _classifier_settings() -> dict:
-    names = ("RUN_WINDOW_FRACTION", "CONTINUOUS_SLIP_DUTY", "DECAYED_RMS_FRACTION", "MERGE_GAP",
-             "MIN_SLIP", "LAG_MIN", "LAG_MAX", "RHO_MIN", "RHO_DROP", "Q_TOL", "K_TOL",
-             "D_LO_BETA", "D_HI_BETA", "D_HI_FC", "RAMAN_ORDERS", "RAMAN_TOL", "Q_LONG",
+    names = ("RUN_WINDOW_FRACTION", "FREE_V_B", "CONTINUOUS_SLIP_DUTY", "DECAYED_RMS_FRACTION",
+             "MERGE_GAP", "MIN_SLIP", "LAG_MIN", "LAG_MAX", "RHO_MIN", "RHO_DROP", "Q_TOL",
+             "K_TOL", "D_LO_BETA", "D_HI_BETA", "D_HI_FC", "RAMAN_ORDERS", "RAMAN_TOL", "Q_LONG",
              "K_ALF")
     return {n: getattr(classifier, n) for n in names}
 

@@ -2,9 +2,9 @@
 
 β is horizontal and the bow force vertical, both logarithmic; markers follow the seed's
 Fig. 2 (spec §14 step 5): Helmholtz square, multiple slip ×, aperiodic +, ALF triangle,
-Raman higher star, non-periodic/decaying (decayed, stuck, continuous slip) dot. Overlays are the
-analytic bounds of spec §15.2 and the F_min/F_max extracted from the grid. Uses matplotlib's
-Agg backend (no display needed).
+Raman higher star, non-periodic/decaying (decayed, stuck, continuous slip, free) dot. Overlays
+are the analytic bounds of spec §15.2 and the F_min/F_max extracted from the grid. Uses
+matplotlib's Agg backend (no display needed).
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ MARKERS: dict[str, tuple[str, str, float, str]] = {
     "decayed": (".", "black", 20.0, "non-periodic/decaying"),
     "stuck": (".", "black", 20.0, "non-periodic/decaying"),
     "continuous_slip": (".", "black", 20.0, "non-periodic/decaying"),
+    "free": (".", "black", 20.0, "non-periodic/decaying"),  # only at |v_b| < 1 mm/s
 }
 """regime -> (matplotlib marker, colour, size, legend text), after the seed's Fig. 2."""
 
