@@ -26,7 +26,6 @@ import csv
 import dataclasses
 import io
 import json
-import logging
 import math
 import multiprocessing
 import os
@@ -225,23 +224,16 @@ def run_cells(cfg: MapConfig, cells: Sequence[tuple[int, int]]) -> list[dict]:
     """Simulate and classify a batch of cells (the unit of work of every engine).
 
     The reflection functions depend on β only, so one ``Simulator`` is built per β column
-    of the batch and reset to the sawtooth start for each force. Its per-run notices (the
-    short-segment rule, §4.3.4) are in every run's diagnostics and are not logged per cell.
+    of the batch and reset to the sawtooth start for each force.
     """
     from bowsim_core.simulator import Simulator
 
     consts = _model_constants(cfg.params)
     rows, sims = [], {}
-    design_log = logging.getLogger("bowsim_core.reflection")
-    level = design_log.level
-    design_log.setLevel(logging.ERROR)
-    try:
-        for i, j in cells:
-            if i not in sims:
-                sims = {i: Simulator(cfg.params, cfg.betas[i])}
-            rows.append({"i": i, "j": j} | _run_cell(cfg, consts, sims[i], i, j))
-    finally:
-        design_log.setLevel(level)
+    for i, j in cells:
+        if i not in sims:
+            sims = {i: Simulator(cfg.params, cfg.betas[i])}
+        rows.append({"i": i, "j": j} | _run_cell(cfg, consts, sims[i], i, j))
     return rows
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -208,11 +210,29 @@ def test_short_segment_rule_for_torsion_and_partner_identities(designs, beta):
                                       rel=1e-9)
 
 
-def test_short_segment_rule_logs_a_warning(caplog):
-    with caplog.at_level("WARNING", logger="bowsim_core.reflection"):
+def test_short_segment_rule_is_a_debug_note(caplog):
+    """The §4.3.4 rule goes to the module logger at debug level only (it fires in every run
+    at beta <= 0.070): nothing at warning level or above."""
+    with caplog.at_level("DEBUG", logger="bowsim_core.reflection"):
         string_filters(P, 0.05)
-    assert any("torsion_bridge" in r.message and "short-segment" in r.message
-               for r in caplog.records)
+    notes = [r for r in caplog.records if r.name == "bowsim_core.reflection"]
+    assert any("torsion_bridge" in r.message and "short-segment" in r.message for r in notes)
+    assert {r.levelname for r in notes} == {"DEBUG"}
+
+
+def test_short_segment_rule_prints_nothing_by_default():
+    """Without a logging configuration (a script, a ROS node) the design notes print nothing
+    on stdout or stderr (Python's last-resort handler shows warnings and above)."""
+    code = ("from bowsim_core.params import ModelParams\n"
+            "from bowsim_core.reflection import string_filters\n"
+            "from bowsim_core.simulator import simulate\n"
+            "f = string_filters(ModelParams(), 0.05)\n"
+            "assert f['torsion_bridge'].diagnostics.short_segment\n"
+            "simulate(ModelParams(), 0.01, 0.05, 0.5, 0.05)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == "" and done.stderr == ""
 
 
 @pytest.mark.parametrize("tau_samples", [20.37, 33.5, 60.1, 120.81, 300.3, 580.4])
