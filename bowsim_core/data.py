@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bowsim_core.errors import DataFileError
+from bowsim_core.errors import DataFileError, plural
 
 __all__ = ["ModalTable", "load_body_table", "load_stick_table", "BODY_TABLE", "STICK_TABLE",
            "BODY_HEADER", "STICK_HEADER"]
@@ -134,8 +134,9 @@ def _parse(path: Path, header: tuple[str, ...]) -> ModalTable:
             continue
         if len(fields) != len(header):
             missing = header[len(fields):] if len(fields) < len(header) else ()
-            what = (f"missing column(s) {', '.join(missing)}" if missing
-                    else f"{len(fields) - len(header)} extra column(s)")
+            what = (f"missing {'column' if len(missing) == 1 else 'columns'} "
+                    f"{', '.join(missing)}" if missing
+                    else plural(len(fields) - len(header), "extra column"))
             raise DataFileError(str(path), lineno,
                                 f"{what}: expected {len(header)} values "
                                 f"({','.join(header)}), got {len(fields)}")

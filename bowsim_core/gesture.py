@@ -65,7 +65,7 @@ import numpy as np
 import scipy.signal
 import yaml
 
-from bowsim_core.errors import DataFileError
+from bowsim_core.errors import DataFileError, ParameterError, interval, plural, show
 
 CONTROL_RATE_DEFAULT = 1000.0
 """Default control rate r [Hz] (ros-integration.md §2.3: 10 control samples per 10 ms)."""
@@ -83,6 +83,8 @@ spike within 1 ms, β jumping by 0.3), not authored steps: a force step of 1 N, 
 SMOOTHING_DEFAULT_S = 0.003
 """Default one-pole smoothing time constant for recorded player data [s] (spec §4.5: 1–5 ms)."""
 
+POLICY_MODES = ("clamp", "reject")
+"""What `BadInputPolicy` (the nodes' ``bad_input``) does with bad control input."""
 QUANTITIES = ("force", "velocity", "beta")
 RULES = ("non_finite", "negative_force", "beta_range", "slew")
 UNITS = {
@@ -100,10 +102,12 @@ UNITS = {
 class BadInputPolicy:
     """What to do with bad control input, and the slew limits.
 
-    :param mode: ``"clamp"`` (repair and count) or ``"reject"`` (refuse and count).
+    :param mode: ``"clamp"`` (repair and count) or ``"reject"`` (refuse and count); the ROS
+        nodes' ``bad_input`` parameter, the name its errors give.
     :param max_force_slew: largest |dF/dt| between control samples [N/s].
     :param max_velocity_slew: largest |dv_b/dt| [m/s²].
     :param max_beta_slew: largest |dβ/dt| [1/s].
+    :raises ParameterError: naming ``bad_input`` or the slew limit.
     """
 
     mode: str = "clamp"
@@ -112,12 +116,14 @@ class BadInputPolicy:
     max_beta_slew: float = SLEW_DEFAULTS["beta"]
 
     def __post_init__(self) -> None:
-        if self.mode not in ("clamp", "reject"):
-            raise ValueError(f"mode = {self.mode!r} is not one of 'clamp', 'reject'")
+        if self.mode not in POLICY_MODES:
+            allowed = ", ".join(POLICY_MODES)
+            raise ParameterError("bad_input", self.mode, allowed,
+                                 message=f"bad_input = {show(self.mode)} is not one of {allowed}")
         for name in ("max_force_slew", "max_velocity_slew", "max_beta_slew"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and value > 0):
-                raise ValueError(f"{name} = {value!r} is outside the allowed range (0, inf]")
+                raise ParameterError(name, value, interval(0.0, None))
 
     def slew(self, quantity: str) -> float:
         """Slew limit of ``quantity`` (one of QUANTITIES), per second."""
@@ -340,7 +346,8 @@ class ControlSanitizer:
             else:
                 self.rejected_blocks += 1
         elif self._burst_blocks:
-            message = f"bad control input burst ended after {self._burst_blocks} block(s)"
+            message = ("bad control input burst ended after "
+                       + plural(self._burst_blocks, "block"))
             self._burst_blocks = 0
         if accepted:
             self._last = tuple(float(values[q][-1]) for q in QUANTITIES)
@@ -869,8 +876,8 @@ def parse_player_csv(text: str, mapping: CsvMapping, source: str = "<text>",
     steps = np.diff(t)
     if (steps <= 0).any():
         i = int(np.flatnonzero(steps <= 0)[0]) + 1
-        raise DataFileError(source, int(lines[i]), f"{mapping.time} = {t[i]!r} s does not "
-                            f"increase (previous row {t[i - 1]!r} s)")
+        raise DataFileError(source, int(lines[i]), f"{mapping.time} = {show(t[i])} s does not "
+                            f"increase (previous row {show(t[i - 1])} s)")
     for rule, role, x, bad, repaired in (
             ("negative_force", "force", force, force < 0, np.maximum(force, 0.0)),
             ("beta_range", "beta", beta,

@@ -36,7 +36,7 @@ import numpy as np
 import yaml
 
 from bowsim_core import config
-from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.errors import DataFileError, ParameterError, interval
 
 __all__ = [
     "StringParams",
@@ -77,11 +77,7 @@ def _check(name: str, value: Any, lo: float | None = None, hi: float | None = No
     lo_ok = lo is None or (v > lo if lo_open else v >= lo)
     hi_ok = hi is None or (v < hi if hi_open else v <= hi)
     if not (lo_ok and hi_ok):
-        left = "(" if lo_open or lo is None else "["
-        right = ")" if hi_open or hi is None else "]"
-        lo_s = "-inf" if lo is None else f"{lo:g}"
-        hi_s = "inf" if hi is None else f"{hi:g}"
-        raise ParameterError(name, value, f"{left}{lo_s}, {hi_s}{right}")
+        raise ParameterError(name, value, interval(lo, hi, lo_open, hi_open))
     return v
 
 

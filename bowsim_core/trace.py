@@ -41,7 +41,7 @@ from scipy import signal as sps
 
 from bowsim_core import outputs
 from bowsim_core.data import parse_number
-from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.errors import DataFileError, ParameterError, show
 
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6}
 VELOCITY_UNITS = {"m/s": 1.0, "mm/s": 1e-3}
@@ -232,8 +232,9 @@ def load_trace(path: str | os.PathLike) -> VideoTrace:
     dt = np.diff(t)
     if (dt <= 0).any():
         i = int(np.argmax(dt <= 0)) + 1
-        raise DataFileError(path, body_lines[1 + i][0], f"time = {data[i, cols.index('time')]!r}"
-                            " is not later than the previous frame (time must increase)")
+        raise DataFileError(path, body_lines[1 + i][0],
+                            f"time = {show(data[i, cols.index('time')])} is not later than "
+                            "the previous frame (time must increase)")
     measured = 1.0 / float(np.median(dt))
     if abs(measured / frame_rate - 1) > FRAME_RATE_TOLERANCE:
         raise DataFileError(path, line_of.get("frame_rate"), f"frame_rate = {frame_rate:g} Hz "

@@ -31,7 +31,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from bowsim_core.errors import DataFileError
+from bowsim_core.errors import DataFileError, plural
 from bowsim_core.mcap_io import BlockSeries, RunReader
 from bowsim_core.outputs import InputPath, OutputPath, atomic_output
 
@@ -297,7 +297,8 @@ def format_regime_timeline(spans: list[RegimeSpan]) -> str:
     """Human-readable table of regime spans."""
     if not spans:
         return "regime timeline: no /classifier/regime labels in the run"
-    rows = [f"  {s.start_s:8.3f} s - {s.end_s:8.3f} s  {s.regime:<16s} ({s.windows} windows)"
+    rows = [f"  {s.start_s:8.3f} s - {s.end_s:8.3f} s  {s.regime:<16s} "
+            f"({plural(s.windows, 'window')})"
             for s in spans]
     return "regime timeline (window end times):\n" + "\n".join(rows)
 

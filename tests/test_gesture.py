@@ -299,7 +299,7 @@ def test_sanitizer_clamp_repairs_and_counts():
     again = s.apply([math.nan], [0.05], [0.1], R)
     assert again.log_message is None  # once per burst
     end = s.apply([0.5], [0.05], [0.1], R)
-    assert end.accepted and "burst ended after 2 block(s)" in end.log_message
+    assert end.accepted and "burst ended after 2 blocks" in end.log_message
     assert s.clamped_blocks == 2 and s.rejected_blocks == 0
 
 

@@ -168,7 +168,7 @@ def test_simulator_parameters_validated_with_reasons(executor, ros_context, spin
     assert "read-only" in reasons["numerics.fs"]
     assert "out of range" in reasons["string.T"]  # descriptor range
     assert "probe_position" in reasons["numerics.probe_position"]
-    assert "ignore" in reasons["bad_input"]
+    assert reasons["bad_input"] == "bad_input = 'ignore' is not one of clamp, reject"
     assert "modes.csv" in reasons["body.table"]
     # a valid model change is applied and restarts the run from the sawtooth
     assert spin(executor, lambda: sim.sim_time_s > 0.05, 10.0)

@@ -153,3 +153,10 @@ def test_bridge_node_logs_live_topics(tmp_path, monkeypatch):
     assert node.received["/sim/string"] == 20 and node.received["/classifier/regime"] == 10
     assert ents["/bridge/force"].rows == 20 * BLOCK and ents["/gesture/beta"].rows == 200
     assert ents[viz.ORBIT].rows == 20 and ents[viz.REGIME_ENTITY].rows == 10
+
+
+def test_regime_timeline_counts_windows_in_the_right_number():
+    spans = [viz.RegimeSpan("helmholtz", 0.1, 0.1, 1), viz.RegimeSpan("aperiodic", 0.11, 0.3, 20)]
+    rows = viz.format_regime_timeline(spans).splitlines()[1:]
+    assert rows[0].endswith("helmholtz        (1 window)")
+    assert rows[1].endswith("aperiodic        (20 windows)")

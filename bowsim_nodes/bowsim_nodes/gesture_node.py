@@ -42,6 +42,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from bowsim_core.gesture import (
     CONTROL_RATE_DEFAULT,
+    POLICY_MODES,
     SLEW_DEFAULTS,
     BadInputPolicy,
     ControlSanitizer,
@@ -58,7 +59,7 @@ KNOBS = ("force", "velocity", "beta")
 def declare_policy(node: Node) -> None:
     """Declare the bad-input policy parameters (shared with the simulator node)."""
     descriptors.declare(node, "bad_input", "clamp", "what to do with bad control input",
-                        choices=("clamp", "reject"))
+                        choices=POLICY_MODES)
     for q, unit in (("force", "N/s"), ("velocity", "m/s^2"), ("beta", "1/s")):
         descriptors.declare(node, f"max_{q}_slew", SLEW_DEFAULTS[q],
                             f"largest accepted |d{q}/dt| between control samples", unit,

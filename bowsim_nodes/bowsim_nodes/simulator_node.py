@@ -79,7 +79,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from bowsim_core.data import load_body_table, load_stick_table
-from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.errors import DataFileError, ParameterError, plural
 from bowsim_core.gesture import ControlBuffer, ControlSanitizer
 from bowsim_core.params import ModelParams
 from bowsim_core.simulator import KEEP, REPLACE, SLIDE, Decimator, Simulator, non_finite_fields
@@ -433,7 +433,8 @@ class SimulatorNode(Node):
         if sequence > expected:
             self.counters["controls_lost"] += sequence - expected
             self.get_logger().warning(
-                f"{sequence - expected} control message(s) lost before sequence {sequence}",
+                f"{plural(sequence - expected, 'control message')} lost before sequence "
+                f"{sequence}",
                 throttle_duration_sec=1.0)
         elif sequence < expected:
             self.counters["control_streams"] += 1
