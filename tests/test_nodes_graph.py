@@ -186,6 +186,22 @@ def test_simulator_parameters_validated_with_reasons(executor, ros_context, spin
     assert "[N]" in descriptor.description and descriptor.floating_point_range
 
 
+def test_every_run_gets_a_new_run_id(executor, ros_context, spin):
+    """A restart from the sawtooth (a model parameter change, a reset) begins a new run: its
+    /sim/config and its diagnostics carry a new run_id."""
+    n = graph(executor, ros_context, classifier=False, sim={"gesture_timeout_s": 0.0})
+    sim, configs = n["simulator"], n["probe"].configs
+    assert spin(executor, lambda: len(configs) >= 1, 5.0)
+    assert configs[-1].run_id == sim.run_id == sim.status_values()["run_id"]
+    ids = [sim.run_id]
+    for change in (Parameter("friction.v0", value=0.05), Parameter("reset", value=True)):
+        assert sim.set_parameters([change])[0].successful
+        assert spin(executor, lambda: len(configs) > len(ids), 5.0), change.name
+        assert configs[-1].run_id == sim.run_id == sim.status_values()["run_id"]
+        ids.append(sim.run_id)
+    assert len(set(ids)) == 3, ids
+
+
 def test_bad_startup_config_fails_fast(ros_context):
     with pytest.raises(InvalidParameterValueException):
         SimulatorNode(context=ros_context, parameter_overrides=p(**{"string.Q": -5.0}))

@@ -32,7 +32,8 @@ The model parameters are ROS parameters named as in the ModelParams YAML (``stri
 in the on-set callback by building the new model (the rejection reason names the field, the
 value and the allowed range), then applied in post-set: it restarts the simulation from the
 §11 sawtooth (a new configuration is a new run). A reset (service ``/simulator/reset`` or
-setting the parameter ``reset`` to true) also restarts from the sawtooth at sample 0.
+setting the parameter ``reset`` to true) also restarts from the sawtooth at sample 0. Every
+restart begins a new run: a new ``run_id``, published in ``/sim/config``.
 
 Bow position: `bowsim_core.simulator.Simulator.placement` decides per block. When the
 gesture's β moves by more than ``beta_tolerance`` (relative) during a run, the β of every
@@ -246,7 +247,6 @@ class SimulatorNode(Node):
         self._inflight: collections.deque[concurrent.futures.Future] = collections.deque()
         self.sim = self._simulator(self.defaults[2])
         self.sim.step(1, v_b=self.defaults[1], F=self.defaults[0])  # compile the kernel now
-        self.run_id = uuid.uuid4().hex
         self.git = _git_revision()
         try:
             self.version = metadata.version("bowsim")
@@ -333,8 +333,10 @@ class SimulatorNode(Node):
         super().destroy_node()
 
     def _restart(self, why: str) -> None:
-        """Back to the sawtooth start at sample 0; republish the configuration."""
+        """Back to the sawtooth start at sample 0: a new run with a new ``run_id``; republish
+        the configuration."""
         self._join()
+        self.run_id = uuid.uuid4().hex
         self.sim.reset()
         self.decimator = Decimator(self.fs, self.params.numerics.output_rate)
         self.n = 0  # internal samples since the start
