@@ -387,6 +387,84 @@ def test_bringup_and_launch_share_arguments():
         bringup.parse_features("torsion=maybe")
 
 
+def _not_started(*_args, **_kwargs):
+    raise AssertionError("the graph was started")
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    (None, "--gesture nosuch.yaml: no such file; looked in {cwd}, "),
+    ("start: {force: 0.5, velocity: 0.05, beta: 0.1}\nsegments:\n"
+     "  - ramp: {duration: 1.0, beta: 0.7}\n",
+     "--gesture nosuch.yaml:3: segments[0].ramp.beta = 0.7 is outside the allowed range "
+     "(0, 0.5)"),
+])
+def test_bringup_refuses_a_bad_gesture_before_starting(tmp_path, monkeypatch, capsys, text,
+                                                       message):
+    """A missing gesture file (naming the folders searched) or a malformed one is refused
+    with one line and exit code 2, before any node is created."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(bringup, "factories", _not_started)
+    if text is not None:
+        (tmp_path / "nosuch.yaml").write_text(text)
+    assert bringup.main(["--gesture", "nosuch.yaml", "--mode", "fast"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("bowsim bringup: "
+                                               + message.format(cwd=tmp_path))
+    if text is None:  # and the package's config folder, where the shipped gestures are
+        assert err[0].endswith(str(Path(bringup.__file__).resolve().parents[1] / "config"))
+
+
+def test_bringup_refuses_parameters_it_sets_itself(monkeypatch, capsys):
+    monkeypatch.setattr(bringup, "factories", _not_started)
+    argv = ["--gesture", "", "--", "--ros-args", "-p", "gesture:script:=beta_sweep.yaml"]
+    assert bringup.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("bowsim bringup: -p gesture:script:=beta_sweep.yaml: the bringup "
+                          "sets gesture:script itself") and err.count("\n") == 1
+
+
+class Declares(Node):
+    """A node with the given parameters (for the -p checks)."""
+
+    def __init__(self, name, *params):
+        super().__init__(name)
+        self.values = {p: self.declare_parameter(p, "").value for p in params}
+
+
+@pytest.mark.parametrize(("rule", "message"), [
+    ("recorder.output:=x.mcap", "no node has a parameter 'recorder.output'; for node "
+                                "'recorder' write -p recorder:output:=x.mcap"),
+    ("recorder:outptu:=x.mcap", "node 'recorder' has no parameter 'outptu'; its parameters: "
+                                "output, start_type_description_service, use_sim_time"),
+    ("replay:rate:=2.0", "no node 'replay' here; nodes: gesture, recorder"),
+    ("scrip:=x.yaml", "no node has a parameter 'scrip'; parameters: output, script, "
+                      "start_type_description_service, use_sim_time"),
+    ("recorder:output:=x.mcap", None),
+    ("script:=x.yaml", None),
+])
+def test_unknown_command_line_parameters_are_refused(monkeypatch, capsys, rule, message):
+    """``-p`` rules that set no parameter of any node (rclpy ignores them) are refused with
+    the known names and exit code 2, before the graph spins; known ones are taken."""
+    from bowsim_nodes import spin as spin_mod
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    made = []
+
+    def make(name, *params):
+        return lambda: made.append(Declares(name, *params)) or made[-1]
+
+    code = spin_mod.run([make("recorder", "output"), make("gesture", "script")],
+                        ["prog", "--ros-args", "-p", rule], until=lambda: True)
+    err = capsys.readouterr().err
+    if message is None:
+        assert code == 0 and err == ""
+        assert [n.values for n in made] == [
+            {"output": "x.mcap" if rule.startswith("recorder") else ""},
+            {"script": "" if rule.startswith("recorder") else "x.yaml"}]
+    else:
+        assert code == 2 and err == f"bowsim: -p {rule}: {message}\n"
+
+
 def test_bringup_fast_mode_delivers_every_label_in_process(ros_context, spin):
     """The bringup's fast-mode composition: 100 ms blocks on an EventsExecutor, so an
     in-process subscriber (depth 50) gets all ten labels of every block; on a

@@ -5,16 +5,22 @@ For environments without ``ros2 launch`` (this one): the same nodes, parameters 
 
     python -m bowsim_nodes.bringup --gesture seed_beta0037_F0544.yaml --mode realtime
     python -m bowsim_nodes.bringup --gesture crescendo_wedge.yaml --mode fast --duration 6.3 \\
-        --features body=rigid,torsion=false --record on -- --ros-args -p recorder.output:=x.mcap
+        --features body=rigid,torsion=false --record on -- --ros-args -p recorder:output:=x.mcap
 
 At exit it prints one line: blocks simulated, published, recorded and lost, overruns and
 control messages lost (``bowsim_nodes.summary``); ``--strict`` makes any loss exit 1.
 
-Arguments after ``--`` go to rclpy (``--ros-args --params-file f.yaml`` etc.). In fast mode
-the other nodes run with ``use_sim_time`` (the simulator publishes ``/clock``), the simulator
-publishes 100 ms blocks (its fast-mode ``block_size`` default) and the gesture node sends
-``FAST_CONTROL_SAMPLES`` control samples per message, so that the graph's per-message work
-stays small beside the model's.
+The gesture file is loaded (and a missing or malformed one refused, exit 2) before any node
+starts. Arguments after ``--`` go to rclpy (``--ros-args --params-file f.yaml`` etc.). A
+parameter is set with ``-p NODE:NAME:=VALUE`` for one node (``-p recorder:output:=x.mcap``)
+or ``-p NAME:=VALUE`` for every node that has it; the dotted ``recorder.output`` is a
+parameter name of its own, which no node has. A ``-p`` that no node has, or one that the
+bringup sets itself from its arguments (``node_parameters``), is refused with exit code 2.
+
+In fast mode the other nodes run with ``use_sim_time`` (the simulator publishes ``/clock``),
+the simulator publishes 100 ms blocks (its fast-mode ``block_size`` default) and the gesture
+node sends ``FAST_CONTROL_SAMPLES`` control samples per message, so that the graph's
+per-message work stays small beside the model's.
 
 The executor is a ``SingleThreadedExecutor`` in realtime mode and rclpy's ``EventsExecutor`` in
 fast mode (ros-integration.md §2.1): it runs one callback per message, so an in-process
@@ -34,7 +40,7 @@ import time
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from bowsim_core.gesture import CONTROL_RATE_DEFAULT
+from bowsim_core.gesture import CONTROL_RATE_DEFAULT, load_gesture
 from bowsim_nodes import qos, spin, summary
 
 FEATURE_NAMES = ("body", "dual_polarization", "hair_longitudinal", "stick_modes", "torsion",
@@ -120,6 +126,33 @@ def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
                          **({"output": args.output} if args.output else {})}}
 
 
+def set_by_bringup(rules: list[str], params: dict[str, dict[str, object]]) -> str:
+    """The first ``-p`` rule among ``rules`` that sets a parameter the bringup sets itself
+    (``params``, from `node_parameters`; the node's own value would win), as one line; or
+    ""."""
+    for rule in rules:
+        node, sep, name = rule.split(":=", 1)[0].rpartition(":")
+        for n in [node] if sep else sorted(params):
+            if name in params.get(n, {}):
+                return (f"-p {rule}: the bringup sets {n}:{name} itself from its arguments "
+                        "(--gesture, --mode, --features, --record, --duration, --output); "
+                        "give it there")
+    return ""
+
+
+def check_gesture(script: str) -> None:
+    """Load the ``--gesture`` file as the gesture node will (its default control rate and
+    bad-input policy), so that a missing or malformed file is refused before the simulator's
+    start-up.
+
+    :raises DataFileError: naming the file (and the folders searched) or its bad line.
+    """
+    from bowsim_nodes.gesture_node import find_config
+
+    if script:
+        load_gesture(find_config(script), CONTROL_RATE_DEFAULT)
+
+
 def events_executor():
     """rclpy's ``EventsExecutor`` class (Jazzy rclpy >= 7.1.4), or None."""
     try:
@@ -193,9 +226,17 @@ def main(argv: list[str] | None = None) -> int:
         ros_args = ["--ros-args", "--params-file", args.params_file] + \
             (ros_args[1:] if ros_args[:1] == ["--ros-args"] else ros_args)
     try:
-        node_parameters(args)
+        clash = set_by_bringup(spin.parameter_rules(ros_args), node_parameters(args))
     except ValueError as exc:
         print(f"bowsim bringup: {exc}", file=sys.stderr)
+        return 2
+    if clash:
+        print(f"bowsim bringup: {clash}", file=sys.stderr)
+        return 2
+    try:
+        check_gesture(args.gesture)
+    except ValueError as exc:  # DataFileError: "<file>[:<line>]: what"
+        print(f"bowsim bringup: --gesture {exc}", file=sys.stderr)
         return 2
     made = factories(args)
     nodes: dict = {}

@@ -40,6 +40,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from bowsim_core.errors import DataFileError
 from bowsim_core.gesture import (
     CONTROL_RATE_DEFAULT,
     POLICY_MODES,
@@ -73,18 +74,30 @@ def policy_from(values: dict) -> BadInputPolicy:
 
 
 def find_config(path: str) -> Path:
-    """Resolve a config file: as given, else in the installed or source ``config/``."""
-    p = Path(path).expanduser()
-    if p.is_absolute() or p.exists():
-        return p
-    candidates = [Path(__file__).resolve().parents[1] / "config" / p]
-    try:
-        from ament_index_python.packages import get_package_share_directory
+    """Resolve a config file: as given (a relative path from the working directory), else in
+    the installed, then the source ``config/`` (where they exist).
 
-        candidates.insert(0, Path(get_package_share_directory("bowsim_nodes")) / "config" / p)
-    except (ImportError, LookupError, ValueError):  # no ament index: source tree only
-        pass
-    return next((c for c in candidates if c.exists()), p)
+    :raises DataFileError: if there is no such file, naming the folders searched.
+    """
+    p = Path(path).expanduser()
+    if p.is_file():
+        return p
+    folders = []
+    if not p.is_absolute():
+        try:
+            from ament_index_python.packages import get_package_share_directory
+
+            folders.append(Path(get_package_share_directory("bowsim_nodes")) / "config")
+        except (ImportError, LookupError, ValueError):  # no ament index: source tree only
+            pass
+        folders.append(Path(__file__).resolve().parents[1] / "config")
+        folders = [f for f in dict.fromkeys(folders) if f.is_dir()]
+    found = next((f / p for f in folders if (f / p).is_file()), None)
+    if found is None:
+        searched = [p.parent if p.is_absolute() else Path.cwd(), *folders]
+        raise DataFileError(str(path), None, "no such file; looked in "
+                            + ", ".join(str(f) for f in searched))
+    return found
 
 
 class GestureNode(Node):

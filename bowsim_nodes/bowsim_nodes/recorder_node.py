@@ -40,6 +40,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from bowsim_core.errors import DataFileError
 from bowsim_core.gesture import gesture_files
 from bowsim_core.mcap_io import (
     CdrDecoder,
@@ -150,7 +151,10 @@ class RecorderNode(Node):
         prov["recorder.topics"] = json.dumps(topics)
         script = str(self.get_parameter("gesture").value)
         if script:
-            files = gesture_files(find_config(script))
+            try:
+                files = gesture_files(find_config(script))
+            except DataFileError:  # the gesture node reports it; the provenance says missing
+                files = [Path(script)]
             prov["gesture_files"] = json.dumps([str(f) for f in files])
             prov["gesture_sha256"] = json.dumps(
                 [file_sha256(f) if f.is_file() else "missing" for f in files])

@@ -9,6 +9,10 @@ rclpy's own signal handler shuts the context down from its signal thread while
 1 in 12 times here (rclpy 7.1.6). So rclpy is initialised without signal handlers
 (``SignalHandlerOptions.NO``) and a Python handler only sets a flag that the spin loop checks
 every 0.1 s; the context stays valid until the nodes are destroyed.
+
+A parameter given on the command line (``--ros-args -p NODE:NAME:=VALUE`` for one node,
+``-p NAME:=VALUE`` for every node that has it) that no node declares is refused, with the
+known names, before anything spins: rclpy would ignore it silently.
 """
 
 from __future__ import annotations
@@ -34,8 +38,9 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
     :param until: optional predicate checked between callbacks; spinning stops when it is true.
     :param executor_for: builds the executor from the created nodes (default: a
         SingleThreadedExecutor, §2.1).
-    :returns: the process exit code: 0; 1 when a node refused its configuration; else the
-        largest ``exit_code`` a node set by the end of its ``destroy_node`` (``--strict``).
+    :returns: the process exit code: 0; 1 when a node refused its configuration; 2 for a
+        ``-p`` parameter that no node has (`unknown_parameter`); else the largest
+        ``exit_code`` a node set by the end of its ``destroy_node`` (``--strict``).
     """
     stop: list[int] = []
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
@@ -50,6 +55,10 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
             except (ParameterException, ValueError) as exc:  # bad config: one clear line
                 print(f"bowsim: {exc}", file=sys.stderr)
                 return 1
+        unknown = unknown_parameter(sys.argv if args is None else args, nodes)
+        if unknown:
+            print(f"bowsim: {unknown}", file=sys.stderr)
+            return 2
         executor = executor_for(nodes) if executor_for else SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
@@ -66,3 +75,43 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
         for s, handler in previous.items():
             signal.signal(s, handler)
     return max((getattr(node, "exit_code", 0) for node in nodes), default=0)
+
+
+def parameter_rules(args: Sequence[str]) -> list[str]:
+    """The ``-p``/``--param`` rules (``[NODE:]NAME:=VALUE``) among the ROS arguments."""
+    rules, ros = [], False
+    for i, arg in enumerate(args):
+        if arg == "--ros-args":
+            ros = True
+        elif arg == "--":
+            ros = False
+        elif ros and arg in ("-p", "--param") and i + 1 < len(args):
+            rules.append(args[i + 1])
+    return rules
+
+
+def unknown_parameter(args: Sequence[str], nodes: Sequence[Node]) -> str:
+    """The first ``-p`` rule in ``args`` that sets no parameter of ``nodes``, as one line
+    naming it and what is known; "" if every rule sets one.
+
+    ``NODE:NAME`` must name a node and one of its parameters; a plain ``NAME`` (rclpy gives it
+    to every node) one parameter of some node. ``recorder.output`` is a plain name (dots nest
+    parameter names), so it is refused with the ``recorder:output`` it probably means.
+    """
+    known = {node.get_name(): sorted(node.get_parameters_by_prefix("")) for node in nodes}
+    for rule in parameter_rules(args):
+        key = rule.split(":=", 1)[0]
+        node, sep, name = key.rpartition(":")
+        if sep and node not in known:
+            return (f"-p {rule}: no node {node!r} here; nodes: " + ", ".join(sorted(known)))
+        if sep and name not in known[node]:
+            return (f"-p {rule}: node {node!r} has no parameter {name!r}; its parameters: "
+                    + ", ".join(known[node]))
+        if not sep and not any(name in names for names in known.values()):
+            head, dot, tail = name.partition(".")
+            if dot and tail in known.get(head, ()):
+                return (f"-p {rule}: no node has a parameter {name!r}; for node {head!r} "
+                        f"write -p {head}:{tail}:={rule.split(':=', 1)[1]}")
+            return (f"-p {rule}: no node has a parameter {name!r}; parameters: "
+                    + ", ".join(sorted(set().union(*known.values()))))
+    return ""
