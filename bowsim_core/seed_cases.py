@@ -87,7 +87,7 @@ def _plot(name: str, blk, path: str) -> None:
     n = int(0.025 * blk.sample_rate)
     t = 1e3 * np.arange(n) / blk.sample_rate
     sl = slice(blk.state.size - n, None)
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(8, 4.4), layout="constrained")
     if name == "dual":  # seed Fig. 3a
         ax.plot(t, blk.effective_force[sl], "b-.", label="F_eff (N)")
         ax.plot(t, blk.match_velocity[sl], "r--", label="Y velocity at the bow, V_match (m/s)")
@@ -98,8 +98,8 @@ def _plot(name: str, blk, path: str) -> None:
         ax.axhline(V_B, color="0.5", ls=":", label="v_b")
         ax.set_title("longitudinal hair: beta = 0.02, F = 2.11 N, Z_bL0 = 4 N s/m")
     ax.set_xlabel("time in the last 25 ms (ms)")
-    ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
+    # below the axes: inside, F_eff (near F_nom, at the top) runs under any corner
+    fig.legend(loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=120)
     plt.close(fig)
