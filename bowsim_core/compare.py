@@ -4,8 +4,8 @@
 against off): the string motion at the probe point of the run (``/sim/string``) is the
 reference; the other motion is resampled onto a common uniform grid (the lower of the two
 rates, the faster one low-passed first, :func:`bowsim_core.trace.resample`), aligned by
-normalised cross-correlation over a lag window (optionally locked to +-half a period), and
-compared:
+normalised cross-correlation over a lag window (by default locked to +-half a period: the
+phase within one period, never a whole-period shift), and compared:
 
 * ``period_*`` [s]: fundamental period of each (autocorrelation peak);
 * ``correlation``: Pearson r at the best lag; ``lag_s``: the other motion is late by this;
@@ -17,7 +17,14 @@ compared:
 * ``corner_fraction_*``: the Helmholtz corner's two passages split the period; the fraction
   between the large velocity drop and the following rise (x/L or 1 - x/L for ideal
   Helmholtz motion at x); ``corner_offset_s``: median time of the other's drops minus the
-  reference's after alignment (wrapped to +-P/2).
+  reference's after alignment (wrapped to +-P/2);
+* ``beta_*_min``/``beta_*_max``: the bow position over each compared window (a run's
+  ``/sim/contact`` beta, a trace's ``beta`` metadata; NaN if unknown), and ``reading``: the
+  one-line verdict (:func:`reading`). Ideal Helmholtz motion scales with 1/beta (spec §16), so
+  amplitudes of motions at different beta are not comparable.
+
+Without ``--start`` a trace is placed in the middle of the run's longest Helmholtz span at
+the trace's own beta (:func:`helmholtz_start`).
 
 The tracked point should be the run's probe point (``numerics.probe_position``); a mismatch
 is reported (``position_mismatch_m``), not hidden.
@@ -30,7 +37,7 @@ import json
 import math
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -41,18 +48,23 @@ from bowsim_core.mcap_io import RunReader
 from bowsim_core.outputs import InputPath, OutputPath, atomic_output
 from bowsim_core.trace import VideoTrace, load_trace, resample
 
-STRING = "/sim/string"
+STRING, CONTACT = "/sim/string", "/sim/contact"
 #: Frequency search range of the period estimate [Hz].
 PERIOD_FMIN, PERIOD_FMAX = 30.0, 2000.0
 #: A velocity jump counts as a corner passage above this fraction of the largest jump.
 CORNER_THRESHOLD = 0.5
 #: Reported position mismatch tolerance [m].
 POSITION_TOLERANCE = 1e-3
+#: Two bow positions are the same within this relative difference [1].
+BETA_TOLERANCE = 0.02
+#: The reading "shapes agree" needs at least this correlation and at most this NRMSE.
+AGREE_CORRELATION, AGREE_NRMSE = 0.95, 0.2
 
 
 @dataclass(frozen=True)
 class Motion:
-    """Uniformly sampled motion of one point: ``x``/``y`` at ``t0 + i/fs`` [s]."""
+    """Uniformly sampled motion of one point: ``x``/``y`` at ``t0 + i/fs`` [s], and the bow
+    position ``beta`` [1] on the same grid (None if unknown)."""
 
     label: str
     t0: float
@@ -62,6 +74,7 @@ class Motion:
     quantity: str
     position: float
     source: str
+    beta: np.ndarray | None = None
 
     @property
     def duration(self) -> float:
@@ -79,17 +92,22 @@ class Motion:
 
 def motion_from_run(path: str | os.PathLike, quantity: str = "displacement",
                     label: str = "simulation") -> Motion:
-    """Probe-point motion of a recorded run (``/sim/string``), gaps as NaN."""
+    """Probe-point motion of a recorded run (``/sim/string``) with the bow position of
+    ``/sim/contact``, gaps as NaN."""
     if quantity not in ("displacement", "velocity"):
         raise ParameterError("quantity", quantity, "{displacement, velocity}")
     with RunReader(path) as r:
         s = r.signals(STRING)
+        beta = None
+        if CONTACT in r.topics and r.message_count(CONTACT):
+            c = r.signals(CONTACT)
+            beta = np.interp(s.time, c.time, c.signals["beta"], left=np.nan, right=np.nan)
     kind = "displacement" if quantity == "displacement" else "velocity"
     pos = s.block_values.get("probe_position")
     return Motion(label=label, t0=s.first_sample / s.sample_rate, fs=s.sample_rate,
                   x=s.signals[f"probe_{kind}_x"], y=s.signals[f"probe_{kind}_y"],
                   quantity=quantity, position=float(pos[0]) if pos is not None else math.nan,
-                  source=str(path))
+                  source=str(path), beta=beta)
 
 
 def motion_from_trace(tr: VideoTrace, label: str = "video") -> Motion:
@@ -99,7 +117,8 @@ def motion_from_trace(tr: VideoTrace, label: str = "video") -> Motion:
     comp = {c: (np.interp(grid, tr.time, getattr(tr, c)) if getattr(tr, c) is not None
                 else None) for c in ("x", "y")}
     return Motion(label=label, t0=float(tr.time[0]), fs=tr.frame_rate, x=comp["x"],
-                  y=comp["y"], quantity=tr.quantity, position=tr.position, source=tr.source)
+                  y=comp["y"], quantity=tr.quantity, position=tr.position, source=tr.source,
+                  beta=None if tr.beta is None else np.full(n, tr.beta))
 
 
 def trim(m: Motion, t_from: float, t_to: float) -> Motion:
@@ -108,24 +127,57 @@ def trim(m: Motion, t_from: float, t_to: float) -> Motion:
     i1 = max(i0, int(math.floor((t_to - m.t0) * m.fs + 1e-9)))
     if i1 - i0 < 16:
         raise ParameterError("window", (t_from, t_to), f"at least 16 samples of {m.label}")
-    cut = {c: (None if getattr(m, c) is None else getattr(m, c)[i0:i1]) for c in ("x", "y")}
-    return Motion(m.label, m.t0 + i0 / m.fs, m.fs, cut["x"], cut["y"], m.quantity,
-                  m.position, m.source)
+    cut = {c: (None if getattr(m, c) is None else getattr(m, c)[i0:i1])
+           for c in ("x", "y", "beta")}
+    return replace(m, t0=m.t0 + i0 / m.fs, **cut)
 
 
-def helmholtz_start(run_path: str | os.PathLike, duration: float, margin: float
-                    ) -> float | None:
-    """Start time [s] that centres ``duration`` in the longest Helmholtz span of the run's
-    regime labels (where a video of steady bowing belongs); None if no span is long enough."""
-    from bowsim_core.viz import regime_timeline
+def same_beta(a: float, b: float) -> bool:
+    """Whether two bow positions agree within :data:`BETA_TOLERANCE`."""
+    return abs(a - b) <= BETA_TOLERANCE * max(abs(a), abs(b))
+
+
+def helmholtz_start(run_path: str | os.PathLike, duration: float, margin: float,
+                    beta: float | None = None) -> float | None:
+    """Start time [s] that centres ``duration`` (plus ``margin`` [s] either side) in the
+    longest run of consecutive Helmholtz labels (where a video of steady bowing belongs);
+    None if no run is long enough.
+
+    With ``beta`` only windows whose ``/sim/contact`` bow position stays at ``beta``
+    (:func:`same_beta`) count. A span reaches from its first to its last window end time.
+    """
+    from bowsim_core.viz import REGIME
 
     with RunReader(run_path) as r:
-        spans = [s for s in regime_timeline(r) if s.regime == "helmholtz"]
-    spans = [s for s in spans if s.end_s - s.start_s >= duration + 2 * margin]
-    if not spans:
-        return None
-    best = max(spans, key=lambda s: s.end_s - s.start_s)
-    return 0.5 * (best.start_s + best.end_s - duration)
+        if REGIME not in r.topics or not r.message_count(REGIME):
+            return None
+        tab = r.table(REGIME)
+        contact = (r.signals(CONTACT) if beta is not None and CONTACT in r.topics
+                   and r.message_count(CONTACT) else None)
+    ok = tab["regime_name"] == "helmholtz"
+    if contact is not None:
+        b = contact.signals["beta"]
+        for i in np.flatnonzero(ok):
+            w = b[max(0, int(tab["window_start_sample"][i]) - contact.first_sample):
+                  max(0, int(tab["window_end_sample"][i]) - contact.first_sample)]
+            w = w[np.isfinite(w)]
+            ok[i] = w.size > 0 and same_beta(float(w.min()), beta) and same_beta(
+                float(w.max()), beta)
+    t = tab["window_end_sample"] / tab["sample_rate"]
+    best = None
+    i = 0
+    while i < ok.size:
+        if not ok[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < ok.size and ok[j + 1]:
+            j += 1
+        if t[j] - t[i] >= duration + 2 * margin and (best is None or
+                                                     t[j] - t[i] > best[1] - best[0]):
+            best = (float(t[i]), float(t[j]))
+        i = j + 1
+    return None if best is None else 0.5 * (best[0] + best[1] - duration)
 
 
 def estimate_period(v: np.ndarray, fs: float, fmin: float = PERIOD_FMIN,
@@ -215,11 +267,11 @@ def _as_quantity(m: Motion, quantity: str) -> Motion:
         else:
             u = np.cumsum(v) / m.fs
             out[c] = u - np.nanmean(u)
-    return Motion(m.label, m.t0, m.fs, out["x"], out["y"], quantity, m.position, m.source)
+    return replace(m, x=out["x"], y=out["y"], quantity=quantity)
 
 
 def compare(reference: Motion, other: Motion, *, component: str = "x",
-            start: float | None = None, max_lag: float = 0.01, period_lock: bool = False,
+            start: float | None = None, max_lag: float = 0.01, period_lock: bool = True,
             ) -> Comparison:
     """Align ``other`` to ``reference`` and compute the metrics.
 
@@ -228,7 +280,8 @@ def compare(reference: Motion, other: Motion, *, component: str = "x",
         lag search; default: centred in the reference.
     :param max_lag: half-width of the lag window [s].
     :param period_lock: search only +-P/2 around ``start`` (P from the reference), i.e. pick
-        the phase within one period rather than a whole-period shift.
+        the phase within one period rather than a whole-period shift (default); False
+        searches +-``max_lag``.
     """
     if component not in ("x", "y"):
         raise ParameterError("component", component, "{x, y}")
@@ -273,6 +326,9 @@ def compare(reference: Motion, other: Motion, *, component: str = "x",
                           other.component(c), other.fs, other.t0 + t_o, fs) for c in ref_al}
     metrics = _metrics(ref_al, oth_al, component, fs, lag, rho, period, max_lag,
                        reference.quantity)
+    metrics.update(_beta_range("reference", reference, t_ref[0], t_ref[-1]),
+                   **_beta_range("other", other, other.t0, other.t0 + t_o[-1]),
+                   window_reference_s=[float(t_ref[0]), float(t_ref[-1])])
     metrics.update(start_s=float(start), position_reference_m=reference.position,
                    position_other_m=other.position,
                    position_mismatch_m=float(other.position - reference.position),
@@ -281,8 +337,48 @@ def compare(reference: Motion, other: Motion, *, component: str = "x",
     if abs(metrics["position_mismatch_m"]) > POSITION_TOLERANCE:
         metrics["warning"] = (f"the {other.label} point is {other.position:.4f} m from the "
                               f"bridge, the {reference.label} probe {reference.position:.4f} m")
+    metrics["reading"] = reading(metrics, (reference.label, other.label))
     return Comparison(metrics, component, reference.quantity, fs, t_ref, ref_al, oth_al,
                       (reference.label, other.label))
+
+
+def _beta_range(side: str, m: Motion, t_from: float, t_to: float) -> dict:
+    """``beta_<side>_min``/``_max`` [1] of ``m`` over ``[t_from, t_to]`` [s] (NaN if unknown)."""
+    w = np.zeros(0) if m.beta is None else m.beta[
+        max(0, int(math.floor((t_from - m.t0) * m.fs))):int(math.ceil((t_to - m.t0) * m.fs)) + 1]
+    w = w[np.isfinite(w)]
+    lo, hi = (float(w.min()), float(w.max())) if w.size else (math.nan, math.nan)
+    return {f"beta_{side}_min": lo, f"beta_{side}_max": hi}
+
+
+def _beta_text(lo: float, hi: float) -> str:
+    if not math.isfinite(lo):
+        return "beta unknown"
+    return f"beta = {lo:.3f}" if same_beta(lo, hi) else f"beta = {lo:.3f}-{hi:.3f} (moving)"
+
+
+def reading(metrics: dict, labels: tuple[str, str]) -> str:
+    """One line: the bow position of each compared window and what the figures say, e.g.
+    ``simulation at beta = 0.100 (t 1.10-1.15 s) vs video beta = 0.100: shapes agree
+    (corr 0.998, NRMSE 0.06, amplitude ratio 0.99)``. Bow positions that differ beyond
+    :data:`BETA_TOLERANCE` make amplitudes incomparable whatever the correlation."""
+    ref, oth = labels
+    r_lo, r_hi = metrics["beta_reference_min"], metrics["beta_reference_max"]
+    o_lo, o_hi = metrics["beta_other_min"], metrics["beta_other_max"]
+    t0, t1 = metrics["window_reference_s"]
+    rho, nrmse, ratio = metrics["correlation"], metrics["nrmse"], metrics["amplitude_ratio"]
+    known = all(math.isfinite(b) for b in (r_lo, r_hi, o_lo, o_hi))
+    if known and not (same_beta(r_lo, o_lo) and same_beta(r_hi, o_hi)):
+        verdict = "different bow positions, so amplitudes are not comparable"
+    elif rho >= AGREE_CORRELATION and nrmse <= AGREE_NRMSE:
+        verdict = "shapes agree"
+    elif rho >= AGREE_CORRELATION:
+        verdict = "shapes agree, amplitudes differ"
+    else:
+        verdict = "shapes differ"
+    return (f"{ref} at {_beta_text(r_lo, r_hi)} (t {t0:.2f}-{t1:.2f} s) vs {oth} "
+            f"{_beta_text(o_lo, o_hi)}: {verdict} (corr {rho:.3f}, NRMSE {nrmse:.2f}, "
+            f"amplitude ratio {ratio:.2f})")
 
 
 def _best_lag(r: np.ndarray, o: np.ndarray, fs: float, k_max: int) -> tuple[float, float]:
@@ -338,13 +434,14 @@ def _metrics(ref: dict, oth: dict, comp: str, fs: float, lag: float, rho: float,
 
 
 def format_metrics(metrics: dict, labels: tuple[str, str]) -> str:
-    """The metrics as an aligned two-column text block."""
+    """The metrics as an aligned two-column text block, then the one-line reading."""
     ref, oth = labels
     rows = [
         ("lag (other late)", f"{metrics['lag_s'] * 1e3:+.4f} ms "
                              f"(window +-{metrics['max_lag_s'] * 1e3:.3f} ms"
                              f"{', period-locked' if metrics['period_lock'] else ''})"),
-        ("placed at", f"{metrics['start_s']:.4f} s of {ref} time (before the lag)"),
+        ("placed at", f"{metrics['start_s']:.4f} s of {ref} time (before the lag)"
+                      + (f": {metrics['placement']}" if metrics.get("placement") else "")),
         ("correlation", f"{metrics['correlation']:.4f}"),
         (f"period {ref}", f"{metrics['period_reference_s'] * 1e3:.4f} ms"),
         (f"period {oth}", f"{metrics['period_other_s'] * 1e3:.4f} ms"),
@@ -366,6 +463,7 @@ def format_metrics(metrics: dict, labels: tuple[str, str]) -> str:
     out = [f"{k:<{w}}  {v}" for k, v in rows]
     if "warning" in metrics:
         out.append(f"WARNING: {metrics['warning']}")
+    out.append(metrics["reading"])
     return "\n".join(out)
 
 
@@ -425,17 +523,35 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--start", type=float, default=None,
                         help="run time [s] where the other's first frame goes before the lag "
                              "search (default for a trace: centred in the run's longest "
-                             "Helmholtz span, else in the run)")
-    parser.add_argument("--max-lag", type=float, default=0.01, help="lag window +- [s]")
-    parser.add_argument("--period-lock", action="store_true",
-                        help="search the lag within +-P/2 only (P from the run)")
+                             "Helmholtz span at the trace's beta, else in the run)")
+    parser.add_argument("--max-lag", type=float, default=0.01,
+                        help="lag window +- [s] with --no-period-lock")
+    parser.add_argument("--period-lock", action=argparse.BooleanOptionalAction, default=True,
+                        help="search the lag within +-P/2 only (P from the run; default), "
+                             "or within +-max-lag")
     parser.add_argument("--rrd", type=OutputPath, default=None,
                         help="also write the Rerun comparison view")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
 
 
+def _place_trace(run_path: str | os.PathLike, duration: float, margin: float,
+                 beta: float | None) -> tuple[str, float | None]:
+    """Where a trace goes without ``--start``: the placement note and the start [s] (None:
+    centred in the run)."""
+    if beta is not None:
+        start = helmholtz_start(run_path, duration, margin, beta)
+        if start is not None:
+            return f"the longest Helmholtz span at the trace's beta = {beta:g}", start
+    start = helmholtz_start(run_path, duration, margin)
+    if start is None:
+        return "centred in the run (no Helmholtz span long enough)", None
+    return ("the longest Helmholtz span" + ("" if beta is None else
+                                            f" (none at the trace's beta = {beta:g})"), start)
+
+
 def run(args: argparse.Namespace) -> int:
     """``bowsim compare RUN.mcap TRACE.csv|OTHER.mcap``."""
+    placement = "--start" if args.start is not None else "centred in the run"
     try:
         if Path(args.other).suffix.lower() == ".mcap":
             q = args.quantity or "displacement"
@@ -444,7 +560,7 @@ def run(args: argparse.Namespace) -> int:
             margin = max(args.max_lag, 0.5 / PERIOD_FMIN) + 1.0 / other.fs
             other = trim(other, other.t0 + margin, other.t0 + other.duration - margin)
             if args.start is None:  # same sim-time placement: a lag is a real time shift
-                args.start = other.t0
+                placement, args.start = "the same sim time", other.t0
         else:
             tr = load_trace(args.other)
             q = args.quantity or tr.quantity
@@ -453,9 +569,11 @@ def run(args: argparse.Namespace) -> int:
                                       label="video (SYNTHETIC)" if tr.synthetic else "video")
             ref = motion_from_run(args.run, q)
             if args.start is None:
-                args.start = helmholtz_start(args.run, other.duration, args.max_lag)
+                placement, args.start = _place_trace(args.run, other.duration, args.max_lag,
+                                                     tr.beta)
         res = compare(ref, other, component=args.component, start=args.start,
                       max_lag=args.max_lag, period_lock=args.period_lock)
+        res.metrics["placement"] = placement
         if args.rrd:
             from bowsim_core import viz
 

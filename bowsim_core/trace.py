@@ -13,6 +13,9 @@ key                meaning
 ``position_unit``  ``m`` (default) or ``mm``
 ``unit``           unit of x/y: displacement ``m``, ``mm``, ``um``; velocity ``m/s``, ``mm/s``
 ``time_unit``      ``s`` (default), ``ms`` or ``us``
+``beta``           bow position of the bowing filmed, beta = x_B/L (spec §2), in (0, 0.5);
+                   optional. ``bowsim compare`` then places the trace in the part of the run
+                   at this beta and reports both
 ``synthetic``      ``true`` for generated traces (the example trace); default ``false``
 ``description``    free text
 =================  =========================================================================
@@ -46,7 +49,7 @@ from bowsim_core.errors import DataFileError, ParameterError
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6}
 VELOCITY_UNITS = {"m/s": 1.0, "mm/s": 1e-3}
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
-KEYS = ("frame_rate", "position", "position_unit", "unit", "time_unit", "synthetic",
+KEYS = ("frame_rate", "position", "position_unit", "unit", "time_unit", "beta", "synthetic",
         "description")
 #: Relative tolerance between ``frame_rate`` and the median frame interval of the time column.
 FRAME_RATE_TOLERANCE = 0.01
@@ -65,6 +68,7 @@ class VideoTrace:
     :param quantity: ``"displacement"`` or ``"velocity"``.
     :param position: distance of the point from the bridge [m].
     :param frame_rate: frames per second [Hz].
+    :param beta: bow position of the filmed bowing, x_B/L [1], or None if not given.
     """
 
     time: np.ndarray
@@ -73,6 +77,7 @@ class VideoTrace:
     quantity: str
     position: float
     frame_rate: float
+    beta: float | None = None
     synthetic: bool = False
     description: str = ""
     source: str = "<memory>"
@@ -148,15 +153,16 @@ def _metadata(path: Path, header: dict, line_of: dict) -> dict:
     return meta
 
 
-def _number(meta: dict, key: str, path: Path, line_of: dict) -> float:
+def _number(meta: dict, key: str, path: Path, line_of: dict, hi: float = math.inf) -> float:
+    """``meta[key]`` as a number in ``(0, hi)``."""
     try:
         v = float(meta[key])
     except (TypeError, ValueError):
         raise DataFileError(path, line_of.get(key), f"{key} = {meta[key]!r} is not a number"
                             ) from None
-    if not math.isfinite(v) or v <= 0:
+    if not (0 < v < hi):
         raise DataFileError(path, line_of.get(key),
-                            f"{key} = {meta[key]!r} is outside the allowed range (0, inf)")
+                            f"{key} = {meta[key]!r} is outside the allowed range (0, {hi:g})")
     return v
 
 
@@ -193,6 +199,7 @@ def load_trace(path: str | os.PathLike) -> VideoTrace:
         raise DataFileError(path, line_of.get("position_unit"),
                             f"position_unit = {pos_unit!r} is not one of m, mm")
     position *= LENGTH_UNITS[pos_unit]
+    beta = _number(meta, "beta", path, line_of, hi=0.5) if "beta" in meta else None
     unit = str(meta["unit"]).strip()
     if unit in LENGTH_UNITS:
         quantity, scale = "displacement", LENGTH_UNITS[unit]
@@ -241,7 +248,7 @@ def load_trace(path: str | os.PathLike) -> VideoTrace:
                             f"frame interval; tolerance {FRAME_RATE_TOLERANCE:.0%})")
     comp = {c: (data[:, cols.index(c)] * scale if c in cols else None) for c in ("x", "y")}
     return VideoTrace(time=t, x=comp["x"], y=comp["y"], quantity=quantity, position=position,
-                      frame_rate=frame_rate,
+                      frame_rate=frame_rate, beta=beta,
                       synthetic=_parse_bool(meta.get("synthetic", False), str(path), "synthetic"),
                       description=str(meta.get("description", "")), source=str(path),
                       meta=dict(meta))
@@ -256,8 +263,10 @@ def write_trace(path: str | os.PathLike, trace: VideoTrace, unit: str | None = N
     lines = [f"# description: {trace.description}".replace("\n", " ")] if trace.description else []
     lines += [f"# synthetic: {'true' if trace.synthetic else 'false'}",
               f"# frame_rate: {trace.frame_rate:.10g}", f"# position: {trace.position:.10g}",
-              "# position_unit: m", f"# unit: {unit}", "# time_unit: s",
-              ",".join(["time", *trace.components])]
+              "# position_unit: m", f"# unit: {unit}", "# time_unit: s"]
+    if trace.beta is not None:
+        lines.append(f"# beta: {trace.beta:.10g}")
+    lines += [",".join(["time", *trace.components])]
     cols = [trace.time] + [getattr(trace, c) / scale for c in trace.components]
     lines += [",".join(f"{v:.9g}" for v in row) for row in zip(*cols, strict=True)]
     outputs.write_text(path, "\n".join(lines) + "\n")
@@ -341,7 +350,7 @@ def synthetic_trace(*, duration: float = 0.05, frame_rate: float = 20_000.0,
         x = x + rng.normal(0, s, x.size)
         y = y + rng.normal(0, s, y.size)
     return VideoTrace(time=t, x=x, y=y, quantity=quantity, position=position,
-                      frame_rate=frame_rate, synthetic=True,
+                      frame_rate=frame_rate, beta=beta, synthetic=True,
                       description=description or (
                           f"SYNTHETIC: ideal Helmholtz motion, f0={f0} Hz, L={length} m, "
                           f"point {position} m from the bridge, v_b={v_b} m/s, beta={beta}, "

@@ -58,30 +58,32 @@ def _helmholtz_displacement(t, f0, xp, v_b, beta):
     return u - 0.5 * v1 * (1 - xp) / f0
 
 
-def helmholtz_block(first: int, n: int = BLOCK, fs: float = FS, y_ratio: float = 0.3) -> Block:
-    """Ideal Helmholtz motion sampled at ``first .. first+n`` (probe at ``PROBE``)."""
+def helmholtz_block(first: int, n: int = BLOCK, fs: float = FS, y_ratio: float = 0.3,
+                    beta: float = BETA) -> Block:
+    """Ideal Helmholtz motion at bow position ``beta`` sampled at ``first .. first+n`` (probe
+    at ``PROBE``); ``y_ratio`` 0 is a run without dual polarisation (Y zero)."""
     t = (first + np.arange(n)) / fs
     phase = (t * F0) % 1.0
     v_b = 0.05
-    vx = helmholtz_velocity(t, F0, PROBE / L, v_b, BETA)
+    vx = helmholtz_velocity(t, F0, PROBE / L, v_b, beta)
     # displacement: the exact integral of the two-valued velocity, zero mean over a period
-    dx = _helmholtz_displacement(t, F0, PROBE / L, v_b, BETA)
+    dx = _helmholtz_displacement(t, F0, PROBE / L, v_b, beta)
     fields = dict(
-        bow_point_velocity=np.where(phase < 1 - BETA, v_b, -v_b * (1 - BETA) / BETA),
+        bow_point_velocity=np.where(phase < 1 - beta, v_b, -v_b * (1 - beta) / beta),
         torsion_velocity=0.01 * np.sin(2 * np.pi * 768 * t),
         probe_displacement_x=dx, probe_displacement_y=y_ratio * np.roll(dx, 7),
         probe_velocity_x=vx, probe_velocity_y=y_ratio * np.roll(vx, 7),
         bridge_force_x=0.4 * np.sin(2 * np.pi * F0 * t), bridge_force_y=0.1 * np.cos(
             2 * np.pi * F0 * t),
         bridge_velocity_x=1e-4 * np.sin(2 * np.pi * F0 * t), bridge_velocity_y=np.zeros(n),
-        friction_force=0.3 * np.ones(n), sliding_velocity=np.where(phase < 1 - BETA, 0.0, -0.4),
-        contact_velocity=np.where(phase < 1 - BETA, v_b, -0.35),
-        state=np.where(phase < 1 - BETA, 0, 1).astype(np.uint8),
+        friction_force=0.3 * np.ones(n), sliding_velocity=np.where(phase < 1 - beta, 0.0, -0.4),
+        contact_velocity=np.where(phase < 1 - beta, v_b, -0.35),
+        state=np.where(phase < 1 - beta, 0, 1).astype(np.uint8),
         effective_force=0.5 + 0.01 * np.sin(2 * np.pi * 2000 * t),
         effective_bow_velocity=np.full(n, v_b), fluctuating_force=0.01 * np.sin(
             2 * np.pi * 2000 * t),
         match_velocity=np.zeros(n), nominal_force=np.full(n, 0.5),
-        nominal_bow_velocity=np.full(n, v_b), beta=np.full(n, BETA))
+        nominal_bow_velocity=np.full(n, v_b), beta=np.full(n, beta))
     return Block(first, fs, fields)
 
 
@@ -115,32 +117,45 @@ def label_msg(end: int, code: int = 0):
     return messages.regime_label(Lab(REGIMES[code], code, end - 4410, end), FS)
 
 
-def graph_messages(n_blocks: int, skip: tuple[int, ...] = ()):
-    """``(topic, message)`` in publication order for ``n_blocks`` 10 ms blocks."""
+def graph_messages(n_blocks: int, skip: tuple[int, ...] = (), *, y_ratio: float = 0.3,
+                   beta=BETA, regimes=None):
+    """``(topic, message)`` in publication order for ``n_blocks`` 10 ms blocks.
+
+    :param beta: the bow position, one value or one per block.
+    :param regimes: per block the regime code of the label ending with it (None: no label);
+        default: none for the first 10 blocks, helmholtz up to half way, multiple slip after.
+    """
+    betas = np.broadcast_to(np.asarray(beta, dtype=np.float64), (n_blocks,))
+    if regimes is None:
+        regimes = [None if k < 10 else 0 if k < n_blocks // 2 else 1 for k in range(n_blocks)]
     out = [("/sim/config", run_config_msg())]
+    last_code = None
     for k in range(n_blocks):
         if k in skip:
             continue
         first = k * BLOCK
-        blk = helmholtz_block(first)
+        blk = helmholtz_block(first, y_ratio=y_ratio, beta=float(betas[k]))
         stamp = messages.sample_time_ns(first, FS)
         out.append(("/clock", messages.clock_msg(stamp)))
         out.append(("/gesture/controls", messages.bow_control(
-            stamp, 10 * k, 1000.0, np.full(10, 0.5), np.full(10, 0.05), np.full(10, BETA),
+            stamp, 10 * k, 1000.0, np.full(10, 0.5), np.full(10, 0.05), np.full(10, betas[k]),
             "script:test")))
         out.append(("/sim/string", messages.string_block(blk, PROBE)))
         out.append(("/sim/bridge", messages.bridge_block(blk)))
         out.append(("/sim/contact", messages.contact_block(blk)))
-        if k >= 10:
-            code = 0 if k < n_blocks // 2 else 1
+        code = regimes[k]
+        if code is not None:
             out.append(("/classifier/regime", label_msg(first + BLOCK, code)))
-            if k in (10, n_blocks // 2):
+            if code != last_code:
                 out.append(("/classifier/regime_change", label_msg(first + BLOCK, code)))
+            last_code = code
     return out
 
 
-def write_run(output, n_blocks: int = 30, skip: tuple[int, ...] = (), **kw):
-    """Write a synthetic run (every bowsim topic) with :class:`McapRunWriter`.
+def write_run(output, n_blocks: int = 30, skip: tuple[int, ...] = (), *, y_ratio: float = 0.3,
+              beta=BETA, regimes=None, **kw):
+    """Write a synthetic run (every bowsim topic, :func:`graph_messages`) with
+    :class:`McapRunWriter` (``kw``).
 
     Returns the writer and the ``(topic, cdr_bytes)`` written, in order (Fast CDR leaves
     garbage in padding, so bytes are only comparable to these exact ones, §1.9).
@@ -149,7 +164,8 @@ def write_run(output, n_blocks: int = 30, skip: tuple[int, ...] = (), **kw):
     for topic, (type_name, qos) in TOPICS.items():
         if topic != "/diagnostics":  # QoS as discovery reports the contract publishers
             w.add_topic(topic, type_name, [replace(offered_qos(qos), history="unknown", depth=0)])
-    sent = [(t, serialize_message(m)) for t, m in graph_messages(n_blocks, skip)]
+    sent = [(t, serialize_message(m)) for t, m in graph_messages(
+        n_blocks, skip, y_ratio=y_ratio, beta=beta, regimes=regimes)]
     for i, (topic, data) in enumerate(sent):
         w.write(topic, data, receive_time=RECEIVED_AT + i)
     w.finish()

@@ -7,7 +7,8 @@
 2. The recorder writes every topic to ``runs/demo.mcap`` (rosbag2's MCAP conventions).
 3. Converts the run to ``runs/demo.rrd`` with the project's Rerun blueprint, prints the regime
    timeline the classifier published, the file paths, and the command that opens the result.
-4. Compares the run with the shipped (synthetic) high-speed-video trace.
+4. Compares the run with the shipped (synthetic) high-speed-video trace of Helmholtz motion
+   at beta = 0.1, in the run's Helmholtz part at that beta, and says what the figures mean.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def main() -> int:
     ensure_analytics_disabled()
     report_run(mcap, rrd)
     print("\nbowsim demo: comparison with the shipped SYNTHETIC high-speed-video trace", flush=True)
-    return bowsim(["compare", str(mcap), str(EXAMPLE_TRACE), "--period-lock"])
+    return bowsim(["compare", str(mcap), str(EXAMPLE_TRACE)])
 
 
 if __name__ == "__main__":
