@@ -5,10 +5,15 @@ converter ``bowsim rrd RUN.mcap -o RUN.rrd``; both log through :class:`RunLogger
 session and a converted file look the same:
 
 * string, bridge and contact time series; F_eff against F_nom and V_bEff against v_b;
-  the gesture inputs; the regime labels as a state track; the string's X-Y orbit at the
-  probe point;
+  the gesture's F, v_b and beta (one axis each); the regime labels as a state track; the
+  string's X-Y orbit at the probe point (only when the run has a Y signal);
 * sample blocks go through ``send_columns`` on two timelines, ``sample`` (sequence: the exact
-  output-rate sample index) and ``sim_time`` (duration, rounded to ns; §3.2).
+  output-rate sample index) and ``sim_time`` (duration, rounded to ns; §3.2);
+* display rate: a screen shows a few thousand points per plot, so the audio-rate series are
+  logged as min/max envelopes per :data:`ENVELOPE_S` (two rows per bin, both stamped at the
+  bin's first sample); the full-rate recording (every sample, recording id
+  ``<run id>-full``) is a second file, or the bridge's ``--full-rate``. The control-rate
+  gesture is always logged in full. The MCAP stays the complete archive (§3.4).
 
 :func:`read_rrd` reads an ``.rrd`` back (``rerun.chunk.RrdReader``, the 0.41 location, §3.6).
 Rerun analytics stay off in project commands (:func:`ensure_analytics_disabled`, §3.8).
@@ -23,6 +28,7 @@ import shutil
 import subprocess
 import sys
 from collections.abc import Iterable
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,7 +39,7 @@ import rerun.blueprint as rrb
 
 from bowsim_core.errors import DataFileError
 from bowsim_core.mcap_io import BlockSeries, RunReader
-from bowsim_core.outputs import InputPath, OutputPath, atomic_output
+from bowsim_core.outputs import InputPath, OutputPath, atomic_output, same_file
 
 APPLICATION_ID = "bowsim"
 SAMPLE, SIM_TIME = "sample", "sim_time"
@@ -45,6 +51,11 @@ REGIME_CHANGE = "/classifier/regime_change"
 CHANGES_ENTITY = "/classifier/changes"
 #: Sample rate assumed for the ``sample`` timeline of the gesture until a signal block is seen.
 DEFAULT_OUTPUT_RATE = 44100.0
+#: Envelope bin of the display-rate series [s] (a 1600 px plot of the 6.3 s demo has 4 ms
+#: per pixel): ``round(fs * ENVELOPE_S)`` samples, aligned to multiples of it.
+ENVELOPE_S = 1e-3
+#: Suffix of the full-rate recording's id.
+FULL_RATE_SUFFIX = "-full"
 
 
 @dataclass(frozen=True)
@@ -83,12 +94,26 @@ SERIES: tuple[Series, ...] = (
 _COLORS = ([31, 119, 180], [255, 127, 14])
 
 
-def blueprint() -> rrb.Blueprint:
-    """The run layout: signals on the left, orbit, regime track and gesture on the right."""
+def blueprint(orbit: bool = False) -> rrb.Blueprint:
+    """The run layout: signals on the left; the X-Y orbit (with ``orbit``: the run has a Y
+    signal), regime track, gesture F, v_b and beta (an axis each) and the regime changes on
+    the right. The time cursor opens paused at the start of ``sim_time``."""
     def ts(name: str, entities: Iterable[str]) -> rrb.TimeSeriesView:
         ents = list(entities)
         return rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ {e}" for e in ents],
                                   plot_legend=rrb.PlotLegend(visible=True))
+
+    right = [rrb.StateTimelineView(name="Regime", origin=REGIME_ENTITY),
+             ts("Gesture: bow force F_nom [N]", ["/gesture/force"]),
+             ts("Gesture: bow speed v_b [m/s]", ["/gesture/velocity"]),
+             ts("Gesture: bow position beta", ["/gesture/beta"]),
+             rrb.TextLogView(name="Regime changes", origin=CHANGES_ENTITY,
+                             columns=rrb.TextLogColumns(timeline_columns=[SIM_TIME],
+                                                        text_log_columns=["body"]))]
+    shares = [1, 1, 1, 1, 2]
+    if orbit:
+        right.insert(0, rrb.Spatial2DView(name="X-Y orbit at the probe [mm]", origin=ORBIT))
+        shares.insert(0, 3)
 
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -102,16 +127,11 @@ def blueprint() -> rrb.Blueprint:
                 ts("F_eff vs F_nom", ["/contact/force"]),
                 ts("V_bEff vs v_b", ["/contact/bow_velocity"]),
             ),
-            rrb.Vertical(
-                rrb.Spatial2DView(name="X-Y orbit at the probe [mm]", origin=ORBIT),
-                rrb.StateTimelineView(name="Regime", origin=REGIME_ENTITY),
-                ts("Gesture", ["/gesture/force", "/gesture/velocity", "/gesture/beta"]),
-                rrb.TextLogView(name="Regime changes", origin=CHANGES_ENTITY),
-                row_shares=[3, 1, 2, 1],
-            ),
+            rrb.Vertical(*right, row_shares=shares),
             column_shares=[3, 2],
         ),
         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=SIM_TIME, play_state="paused"),
     )
 
 
@@ -138,23 +158,53 @@ def _time_columns(sample: np.ndarray, fs: float) -> list[rr.TimeColumn]:
             rr.TimeColumn(SIM_TIME, duration=sample / fs)]
 
 
+def envelope_bin(fs: float) -> int:
+    """Samples per envelope bin at ``fs`` [Hz] (:data:`ENVELOPE_S`); 1 or 2 mean no gain."""
+    return max(1, int(round(fs * ENVELOPE_S)))
+
+
+def envelope(sample: np.ndarray, values: np.ndarray, bin_len: int
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Min/max of ``values`` (rows of samples ``sample``, increasing) per bin of ``bin_len``
+    samples: the bin indices ``sample // bin_len`` present, and the minima and maxima (one row
+    per bin, a column per series)."""
+    bins = np.asarray(sample, dtype=np.int64) // bin_len
+    starts = np.flatnonzero(np.r_[True, bins[1:] != bins[:-1]])
+    return (bins[starts], np.minimum.reduceat(values, starts, axis=0),
+            np.maximum.reduceat(values, starts, axis=0))
+
+
+@dataclass
+class _Bin:
+    """The last envelope bin of a topic, kept open until a later sample arrives."""
+
+    index: int
+    fs: float
+    lo: np.ndarray
+    hi: np.ndarray
+
+
 class RunLogger:
     """Log bowsim messages (decoded to dicts by :class:`~bowsim_core.mcap_io.CdrDecoder`)
     or whole :class:`~bowsim_core.mcap_io.BlockSeries` to a Rerun recording.
 
     :param rec: the recording stream.
-    :param decimate: keep every ``decimate``-th sample of the signal series (1 = all; the
-        MCAP stays the complete archive, §3.4).
+    :param full_rate: log every sample of the audio-rate series; default: their min/max
+        envelopes per :data:`ENVELOPE_S` (call :meth:`finish` at the end for the last bin).
+    :param announce_orbit: send the blueprint with the orbit panel when the first block with
+        a Y signal arrives (live: the layout is sent before any data).
     """
 
-    def __init__(self, rec: rr.RecordingStream, decimate: int = 1):
-        if int(decimate) < 1:
-            raise ValueError(f"decimate = {decimate} is outside the allowed range [1, inf)")
+    def __init__(self, rec: rr.RecordingStream, full_rate: bool = False,
+                 announce_orbit: bool = False):
         self.rec = rec
-        self.decimate = int(decimate)
+        self.full_rate = bool(full_rate)
+        self.announce_orbit = announce_orbit
         self.output_rate = DEFAULT_OUTPUT_RATE
         self.samples_logged = 0
+        self.orbits = 0
         self._by_topic: dict[str, list[Series]] = {}
+        self._open: dict[str, _Bin] = {}
         for s in SERIES:
             self._by_topic.setdefault(s.topic, []).append(s)
         for s in SERIES:
@@ -163,38 +213,73 @@ class RunLogger:
                                              colors=colors, widths=[1.0] * len(s.fields)),
                     static=True)
 
+    def _send(self, topic: str, cols: list[rr.TimeColumn], block: np.ndarray) -> None:
+        """Columns ``block`` (rows x every field of ``topic``) to the topic's entities."""
+        j = 0
+        for s in self._by_topic.get(topic, ()):
+            k = len(s.fields)
+            self.rec.send_columns(s.entity, indexes=cols,
+                                  columns=rr.Scalars.columns(scalars=block[:, j:j + k]))
+            self.samples_logged += block.shape[0] * k
+            j += k
+
     def log_signals(self, topic: str, sample: np.ndarray, fs: float,
                     arrays: dict[str, np.ndarray]) -> None:
-        """Send the series of ``topic`` for samples ``sample`` (int64) at rate ``fs`` [Hz].
-
-        Decimation keeps the samples whose index is a multiple of ``decimate`` (the same
-        samples live and offline); the control-rate gesture is never decimated.
-        """
+        """Send the series of ``topic`` for samples ``sample`` (int64, increasing) at rate
+        ``fs`` [Hz]: every sample, or the envelope bins completed by them (see the class)."""
         sample = np.asarray(sample, dtype=np.int64)
+        if topic not in self._by_topic or sample.size == 0:
+            return
+        block = np.column_stack([np.asarray(arrays[f], dtype=np.float64)
+                                 for s in self._by_topic[topic] for f in s.fields])
         if topic == CONTROLS:  # control-rate samples on the output-rate sample timeline
-            keep = slice(None)
             t = sample / fs
             index = np.rint(t * self.output_rate).astype(np.int64)
-            cols = [rr.TimeColumn(SAMPLE, sequence=index), rr.TimeColumn(SIM_TIME, duration=t)]
-        else:
-            self.output_rate = fs
-            keep = sample % self.decimate == 0
-            cols = _time_columns(sample[keep], fs)
-        for s in self._by_topic.get(topic, ()):
-            block = np.column_stack([np.asarray(arrays[f], dtype=np.float64)[keep]
-                                     for f in s.fields])
-            self.rec.send_columns(s.entity, indexes=cols,
-                                  columns=rr.Scalars.columns(scalars=block))
-            self.samples_logged += block.size
+            self._send(topic, [rr.TimeColumn(SAMPLE, sequence=index),
+                               rr.TimeColumn(SIM_TIME, duration=t)], block)
+            return
+        self.output_rate = fs
+        bin_len = envelope_bin(fs)
+        if self.full_rate or bin_len <= 2:
+            self._send(topic, _time_columns(sample, fs), block)
+            return
+        idx, lo, hi = envelope(sample, block, bin_len)
+        last = self._open.pop(topic, None)
+        if last is not None and last.index == idx[0] and last.fs == fs:
+            lo[0], hi[0] = np.minimum(lo[0], last.lo), np.maximum(hi[0], last.hi)
+        elif last is not None:
+            self._send_bins(topic, np.array([last.index]), last.fs, last.lo[None],
+                            last.hi[None])
+        self._open[topic] = _Bin(int(idx[-1]), fs, lo[-1], hi[-1])
+        self._send_bins(topic, idx[:-1], fs, lo[:-1], hi[:-1])
+
+    def _send_bins(self, topic: str, idx: np.ndarray, fs: float, lo: np.ndarray,
+                   hi: np.ndarray) -> None:
+        """Two rows per bin, min then max, both at the bin's first sample."""
+        if idx.size == 0:
+            return
+        first = np.repeat(idx * envelope_bin(fs), 2)
+        rows = np.empty((2 * lo.shape[0], lo.shape[1]))
+        rows[0::2], rows[1::2] = lo, hi
+        self._send(topic, _time_columns(first, fs), rows)
+
+    def finish(self) -> None:
+        """Send the envelope bins still open (the end of the run)."""
+        for topic, b in list(self._open.items()):
+            self._send_bins(topic, np.array([b.index]), b.fs, b.lo[None], b.hi[None])
+        self._open.clear()
 
     def _orbit(self, sample: np.ndarray, fs: float, arrays: dict[str, np.ndarray]) -> None:
-        """One X-Y strip [mm] per block of ``/sim/string`` (logged at its first sample)."""
-        keep = np.asarray(sample) % self.decimate == 0
-        x = np.asarray(arrays["probe_displacement_x"])[keep] * 1e3
-        y = np.asarray(arrays["probe_displacement_y"])[keep] * 1e3
+        """One X-Y strip [mm] per block of ``/sim/string`` (logged at its first sample), for
+        blocks with a Y signal (without dual polarisation Y is zero)."""
+        x = np.asarray(arrays["probe_displacement_x"]) * 1e3
+        y = np.asarray(arrays["probe_displacement_y"]) * 1e3
         ok = np.isfinite(x) & np.isfinite(y)
-        if not ok.any():
+        if not (y[ok] != 0).any():
             return
+        if self.orbits == 0 and self.announce_orbit:
+            self.rec.send_blueprint(blueprint(orbit=True))
+        self.orbits += 1
         self.rec.set_time(SAMPLE, sequence=int(sample[0]))
         self.rec.set_time(SIM_TIME, duration=float(sample[0] / fs))
         self.rec.log(ORBIT, rr.LineStrips2D([np.column_stack([x[ok], y[ok]])],
@@ -308,9 +393,10 @@ class ConversionReport:
 
     rrd_path: Path
     recording_id: str
-    samples: int           # scalar values logged (samples x series)
+    samples: int           # scalar values logged at display rate (rows x series)
     labels: int
     orbits: int
+    full_rate_path: Path | None = None
 
 
 def _run_id(reader: RunReader) -> str:
@@ -325,40 +411,54 @@ def _run_id(reader: RunReader) -> str:
 
 
 def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
-                decimate: int = 1) -> ConversionReport:
-    """Convert a recorded run to an ``.rrd`` with the bowsim blueprint.
+                full_rate_path: str | os.PathLike | None = None) -> ConversionReport:
+    """Convert a recorded run to an ``.rrd`` at display rate with the bowsim blueprint (the
+    orbit panel only if the run has a Y signal), and optionally the full-rate recording.
 
     The recording id is the run id, so a video trace logged by ``bowsim compare`` with the
-    same id merges with it in the viewer (§3.1). The file appears under ``rrd_path`` only
-    once complete (:func:`~bowsim_core.outputs.atomic_output`).
+    same id merges with it in the viewer (§3.1); the full-rate one is ``<run id>-full``, same
+    application and blueprint, one click away in the viewer's recording list when both files
+    are open. Each file appears only once complete
+    (:func:`~bowsim_core.outputs.atomic_output`).
     """
     rrd_path = Path(rrd_path)
-    with RunReader(mcap_path) as reader, atomic_output(rrd_path) as tmp:
+    with RunReader(mcap_path) as reader, ExitStack() as stack:
         run_id = _run_id(reader)
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=run_id)
-        rec.save(tmp, default_blueprint=blueprint())
-        log = RunLogger(rec, decimate=decimate)
-        orbits = 0
-        for topic in (STRING, BRIDGE, CONTACT, CONTROLS):  # signals first: output rate known
-            if topic not in reader.topics or reader.message_count(topic) == 0:
-                continue
-            for seg in reader.segments(topic):
-                log.log_series(seg)
-                if topic == STRING:
-                    orbits += int(seg.valid[seg.block_first_samples - seg.first_sample].sum())
+        series = {t: reader.segments(t) for t in (STRING, BRIDGE, CONTACT, CONTROLS)
+                  if t in reader.topics and reader.message_count(t)}  # signals first: rate
+        has_y = any((seg.signals["probe_displacement_y"][seg.valid] != 0).any()
+                    for seg in series.get(STRING, ()))
+        loggers = []
+        for path, full in ((rrd_path, False), (full_rate_path, True)):
+            if path is not None:
+                rec = rr.RecordingStream(APPLICATION_ID, recording_id=run_id + (
+                    FULL_RATE_SUFFIX if full else ""))
+                rec.save(stack.enter_context(atomic_output(path)),
+                         default_blueprint=blueprint(orbit=has_y))
+                loggers.append(RunLogger(rec, full_rate=full))
+        for segs in series.values():
+            for seg in segs:
+                for log in loggers:
+                    log.log_series(seg)
         labels = 0
         if REGIME in reader.topics and reader.message_count(REGIME):
             tab = reader.table(REGIME)
-            log.log_regimes(tab["window_end_sample"], float(tab["sample_rate"][0]),
-                            [str(n) for n in tab["regime_name"]])
             labels = len(tab["regime_name"])
+            for log in loggers:
+                log.log_regimes(tab["window_end_sample"], float(tab["sample_rate"][0]),
+                                [str(n) for n in tab["regime_name"]])
         for topic in (REGIME_CHANGE, CONFIG):
             if topic in reader.topics:
                 for m in reader.messages(topic):
-                    log.log_message(topic, m)
-        rec.flush()
-        rec.disconnect()
-    return ConversionReport(rrd_path, run_id, log.samples_logged, labels, orbits)
+                    for log in loggers:
+                        log.log_message(topic, m)
+        for log in loggers:
+            log.finish()
+            log.rec.flush()
+            log.rec.disconnect()
+    return ConversionReport(rrd_path, run_id, loggers[0].samples_logged, labels,
+                            loggers[0].orbits,
+                            None if full_rate_path is None else Path(full_rate_path))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -409,6 +509,27 @@ def read_rrd(path: str | os.PathLike) -> tuple[list[str], dict[str, RrdEntity]]:
     return rec_ids, out
 
 
+def read_rrd_blueprint(path: str | os.PathLike) -> list[dict[str, dict[str, list]]]:
+    """The blueprints stored in an ``.rrd`` (one per blueprint store, in no fixed order): per
+    blueprint entity
+    (``/view/<id>``, ``/container/<id>``, ``/time_panel``, ...) its components (e.g.
+    ``ViewBlueprint:display_name``) and their values."""
+    from rerun.chunk import RrdReader
+
+    rd = RrdReader(str(path))
+    out = []
+    for store in rd.blueprints():
+        ents: dict[str, dict[str, list]] = {}
+        for c in rd.stream(store=store).to_chunks():
+            rb = c.to_record_batch()
+            comps = ents.setdefault(str(c.entity_path), {})
+            for name in rb.schema.names:
+                if ":" in name:
+                    comps.setdefault(name, []).extend(rb.column(name).to_pylist())
+        out.append(ents)
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # Analytics, open command, CLI
 
@@ -447,29 +568,41 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run", type=InputPath, help="recorded run (.mcap)")
     parser.add_argument("-o", "--output", type=OutputPath, required=True,
                         help=".rrd file to write")
-    parser.add_argument("--decimate", type=int, default=1,
-                        help="keep every N-th sample of the signal series (default 1: all)")
+    parser.add_argument("--full-rate", type=OutputPath, default=None, metavar="FULL.rrd",
+                        help="also write every sample of the audio-rate series to this file "
+                             f"(recording '<run id>{FULL_RATE_SUFFIX}'); the -o file has "
+                             f"min/max envelopes per {ENVELOPE_S * 1e3:g} ms")
 
 
 def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
-               decimate: int = 1) -> ConversionReport:
-    """Convert a run to ``.rrd`` and print its regime timeline, the file paths and the command
-    that opens it in Rerun (what ``bowsim rrd`` and ``make demo`` show)."""
-    rep = mcap_to_rrd(mcap_path, rrd_path, decimate=decimate)
+               full_rate_path: str | os.PathLike | None = None) -> ConversionReport:
+    """Convert a run to ``.rrd`` (and the full-rate ``.rrd``) and print its regime timeline,
+    the file paths and the command that opens it in Rerun (what ``bowsim rrd`` and ``make
+    demo`` show)."""
+    rep = mcap_to_rrd(mcap_path, rrd_path, full_rate_path=full_rate_path)
     with RunReader(mcap_path) as reader:
         print(format_regime_timeline(regime_timeline(reader)))
     print(f"run:    {Path(mcap_path).resolve()}")
     print(f"rerun:  {rep.rrd_path.resolve()} (recording {rep.recording_id}, {rep.samples} "
-          f"scalar samples, {rep.labels} regime labels, {rep.orbits} orbit strips)")
+          f"scalar samples at display rate, {rep.labels} regime labels, {rep.orbits} orbit "
+          "strips)")
+    if rep.full_rate_path is not None:
+        print(f"        {rep.full_rate_path.resolve()} (recording "
+              f"{rep.recording_id}{FULL_RATE_SUFFIX}: every sample; open both files and pick "
+              "it in the recordings list)")
     print_open_command(rep.rrd_path)
     return rep
 
 
 def run(args: argparse.Namespace) -> int:
-    """``bowsim rrd RUN.mcap -o RUN.rrd``."""
+    """``bowsim rrd RUN.mcap -o RUN.rrd [--full-rate FULL.rrd]``."""
+    if args.full_rate is not None and same_file(args.full_rate, args.output):
+        print(f"bowsim rrd: error: --full-rate {args.full_rate!r} is the -o file; choose "
+              "another path", file=sys.stderr)
+        return 2
     ensure_analytics_disabled()
     try:
-        report_run(args.run, args.output, decimate=args.decimate)
+        report_run(args.run, args.output, full_rate_path=args.full_rate)
     except (DataFileError, ValueError, OSError) as exc:
         print(f"bowsim rrd: {exc}", file=sys.stderr)
         return 1

@@ -5,7 +5,8 @@
    ``crescendo_wedge.yaml``: two crescendos across the Schelleng wedge, at beta = 0.1 and 0.05,
    with the bow sliding from one to the other between them.
 2. The recorder writes every topic to ``runs/demo.mcap`` (rosbag2's MCAP conventions).
-3. Converts the run to ``runs/demo.rrd`` with the project's Rerun blueprint, prints the regime
+3. Converts the run to ``runs/demo.rrd`` (display rate: min/max envelopes per 1 ms) and
+   ``runs/demo_full.rrd`` (every sample) with the project's Rerun blueprint, prints the regime
    timeline the classifier published, the file paths, and the command that opens the result.
 4. Compares the run with the shipped (synthetic) high-speed-video trace of Helmholtz motion
    at beta = 0.1, in the run's Helmholtz part at that beta, and says what the figures mean.
@@ -31,7 +32,7 @@ def main() -> int:
     from bowsim_core.viz import ensure_analytics_disabled, report_run
 
     RUNS.mkdir(exist_ok=True)
-    mcap, rrd = RUNS / "demo.mcap", RUNS / "demo.rrd"
+    mcap, rrd, full = RUNS / "demo.mcap", RUNS / "demo.rrd", RUNS / "demo_full.rrd"
     mcap.unlink(missing_ok=True)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="OFF")  # one process: no discovery
     cmd = [sys.executable, "-m", "bowsim_nodes.bringup", "--gesture", GESTURE, "--mode", "fast",
@@ -46,7 +47,7 @@ def main() -> int:
         return 1
     print(f"bowsim demo: graph run took {time.monotonic() - t0:.1f} s wall", flush=True)
     ensure_analytics_disabled()
-    report_run(mcap, rrd)
+    report_run(mcap, rrd, full_rate_path=full)
     print("\nbowsim demo: comparison with the shipped SYNTHETIC high-speed-video trace", flush=True)
     return bowsim(["compare", str(mcap), str(EXAMPLE_TRACE)])
 

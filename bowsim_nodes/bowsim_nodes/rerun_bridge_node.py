@@ -9,9 +9,12 @@ messages, never from arrival (style lesson 9). The sink is chosen with Rerun's u
 [--url]``, ``--save FILE.rrd``, ``--headless``, ``--stdout``)::
 
     ros2 run bowsim_nodes rerun_bridge --save run.rrd
-    python -m bowsim_nodes.rerun_bridge_node --serve --decimate 4 --ros-args -p use_sim_time:=true
+    python -m bowsim_nodes.rerun_bridge_node --serve --full-rate --ros-args -p use_sim_time:=true
 
-Rerun analytics are switched off before a viewer is started (§3.8).
+The audio-rate series are logged at display rate (min/max envelopes per
+``viz.ENVELOPE_S``; the last bin is sent in ``destroy_node``) unless ``--full-rate``; the X-Y
+orbit panel is added to the layout when the first block with a Y signal arrives. Rerun
+analytics are switched off before a viewer is started (§3.8).
 """
 
 from __future__ import annotations
@@ -37,12 +40,12 @@ class RerunBridgeNode(Node):
     """Log the bowsim topics to ``rec`` (see the module docstring).
 
     :param rec: the Rerun recording stream (its sink is set up by the caller).
-    :param decimate: keep every ``decimate``-th sample of the audio-rate series.
+    :param full_rate: log every sample of the audio-rate series (default: envelopes).
     """
 
-    def __init__(self, rec: rr.RecordingStream, decimate: int = 1, **kwargs):
+    def __init__(self, rec: rr.RecordingStream, full_rate: bool = False, **kwargs):
         super().__init__("rerun_bridge", **kwargs)
-        self.logger = viz.RunLogger(rec, decimate=decimate)
+        self.logger = viz.RunLogger(rec, full_rate=full_rate, announce_orbit=True)
         self.received = {t: 0 for t in BRIDGED}
         self._decoders = {t: CdrDecoder(TOPICS[t][0]) for t in BRIDGED}
         for topic in BRIDGED:
@@ -55,6 +58,11 @@ class RerunBridgeNode(Node):
         self.logger.log_message(topic, self._decoders[topic].decode(data))
         self.received[topic] += 1
 
+    def destroy_node(self) -> None:
+        """Send the last envelope bins, then destroy the node."""
+        self.logger.finish()
+        super().destroy_node()
+
 
 def main(args=None) -> int:
     """Entry point: Rerun flags first, ROS arguments after ``--ros-args``."""
@@ -64,14 +72,15 @@ def main(args=None) -> int:
         i = argv.index("--ros-args")
         argv, ros_args = argv[:i], argv[i:]
     parser = argparse.ArgumentParser(prog="rerun_bridge", description=__doc__.split("\n")[0])
-    parser.add_argument("--decimate", type=int, default=1,
-                        help="keep every N-th sample of the audio-rate series (default 1)")
+    parser.add_argument("--full-rate", action="store_true",
+                        help="log every sample of the audio-rate series (default: min/max "
+                             f"envelopes per {viz.ENVELOPE_S * 1e3:g} ms)")
     rr.script_add_args(parser)
     opts = parser.parse_args(argv)
     viz.ensure_analytics_disabled()
     rec = rr.script_setup(opts, viz.APPLICATION_ID, default_blueprint=viz.blueprint())
     try:
-        return spin.run([lambda: RerunBridgeNode(rec, decimate=opts.decimate)],
+        return spin.run([lambda: RerunBridgeNode(rec, full_rate=opts.full_rate)],
                         [sys.argv[0], *ros_args])
     finally:
         rr.script_teardown(opts)
