@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up what `make demo` and `make test` need, one step at a time:
-#   tools/bootstrap.sh deps    - .venv (Python 3.11) with the pinned wheels, bowsim_core installed editable
+#   tools/bootstrap.sh deps    - .venv (Python 3.12 or 3.11, see find_python) with the pinned wheels,
+#                                bowsim_core installed editable
 #   tools/bootstrap.sh build   - colcon build of ros_ws (bowsim_msgs, bowsim_nodes) against the venv
 # The Makefile calls each step only when its inputs changed (stamps), so a second run is a no-op.
 # Everything is kept inside this checkout (.venv, ros_ws/build|install|log): a system ROS 2 install
@@ -16,14 +17,47 @@ fail() {
   exit 1
 }
 
+# The Python of the venv: BOWSIM_PYTHON when set, else the newest of python3.12 / python3.11 found
+# on PATH or among pyenv's versions (`tools/bootstrap.sh python [X.Y ...]` prints it). The ROS 2
+# Jazzy wheels on PyPI exist for cp312 (Jazzy's own platform, Ubuntu 24.04) and cp311 only.
+find_python() {
+  local v c versions=("$@")
+  if [ -n "${BOWSIM_PYTHON:-}" ]; then
+    echo "$BOWSIM_PYTHON"
+    return
+  fi
+  [ ${#versions[@]} -gt 0 ] || versions=(3.12 3.11)
+  for v in "${versions[@]}"; do
+    for c in "python$v" "$(pyenv root 2>/dev/null)"/versions/"$v".*/bin/"python$v"; do
+      if "$c" -c 'import sys' >/dev/null 2>&1; then  # a pyenv shim of an inactive version fails
+        echo "$c"
+        return
+      fi
+    done
+  done
+}
+
 step_deps() {
-  local py=${PYTHON:-python3.11}
-  command -v "$py" >/dev/null || fail "python" "install Python 3.11 (Debian: apt-get install python3.11 python3.11-venv) or set PYTHON=/path/to/python3.11"
-  "$py" -c 'import sys; assert sys.version_info[:2] == (3, 11)' 2>/dev/null \
-    || fail "python" "$py is not Python 3.11; the ROS 2 Jazzy wheels are built for cp311. Set PYTHON=/path/to/python3.11"
+  local py ver
+  if [ -x "$VENV/bin/python" ] && [ -z "${BOWSIM_PYTHON:-}" ]; then
+    py=$VENV/bin/python  # an existing venv keeps its Python
+  else
+    py=$(find_python)
+  fi
+  [ -n "$py" ] || fail "python" "install Python 3.12 or 3.11 with venv and headers (Ubuntu 24.04: apt-get install python3.12-venv python3.12-dev), or set BOWSIM_PYTHON=/path/to/python"
+  ver=$("$py" -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null) \
+    || fail "python" "BOWSIM_PYTHON=$py does not run"
+  case "$ver" in
+    3.11|3.12) ;;
+    *) fail "python" "$py is Python $ver; the ROS 2 Jazzy wheels are built for Python 3.12 and 3.11 only. Set BOWSIM_PYTHON=/path/to/python3.12 (or 3.11)" ;;
+  esac
+  if [ -x "$VENV/bin/python" ] && ! "$VENV/bin/python" -c "import sys; assert '%d.%d' % sys.version_info[:2] == '$ver'" 2>/dev/null; then
+    fail "venv" "$VENV was made with another Python than $py (Python $ver); remove it (rm -rf .venv ros_ws/build ros_ws/install) or unset BOWSIM_PYTHON"
+  fi
+  echo "bowsim setup: Python $ver ($py)"
   if [ ! -x "$VENV/bin/python" ]; then
     echo "bowsim setup: creating $VENV"
-    "$py" -m venv "$VENV" || fail "venv" "install the venv module (Debian: apt-get install python3.11-venv), then rm -rf .venv and retry"
+    "$py" -m venv "$VENV" || fail "venv" "install the venv module (Debian/Ubuntu: apt-get install python$ver-venv), then rm -rf .venv and retry"
   fi
   echo "bowsim setup: installing pinned dependencies (requirements.txt + constraints.txt)"
   "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r requirements.txt -c constraints.txt \
@@ -36,18 +70,20 @@ step_deps() {
 }
 
 # manylinux quirk: the ROS wheels' CMake export files name the include directories of the build
-# machine (/opt/python/cp311-cp311/...). Point them at this venv's Python and numpy headers.
+# machine (/opt/python/cp3XX-cp3XX/...). Point them at this venv's Python and numpy headers.
 # Only files inside .venv are rewritten.
 fix_wheel_cmake() {
-  local pyinc npinc files
+  local pyinc npinc tag ver files
   pyinc=$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
   npinc=$("$VENV/bin/python" -c 'import numpy; print(numpy.get_include())')
-  [ -f "$pyinc/Python.h" ] || fail "python headers" "Python.h not found in $pyinc; install the Python 3.11 development headers (Debian: apt-get install python3.11-dev)"
-  files=$(grep -rl "/opt/python/cp311-cp311" "$VENV/share" --include='*.cmake' 2>/dev/null || true)
+  ver=$("$VENV/bin/python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+  tag=cp${ver/./}-cp${ver/./}
+  [ -f "$pyinc/Python.h" ] || fail "python headers" "Python.h not found in $pyinc; install the Python $ver development headers (Debian/Ubuntu: apt-get install python$ver-dev)"
+  files=$(grep -rl "/opt/python/$tag" "$VENV/share" --include='*.cmake' 2>/dev/null || true)
   [ -z "$files" ] && return 0
   echo "bowsim setup: pointing the wheels' CMake include paths at $pyinc"
   # shellcheck disable=SC2086
-  sed -i "s#/opt/python/cp311-cp311/include/python3.11#$pyinc#g; s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$npinc#g" $files
+  sed -i "s#/opt/python/$tag/include/python$ver#$pyinc#g; s#/opt/python/$tag/lib/python$ver/site-packages/numpy/_core/include#$npinc#g" $files
 }
 
 step_build() {
@@ -64,6 +100,7 @@ step_build() {
 
 case "${1:-}" in
   deps) step_deps ;;
+  python) shift; find_python "$@" ;;
   build) step_build ;;
-  *) echo "usage: tools/bootstrap.sh deps|build" >&2; exit 2 ;;
+  *) echo "usage: tools/bootstrap.sh deps|build|python [X.Y ...]" >&2; exit 2 ;;
 esac
