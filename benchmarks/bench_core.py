@@ -2,7 +2,8 @@
 
 Prints one flat JSON object as its last line (keys documented in benchmarks/README.md):
 base_rtf, base_ns_per_sample, base_rtf_beta_<beta>, base_rtf_cpu, base_cpu_ns_per_sample,
-jit_cold_s, jit_warm_s, base_speedup_vs_naive, naive_ns_per_sample, load_average_1min.
+jit_cold_s, jit_cold_full_s, jit_warm_s, base_speedup_vs_naive, naive_ns_per_sample,
+load_average_1min.
 """
 
 from __future__ import annotations
@@ -26,18 +27,21 @@ SIM_S = 2.0  # simulated seconds per timing
 REPEATS = 5  # best of REPEATS per beta (the machine is shared)
 
 _JIT_SNIPPET = """
-import time
+import dataclasses, sys, time
 t = time.perf_counter()
 from bowsim_core.params import ModelParams
 from bowsim_core.simulator import simulate
-simulate(ModelParams(), 0.01, 0.05, 0.5, 0.1)
+p = ModelParams()
+if sys.argv[1] == "full":  # one core II feature: the full model's kernels too
+    p = dataclasses.replace(p, features=dataclasses.replace(p.features, dual_polarization=True))
+simulate(p, 0.01, 0.05, 0.5, 0.1)
 print(time.perf_counter() - t)
 """
 
 
-def _jit_time(cache_dir: str) -> float:
+def _jit_time(cache_dir: str, model: str = "base") -> float:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir, PYTHONPATH=str(ROOT))
-    out = subprocess.run([sys.executable, "-c", _JIT_SNIPPET], env=env, check=True,
+    out = subprocess.run([sys.executable, "-c", _JIT_SNIPPET, model], env=env, check=True,
                          stdout=subprocess.PIPE, text=True, cwd=str(ROOT))
     return float(out.stdout.strip().splitlines()[-1])
 
@@ -49,8 +53,10 @@ def main() -> int:
     from bowsim_core.simulator import Simulator
 
     with tempfile.TemporaryDirectory() as cache:
-        jit_cold = _jit_time(cache)  # empty cache: compile everything
+        jit_cold = _jit_time(cache)  # empty cache: compile the base model's kernels
         jit_warm = _jit_time(cache)  # same cache: load the compiled kernels
+    with tempfile.TemporaryDirectory() as cache:
+        jit_cold_full = _jit_time(cache, "full")  # empty cache: base and core II kernels
     params = ModelParams()  # base model: modal_1d, torsion, stiffness, forward slip
     fs = params.numerics.fs
     n = int(SIM_S * fs)
@@ -85,6 +91,7 @@ def main() -> int:
     figures["naive_ns_per_sample"] = round(naive_ns, 0)
     figures["base_speedup_vs_naive"] = round(naive_ns / ns[0.1], 0)
     figures["jit_cold_s"] = round(jit_cold, 2)
+    figures["jit_cold_full_s"] = round(jit_cold_full, 2)
     figures["jit_warm_s"] = round(jit_warm, 2)
     print(json.dumps(figures))
     return 0

@@ -14,22 +14,42 @@ from pathlib import Path
 __version__ = "0.1.0"
 
 
+def _numba_cache_root() -> Path:
+    """Where the kernel caches live: ``.cache/numba`` inside the source checkout that holds this
+    package (with the venv and the colcon build, so a checkout keeps all it makes), or, for an
+    installed package, ``$XDG_CACHE_HOME/bowsim/numba``."""
+    checkout = Path(__file__).resolve().parent.parent
+    if (checkout / "pyproject.toml").is_file() and os.access(checkout, os.W_OK):
+        return checkout / ".cache" / "numba"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "bowsim" / "numba"
+
+
 def _key_numba_cache_on_sources() -> None:
-    """Point numba's on-disk cache at a directory keyed on the source of every module here.
+    """Point numba's on-disk cache at a directory keyed on what its machine code depends on.
 
     numba checks only the file of each jitted function when it loads a cached kernel, not the
     functions compiled into it from other modules (the step loops inline `fftconv`, `friction`
-    and `body`), so an edit there would leave stale machine code. With the key, any source change
-    starts a fresh cache. Caches of other source versions older than a week are removed. An
-    explicit NUMBA_CACHE_DIR is respected.
+    and `body`), so an edit there would leave stale machine code. The key is the source of every
+    module here, plus what numba itself keys its cache files on: the sources' path, the Python
+    and the numba version. So any source change starts a fresh cache, and the warm-up marker
+    (`bowsim_core.warmup`) in it speaks for exactly the kernels numba will load. Caches of other
+    keys older than a week are removed. An explicit NUMBA_CACHE_DIR is respected.
     """
     if "NUMBA_CACHE_DIR" in os.environ:
         return
+    from importlib.metadata import PackageNotFoundError, version
+
     digest = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.glob("*.py")):
+    here = Path(__file__).resolve().parent
+    try:
+        numba_version = version("numba")
+    except PackageNotFoundError:
+        numba_version = "none"
+    digest.update(f"{here}|{sys.version_info[:2]}|{numba_version}".encode())
+    for path in sorted(here.glob("*.py")):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
-    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "bowsim" / "numba"
+    root = _numba_cache_root()
     cache = root / digest.hexdigest()[:16]
     if not cache.is_dir():
         try:

@@ -607,8 +607,9 @@ class Simulator:
         from bowsim_core.model2 import FullModel, uses_full_model
         from bowsim_core.moving import beta_range
 
-        ensure_compiled()  # kernels from numba's cache, bit-identical in every process
-        model = FullModel if uses_full_model(params.features) else _Model  # core II: §7-9
+        full = uses_full_model(params.features)  # core II: §7-9
+        ensure_compiled("full" if full else "base")  # kernels from numba's cache, bit-identical
+        model = FullModel if full else _Model
         self._fixed = model(params, beta, _block_override)
         self.params = params
         self.fs = self._fixed.fs

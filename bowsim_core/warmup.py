@@ -6,10 +6,11 @@ numba runs right after compiling a kernel and the code it later loads from its o
 differ in the last bit of some results (measured: 8e-16 N in the bridge force from sample 1;
 with both flags off the two agree, but the kernels are 1.5-2x slower). A process that compiled
 the kernels itself would then not reproduce, bit for bit, a run of a process that loaded them.
-So the first `Simulator` of a cache (``NUMBA_CACHE_DIR``, keyed on the sources by
-`bowsim_core.__init__`) runs ``python -m bowsim_core.warmup`` once, which compiles and caches
-every model variant, and then loads the kernels from the cache like every later process.
-A lock file makes concurrent first users wait for one warm-up.
+So the first `Simulator` of a model kind (`GROUPS`: the base model, or one with a core II
+feature) in a cache (``NUMBA_CACHE_DIR``, keyed by `bowsim_core.__init__`) runs
+``python -m bowsim_core.warmup GROUP``, which compiles and caches that kind's kernels with
+progress on stderr, and then loads them from the cache like every later process. A marker per
+kind records a finished warm-up; a lock file makes concurrent first users wait for one.
 """
 
 from __future__ import annotations
@@ -18,54 +19,90 @@ import fcntl
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 MARKER = ".bowsim-compiled"
 _CHILD = "BOWSIM_WARMUP_CHILD"
 
+GROUPS = {"base": ("base model, fixed bow position", "base model, moving bow",
+                   "regime classifier"),
+          "full": ("core II model, fixed bow position", "core II model, moving bow")}
+"""The warm-up stages of each model kind, in order; "full" needs "base" first (the shared
+decimator and classifier)."""
+ESTIMATE_S = {"base": 40, "full": 30}
+"""[E] Cold compile time of each kind on the 2-core development VM (s; `benchmarks/bench_jit.py`
+measures it as ``jit_cold_s_*``), for the first-run message."""
 
-def ensure_compiled() -> None:
-    """Run the warm-up child once per kernel cache (no-op when the cache is already warm)."""
+
+def ensure_compiled(group: str = "base") -> None:
+    """Run the warm-up child of ``group`` (and the groups it needs) once per kernel cache;
+    a no-op when the cache is warm."""
     cache = os.environ.get("NUMBA_CACHE_DIR")
     if not cache or os.environ.get(_CHILD) or os.environ.get("NUMBA_DISABLE_JIT", "0") != "0":
         return
-    marker = Path(cache) / MARKER
-    if marker.exists():
-        return
-    with open(Path(cache) / ".bowsim-warmup.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # concurrent first users wait for one warm-up
-        if not marker.exists():
-            proc = subprocess.run([sys.executable, "-m", "bowsim_core.warmup"],
-                                  env=dict(os.environ, **{_CHILD: "1"}),
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-            if proc.returncode != 0:  # compile in-process instead; only bit-reproducibility is lost
-                print(f"bowsim: kernel warm-up failed:\n{proc.stderr}", file=sys.stderr)
+    for g in ("base", group) if group != "base" else ("base",):
+        marker = Path(cache) / f"{MARKER}-{g}"
+        if marker.exists():
+            continue
+        with open(Path(cache) / ".bowsim-warmup.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # concurrent first users wait for one warm-up
+            if not marker.exists():
+                _run_child(g)
 
 
-def main() -> int:
-    """Compile and cache every kernel variant by short runs, then write the marker."""
+def _run_child(group: str) -> None:
+    """Compile ``group`` in a child, relaying its progress to stderr."""
+    stages = GROUPS[group]
+    print(f"bowsim: compiling the simulation kernels, {group} model (first run of this "
+          f"checkout and Python, about {ESTIMATE_S[group]} s on 2 cores; later runs load them)",
+          file=sys.stderr, flush=True)
+    t0 = time.monotonic()
+    proc = subprocess.Popen([sys.executable, "-m", "bowsim_core.warmup", group],
+                            env=dict(os.environ, **{_CHILD: "1"}), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    for k, line in enumerate(proc.stdout, 1):  # one line per finished stage
+        print(f"bowsim:   [{k}/{len(stages)}] {line.strip()}, {time.monotonic() - t0:.0f} s",
+              file=sys.stderr, flush=True)
+    err = proc.stderr.read()
+    if proc.wait() != 0:  # compile in-process instead; only bit-reproducibility is lost
+        print(f"bowsim: kernel warm-up failed:\n{err}", file=sys.stderr)
+
+
+def main(group: str) -> int:
+    """Compile and cache the kernels of ``group`` by short runs, then write its marker."""
     import dataclasses
 
     import numpy as np
 
-    from bowsim_core import classifier
     from bowsim_core.params import ModelParams
     from bowsim_core.simulator import non_finite_fields, simulate
 
     base = ModelParams()
-    full = dataclasses.replace(base, features=dataclasses.replace(
-        base.features, body="modal_2d", dual_polarization=True, hair_longitudinal=True,
-        stick_modes=True))
-    rigid = dataclasses.replace(base, features=dataclasses.replace(base.features, body="rigid"))
-    for params in (base, rigid, full):
-        non_finite_fields(simulate(params, 0.01, 0.05, 0.4, 0.1).output)  # decimator too
     n = int(0.01 * base.numerics.fs)
-    for params in (base, full):  # moving bow (§4.5)
-        simulate(params, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))
-    classifier.warm_up()
-    (Path(os.environ["NUMBA_CACHE_DIR"]) / MARKER).write_text("kernels compiled\n")
+    stages = iter(GROUPS[group])
+    if group == "base":
+        rigid = dataclasses.replace(base, features=dataclasses.replace(base.features,
+                                                                       body="rigid"))
+        for params in (base, rigid):
+            non_finite_fields(simulate(params, 0.01, 0.05, 0.4, 0.1).output)  # decimator too
+        print(next(stages), flush=True)
+        simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
+        print(next(stages), flush=True)
+        from bowsim_core import classifier
+
+        classifier.warm_up()
+    else:
+        full = dataclasses.replace(base, features=dataclasses.replace(
+            base.features, body="modal_2d", dual_polarization=True, hair_longitudinal=True,
+            stick_modes=True))
+        non_finite_fields(simulate(full, 0.01, 0.05, 0.4, 0.1).output)
+        print(next(stages), flush=True)
+        simulate(full, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))
+    print(next(stages), flush=True)
+    (Path(os.environ["NUMBA_CACHE_DIR"]) / f"{MARKER}-{group}").write_text("kernels compiled\n")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1] if len(sys.argv) > 1 else "base"))
