@@ -232,13 +232,13 @@ def test_unknown_format_and_missing_file(tmp_path):
 
 
 @pytest.mark.parametrize("kwargs, words", [
-    ({"Q_k": [30.0, -1.0]}, "Q_k[1] = -1.0 is outside the allowed range (0, inf)"),
+    ({"Q_k": [30.0, -1.0]}, "Q_k[1] = -1 is outside the allowed range (0, inf)"),
     ({"f_k": [100.0, np.nan]}, "f_k[1] = nan"),
     ({"Q_k": [30.0]}, "two 1-D arrays of one nonzero length"),
     ({"names": ["a"]}, "2 names, one per mode"),
     ({"band": (500.0, 100.0)}, "0 <= f_lo < f_hi"),
     ({"band": (100.0, 100.4)}, "a band with at least 3 points for 2 modes"),
-    ({"fixture_cutoff_hz": -1.0}, "fixture_cutoff_hz = -1.0"),
+    ({"fixture_cutoff_hz": -1.0}, "fixture_cutoff_hz = -1 "),
     ({"f_k": [100.0, 100.0]}, "distinct modes"),
 ])
 def test_bad_fit_arguments_are_refused(measured, kwargs, words):
