@@ -13,7 +13,6 @@ File formats and the method: ``docs/admittance.md``.
 from __future__ import annotations
 
 import argparse
-import sys
 
 import numpy as np
 
@@ -80,12 +79,8 @@ def _band_arg(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run one action; errors in files or parameters print one line and return 2."""
-    try:
-        return {"fit": _fit, "poles": _poles, "plot": _plot, "synth": _synth}[args.action](args)
-    except ValueError as exc:  # ParameterError and DataFileError
-        print(f"bowsim admittance {args.action}: error: {exc}", file=sys.stderr)
-        return 2
+    """Run one action (a bad file or parameter ends in one line, see bowsim_core.cli)."""
+    return {"fit": _fit, "poles": _poles, "plot": _plot, "synth": _synth}[args.action](args)
 
 
 def _fit(args: argparse.Namespace) -> int:

@@ -29,7 +29,6 @@ import argparse
 import json
 import math
 import os
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -436,36 +435,32 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """``bowsim compare RUN.mcap TRACE.csv|OTHER.mcap``."""
-    try:
-        if Path(args.other).suffix.lower() == ".mcap":
-            q = args.quantity or "displacement"
-            other = motion_from_run(args.other, q, label=Path(args.other).stem)
-            ref = motion_from_run(args.run, q, label=Path(args.run).stem)
-            margin = max(args.max_lag, 0.5 / PERIOD_FMIN) + 1.0 / other.fs
-            other = trim(other, other.t0 + margin, other.t0 + other.duration - margin)
-            if args.start is None:  # same sim-time placement: a lag is a real time shift
-                args.start = other.t0
-        else:
-            tr = load_trace(args.other)
-            q = args.quantity or tr.quantity
-            other = motion_from_trace(tr.as_velocity() if q == "velocity"
-                                      else tr.as_displacement(),
-                                      label="video (SYNTHETIC)" if tr.synthetic else "video")
-            ref = motion_from_run(args.run, q)
-            if args.start is None:
-                args.start = helmholtz_start(args.run, other.duration, args.max_lag)
-        res = compare(ref, other, component=args.component, start=args.start,
-                      max_lag=args.max_lag, period_lock=args.period_lock)
-        if args.rrd:
-            from bowsim_core import viz
+    if Path(args.other).suffix.lower() == ".mcap":
+        q = args.quantity or "displacement"
+        other = motion_from_run(args.other, q, label=Path(args.other).stem)
+        ref = motion_from_run(args.run, q, label=Path(args.run).stem)
+        margin = max(args.max_lag, 0.5 / PERIOD_FMIN) + 1.0 / other.fs
+        other = trim(other, other.t0 + margin, other.t0 + other.duration - margin)
+        if args.start is None:  # same sim-time placement: a lag is a real time shift
+            args.start = other.t0
+    else:
+        tr = load_trace(args.other)
+        q = args.quantity or tr.quantity
+        other = motion_from_trace(tr.as_velocity() if q == "velocity"
+                                  else tr.as_displacement(),
+                                  label="video (SYNTHETIC)" if tr.synthetic else "video")
+        ref = motion_from_run(args.run, q)
+        if args.start is None:
+            args.start = helmholtz_start(args.run, other.duration, args.max_lag)
+    res = compare(ref, other, component=args.component, start=args.start,
+                  max_lag=args.max_lag, period_lock=args.period_lock)
+    if args.rrd:
+        from bowsim_core import viz
 
-            viz.ensure_analytics_disabled()
-            with RunReader(args.run) as r:
-                rid = r.metadata().get("bowsim", {}).get("run_id") or Path(args.run).stem
-            log_comparison(res, args.rrd, rid)
-    except (DataFileError, ParameterError, OSError) as exc:
-        print(f"bowsim compare: {exc}", file=sys.stderr)
-        return 1
+        viz.ensure_analytics_disabled()
+        with RunReader(args.run) as r:
+            rid = r.metadata().get("bowsim", {}).get("run_id") or Path(args.run).stem
+        log_comparison(res, args.rrd, rid)
     if args.json:
         print(json.dumps(res.metrics, indent=1, sort_keys=True))
     else:

@@ -34,7 +34,6 @@ import platform
 import re
 import struct
 import subprocess
-import sys
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -1100,10 +1099,6 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """``bowsim recover RUN.mcap -o FIXED.mcap``."""
-    try:
-        rep = recover(args.run, args.output)
-    except (DataFileError, OSError) as exc:
-        print(f"bowsim recover: {exc}", file=sys.stderr)
-        return 1
+    rep = recover(args.run, args.output)
     print(f"{args.output}: {rep.summary()}")
     return 0

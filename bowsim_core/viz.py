@@ -31,7 +31,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from bowsim_core.errors import DataFileError
+from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.mcap_io import BlockSeries, RunReader
 from bowsim_core.outputs import InputPath, OutputPath, atomic_output
 
@@ -149,7 +149,7 @@ class RunLogger:
 
     def __init__(self, rec: rr.RecordingStream, decimate: int = 1):
         if int(decimate) < 1:
-            raise ValueError(f"decimate = {decimate} is outside the allowed range [1, inf)")
+            raise ParameterError("decimate", decimate, "[1, inf)")
         self.rec = rec
         self.decimate = int(decimate)
         self.output_rate = DEFAULT_OUTPUT_RATE
@@ -468,9 +468,5 @@ def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
 def run(args: argparse.Namespace) -> int:
     """``bowsim rrd RUN.mcap -o RUN.rrd``."""
     ensure_analytics_disabled()
-    try:
-        report_run(args.run, args.output, decimate=args.decimate)
-    except (DataFileError, ValueError, OSError) as exc:
-        print(f"bowsim rrd: {exc}", file=sys.stderr)
-        return 1
+    report_run(args.run, args.output, decimate=args.decimate)
     return 0

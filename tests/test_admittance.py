@@ -298,6 +298,6 @@ def test_command_reports_a_malformed_file(tmp_path, capsys):
     bad = tmp_path / "bad.csv"
     bad.write_text(f"{HEADER}\n{ROW1}\n{ROW1}\n")
     assert bowsim(["admittance", "plot", "--measured", str(bad), "-o",
-                   str(tmp_path / "x.png")]) == 2
+                   str(tmp_path / "x.png")]) == 1  # a runtime error (bowsim_core.cli)
     err = capsys.readouterr().err
     assert f"{bad}:3:" in err and "strictly increase" in err

@@ -356,11 +356,12 @@ def test_seed_case_command_prints_its_figures(case, keys, capsys, tmp_path):
     assert png.stat().st_size > 1000
 
 
-def test_seed_case_rejects_a_bad_duration():
+def test_seed_case_rejects_a_bad_duration(capsys):
     from bowsim_core.cli import main
 
-    with pytest.raises(ParameterError, match="--duration"):
-        main(["seed-case", "dual", "--duration", "nan"])
+    assert main(["seed-case", "dual", "--duration", "nan"]) == 2
+    assert capsys.readouterr().err == ("bowsim seed-case: error: --duration = nan is outside "
+                                       "the allowed range [0.05, inf) s\n")
 
 
 @pytest.mark.parametrize("Q", [10.0, 30.0])

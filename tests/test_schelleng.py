@@ -253,8 +253,7 @@ def test_cli_reproduce_writes_figures_and_summaries(tmp_path):
     assert cli_main(["schelleng", "--compare", str(out / "M1"), str(out / "M2"),
                      "--out", str(tmp_path)]) == 0
     assert (tmp_path / "compare_M1.png").exists()
-    with pytest.raises(ParameterError, match="--reproduce"):
-        cli_main(["schelleng", "--reproduce", "M9", "--out", str(out)])
+    assert cli_main(["schelleng", "--reproduce", "M9", "--out", str(out)]) == 2
 
 
 # --- spec §16 items 15-19 and 22 on a reduced grid ----------------------------------------
