@@ -31,10 +31,11 @@ import math
 import multiprocessing
 import os
 import platform
+import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
@@ -372,7 +373,8 @@ def _start_method() -> str:
     return "fork" if "fork" in methods else "spawn"
 
 
-def _local_engine(cfg: MapConfig, batches: list, workers: int) -> Iterable[list[dict]]:
+def _local_engine(cfg: MapConfig, batches: list, workers: int
+                  ) -> Generator[list[dict], None, None]:
     """Run the batches here (one worker) or on a pool of fresh worker processes.
 
     The pool uses the forkserver (or spawn) start method where it can (``_start_method``):
@@ -388,7 +390,8 @@ def _local_engine(cfg: MapConfig, batches: list, workers: int) -> Iterable[list[
     ctx = multiprocessing.get_context(_start_method())
     if ctx.get_start_method() == "forkserver":
         ctx.set_forkserver_preload(["bowsim_core.schelleng", "bowsim_core.simulator"])
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                             initializer=_quit_on_ctrl_c) as pool:
         pool.submit(os.getpid)  # start the workers (imports) while this process warms up
         run_cells(dataclasses.replace(cfg, duration=shortest_duration(cfg.params)),
                   [batches[0][0]])
@@ -401,15 +404,66 @@ def _local_engine(cfg: MapConfig, batches: list, workers: int) -> Iterable[list[
                 fut.cancel()
 
 
+def _quit_on_ctrl_c() -> None:
+    """Pool worker initializer: Ctrl-C (SIGINT to the terminal's process group) ends a worker at
+    once and quietly (the default action) instead of with a KeyboardInterrupt traceback; the
+    parent reports the interruption."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+DASK_CONNECT_TIMEOUT_S = 2.0
+"""How long a Dask scheduler has to answer the first connection [s] (distributed's default
+is 30 s)."""
+
+
+def _check_scheduler(scheduler: str) -> None:
+    """Connect to the Dask scheduler once (comm handshake), so that a wrong address fails within
+    ``DASK_CONNECT_TIMEOUT_S`` and before anything is written.
+
+    :raises ParameterError: a malformed address.
+    :raises ConnectionError: nothing answered, or not like a Dask scheduler.
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def handshake() -> None:
+        comm = await connect(scheduler, timeout=DASK_CONNECT_TIMEOUT_S)
+        await comm.close()
+
+    try:
+        asyncio.run(handshake())
+    except ValueError as exc:
+        raise ParameterError("scheduler", scheduler, "a Dask address",
+                             message=f"scheduler = {scheduler!r} is not a Dask address ({exc}); "
+                             "expected e.g. tcp://HOST:8786") from None
+    except OSError:
+        raise ConnectionError(
+            f"scheduler = {scheduler!r}: no Dask scheduler answered within "
+            f"{DASK_CONNECT_TIMEOUT_S:g} s; expected the address of a running scheduler, e.g. "
+            "tcp://HOST:8786") from None
+    except Exception as exc:  # noqa: BLE001 (a peer that is not a Dask scheduler: any error)
+        raise ConnectionError(
+            f"scheduler = {scheduler!r} did not answer like a Dask scheduler "
+            f"({type(exc).__name__}); expected the address of a running scheduler, e.g. "
+            "tcp://HOST:8786") from None
+
+
 def _dask_engine(cfg: MapConfig, batches: list, workers: int, scheduler: str | None
-                 ) -> Iterable[list[dict]]:
+                 ) -> Generator[list[dict], None, None]:
     from distributed import Client, LocalCluster
     from distributed import as_completed as dask_completed
 
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        # the worker processes inherit SIGINT ignored (across spawn): Ctrl-C reaches this
+        # process only, which closes the cluster (an interrupted worker prints a traceback)
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+        finally:
+            signal.signal(signal.SIGINT, previous)
     client = Client(cluster if cluster is not None else scheduler)
     try:
         futures = [client.submit(run_cells, cfg, b, pure=False) for b in batches]
@@ -441,21 +495,23 @@ def run_map(cfg: MapConfig, out_dir: str | os.PathLike | None = None, *,
     :param progress: show a progress bar with ETA on stderr.
     :param on_row: called with each finished row (after it is stored).
     :returns: the map; incomplete (``complete`` False) if ``max_cells`` stopped it early.
+    :raises KeyboardInterrupt: on Ctrl-C, with a message saying how many cells are stored.
     """
     if scheduler is not None and dask_local:
         raise ParameterError("scheduler", scheduler, "unset when dask_local is requested")
     workers = len(os.sched_getaffinity(0)) if workers is None else int(workers)
-    if workers < 1:
-        raise ParameterError("workers", workers, "integers >= 1")
+    for name, value in (("workers", workers), ("batch", batch), ("max_cells", max_cells)):
+        if value is not None and int(value) < 1:
+            raise ParameterError(name, value, "integers >= 1")
+    if scheduler is not None:
+        _check_scheduler(scheduler)
     out = Path(out_dir) if out_dir is not None else None
     done = _start_store(cfg, out, resume) if out is not None else {}
     todo = [c for c in cfg.cells if c not in done]
     if max_cells is not None:
-        todo = todo[: max(0, int(max_cells))]
+        todo = todo[: int(max_cells)]
     if batch is None:
         batch = min(10, max(1, -(-len(todo) // (4 * workers))))
-    if int(batch) < 1:
-        raise ParameterError("batch", batch, "integers >= 1")
     batches = _batches(todo, int(batch))
     if scheduler is not None or dask_local:
         engine = _dask_engine(cfg, batches, workers, scheduler)
@@ -480,7 +536,15 @@ def run_map(cfg: MapConfig, out_dir: str | os.PathLike | None = None, *,
                     on_row(r)
             if bar is not None:
                 bar.update(len(rows))
+    except KeyboardInterrupt:
+        if out is None:
+            raise
+        cells_file.flush()
+        stored = (out / "cells.csv").read_text().count("\n") - 1  # what a resume finds
+        raise KeyboardInterrupt(f"interrupted: {stored} of {len(cfg.cells)} cells are "
+                                f"stored in {out}") from None
     finally:
+        engine.close()  # stops its workers now, also when this loop was interrupted
         if cells_file is not None:
             cells_file.close()
         if bar is not None:

@@ -93,7 +93,13 @@ def _map_dir(root: Path, preset: str, args) -> Path:
     return root / (preset + ("_fs_off" if args.forward_slip == "off" else ""))
 
 
-def _run_one(args, preset: str, out: Path, resume: bool):
+def _resume_command(args) -> str:
+    """The command that continues the sweep(s) of ``args``: the same one, plus ``--resume`` for
+    a single map (a reproduction resumes by itself)."""
+    return args.command_line + (" --resume" if args.preset and not args.resume else "")
+
+
+def _run_one(args, preset: str, out: Path, resume: bool | None):
     from bowsim_core.schelleng import load_map, run_map
 
     cfg = _config(args, preset)
@@ -103,10 +109,18 @@ def _run_one(args, preset: str, out: Path, resume: bool):
             smap = load_map(out)
             if cfg.matches(smap.metadata):
                 return smap, 0.0
+    elif not resume and (out / "metadata.json").exists():
+        raise ParameterError("out", str(out), "a folder without a sweep, or --resume",
+                             message=f"out = {str(out)!r} already holds a sweep; continue it "
+                             f"with: {_resume_command(args)} (or choose another --out folder)")
     t0 = time.perf_counter()
-    smap = run_map(cfg, out, workers=args.workers, scheduler=args.scheduler,
-                   dask_local=args.dask_local, resume=resume, batch=args.batch,
-                   max_cells=args.max_cells, progress=not args.no_progress)
+    try:
+        smap = run_map(cfg, out, workers=args.workers, scheduler=args.scheduler,
+                       dask_local=args.dask_local, resume=resume, batch=args.batch,
+                       max_cells=args.max_cells, progress=not args.no_progress)
+    except KeyboardInterrupt as exc:
+        raise KeyboardInterrupt(f"{str(exc) or 'interrupted'}; continue with: "
+                                f"{_resume_command(args)}") from None
     return smap, time.perf_counter() - t0
 
 
@@ -194,7 +208,9 @@ def _reproduce(args) -> int:
     names = sorted(PRESETS) if args.reproduce == ["all"] else args.reproduce
     bad = [n for n in names if n not in PRESETS]
     if bad:
-        raise ParameterError("--reproduce", bad[0], "M1..M5 or 'all'")
+        raise ParameterError("--reproduce", bad[0], "the known maps",
+                             message=f"--reproduce {bad[0]!r} is not a known map; the known "
+                             f"maps are {', '.join(sorted(PRESETS))} (or 'all')")
     root = Path(args.out or DEFAULT_OUT)
     needed = sorted(set(names) | {"M1"} | {BASELINES[n] for n in names if n in BASELINES})
     maps, walls = {}, {}
@@ -202,8 +218,8 @@ def _reproduce(args) -> int:
         out = _map_dir(root, name, args)
         maps[name], walls[name] = _run_one(args, name, out, None)
         if not maps[name].complete:
-            print(f"{name}: {len(maps[name].rows)} cells done (--max-cells); run again to "
-                  "continue")
+            print(f"{name}: {len(maps[name].rows)} cells done (--max-cells); continue with: "
+                  f"{_resume_command(args)}")
             return 0
     table = ["| map | configuration | seed says | Helmholtz | ALF | F_max slope | F_min slope "
              "| F_max vs rigid (±1 step) | baseline: changed labels |", "|---" * 9 + "|"]
@@ -258,7 +274,7 @@ def run(args) -> int:
     smap, wall = _run_one(args, args.preset, out, args.resume)
     if not smap.complete:
         print(f"{len(smap.rows)} of {smap.betas.size * smap.forces.size} cells stored in {out};"
-              " continue with --resume")
+              f" continue with: {_resume_command(args)}")
         return 0
     paths = plot_map(smap, out / "schelleng", name=args.preset)
     s = summarize(smap)
