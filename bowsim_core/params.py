@@ -402,7 +402,10 @@ class ModelParams:
         except yaml.YAMLError as exc:
             mark = getattr(exc, "problem_mark", None)
             line = mark.line + 1 if mark is not None else None
-            raise DataFileError(where, line, f"malformed YAML: {exc}") from None
+            what = "; ".join(filter(None, (getattr(exc, "context", None),
+                                           getattr(exc, "problem", None)))) or str(exc)
+            column = f" (column {mark.column + 1})" if mark is not None else ""
+            raise DataFileError(where, line, f"malformed YAML: {what}{column}") from None
         if isinstance(data, str) and where == "<text>" and "\n" not in text.strip():
             raise DataFileError(text.strip(), None, "no such parameter file (and not a YAML "
                                                     "mapping either)")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -38,6 +39,8 @@ def ensure_compiled() -> None:
             proc = subprocess.run([sys.executable, "-m", "bowsim_core.warmup"],
                                   env=dict(os.environ, **{_CHILD: "1"}),
                                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            if proc.returncode == -signal.SIGINT:  # Ctrl-C: the next first user compiles
+                raise KeyboardInterrupt("interrupted while compiling the numba kernels")
             if proc.returncode != 0:  # compile in-process instead; only bit-reproducibility is lost
                 print(f"bowsim: kernel warm-up failed:\n{proc.stderr}", file=sys.stderr)
 
