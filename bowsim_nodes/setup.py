@@ -6,16 +6,10 @@ from setuptools import find_packages, setup
 
 package_name = "bowsim_nodes"
 
-# executable name -> module:function (ros2 run bowsim_nodes <executable>)
-EXECUTABLES = {
-    "recorder": "bowsim_nodes.recorder_node:main",
-    "replay": "bowsim_nodes.replay_node:main",
-    "rerun_bridge": "bowsim_nodes.rerun_bridge_node:main",
-    "simulator": "bowsim_nodes.simulator_node:main",
-    "gesture": "bowsim_nodes.gesture_node:main",
-    "classifier": "bowsim_nodes.classifier_node:main",
-    "bringup": "bowsim_nodes.bringup:main",
-}
+# ros2 run bowsim_nodes <executable>: bowsim_nodes.entry.<executable> imports the node's
+# module and runs its main() (a Ctrl-C while the imports run: one line, no traceback)
+EXECUTABLES = ("recorder", "replay", "rerun_bridge", "simulator", "gesture", "classifier",
+               "bringup")
 
 setup(
     name=package_name,
@@ -34,6 +28,6 @@ setup(
     description="ROS 2 nodes of the bowsim bowed-string simulator",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()],
+        "console_scripts": [f"{name} = bowsim_nodes.entry:{name}" for name in EXECUTABLES],
     },
 )

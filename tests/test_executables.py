@@ -11,6 +11,8 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -105,3 +107,36 @@ def _tail(logs) -> str:
     """The end of every process's log (read by path: the processes still write to it)."""
     return "\n".join(f"--- {name}\n{Path(f.name).read_text()[-1500:]}"
                      for name, f in logs.items())
+
+
+@pytest.mark.parametrize("command", [[str(BIN / "simulator")],
+                                     [sys.executable, "-m", "bowsim_nodes.bringup"]],
+                         ids=["simulator", "python -m bowsim_nodes.bringup"])
+def test_ctrl_c_while_starting_ends_with_one_line(command, domain):
+    # the imports take seconds; Python's import profile on stderr shows when numpy is loaded
+    # (under the entry point's guard), and the SIGINT goes to the whole process group as
+    # Ctrl-C does
+    proc = subprocess.Popen(command, env={**os.environ, "PYTHONPROFILEIMPORTTIME": "1"},
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    err: list[str] = []
+    reader = threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True)
+    reader.start()
+
+    def numpy_loaded() -> bool:
+        return any(line.split("|")[-1].strip() == "numpy" for line in list(err))
+
+    try:
+        end = time.monotonic() + 60.0
+        while proc.poll() is None and time.monotonic() < end and not numpy_loaded():
+            time.sleep(0.01)
+        assert numpy_loaded() and proc.poll() is None, "".join(err)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    reader.join(timeout=10)
+    lines = [line for line in err if not line.startswith("import time:")]
+    name = Path(command[-1]).name.removeprefix("bowsim_nodes.")
+    assert lines == [f"{name}: interrupted (Ctrl-C) while starting\n"], "".join(err)

@@ -22,6 +22,10 @@ subscriber keeps up with the ten labels the classifier publishes per 100 ms bloc
 ``SingleThreadedExecutor`` takes one message per subscription per turn, and the simulator
 steps one block per turn). Without it (rclpy older than 7.1.4) fast mode falls back to a
 ``SingleThreadedExecutor`` and 10 ms blocks.
+
+rclpy and bowsim_core are imported by the functions that use them, so that the module itself
+loads at once and ``main`` runs under the Ctrl-C guard of :mod:`bowsim_nodes.entry` from the
+start (the imports take seconds).
 """
 
 from __future__ import annotations
@@ -30,12 +34,13 @@ import argparse
 import functools
 import sys
 import time
+from typing import TYPE_CHECKING
 
-from rclpy.executors import Executor, SingleThreadedExecutor
-from rclpy.parameter import Parameter
+from bowsim_core.cli import ArgumentParser
+from bowsim_nodes import entry
 
-from bowsim_core.gesture import CONTROL_RATE_DEFAULT
-from bowsim_nodes import qos, spin, summary
+if TYPE_CHECKING:
+    from rclpy.executors import Executor
 
 FEATURE_NAMES = ("body", "dual_polarization", "hair_longitudinal", "stick_modes", "torsion",
                  "bending_stiffness", "forward_slip")
@@ -64,7 +69,7 @@ def parse_features(text: str) -> dict[str, object]:
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """The bringup's arguments (the launch file declares the same names)."""
-    parser = parser or argparse.ArgumentParser(
+    parser = parser or ArgumentParser(
         prog="python -m bowsim_nodes.bringup",
         description="Run the bowsim experiment graph (simulator, gesture, classifier and "
                     "optionally the recorder) in one process.")
@@ -102,6 +107,9 @@ def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
     take their topics (``wait_for``, bowsim_nodes.handshake); the controls' history is sized
     from the gesture's lead.
     """
+    from bowsim_core.gesture import CONTROL_RATE_DEFAULT
+    from bowsim_nodes import qos
+
     fast = args.mode == "fast"
     recorder = ["recorder"] if args.record == "on" else []
     per_message = FAST_CONTROL_SAMPLES if fast else qos.SAMPLES_PER_MESSAGE_DEFAULT
@@ -132,6 +140,8 @@ def events_executor():
 def make_executor(mode: str, context=None) -> Executor:
     """The bringup's executor for ``mode``: in fast mode an ``EventsExecutor`` where rclpy has
     one, else (and in realtime mode) a ``SingleThreadedExecutor``."""
+    from rclpy.executors import SingleThreadedExecutor
+
     events = events_executor() if mode == "fast" else None
     return events(context=context) if events else SingleThreadedExecutor(context=context)
 
@@ -142,6 +152,8 @@ def factories(args: argparse.Namespace,
 
     :param overrides: further parameters per node name, on top (benchmarks, tests).
     """
+    from rclpy.parameter import Parameter
+
     from bowsim_nodes.classifier_node import ClassifierNode
     from bowsim_nodes.gesture_node import GestureNode
     from bowsim_nodes.simulator_node import BLOCK_SIZE, SimulatorNode
@@ -171,6 +183,8 @@ DRAIN_MAX_S = 10.0
 def recorded_to(recorder, end_sample: int) -> bool:
     """Whether ``recorder`` (None: nothing records) has every signal topic up to
     ``end_sample``."""
+    from bowsim_nodes import qos
+
     if recorder is None:
         return True
     stats = recorder.writer.topics
@@ -197,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"bowsim bringup: {exc}", file=sys.stderr)
         return 2
+    from bowsim_nodes import spin, summary
+
     made = factories(args)
     nodes: dict = {}
     finished_at: list[float] = []
@@ -233,4 +249,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(entry.start("bowsim_nodes.bringup"))

@@ -16,13 +16,13 @@ Rerun analytics are switched off before a viewer is started (§3.8).
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import rerun as rr
 from rclpy.node import Node
 
 from bowsim_core import viz
+from bowsim_core.cli import ArgumentParser
 from bowsim_core.mcap_io import CdrDecoder
 from bowsim_nodes import spin
 from bowsim_nodes.qos import TOPICS
@@ -63,7 +63,7 @@ def main(args=None) -> int:
     if "--ros-args" in argv:
         i = argv.index("--ros-args")
         argv, ros_args = argv[:i], argv[i:]
-    parser = argparse.ArgumentParser(prog="rerun_bridge", description=__doc__.split("\n")[0])
+    parser = ArgumentParser(prog="rerun_bridge", description=__doc__.split("\n")[0])
     parser.add_argument("--decimate", type=int, default=1,
                         help="keep every N-th sample of the audio-rate series (default 1)")
     rr.script_add_args(parser)
