@@ -602,9 +602,5 @@ def run(args: argparse.Namespace) -> int:
               "another path", file=sys.stderr)
         return 2
     ensure_analytics_disabled()
-    try:
-        report_run(args.run, args.output, full_rate_path=args.full_rate)
-    except (DataFileError, ValueError, OSError) as exc:
-        print(f"bowsim rrd: {exc}", file=sys.stderr)
-        return 1
+    report_run(args.run, args.output, full_rate_path=args.full_rate)
     return 0

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -65,7 +66,10 @@ def _run_child(group: str) -> None:
         print(f"bowsim:   [{k}/{len(stages)}] {line.strip()}, {time.monotonic() - t0:.0f} s",
               file=sys.stderr, flush=True)
     err = proc.stderr.read()
-    if proc.wait() != 0:  # compile in-process instead; only bit-reproducibility is lost
+    code = proc.wait()
+    if code == -signal.SIGINT:  # Ctrl-C: the next first user compiles
+        raise KeyboardInterrupt("interrupted while compiling the numba kernels")
+    if code != 0:  # compile in-process instead; only bit-reproducibility is lost
         print(f"bowsim: kernel warm-up failed:\n{err}", file=sys.stderr)
 
 

@@ -19,13 +19,13 @@ analytics are switched off before a viewer is started (§3.8).
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import rerun as rr
 from rclpy.node import Node
 
 from bowsim_core import viz
+from bowsim_core.cli import ArgumentParser
 from bowsim_core.mcap_io import CdrDecoder
 from bowsim_nodes import spin
 from bowsim_nodes.qos import TOPICS
@@ -71,7 +71,7 @@ def main(args=None) -> int:
     if "--ros-args" in argv:
         i = argv.index("--ros-args")
         argv, ros_args = argv[:i], argv[i:]
-    parser = argparse.ArgumentParser(prog="rerun_bridge", description=__doc__.split("\n")[0])
+    parser = ArgumentParser(prog="rerun_bridge", description=__doc__.split("\n")[0])
     parser.add_argument("--full-rate", action="store_true",
                         help="log every sample of the audio-rate series (default: min/max "
                              f"envelopes per {viz.ENVELOPE_S * 1e3:g} ms)")
