@@ -62,8 +62,8 @@ def test_argparse_errors_are_one_line(argv, line, capsys):
 @pytest.mark.parametrize(("option", "line"), [
     (["--n-beta", "0"], "--n-beta = 0 is outside the allowed range integers >= 1"),
     (["--n-force", "-2"], "--n-force = -2 is outside the allowed range integers >= 1"),
-    (["--duration", "0"], f"--duration = 0.0 is outside the allowed range [{SHORTEST:.3g}, inf) s"),
-    (["--v-b", "-1"], "--v-b = -1.0 is outside the allowed range (0, inf) m/s"),
+    (["--duration", "0"], f"--duration = 0 is outside the allowed range [{SHORTEST:.3g}, inf) s"),
+    (["--v-b", "-1"], "--v-b = -1 is outside the allowed range (0, inf) m/s"),
     (["--workers", "0"], "--workers = 0 is outside the allowed range integers >= 1"),
     (["--batch", "0"], "--batch = 0 is outside the allowed range integers >= 1"),
     (["--max-cells", "0"], "--max-cells = 0 is outside the allowed range integers >= 1"),
@@ -199,13 +199,15 @@ def test_ctrl_c_while_the_kernels_compile_is_an_interruption(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    assert err == "stopped: interrupted while compiling the numba kernels\n"
-    assert not (cache / ".bowsim-compiled").exists()
+    lines = err.splitlines()  # the first-run message, then the interruption
+    assert lines[0].startswith("bowsim: compiling the simulation kernels, base model"), err
+    assert lines[-1] == "stopped: interrupted while compiling the numba kernels", err
+    assert not (cache / ".bowsim-compiled-base").exists()
 
 
 @pytest.mark.parametrize(("argv", "code", "line"), [
     (["seed-case", "dual", "--duration", "0"], 2,
-     "bowsim seed-case: error: --duration = 0.0 is outside the allowed range [0.05, inf) s"),
+     "bowsim seed-case: error: --duration = 0 is outside the allowed range [0.05, inf) s"),
     (["compare", "{d}/run.mcap", "{d}/trace.csv"], 1,
      "bowsim compare: error: {d}/trace.csv: no such trace file"),
     (["rrd", "{d}/run.mcap", "-o", "{d}/run.rrd"], 1,
@@ -213,7 +215,7 @@ def test_ctrl_c_while_the_kernels_compile_is_an_interruption(tmp_path):
     (["recover", "{d}/run.mcap", "-o", "{d}/fixed.mcap"], 1,
      "bowsim recover: error: [Errno 2] No such file or directory: '{d}/run.mcap'"),
     (["admittance", "synth", "--noise", "-1", "-o", "{d}/frf.csv"], 2,
-     "bowsim admittance: error: --noise = -1.0 is outside the allowed range [0, inf)"),
+     "bowsim admittance: error: --noise = -1 is outside the allowed range [0, inf)"),
     (["admittance", "plot", "--table", "{d}/bad.csv", "-o", "{d}/fig.png"], 1,
      "bowsim admittance: error: {d}/bad.csv:1: header must be "
      "'k,name,f_hz,Q,m_kg,theta_deg', got 'a,b'"),

@@ -42,7 +42,6 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
-from bowsim_core.cli import ArgumentParser
 from bowsim_nodes import entry
 
 if TYPE_CHECKING:
@@ -75,6 +74,8 @@ def parse_features(text: str) -> dict[str, object]:
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """The bringup's arguments (the launch file declares the same names)."""
+    from bowsim_core.cli import ArgumentParser  # numpy: under the entry point's Ctrl-C guard
+
     parser = parser or ArgumentParser(
         prog="python -m bowsim_nodes.bringup",
         description="Run the bowsim experiment graph (simulator, gesture, classifier and "
