@@ -31,9 +31,9 @@ GROUPS = {"base": ("base model, fixed bow position", "base model, moving bow",
           "full": ("core II model, fixed bow position", "core II model, moving bow")}
 """The warm-up stages of each model kind, in order; "full" needs "base" first (the shared
 decimator and classifier)."""
-ESTIMATE_S = {"base": 40, "full": 30}
-"""[E] Cold compile time of each kind on the 2-core development VM (s; `benchmarks/bench_jit.py`
-measures it as ``jit_cold_s_*``), for the first-run message."""
+ESTIMATE_S = {"base": 80, "full": 60}
+"""Cold compile time of each kind on the 2-core development VM, idle (s; `benchmarks/bench_core.py`
+measures it as ``jit_cold_s`` and, with "base", ``jit_cold_full_s``), for the first-run message."""
 
 
 def ensure_compiled(group: str = "base") -> None:
