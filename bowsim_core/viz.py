@@ -39,7 +39,7 @@ import rerun.blueprint as rrb
 
 from bowsim_core.errors import DataFileError, plural
 from bowsim_core.mcap_io import BlockSeries, RunReader
-from bowsim_core.outputs import InputPath, OutputPath, atomic_output, same_file
+from bowsim_core.outputs import InputPath, OutputError, OutputPath, atomic_output, same_file
 
 APPLICATION_ID = "bowsim"
 SAMPLE, SIM_TIME = "sample", "sim_time"
@@ -598,9 +598,7 @@ def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
 def run(args: argparse.Namespace) -> int:
     """``bowsim rrd RUN.mcap -o RUN.rrd [--full-rate FULL.rrd]``."""
     if args.full_rate is not None and same_file(args.full_rate, args.output):
-        print(f"bowsim rrd: error: --full-rate {args.full_rate!r} is the -o file; choose "
-              "another path", file=sys.stderr)
-        return 2
+        raise OutputError(f"--full-rate {args.full_rate!r} is the -o file; choose another path")
     ensure_analytics_disabled()
     report_run(args.run, args.output, full_rate_path=args.full_rate)
     return 0
