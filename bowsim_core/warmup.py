@@ -42,7 +42,7 @@ def ensure_compiled(group: str = "base") -> None:
     cache = os.environ.get("NUMBA_CACHE_DIR")
     if not cache or os.environ.get(_CHILD) or os.environ.get("NUMBA_DISABLE_JIT", "0") != "0":
         return
-    for g in ("base", group) if group != "base" else ("base",):
+    for g in dict.fromkeys(("base", group)):  # "base" first, once
         marker = Path(cache) / f"{MARKER}-{g}"
         if marker.exists():
             continue
