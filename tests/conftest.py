@@ -4,10 +4,15 @@
   the checkout (the colcon install tree is what the multi-process tests start).
 * In-process graph tests use a fresh ``rclpy.Context`` per test with
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` (ros-integration.md §2.9-2.10).
+* SIGINT is at its default for the processes the tests start, as in a terminal: a background
+  job of a non-interactive shell inherits SIGINT ignored, Python then installs no
+  KeyboardInterrupt handler, and the Ctrl-C tests would time out (seen in
+  tools/stress_graph_tests.sh run from such a shell).
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from pathlib import Path
@@ -16,6 +21,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bowsim_nodes"))
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # a Python handler is SIG_DFL after exec
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture
