@@ -448,6 +448,18 @@ def test_bringup_refuses_parameters_it_sets_itself(monkeypatch, capsys):
                           "sets gesture:script itself") and err.count("\n") == 1
 
 
+def test_bringup_refuses_ros_args_that_rcl_cannot_parse(monkeypatch, capsys):
+    """A malformed -p rule is one line naming it and the form, exit code 2 (rclpy.init's
+    RCLError was a traceback); rcl's own log line goes to the C stderr, not through Python."""
+    monkeypatch.setattr(bringup, "factories", lambda _args: [_not_started])  # no node made
+    argv = ["--gesture", "", "--", "--ros-args", "-p", "/x:y:=1"]
+    assert bringup.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("bowsim: --ros-args: failed to initialize rcl: Couldn't parse "
+                          "parameter override rule: '-p /x:y:=1'") and err.count("\n") == 1
+    assert err.endswith("(the form is -p [NODE:]NAME:=VALUE)\n") and "lexer" not in err
+
+
 class Declares(Node):
     """A node with the given parameters (for the -p checks)."""
 

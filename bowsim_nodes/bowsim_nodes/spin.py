@@ -38,17 +38,24 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
     :param until: optional predicate checked between callbacks; spinning stops when it is true.
     :param executor_for: builds the executor from the created nodes (default: a
         SingleThreadedExecutor, §2.1).
-    :returns: the process exit code: 0; 1 when a node refused its configuration; 2 for a
-        ``-p`` parameter that no node has (`unknown_parameter`); else the largest
+    :returns: the process exit code: 0; 1 when a node refused its configuration; 2 for
+        ``--ros-args`` that rcl cannot parse or a ``-p`` parameter that no node has
+        (`unknown_parameter`); else the largest
         ``exit_code`` a node set by the end of its ``destroy_node`` (``--strict``).
     """
     stop: list[int] = []
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
     executor: Executor | None = None
     try:
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except RuntimeError as exc:  # rcl's RCLError: a malformed --ros-args rule
+            reason = str(exc).split(", at /")[0]  # without rcl's source locations
+            print(f"bowsim: --ros-args: {reason} (the form is -p [NODE:]NAME:=VALUE)",
+                  file=sys.stderr)
+            return 2
         for factory in factories:
             try:
                 nodes.append(factory())
