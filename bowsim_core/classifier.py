@@ -481,7 +481,7 @@ def _trivial(n, nonstick, free, energy, betas, v_bs, v_b_max, F_nom_max, Z0, out
     return go_on
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")  # inlined: no compiled copy per literal ``code``
 def _put(out, w, code, conf, q=0.0, k=0.0, rho=0.0, m=0):
     out[w, 0], out[w, 1], out[w, 2], out[w, 4], out[w, 5], out[w, 6] = code, q, k, rho, m, conf
 

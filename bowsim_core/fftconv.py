@@ -224,7 +224,8 @@ def _block_update(ci, parts, fdl, outbuf, hist, nh, c, n):
         Y[k] = complex(acc_re[k], acc_im[k])
     y = np.fft.irfft(Y, 2 * block)
     os_ = ci[c, C_OUT_START]
-    outbuf[os_:os_ + block] = y[block:]
+    for k in range(block):  # a loop, not a slice copy: no shape-check message to compile
+        outbuf[os_ + k] = y[block + k]
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)

@@ -323,8 +323,8 @@ def _put(lines, slot, beta):
     """Design end ``slot`` at ``beta`` and install it without a fade."""
     bq = quantize(slot, beta, lines.gp)
     lines.dbeta[slot] = bq
-    _install(lines, slot, 0, bq)
-    _install(lines, slot, 1, bq)
+    for which in range(2):
+        _install(lines, slot, which, bq)
     lines.fade[slot, 0] = 0
 
 
@@ -344,7 +344,7 @@ def _switch(n, beta, dual, lines):
     gp[G_SWITCHES] += 1.0
     n_rows = 2 if dual else 1
     if lumped:
-        _put(lines, E_XN, beta)
+        _put(lines, np.int64(E_XN), beta)  # np.int64: a variable, not one compile per literal
         for r in range(n_rows):
             row = L_XB if r == 0 else L_YB
             for m in range(nr):
@@ -352,8 +352,8 @@ def _switch(n, beta, dual, lines):
         lines.dbeta[E_XB] = np.nan
         lines.fade[E_XB, 0] = 0
         return
-    _put(lines, E_XB, beta)
-    _put(lines, E_XN, beta)
+    for slot in (E_XB, E_XN):
+        _put(lines, slot, beta)
     d_xb = line_delays(beta, gp)[0]
     back = int(math.ceil(d_xb)) + 4
     for r in range(n_rows):
@@ -392,7 +392,7 @@ def _control(n, beta, beta_low, torsion, dual, lines):
             fade[slot, 0] = 0
         bq = quantize(slot, beta, gp)
         if bq != dbeta[slot]:
-            _install(lines, slot, 1, bq)
+            _install(lines, slot, np.int64(1), bq)
             fade[slot, 0] = 1
             fade[slot, 1] = n
             fade[slot, 2] = config.MOVING_CONTROL_PERIOD

@@ -173,7 +173,8 @@ def _stack_rows(rows, x):
     for each row, which a busy executor thread makes slow for the fast-mode worker)."""
     r = 0
     for row in literal_unroll(rows):  # 1-D arrays, read-only ones too
-        x[r, :] = row
+        for j in range(row.size):  # not a slice copy: no shape-check message to compile
+            x[r, j] = row[j]
         r += 1
 
 
@@ -243,7 +244,8 @@ def _decimate2(x, st, tail, stail, n0, taps, delay, exact, y, sy):
                 y[r, m] = x[r, ii] if ii >= 0 else tail[r, h + ii]
             continue
         if not (tail[r].any() or x[r].any()):  # an unused signal: zeros, exactly
-            y[r, :n_out] = 0.0
+            for m in range(n_out):
+                y[r, m] = 0.0
             continue
         for j in range(h + n):
             v = tail[r, j] if j < h else x[r, j - h]
@@ -269,11 +271,9 @@ def _decimate2(x, st, tail, stail, n0, taps, delay, exact, y, sy):
         for j in range(h):
             jj = n + j  # extended index
             tail[r, j] = tail[r, jj] if jj < h else x[r, jj - h]
-    if n >= h:
-        stail[:] = st[n - h:]
-    else:
-        stail[:h - n] = stail[n:].copy()
-        stail[h - n:] = st[:]
+    for j in range(h):  # the last h states; loops, not slice copies (no shape-check code)
+        jj = n + j
+        stail[j] = stail[jj] if jj < h else st[jj - h]
     return n_out
 
 

@@ -31,9 +31,10 @@ GROUPS = {"base": ("base model, fixed bow position", "base model, moving bow",
           "full": ("core II model, fixed bow position", "core II model, moving bow")}
 """The warm-up stages of each model kind, in order; "full" needs "base" first (the shared
 decimator and classifier)."""
-ESTIMATE_S = {"base": 80, "full": 60}
-"""Cold compile time of each kind on the 2-core development VM, idle (s; `benchmarks/bench_core.py`
-measures it as ``jit_cold_s`` and, with "base", ``jit_cold_full_s``), for the first-run message."""
+ESTIMATE_S = {"base": 25, "full": 20}
+"""Cold compile time of each kind on the 2-core development VM (s; the compile's CPU time, 21-23 s
+and 17 s; `benchmarks/bench_core.py` measures the wall time as ``jit_cold_s`` and, with "base",
+``jit_cold_full_s``), for the first-run message."""
 
 
 def ensure_compiled(group: str = "base") -> None:
