@@ -11,6 +11,7 @@ Sources, all loaded as *data* (``yaml.safe_load`` semantics; nothing is ever eva
 
       start: {force: 0.544, velocity: 0.05, beta: 0.037}
       loop: false                       # optional: repeat the whole script forever
+      initial: sawtooth                 # optional: the string's start, sawtooth or rest
       segments:
         - hold: {duration: 0.5}                              # keep the current values
         - constant: {duration: 0.5, force: 0.8}              # jump, then hold
@@ -20,12 +21,16 @@ Sources, all loaded as *data* (``yaml.safe_load`` semantics; nothing is ever eva
         - beta_sweep: {duration: 3.0, beta: [0.02, 0.2]}     # exponential by default
         - staircase: {steps: 20, step_duration: 0.5, force: [0.1, 2.5], spacing: log}
         - bow_change: {duration: 0.02}                       # v_b -> -v_b through zero
+        - attack: {duration: 0.3, acceleration: 2.0, velocity: 0.1, force: 0.5}
         - repeat: {count: 3, segments: [...]}
 
   A ramped quantity is either an end value (the ramp starts from the current value) or a
   ``[start, end]`` pair (the ramp jumps to ``start`` first). Shapes: ``linear`` and
   ``exponential`` (geometric; both ends non-zero with the same sign). A segment of duration D
-  holds round(D·r) samples (at least one).
+  holds round(D·r) samples (at least one). An ``attack`` (a Guettler attack, issue 18) starts
+  the bow from 0 at t = 0 of the segment: v_b = a·t up to the final ``velocity``, then held,
+  at a constant force and β (set like ``constant``). ``initial`` is handed to the simulator
+  (the bringup's simulator parameter ``initial``); absent, the simulator keeps its own.
 * **recorded player data**: a CSV file with a header row (``#`` lines are comments), named in
   a YAML file with a column mapping and units::
 
@@ -66,6 +71,7 @@ import scipy.signal
 import yaml
 
 from bowsim_core.errors import DataFileError, ParameterError, interval, plural, show
+from bowsim_core.initial import INITIAL_CONDITIONS
 
 CONTROL_RATE_DEFAULT = 1000.0
 """Default control rate r [Hz] (ros-integration.md §2.3: 10 control samples per 10 ms)."""
@@ -163,6 +169,8 @@ class ControlTrack:
         Where it came from, e.g. ``"script:crescendo.yaml"`` (the BowControl frame_id).
     violations : dict
         Bad-input counts per rule found while loading (clamp policy), e.g. ``{"slew": 3}``.
+    initial : str or None
+        The initial condition the script asks for (``"sawtooth"`` or ``"rest"``), or None.
     """
 
     control_rate: float
@@ -172,6 +180,7 @@ class ControlTrack:
     loop: bool = False
     source: str = "<text>"
     violations: dict = dataclasses.field(default_factory=dict)
+    initial: str | None = None
 
     def __len__(self) -> int:
         return int(self.force.size)
@@ -537,7 +546,7 @@ class _Script:
         self.emit(body.line, self.held(n))
 
     def choice(self, m: dict, key: str, field: str, allowed: tuple[str, ...],
-               default: str) -> str:
+               default: str | None) -> str | None:
         """The optional word ``m[key]`` (one of ``allowed``), or ``default`` when absent."""
         if key not in m:
             return default
@@ -621,6 +630,26 @@ class _Script:
         out["velocity"] = v0 - 2.0 * v0 * np.arange(1, n + 1) / n
         self.emit(body.line, out)
 
+    def seg_attack(self, body: _Y, field: str, depth: int) -> None:
+        m = self.mapping(body, field, ("duration", "acceleration", "velocity"),
+                         ("force", "beta"))
+        n = self.samples(m["duration"], f"{field}.duration")
+        a = self.number(m["acceleration"], f"{field}.acceleration", 0.0, math.inf,
+                        "(0, inf) m/s^2")
+        if a == 0.0:
+            raise self.error(m["acceleration"].line, f"{field}.acceleration = {a!r} is outside "
+                             "the allowed range (0, inf) m/s^2")
+        v = self.quantity(m["velocity"], f"{field}.velocity")
+        if n < math.ceil(abs(v) / a * self.r):
+            raise self.error(body.line, f"{field}.duration = {n / self.r:g} s is shorter than "
+                             f"the ramp velocity/acceleration = {abs(v) / a:g} s")
+        for q in ("force", "beta"):
+            if q in m:
+                self.state[q] = self.quantity(m[q], f"{field}.{q}")
+        out = self.held(n)
+        out["velocity"] = attack_speed(np.arange(n) / self.r, a, v)
+        self.emit(body.line, out)
+
     def seg_repeat(self, body: _Y, field: str, depth: int) -> None:
         m = self.mapping(body, field, ("count", "segments"), ())
         if depth >= 8:
@@ -636,9 +665,15 @@ class _Script:
 
 
 SEGMENT_KINDS = ("hold", "constant", "ramp", "crescendo", "diminuendo", "beta_sweep",
-                 "staircase", "bow_change", "repeat")
+                 "staircase", "bow_change", "attack", "repeat")
 MAX_SAMPLES = 100_000_000
 """Upper bound on a rendered script (about 28 h at 1 kHz), against runaway repeats."""
+
+
+def attack_speed(t, a: float, v_final: float) -> np.ndarray:
+    """Bow speed of a Guettler attack: sign(v_final)·min(a·t, |v_final|) [m/s] at times t >= 0
+    [s] after the bow starts, acceleration a > 0 [m/s²] (issue 18)."""
+    return np.sign(v_final) * np.minimum(a * np.asarray(t, dtype=np.float64), abs(v_final))
 
 
 def _kind(value) -> str:
@@ -663,7 +698,9 @@ def parse_gesture(text: str, source: str = "<text>", base_dir: str | Path | None
         raise ValueError(f"control_rate = {control_rate!r} is outside the allowed range (0, inf)")
     root = _compose(text, source)
     script = _Script(source, control_rate)
-    top = script.mapping(root, "gesture", (), ("start", "segments", "loop", "player_data"))
+    top = script.mapping(root, "gesture", (), ("start", "segments", "loop", "player_data",
+                                               "initial"))
+    initial = script.choice(top, "initial", "gesture", INITIAL_CONDITIONS, None)
     loop = False
     if "loop" in top:
         if not isinstance(top["loop"].value, bool):
@@ -676,7 +713,7 @@ def parse_gesture(text: str, source: str = "<text>", base_dir: str | Path | None
             key = "segments" if "segments" in top else "start"
             raise script.error(top[key].line, f"{key} cannot be combined with player_data")
         track = _player_data(script, top["player_data"], base_dir, policy)
-        return dataclasses.replace(track, loop=loop)
+        return dataclasses.replace(track, loop=loop, initial=initial)
     for key in ("start", "segments"):
         if key not in top:
             raise script.error(root.line, f"gesture.{key} is missing (or give player_data)")
@@ -688,7 +725,7 @@ def parse_gesture(text: str, source: str = "<text>", base_dir: str | Path | None
     values, counts = _apply_slew(values, control_rate, policy,
                                  lambda i, msg: script.error(script.line_of(i), msg))
     return ControlTrack(float(control_rate), values["force"], values["velocity"],
-                        values["beta"], loop, f"script:{name}", counts)
+                        values["beta"], loop, f"script:{name}", counts, initial)
 
 
 def _apply_slew(values: dict, control_rate: float, policy: BadInputPolicy,

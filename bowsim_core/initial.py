@@ -1,8 +1,24 @@
-"""The §11 initial condition ("proper sawtooth"): ideal Helmholtz motion at t = 0, mid-stick."""
+"""Initial conditions: the §11 "proper sawtooth" (ideal Helmholtz motion at t = 0, mid-stick)
+and ``rest`` (every wave, mode and line at rest: an attack from a string at rest, issue 18)."""
 
 from __future__ import annotations
 
 import numpy as np
+
+from bowsim_core.errors import ParameterError
+
+SAWTOOTH, REST = "sawtooth", "rest"
+INITIAL_CONDITIONS = (SAWTOOTH, REST)
+"""The initial conditions of a run (`Simulator`'s ``initial``)."""
+
+
+def check_initial(initial: object) -> str:
+    """``initial`` if it is one of `INITIAL_CONDITIONS`, else a ParameterError naming it."""
+    if initial not in INITIAL_CONDITIONS:
+        raise ParameterError("initial", initial, " or ".join(map(repr, INITIAL_CONDITIONS)),
+                             message=f"initial = {initial!r} is not one of "
+                             + ", ".join(INITIAL_CONDITIONS))
+    return str(initial)
 
 
 def sawtooth_w(t, P0: float, v_b: float, beta: float):
@@ -57,3 +73,12 @@ def sawtooth_departures(n, fs: float, f0: float, v_b: float, beta: float):
     d_B = -sawtooth_w(t + 0.5 * beta * P0, P0, v_b, beta)
     d_F = sawtooth_w(t - 0.5 * beta * P0, P0, v_b, beta)
     return d_B, d_F
+
+
+def start_departures(initial: str, n, fs: float, f0: float, v_b: float, beta: float):
+    """X departures (d_B, d_F) at steps n < 0 for ``initial``: the §11 sawtooth of
+    `sawtooth_departures`, or zeros for ``rest`` (m/s)."""
+    if initial == REST:
+        zeros = np.zeros(np.shape(n))
+        return zeros, zeros.copy()
+    return sawtooth_departures(n, fs, f0, v_b, beta)

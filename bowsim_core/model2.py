@@ -34,6 +34,7 @@ from bowsim_core.body import ModalBody
 from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.fftconv import build_bank
 from bowsim_core.friction import load_line_impedance
+from bowsim_core.initial import SAWTOOTH
 from bowsim_core.kernel import (
     CH_BL,
     CH_BT,
@@ -187,11 +188,12 @@ class FullModel:
                                       "hair_longitudinal": feat.hair_longitudinal,
                                       "stick_modes": feat.stick_modes})
 
-    def reset(self, v_b0: float, F0: float) -> None:
-        """§11 start: sawtooth X histories, everything else (Y, hair, modes) zero, stick."""
-        from bowsim_core.simulator import _sawtooth_start
+    def reset(self, v_b0: float, F0: float, initial: str = SAWTOOTH) -> None:
+        """§11 start: X histories of ``initial`` (sawtooth or rest), everything else (Y, hair,
+        modes) zero, stick."""
+        from bowsim_core.simulator import _start
 
-        _sawtooth_start(self, v_b0, F0)
+        _start(self, v_b0, F0, initial)
 
     def run(self, n0: int, v_b, F, f_drive):
         """Advance by len(v_b) steps from global step n0; returns a SignalBlock."""

@@ -18,7 +18,7 @@ import numpy as np
 
 from bowsim_core import config
 from bowsim_core.errors import ParameterError
-from bowsim_core.initial import sawtooth_departures
+from bowsim_core.initial import SAWTOOTH, start_departures
 from bowsim_core.kernel import (
     CH_DB,
     CH_DBY,
@@ -331,14 +331,15 @@ class MovingModel:
                 self.lines)
 
     # --- state ----------------------------------------------------------------------------
-    def reset(self, v_b0: float, F0: float) -> None:
-        """§11 start at beta0: the sawtooth X departures of steps < 0 laid into the lines
-        (modal bridge at rest, e = -d_B), everything else (Y, torsion, hair, modes) zero,
-        stick."""
+    def reset(self, v_b0: float, F0: float, initial: str = SAWTOOTH) -> None:
+        """§11 start at beta0: the X departures of ``initial`` (sawtooth or rest) of steps < 0
+        laid into the lines (modal bridge at rest, e = -d_B), everything else (Y, torsion,
+        hair, modes) zero, stick."""
         self._start_lines(self.beta0)
         p = self.lines.uh.size // (2 * N_LROWS) + self.lines.rail.size // N_LROWS
         d = np.zeros((6, p))
-        d[0], d[1] = sawtooth_departures(np.arange(-p, 0), self.fs, self.f0, v_b0, self.beta0)
+        d[0], d[1] = start_departures(initial, np.arange(-p, 0), self.fs, self.f0, v_b0,
+                                      self.beta0)
         self._lay(-p, self.beta0, d)
         b = self._base_bank
         for a in (b.hist, b.fdl, b.outbuf):

@@ -35,7 +35,7 @@ from numba import literal_unroll
 from bowsim_core import config
 from bowsim_core.errors import ParameterError
 from bowsim_core.fftconv import _prime, build_bank
-from bowsim_core.initial import sawtooth_departures
+from bowsim_core.initial import SAWTOOTH, check_initial, start_departures
 from bowsim_core.kernel import (
     BASE_FIELDS,
     CH_DB,
@@ -404,9 +404,10 @@ class _Model:
         filts = list(self.filters.values()) + ([self.probe] if self.probe is not None else [])
         return _diagnostics(self, filts)
 
-    def reset(self, v_b0: float, F0: float) -> None:
-        """§11 start for bow speed v_b0: sawtooth X histories, everything else zero, stick."""
-        _sawtooth_start(self, v_b0, F0)
+    def reset(self, v_b0: float, F0: float, initial: str = SAWTOOTH) -> None:
+        """§11 start for bow speed v_b0 (X histories of ``initial``), everything else zero,
+        stick."""
+        _start(self, v_b0, F0, initial)
 
     def run(self, n0: int, v_b, F, f_drive) -> SignalBlock:
         """Advance by len(v_b) steps from global step n0."""
@@ -468,17 +469,18 @@ def _diagnostics(model, filts, **extra) -> dict:
     return out
 
 
-def _sawtooth_start(model, v_b0: float, F0: float) -> None:
-    """§11 start of a model's convolver bank and carried state for bow speed v_b0: sawtooth
-    X histories (d_B, d_F and e = -d_B), every other channel zero, smoothed controls at their
-    first values, the contact sticking, every mode at rest."""
+def _start(model, v_b0: float, F0: float, initial: str) -> None:
+    """§11 start of a model's convolver bank and carried state for bow speed v_b0: X
+    histories of ``initial`` (d_B, d_F and e = -d_B: the sawtooth, or zero at rest), every
+    other channel zero, smoothed controls at their first values, the contact sticking, every
+    mode at rest."""
     b = model.bank
     b.hist[:] = 0.0
     b.fdl[:] = 0.0
     b.outbuf[:] = 0.0
     nh = b.nh
     n = np.arange(-nh, 0)
-    d_B, d_F = sawtooth_departures(n, model.fs, model.f0, v_b0, model.beta)
+    d_B, d_F = start_departures(initial, n, model.fs, model.f0, v_b0, model.beta)
     idx = n & (nh - 1)
     for ch, val in ((CH_DB, d_B), (CH_DF, d_F), (CH_E, -d_B)):
         ring = b.channel(ch)
@@ -558,8 +560,8 @@ class _MovingRun:
         self.fs = fixed.fs
         self.target = fixed.beta  # the last commanded (raw) beta
 
-    def reset(self, v_b0: float, F0: float) -> None:
-        self.model.reset(v_b0, F0)
+    def reset(self, v_b0: float, F0: float, initial: str) -> None:
+        self.model.reset(v_b0, F0, initial)
 
     def diagnostics(self) -> dict:
         return self.model.diagnostics()
@@ -597,13 +599,15 @@ class Simulator:
         rebuilds the delay lines from the departure histories
         (`bowsim_core.moving.MovingModel.take_over`). The switch happens at the same sample
         however a run is cut into blocks, so streaming equals offline.
+    :param initial: ``"sawtooth"`` (the §11 start) or ``"rest"`` (string, torsion, body,
+        hair and stick all at rest: an attack, `bowsim_core.guettler`).
 
-    The §11 sawtooth start is laid down at the first `step` after construction or `reset`,
-    for the bow speed and force of that step's first sample.
+    The start is laid down at the first `step` after construction or `reset`, for the bow
+    speed and force of that step's first sample.
     """
 
     def __init__(self, params, beta: float, *, moving_beta: bool = False,
-                 _block_override: int | None = None) -> None:
+                 initial: str = SAWTOOTH, _block_override: int | None = None) -> None:
         from bowsim_core.model2 import FullModel, uses_full_model
         from bowsim_core.moving import beta_range
 
@@ -616,10 +620,11 @@ class Simulator:
         self.moving_range = beta_range(params)
         """[beta_min, beta_max) of the moving-bow path (`bowsim_core.moving.beta_range`)."""
         self._moving_always = bool(moving_beta)
+        self.initial = check_initial(initial)
         self.reset()
 
     def reset(self) -> None:
-        """Back to the §11 sawtooth start (laid down at the next step) and step 0, on the
+        """Back to the start of ``initial`` (laid down at the next step) and step 0, on the
         fixed-beta path at the constructor's beta (unless ``moving_beta``)."""
         self.n = 0
         self._started = False
@@ -704,7 +709,7 @@ class Simulator:
         if n == 0:
             return self._model.run(self.n, *args)
         if not self._started:
-            self._model.reset(float(v[0]), float(Fa[0]))
+            self._model.reset(float(v[0]), float(Fa[0]), self.initial)
             self._started = True
         blk = self._model.run(self.n, *args)
         self.n += n
@@ -744,8 +749,9 @@ class Run:
         return scale
 
 
-def simulate(params, duration: float, v_b, F, beta, *, f_drive=None) -> Run:
-    """Offline run from the §11 sawtooth start.
+def simulate(params, duration: float, v_b, F, beta, *, f_drive=None,
+             initial: str = SAWTOOTH) -> Run:
+    """Offline run from the §11 sawtooth start, or from rest.
 
     :param params: `bowsim_core.params.ModelParams`.
     :param duration: run length (s); rounded to whole steps at f_s.
@@ -754,6 +760,7 @@ def simulate(params, duration: float, v_b, F, beta, *, f_drive=None) -> Run:
     :param beta: bow position x_b/L in (0, 0.5): a scalar, or an array at f_s (a varying one
         runs the moving-bow path of spec §4.5 from its first differing sample).
     :param f_drive: optional force at the bow while F = 0 (see `Simulator.step`).
+    :param initial: ``"sawtooth"`` or ``"rest"`` (see `Simulator`).
     :returns: a `Run`.
     """
     if not np.isfinite(duration) or duration < 0:
@@ -761,7 +768,7 @@ def simulate(params, duration: float, v_b, F, beta, *, f_drive=None) -> Run:
     b = np.asarray(beta, dtype=np.float64)
     validate_controls(beta=b)
     beta0 = float(b.flat[0])
-    sim = Simulator(params, beta0)
+    sim = Simulator(params, beta0, initial=initial)
     n = int(round(duration * sim.fs))
     blk = sim.step(n, v_b, F, beta=beta, f_drive=f_drive)
     return Run(params=params, internal=blk, diagnostics=sim.diagnostics)

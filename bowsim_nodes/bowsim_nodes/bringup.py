@@ -124,6 +124,9 @@ def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
            "wait_for": ",".join(["classifier", "gesture", *recorder]),
            "controls_depth": qos.controls_depth(qos.LEAD_S_DEFAULT, CONTROL_RATE_DEFAULT,
                                                 per_message)}
+    initial = gesture_initial(args.gesture)
+    if initial is not None:  # the script's ``initial`` (bowsim_core.gesture)
+        sim["initial"] = initial
     gesture = {"script": args.gesture, "use_sim_time": fast,
                "wait_for": ",".join(["simulator", *recorder])}
     if fast:
@@ -149,18 +152,17 @@ def set_by_bringup(rules: list[str], params: dict[str, dict[str, object]]) -> st
     return ""
 
 
-def check_gesture(script: str) -> None:
+def gesture_initial(script: str) -> str | None:
     """Load the ``--gesture`` file as the gesture node will (its default control rate and
     bad-input policy), so that a missing or malformed file is refused before the simulator's
-    start-up.
+    start-up; returns the script's ``initial`` (None: not given, or no script).
 
     :raises DataFileError: naming the file (and the folders searched) or its bad line.
     """
     from bowsim_core.gesture import CONTROL_RATE_DEFAULT, load_gesture
     from bowsim_nodes.gesture_node import find_config
 
-    if script:
-        load_gesture(find_config(script), CONTROL_RATE_DEFAULT)
+    return load_gesture(find_config(script), CONTROL_RATE_DEFAULT).initial if script else None
 
 
 def events_executor():
@@ -244,17 +246,17 @@ def main(argv: list[str] | None = None) -> int:
     from bowsim_nodes import spin, summary
 
     try:
+        gesture_initial(args.gesture)
+    except ValueError as exc:  # DataFileError: "<file>[:<line>]: what"
+        print(f"bowsim bringup: --gesture {exc}", file=sys.stderr)
+        return 2
+    try:
         clash = set_by_bringup(spin.parameter_rules(ros_args), node_parameters(args))
     except ValueError as exc:
         print(f"bowsim bringup: {exc}", file=sys.stderr)
         return 2
     if clash:
         print(f"bowsim bringup: {clash}", file=sys.stderr)
-        return 2
-    try:
-        check_gesture(args.gesture)
-    except ValueError as exc:  # DataFileError: "<file>[:<line>]: what"
-        print(f"bowsim bringup: --gesture {exc}", file=sys.stderr)
         return 2
     made = factories(args)
     nodes: dict = {}

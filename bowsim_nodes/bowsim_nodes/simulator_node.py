@@ -33,7 +33,8 @@ in the on-set callback by building the new model (the rejection reason names the
 value and the allowed range), then applied in post-set: it restarts the simulation from the
 §11 sawtooth (a new configuration is a new run). A reset (service ``/simulator/reset`` or
 setting the parameter ``reset`` to true) also restarts from the sawtooth at sample 0. Every
-restart begins a new run: a new ``run_id``, published in ``/sim/config``.
+restart begins a new run: a new ``run_id``, published in ``/sim/config``. With ``initial`` =
+``rest`` (read-only) every start and restart is from a string at rest instead of the sawtooth.
 
 Bow position: `bowsim_core.simulator.Simulator.placement` decides per block. When the
 gesture's β moves by more than ``beta_tolerance`` (relative) during a run, the β of every
@@ -82,6 +83,7 @@ from std_srvs.srv import Trigger
 from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.errors import DataFileError, ParameterError, plural
 from bowsim_core.gesture import ControlBuffer, ControlSanitizer
+from bowsim_core.initial import INITIAL_CONDITIONS, SAWTOOTH, check_initial
 from bowsim_core.params import ModelParams
 from bowsim_core.simulator import KEEP, REPLACE, SLIDE, Decimator, Simulator, non_finite_fields
 from bowsim_nodes import descriptors, handshake, messages, qos, spin, summary
@@ -220,6 +222,9 @@ class SimulatorNode(Node):
                      "process's Python thread switch interval (0 keeps Python's)", "s", 0.0,
                      0.1, read_only=True)
         d(self, "reset", False, "set to true to restart from the sawtooth at sample 0")
+        self.initial = check_initial(d(
+            self, "initial", SAWTOOTH, "the string's state at each run's start: the §11 "
+            "sawtooth or at rest (an attack)", choices=INITIAL_CONDITIONS, read_only=True))
         self.print_summary, self.strict = summary.declare(self)
         self.exit_code = 0  # of the process (spin.run), set at destroy_node
         declare_policy(self)
@@ -293,14 +298,14 @@ class SimulatorNode(Node):
     def _simulator(self, beta: float, params: ModelParams | None = None) -> Simulator:
         """A model for bow position ``beta`` (cached per beta for the current parameters)."""
         if params is not None:
-            return Simulator(params, beta=beta)
+            return Simulator(params, beta=beta, initial=self.initial)
         key = round(float(beta), 12)
         if key in self._sims:
             self._sims.move_to_end(key)
             sim = self._sims[key]
             sim.reset()
             return sim
-        sim = Simulator(self.params, beta=key)
+        sim = Simulator(self.params, beta=key, initial=self.initial)
         self._sims[key] = sim
         while len(self._sims) > SIM_CACHE:
             self._sims.popitem(last=False)
