@@ -16,11 +16,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import time
 from pathlib import Path
 
 from bowsim_core.errors import ParameterError
 from bowsim_core.outputs import InputPath, OutputPath, write_text
+from bowsim_core.sweep import add_engine_arguments, engine_options, run_from_cli
 
 DEFAULT_OUT = Path("schelleng_out")
 
@@ -62,20 +62,7 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                         help="base model parameters (the preset sets the feature toggles)")
     parser.add_argument("--out", type=OutputPath,
                         help="output directory (default schelleng_out/<preset>[_fs_off])")
-    parser.add_argument("--workers", type=int,
-                        help="local processes or LocalCluster workers (default: every core; "
-                             "an external --scheduler has its own workers)")
-    engine = parser.add_mutually_exclusive_group()
-    engine.add_argument("--scheduler", metavar="URL",
-                        help="run on an existing Dask scheduler, e.g. tcp://HOST:8786")
-    engine.add_argument("--dask-local", action="store_true",
-                        help="run on a Dask LocalCluster of --workers processes")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue the sweep stored in --out (only missing cells run)")
-    parser.add_argument("--batch", type=int, help="cells per task (default automatic)")
-    parser.add_argument("--max-cells", type=int,
-                        help="stop after this many new cells (resume later)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_engine_arguments(parser)
 
 
 def _config(args, preset: str):
@@ -109,19 +96,9 @@ def _run_one(args, preset: str, out: Path, resume: bool | None):
             smap = load_map(out)
             if cfg.matches(smap.metadata):
                 return smap, 0.0
-    elif not resume and (out / "metadata.json").exists():
-        raise ParameterError("out", str(out), "a folder without a sweep, or --resume",
-                             message=f"out = {str(out)!r} already holds a sweep; continue it "
-                             f"with: {_resume_command(args)} (or choose another --out folder)")
-    t0 = time.perf_counter()
-    try:
-        smap = run_map(cfg, out, workers=args.workers, scheduler=args.scheduler,
-                       dask_local=args.dask_local, resume=resume, batch=args.batch,
-                       max_cells=args.max_cells, progress=not args.no_progress)
-    except KeyboardInterrupt as exc:
-        raise KeyboardInterrupt(f"{str(exc) or 'interrupted'}; continue with: "
-                                f"{_resume_command(args)}") from None
-    return smap, time.perf_counter() - t0
+    return run_from_cli(args, out, resume,
+                        lambda: run_map(cfg, out, resume=resume, **engine_options(args)),
+                        _resume_command(args))
 
 
 def summarize(smap, rigid=None) -> dict:

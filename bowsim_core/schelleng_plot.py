@@ -94,7 +94,9 @@ def _overlays(ax, smap: SchellengMap) -> None:
                 label=f"grid {name} ({fit})")
 
 
-def _save(fig, stem: str | os.PathLike) -> list[Path]:
+def save_figure(fig, stem: str | os.PathLike) -> list[Path]:
+    """Write ``fig`` as ``stem``.png and ``stem``.svg (atomically; SVG without a date) and close
+    it; returns the paths."""
     stem = Path(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
@@ -131,7 +133,7 @@ def plot_map(smap: SchellengMap, stem: str | os.PathLike, *, name: str | None = 
         _overlays(ax, smap)
     _axes(ax, smap, _title(smap, name))
     _legend(ax)
-    return _save(fig, stem)
+    return save_figure(fig, stem)
 
 
 def _legend(ax) -> None:
@@ -169,4 +171,4 @@ def plot_compare(a: SchellengMap, b: SchellengMap, stem: str | os.PathLike, *,
     _axes(ax, b, f"{names[1]} where it differs from {names[0]}: {len(differ)} of "
               f"{la.size} cells")
     _legend(ax)
-    return _save(fig, stem)
+    return save_figure(fig, stem)
