@@ -1,0 +1,217 @@
+"""Attacks from rest and the transient classification (issue 18, docs/guettler.md).
+
+Constructed contact-state sequences check each criterion of `classify_transient`; simulated
+attacks check the rest start (every feature's state at rest), the attack gesture, and the
+two sides of Guettler's wedge (prolonged periods at high force and low acceleration,
+multiple slipping at low force and high acceleration).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.gesture import attack_speed, parse_gesture
+from bowsim_core.guettler import KINDS, N_HELMHOLTZ, classify_transient, slip_episodes
+from bowsim_core.params import ModelParams
+from bowsim_core.schelleng import preset_params
+from bowsim_core.simulator import Simulator, simulate
+from bowsim_core.states import SLIP_BACKWARD, STICK
+
+FS, F0, FC, BETA = 88200.0, 146.8, 13230.0, 0.1
+N0 = FS / F0  # 600.8 samples
+
+
+def states(periods: list[tuple[float, ...]], start: int = 300, tail: float = 0.5) -> np.ndarray:
+    """A contact-state sequence: stick until ``start``, then per period (length in N0, then the
+    slips inside it as (offset, length) pairs in N0), then ``tail`` N0 of stick."""
+    out = [np.full(start, STICK, np.uint8)]
+    for length, *slips in periods:
+        p = np.full(int(round(length * N0)), STICK, np.uint8)
+        for off, dur in zip(slips[::2], slips[1::2], strict=True):
+            p[int(round(off * N0)):int(round((off + dur) * N0))] = SLIP_BACKWARD
+        out.append(p)
+    out.append(np.full(int(round(tail * N0)), STICK, np.uint8))
+    return np.concatenate(out)
+
+
+HELMHOLTZ = (1.0, 0.0, BETA)
+PROLONGED = (1.5, 0.0, BETA)
+DOUBLE = (1.0, 0.0, BETA, 0.45, 0.05)  # a second, short slip within the period
+
+
+def classify(s, **kw):
+    return classify_transient(s, FS, F0, BETA, FC, **kw)
+
+
+def test_helmholtz_from_the_first_slip_is_perfect():
+    tr = classify(states([HELMHOLTZ] * 8, start=300))
+    assert tr.reached and tr.perfect and tr.periods == 0 and tr.kind == "none"
+    assert tr.time_s == pytest.approx(300 / FS) and tr.first_slip_s == tr.time_s
+    assert tr.n_slips == 8
+
+
+@pytest.mark.parametrize(("head", "kind", "periods"), [
+    ([PROLONGED] * 3, "prolonged", 3),
+    ([DOUBLE] * 2, "multiple_slip", 4),  # two slip-onset intervals per nominal period
+    ([PROLONGED, DOUBLE], "both", 3),
+    ([(1.0, 0.0, 0.02)], "aperiodic", 1),  # the right period, a slip of 0.2 beta
+    ([(3.0, 0.0, 2.9)], "multiple_slip", 1),  # slipping for 3 periods is not a long stick
+])
+def test_pre_helmholtz_kinds(head, kind, periods):
+    s = states(head + [HELMHOLTZ] * 6)
+    tr = classify(s)
+    assert tr.reached and not tr.perfect and tr.kind == kind and tr.periods == periods
+    starts, _ = slip_episodes(s)
+    assert tr.time_s == pytest.approx(starts[periods] / FS)
+
+
+def test_fewer_than_n_helmholtz_periods_is_not_reached():
+    s = states([PROLONGED] + [HELMHOLTZ] * (N_HELMHOLTZ - 1) + [PROLONGED] * 2)
+    tr = classify(s)
+    assert not tr.reached and math.isnan(tr.time_s) and tr.periods == -1
+    assert tr.kind == "prolonged"
+    assert classify(s, n_helmholtz=N_HELMHOLTZ - 1).reached
+
+
+def test_a_string_that_never_slips_and_the_merge_rule():
+    assert classify(np.zeros(20000, np.uint8)).kind == "no_slip"
+    s = states([HELMHOLTZ] * 12)
+    one_gap = s.copy()
+    first = int(np.flatnonzero(s != STICK)[0])
+    one_gap[first + 20] = STICK  # a 1-sample stick inside the first slip (§14 step 2: merged)
+    assert classify(one_gap) == classify(s)
+    s[:first + 2000] = STICK  # slips before the bow starts are ignored
+    late = classify(s, bow_start=(first + 2000) / FS)
+    assert late.reached and late.periods == 0
+
+
+@pytest.mark.parametrize(("kw", "field"), [({"beta": 0.6}, "beta"), ({"fs": -1.0}, "fs"),
+                                           ({"bow_start": -1.0}, "bow_start")])
+def test_bad_values_name_the_argument(kw, field):
+    args = {"fs": FS, "f0": F0, "beta": BETA, "f_c": FC} | kw
+    with pytest.raises(ParameterError, match=f"^{field} = "):
+        classify_transient(np.zeros(10, np.uint8), **args)
+
+
+# --- the rest start and the attack gesture ----------------------------------------------------
+def test_attack_segment_and_initial_in_a_gesture_script():
+    track = parse_gesture("start: {force: 0.2, velocity: 0.0, beta: 0.1}\ninitial: rest\n"
+                          "segments:\n  - attack: {duration: 0.1, acceleration: 2.0, "
+                          "velocity: 0.1, force: 0.4}\n", "a.yaml", control_rate=1000.0)
+    assert track.initial == "rest" and len(track) == 100
+    t = np.arange(100) / 1000.0
+    np.testing.assert_array_equal(track.velocity, np.minimum(2.0 * t, 0.1))
+    assert np.all(track.force == 0.4) and np.all(track.beta == 0.1)
+    assert track.velocity[0] == 0.0 and track.velocity[-1] == 0.1
+    np.testing.assert_array_equal(attack_speed(t, 2.0, -0.1), -track.velocity)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("initial: still\n", "bad.yaml:2: gesture.initial = 'still' is not one of sawtooth, rest"),
+    ("segments:\n  - attack: {duration: 0.01, acceleration: 1.0, velocity: 0.1}\n",
+     "bad.yaml:3: segments[0].attack.duration = 0.01 s is shorter than the ramp "
+     "velocity/acceleration = 0.1 s"),
+    ("segments:\n  - attack: {duration: 1, acceleration: 0, velocity: 0.1}\n",
+     "bad.yaml:3: segments[0].attack.acceleration = 0 is outside the allowed range (0, inf) "
+     "m/s^2"),
+])
+def test_bad_attack_scripts_name_the_line(text, message):
+    body = "start: {force: 0.2, velocity: 0.0, beta: 0.1}\n" + text
+    if "segments" not in text:
+        body += "segments:\n  - hold: {duration: 0.1}\n"
+    with pytest.raises(DataFileError) as info:
+        parse_gesture(body, "bad.yaml", control_rate=1000.0)
+    assert str(info.value) == message
+
+
+def test_unknown_initial_condition_is_refused():
+    with pytest.raises(ParameterError, match="^initial = 'still' is not one of sawtooth, rest$"):
+        Simulator(ModelParams(), 0.1, initial="still")
+
+
+def test_rest_start_is_at_rest_for_every_feature():
+    """String, torsion, body, hair and stick at rest: with the bow still on the string
+    nothing moves (M5: modal_2d body, dual polarisation, both hair lines, stick modes)."""
+    blk = simulate(preset_params("M5"), 0.02, 0.0, 0.5, 0.1, initial="rest").internal
+    for name in ("bow_point_velocity", "bridge_force_x", "bridge_force_y", "friction_force",
+                 "contact_velocity", "fluctuating_force", "torsion_velocity"):
+        assert not np.any(getattr(blk, name)), name
+    assert np.all(blk.state == STICK)
+    saw = simulate(preset_params("M5"), 0.02, 0.05, 0.0, 0.1).internal
+    assert np.any(saw.bridge_force_x)  # the sawtooth (of v_b = 0.05 m/s) rings
+
+
+def _attack(a: float, F: float, T: float = 0.25, preset: str = "M1"):
+    p = preset_params(preset)
+    fs = p.numerics.fs
+    t = np.arange(int(round(T * fs))) / fs
+    blk = simulate(p, T, attack_speed(t, a, 0.05), F, BETA, initial="rest").internal
+    return classify_transient(blk.state, fs, p.string.f0, BETA, p.numerics.f_c), blk
+
+
+def test_attacks_from_rest_show_both_sides_of_the_wedge():
+    """Guettler (2002): too much force for the acceleration gives prolonged periods first, too
+    little gives multiple slipping; the first slip waits until the static friction μ_s F is
+    reached, so it comes later at a higher force and sooner at a higher acceleration."""
+    high, blk = _attack(0.5, 1.5)
+    assert blk.bow_point_velocity[0] == 0.0 and blk.state[0] == STICK
+    assert high.kind in ("prolonged", "both") and high.marks[0] == "P"
+    low, _ = _attack(6.0, 0.05)
+    assert low.kind in ("multiple_slip", "both") and low.marks[0] == "M"
+    first = {(a, F): _attack(a, F, 0.08)[0].first_slip_s for a in (0.5, 6.0) for F in (0.1, 0.6)}
+    assert first[0.5, 0.1] < first[0.5, 0.6] and first[6.0, 0.1] < first[6.0, 0.6]
+    assert first[6.0, 0.1] < first[0.5, 0.1] and first[6.0, 0.6] < first[0.5, 0.6]
+
+
+def test_rest_start_is_deterministic_and_differs_from_the_sawtooth():
+    p = dataclasses.replace(ModelParams(), features=preset_params("M1").features)
+    a = simulate(p, 0.01, 0.05, 0.3, 0.1, initial="rest").internal
+    b = simulate(p, 0.01, 0.05, 0.3, 0.1, initial="rest").internal
+    c = simulate(p, 0.01, 0.05, 0.3, 0.1).internal
+    np.testing.assert_array_equal(a.bridge_force_x, b.bridge_force_x)
+    assert not np.array_equal(a.bridge_force_x, c.bridge_force_x)
+
+
+# --- bowsim guettler ---------------------------------------------------------------------------
+GRID = ["guettler", "--preset", "M1", "--n-a", "3", "--a-range", "2", "6", "--n-force", "3",
+        "--force-range", "0.1", "1", "--duration", "0.15", "--workers", "1", "--no-progress"]
+"""A 3 x 3 diagram (rigid body, 0.15 s runs) run in this process."""
+
+
+def test_guettler_cli_writes_table_figure_and_summary(tmp_path, capsys):
+    from bowsim_core.cli import main as bowsim
+    from bowsim_core.guettler_map import load_diagram
+
+    out = tmp_path / "d"
+    assert bowsim(GRID + ["--out", str(out)]) == 0
+    d = load_diagram(out)
+    assert d.complete and len(d.rows) == 9
+    for name in ("diagram.csv", "metadata.json", "guettler.png", "guettler.svg",
+                 "summary.json", "summary.md"):
+        assert (out / name).is_file(), name
+    assert {r["kind"] for r in d.rows} <= set(KINDS)
+    assert all(r["perfect"] == (r["periods"] == 0) for r in d.rows)
+    assert bowsim(GRID + ["--out", str(out)]) == 2  # holds a sweep: refused, one line
+    assert "already holds a sweep; continue it with: " in capsys.readouterr().err
+    assert bowsim(["guettler", "--compare", str(out), str(out), "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "compare_d.png").is_file()
+    assert "cells whose 'perfect' differs: 0" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("extra", "line"), [
+    (["--beta", "0.7"], "bowsim guettler: error: --beta = 0.7 is outside the allowed range "
+                        "(0, 0.5)"),
+    (["--v-final", "0"], "bowsim guettler: error: --v-final = 0 is outside the allowed range "
+                         "(0, inf) m/s"),
+])
+def test_guettler_cli_bad_values_are_one_line(extra, line, tmp_path, capsys):
+    from bowsim_core.cli import main as bowsim
+
+    assert bowsim(GRID + ["--out", str(tmp_path / "x")] + extra) == 2
+    err = capsys.readouterr().err
+    assert err == line + "\n"
