@@ -31,6 +31,7 @@ from bowsim_core.outputs import OutputError, check_outputs
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "admittance": ("bowsim_core.admittance_cli", "fit body tables to FRFs (6.3), plot |Y|"),
     "compare": ("bowsim_core.compare", "compare a run with a high-speed-video trace or a run"),
+    "guettler": ("bowsim_core.guettler_cli", "Guettler diagrams: attacks from rest, (a, F) grid"),
     "recover": ("bowsim_core.mcap_io", "rewrite a damaged .mcap run keeping every complete chunk"),
     "rrd": ("bowsim_core.viz", "convert a recorded .mcap run to a Rerun .rrd (bowsim layout)"),
     "schelleng": ("bowsim_core.schelleng_cli", "Schelleng-map sweeps, figures, seed maps M1-M5"),
