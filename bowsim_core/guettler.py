@@ -65,17 +65,18 @@ class Transient:
     marks: str
 
 
-def slip_episodes(state) -> tuple[np.ndarray, np.ndarray]:
+def slip_episodes(state, min_slip: int = classifier.MIN_SLIP) -> tuple[np.ndarray, np.ndarray]:
     """Slip episodes of a contact-state array (§14 step 2): maximal runs of non-stick samples,
     merged across stick gaps shorter than ``classifier.MERGE_GAP`` samples, then runs shorter
-    than ``classifier.MIN_SLIP`` dropped. Returns (first sample, end sample (exclusive))."""
+    than ``min_slip`` samples (§14: ``classifier.MIN_SLIP``) dropped. Returns (first sample,
+    end sample (exclusive))."""
     slip = np.asarray(state) != STICK
     edges = np.diff(np.concatenate(([0], slip.astype(np.int8), [0])))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     if starts.size:
         keep = np.concatenate(([True], starts[1:] - ends[:-1] >= classifier.MERGE_GAP))
         starts, ends = starts[keep], np.concatenate((ends[:-1][keep[1:]], ends[-1:]))
-    long = ends - starts >= classifier.MIN_SLIP
+    long = ends - starts >= min_slip
     return starts[long], ends[long]
 
 
@@ -118,7 +119,8 @@ def _kind(marks: str) -> str:
 
 
 def classify_transient(state, fs: float, f0: float, beta: float, f_c: float, *,
-                       bow_start: float = 0.0, n_helmholtz: int = N_HELMHOLTZ) -> Transient:
+                       bow_start: float = 0.0, n_helmholtz: int = N_HELMHOLTZ,
+                       min_slip: int = classifier.MIN_SLIP) -> Transient:
     """Classify the attack transient of a run (module docstring, docs/guettler.md).
 
     :param state: contact state per sample (uint8, `bowsim_core.states`), from t = 0.
@@ -126,6 +128,8 @@ def classify_transient(state, fs: float, f0: float, beta: float, f_c: float, *,
     :param beta: bow position (fraction of L); :param f_c: the model's low-pass cutoff [Hz].
     :param bow_start: when the bow starts moving [s] (slips before it are ignored).
     :param n_helmholtz: consecutive Helmholtz periods that end the transient.
+    :param min_slip: shortest slip episode counted [samples] (§14 step 2; docs/guettler.md
+        shows what a larger one changes).
     :raises ParameterError: a value outside its range.
     """
     for name, value, ok, allowed in (
@@ -134,13 +138,14 @@ def classify_transient(state, fs: float, f0: float, beta: float, f_c: float, *,
             ("bow_start", bow_start, bow_start >= 0, "[0, inf) s")):
         if not (math.isfinite(value) and ok):
             raise ParameterError(name, value, allowed)
-    if int(n_helmholtz) != n_helmholtz or n_helmholtz < 1:
-        raise ParameterError("n_helmholtz", n_helmholtz, "integers >= 1")
+    for name, value in (("n_helmholtz", n_helmholtz), ("min_slip", min_slip)):
+        if int(value) != value or value < 1:
+            raise ParameterError(name, value, "integers >= 1")
     s = np.asarray(state)
     if s.ndim != 1:
         raise ParameterError("state", f"shape {s.shape}", "a 1-D array")
     n0 = int(math.ceil(bow_start * fs))
-    starts, ends = slip_episodes(s[n0:])
+    starts, ends = slip_episodes(s[n0:], int(min_slip))
     marks = period_marks(starts, ends, s.size - n0, fs / f0, beta, f0 / f_c)
     first = float(starts[0]) / fs if starts.size else math.nan
     i = marks.find(HELMHOLTZ * int(n_helmholtz))

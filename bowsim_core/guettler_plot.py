@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -39,6 +40,19 @@ def _edges(x: np.ndarray) -> np.ndarray:
         return np.array([x[0] / 1.2, x[0] * 1.2])
     m = np.sqrt(x[1:] * x[:-1])
     return np.concatenate(([x[0] ** 2 / m[0]], m, [x[-1] ** 2 / m[-1]]))
+
+
+def _log_axes(ax, d: GuettlerDiagram) -> None:
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(_edges(d.accels)[[0, -1]])
+    ax.set_ylim(_edges(d.forces)[[0, -1]])
+    for axis, lim, ticks in ((ax.xaxis, d.accels, (0.2, 0.5, 1, 2, 5, 10)),
+                             (ax.yaxis, d.forces, (0.05, 0.1, 0.2, 0.5, 1, 2))):
+        axis.set_ticks([v for v in ticks if lim[0] <= v <= lim[-1]],
+                       [f"{v:g}" for v in ticks if lim[0] <= v <= lim[-1]])
+        axis.set_minor_locator(matplotlib.ticker.NullLocator())
+    ax.set_xlabel("bow acceleration a [m/s²]")
 
 
 def _title(d: GuettlerDiagram, name: str | None) -> str:
@@ -69,11 +83,7 @@ def _time_panel(ax, d: GuettlerDiagram, title: str):
         if fit.n >= 1 and math.isfinite(fit.k):
             ax.plot(a_line, fit.k * a_line, "w" if name == "upper" else "k", ls=style, lw=1,
                     label=f"{name} edge F = {fit.k:.3g}·a (n = {fit.n})")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlim(_edges(d.accels)[[0, -1]])
-    ax.set_ylim(_edges(d.forces)[[0, -1]])
-    ax.set_xlabel("bow acceleration a [m/s²]")
+    _log_axes(ax, d)
     ax.set_ylabel("bow force F [N]")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7, loc="lower right", framealpha=0.6)
@@ -89,9 +99,7 @@ def _kind_panel(ax, d: GuettlerDiagram) -> None:
     for k, (kind, c) in enumerate(zip(KINDS, KIND_COLOURS, strict=True)):
         n = int(np.sum(codes == k))
         ax.scatter([], [], marker="s", c=c, edgecolors="k", label=f"{kind} ({n})")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("bow acceleration a [m/s²]")
+    _log_axes(ax, d)
     ax.set_title("kind of pre-Helmholtz transient", fontsize=9)
     ax.legend(fontsize=7, loc="lower right", framealpha=0.8)
 

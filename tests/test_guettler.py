@@ -90,6 +90,14 @@ def test_a_string_that_never_slips_and_the_merge_rule():
     assert late.reached and late.periods == 0
 
 
+def test_min_slip_drops_short_slips():
+    s = states([HELMHOLTZ] * 8)
+    starts, _ = slip_episodes(s)
+    s[starts[1] - 200:starts[1] - 195] = SLIP_BACKWARD  # a 5-sample slip in the second stick
+    assert classify(s).periods == 2 and classify(s).kind == "multiple_slip"
+    assert classify(s, min_slip=6) == classify(states([HELMHOLTZ] * 8))
+
+
 @pytest.mark.parametrize(("kw", "field"), [({"beta": 0.6}, "beta"), ({"fs": -1.0}, "fs"),
                                            ({"bow_start": -1.0}, "bow_start")])
 def test_bad_values_name_the_argument(kw, field):
