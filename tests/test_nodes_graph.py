@@ -234,6 +234,27 @@ def test_bad_startup_config_fails_fast(ros_context):
         SimulatorNode(context=ros_context, parameter_overrides=p(**{"friction.mu_d": 0.95}))
 
 
+def test_initial_rest_from_the_parameter_and_a_gesture_script(ros_context, tmp_path):
+    """``initial`` = rest: every run of the node starts from a string at rest (issue 18); a
+    script's ``initial:`` reaches the simulator through the bringup; a bad value is refused."""
+    sim = SimulatorNode(context=ros_context, parameter_overrides=p(initial="rest"))
+    try:
+        assert sim.sim.initial == "rest"
+        sim.sim.reset()
+        assert not np.any(sim.sim.step(200, v_b=0.0, F=0.5).bridge_force_x)
+    finally:
+        sim.destroy_node()
+    with pytest.raises(ValueError, match="^initial = 'still' is not one of sawtooth, rest$"):
+        SimulatorNode(context=ros_context, parameter_overrides=p(initial="still"))
+    script = tmp_path / "attack.yaml"
+    script.write_text("start: {force: 0.5, velocity: 0.0, beta: 0.1}\ninitial: rest\n"
+                      "segments:\n  - attack: {duration: 0.1, acceleration: 2, velocity: 0.1}\n")
+    args = bringup.build_parser().parse_args(["--gesture", str(script)])
+    assert bringup.node_parameters(args)["simulator"]["initial"] == "rest"
+    args = bringup.build_parser().parse_args(["--gesture", "crescendo_wedge.yaml"])
+    assert "initial" not in bringup.node_parameters(args)["simulator"]
+
+
 def test_gesture_script_parameter_refuses_bad_file_with_line(executor, ros_context, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("start: {force: 0.5, velocity: 0.05, beta: 0.1}\nsegments:\n"
