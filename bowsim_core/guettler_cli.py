@@ -30,8 +30,11 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                         help="feature set (as bowsim schelleng; default M2, the default "
                              "modal_1d body): " + "; ".join(f"{k}: {v[0]}"
                                                            for k, v in PRESETS.items()))
-    parser.add_argument("--compare", nargs=2, metavar=("DIR_A", "DIR_B"),
-                        help="side-by-side plot and summary of two stored diagrams")
+    what = parser.add_mutually_exclusive_group()
+    what.add_argument("--compare", nargs=2, metavar=("DIR_A", "DIR_B"),
+                      help="side-by-side plot and summary of two stored diagrams")
+    what.add_argument("--plot", metavar="DIR",
+                      help="re-draw the figure and summary of a stored diagram")
     parser.add_argument("--beta", type=float, default=0.1, help="bow position (default 0.1)")
     parser.add_argument("--n-a", type=int, default=20, help="accelerations (default 20)")
     parser.add_argument("--a-range", type=float, nargs=2, default=(0.2, 6.0),
@@ -76,16 +79,26 @@ def summarize(d) -> dict:
 
     t = d.grid("time_s")
     kinds = [r["kind"] for r in d.rows]
+    reached = t[np.isfinite(t)]
     return {"config": {k: d.metadata["config"][k] for k in ("preset", "beta", "v_final",
                                                            "duration")},
             "n_cells": len(d.rows), "perfect": int(d.perfect.sum()),
             "reached": int(np.sum(d.grid("reached") == 1)),
             **{f"within_{1e3 * s:.0f}ms": int(np.sum(t <= s)) for s in ACCEPT_S},
             "kinds": {k: kinds.count(k) for k in KINDS if kinds.count(k)},
+            "time_ms_min": _num(1e3 * reached.min()) if reached.size else None,
+            "time_ms_median": _num(1e3 * np.median(reached)) if reached.size else None,
+            "settled": {g: [r["regime"] for r in d.rows].count(g)
+                        for g in sorted({r["regime"] for r in d.rows})},
             "perfect_per_a": [int(n) for n in d.perfect.sum(axis=1)],
-            "wedge": {name: {"k_through_origin_Ns2_per_m": _num(f.k), "rms_N": _num(f.rms),
-                             "k_free": _num(f.k_free), "intercept_N": _num(f.c), "n": f.n}
-                      for name, f in d.wedge().items()}}
+            "wedge": {name: _fit(f) for name, f in (d.wedge() | {
+                "prolonged": d.prolonged_edge()}).items()}}
+
+
+def _fit(f) -> dict:
+    return {"k_through_origin_Ns2_per_m": _num(f.k), "rms_N": _num(f.rms),
+            "k_free": _num(f.k_free), "intercept_N": _num(f.c), "power": _num(f.power),
+            "n": f.n}
 
 
 def _markdown(s: dict, name: str) -> str:
@@ -95,8 +108,8 @@ def _markdown(s: dict, name: str) -> str:
         f = w[e]
         if not f["n"]:
             return f"{e} edge: none"
-        free = (f", free fit F = {f['k_free']:.3g}·a {f['intercept_N']:+.3g} N"
-                if f["k_free"] is not None else "")
+        free = (f"; free fit F = {f['k_free']:.3g}·a {f['intercept_N']:+.3g} N; power law "
+                f"F ∝ a^{f['power']:.2f}" if f["k_free"] is not None else "")
         return (f"{e} edge: F = {f['k_through_origin_Ns2_per_m']:.3g}·a (RMS "
                 f"{f['rms_N']:.3g} N, {f['n']} columns){free}")
 
@@ -106,7 +119,17 @@ def _markdown(s: dict, name: str) -> str:
         f"* cells {s['n_cells']}; perfect {s['perfect']}; Helmholtz reached {s['reached']}; "
         f"within 50 ms {s['within_50ms']}, within 90 ms {s['within_90ms']}",
         "* kinds: " + ", ".join(f"{k} {v}" for k, v in s["kinds"].items()),
-        f"* {fit('lower')}", f"* {fit('upper')}", ""])
+        f"* time to Helmholtz motion where reached: min {_ms(s['time_ms_min'])}, median "
+        f"{_ms(s['time_ms_median'])}",
+        "* settled (§14, after the slowest attack): "
+        + ", ".join(f"{k} {v}" for k, v in s["settled"].items()),
+        f"* perfect attacks, {fit('lower')}", f"* perfect attacks, {fit('upper')}",
+        f"* onset of prolonged periods (smallest F per a with kind prolonged or both), "
+        f"{fit('prolonged')}", ""])
+
+
+def _ms(x: float | None) -> str:
+    return "—" if x is None else f"{x:.0f} ms"
 
 
 def _report(d, out: Path, name: str, wall: float | None = None) -> None:
@@ -126,6 +149,10 @@ def run(args) -> int:
     from bowsim_core.guettler_map import load_diagram, run_diagram
     from bowsim_core.guettler_plot import plot_compare
 
+    if args.plot:
+        d = load_diagram(args.plot)
+        _report(d, Path(args.plot), d.metadata["config"]["preset"] or Path(args.plot).name)
+        return 0
     if args.compare:
         a, b = (load_diagram(p) for p in args.compare)
         names = tuple(Path(p).name for p in args.compare)

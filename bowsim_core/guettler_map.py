@@ -152,13 +152,15 @@ def run_cells(cfg: GuettlerConfig, cells: Sequence[tuple[int, int]]) -> list[dic
 
 @dataclasses.dataclass(frozen=True)
 class EdgeFit:
-    """A wedge edge F_edge(a): ``k`` [N s²/m] of F = k·a through the origin and its RMS
-    residual [N]; ``k_free`` and ``c`` [N] of the free line F = k_free·a + c; ``n`` points."""
+    """An edge F_edge(a): ``k`` [N s²/m] of F = k·a through the origin and its RMS residual
+    [N]; ``k_free`` and ``c`` [N] of the free line F = k_free·a + c; ``power`` p of the
+    power law F = C·a^p (1 for a line through the origin); ``n`` points."""
 
     k: float
     rms: float
     k_free: float
     c: float
+    power: float
     n: int
 
 
@@ -166,11 +168,14 @@ def fit_edge(a: np.ndarray, F: np.ndarray) -> EdgeFit:
     """Least-squares lines through (a, F) points: through the origin, and free (n >= 2)."""
     a, F = np.asarray(a, float), np.asarray(F, float)
     if a.size == 0:
-        return EdgeFit(math.nan, math.nan, math.nan, math.nan, 0)
+        return EdgeFit(math.nan, math.nan, math.nan, math.nan, math.nan, 0)
     k = float(a @ F / (a @ a))
     rms = float(np.sqrt(np.mean((F - k * a) ** 2)))
-    k_free, c = (np.polyfit(a, F, 1) if np.unique(a).size >= 2 else (math.nan, math.nan))
-    return EdgeFit(k, rms, float(k_free), float(c), int(a.size))
+    if np.unique(a).size < 2:
+        return EdgeFit(k, rms, math.nan, math.nan, math.nan, int(a.size))
+    k_free, c = np.polyfit(a, F, 1)
+    power = np.polyfit(np.log(a), np.log(F), 1)[0]
+    return EdgeFit(k, rms, float(k_free), float(c), float(power), int(a.size))
 
 
 @dataclasses.dataclass
@@ -198,22 +203,30 @@ class GuettlerDiagram:
         """(n_a, n_F) bools: perfect attacks."""
         return self.grid("perfect") == 1
 
-    def edges(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per acceleration, the smallest and the largest force of a perfect attack [N] (NaN
-        in a column without one)."""
-        p = self.perfect
-        F = np.where(p, self.forces[None, :], np.nan)
+    def _extremes(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per acceleration, the smallest and the largest force of ``cells`` (n_a, n_F) [N],
+        NaN in a column without one."""
+        F = np.where(cells, self.forces[None, :], np.nan)
         lo = np.array([np.nanmin(r) if np.any(np.isfinite(r)) else np.nan for r in F])
         hi = np.array([np.nanmax(r) if np.any(np.isfinite(r)) else np.nan for r in F])
         return lo, hi
 
+    def _fit(self, edge: np.ndarray) -> EdgeFit:
+        ok = np.isfinite(edge)
+        return fit_edge(self.accels[ok], edge[ok])
+
     def wedge(self) -> dict[str, EdgeFit]:
-        """Fits of the lower and upper edges (module docstring)."""
-        out = {}
-        for name, edge in zip(("lower", "upper"), self.edges(), strict=True):
-            ok = np.isfinite(edge)
-            out[name] = fit_edge(self.accels[ok], edge[ok])
-        return out
+        """Fits of the lower and upper edges of the perfect attacks (module docstring)."""
+        lo, hi = self._extremes(self.perfect)
+        return {"lower": self._fit(lo), "upper": self._fit(hi)}
+
+    def prolonged_edge(self) -> EdgeFit:
+        """Fit of the smallest force per acceleration whose transient has prolonged periods
+        (kind prolonged or both): Guettler's upper edge where no wedge of perfect attacks
+        appears."""
+        kind = self.grid("kind_code")
+        cells = np.isin(kind, [guettler.KIND_CODE["prolonged"], guettler.KIND_CODE["both"]])
+        return self._fit(self._extremes(cells)[0])
 
     def write_csv(self, path: str | os.PathLike) -> None:
         TABLE.write(path, self.rows)

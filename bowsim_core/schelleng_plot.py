@@ -99,7 +99,7 @@ def save_figure(fig, stem: str | os.PathLike) -> list[Path]:
     it; returns the paths."""
     stem = Path(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
-    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    paths = [stem.with_name(stem.name + ".png"), stem.with_name(stem.name + ".svg")]
     for p in paths:
         with atomic_output(p) as tmp:
             fig.savefig(tmp, dpi=150, bbox_inches="tight", metadata={"Date": None}

@@ -223,3 +223,26 @@ def test_guettler_cli_bad_values_are_one_line(extra, line, tmp_path, capsys):
     assert bowsim(GRID + ["--out", str(tmp_path / "x")] + extra) == 2
     err = capsys.readouterr().err
     assert err == line + "\n"
+
+
+def test_wedge_edges_of_a_constructed_diagram():
+    """Perfect cells between F = 0.1 a and F = 0.3 a: the fitted edges are those lines."""
+    from bowsim_core.guettler_map import GuettlerDiagram, fit_edge
+
+    accels, forces = np.geomspace(0.5, 5.0, 12), np.geomspace(0.02, 2.0, 60)
+    rows = []
+    for i, a in enumerate(accels):
+        for j, F in enumerate(forces):
+            perfect = 0.1 * a <= F <= 0.3 * a
+            kind = "none" if perfect else "prolonged" if F > 0.3 * a else "multiple_slip"
+            rows.append({"i": i, "j": j, "perfect": int(perfect),
+                         "kind_code": KINDS.index(kind)})
+    d = GuettlerDiagram(accels, forces, rows, {})
+    w = d.wedge()
+    assert w["lower"].k == pytest.approx(0.1, rel=0.05) and w["lower"].n == 12
+    assert w["upper"].k == pytest.approx(0.3, rel=0.05)
+    assert w["lower"].power == pytest.approx(1.0, abs=0.05)
+    assert d.prolonged_edge().k == pytest.approx(0.3, rel=0.1)
+    line = fit_edge(accels, 0.2 * accels + 0.05)
+    assert line.k_free == pytest.approx(0.2) and line.c == pytest.approx(0.05)
+    assert fit_edge(np.array([]), np.array([])).n == 0
