@@ -16,8 +16,13 @@ import json
 import math
 from pathlib import Path
 
-from bowsim_core.outputs import InputPath, OutputPath, write_text
-from bowsim_core.sweep import add_engine_arguments, engine_options, run_from_cli
+from bowsim_core.outputs import OutputPath, write_text
+from bowsim_core.sweep import (
+    add_engine_arguments,
+    add_model_arguments,
+    engine_options,
+    run_from_cli,
+)
 
 DEFAULT_OUT = Path("guettler_out")
 
@@ -46,12 +51,9 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                         help="bow speed after the attack m/s (default 0.1)")
     parser.add_argument("--duration", type=float, default=0.0,
                         help="s per run (default v_final / smallest a + 0.2 s)")
-    parser.add_argument("--forward-slip", choices=("on", "off"), default="on",
-                        help="forward slip toggle (spec §5.4), default on")
-    parser.add_argument("--params", type=InputPath, metavar="YAML",
-                        help="base model parameters (the preset sets the feature toggles)")
     parser.add_argument("--out", type=OutputPath,
                         help="output directory (default guettler_out/<preset>_b<beta>)")
+    add_model_arguments(parser)
     add_engine_arguments(parser)
 
 

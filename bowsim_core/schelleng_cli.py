@@ -19,8 +19,13 @@ import math
 from pathlib import Path
 
 from bowsim_core.errors import ParameterError
-from bowsim_core.outputs import InputPath, OutputPath, write_text
-from bowsim_core.sweep import add_engine_arguments, engine_options, run_from_cli
+from bowsim_core.outputs import OutputPath, write_text
+from bowsim_core.sweep import (
+    add_engine_arguments,
+    add_model_arguments,
+    engine_options,
+    run_from_cli,
+)
 
 DEFAULT_OUT = Path("schelleng_out")
 
@@ -50,18 +55,15 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     what.add_argument("--compare", nargs=2, metavar=("DIR_A", "DIR_B"),
                       help="side-by-side and difference plot of two stored maps")
     what.add_argument("--plot", metavar="DIR", help="re-draw the figure of a stored map")
-    parser.add_argument("--forward-slip", choices=("on", "off"), default="on",
-                        help="forward slip toggle (spec §5.4), default on")
     parser.add_argument("--n-beta", type=int, default=20, help="β values (default 20)")
     parser.add_argument("--n-force", type=int, default=20, help="force values (default 20)")
     parser.add_argument("--duration", type=float, default=1.0, help="s per run (default 1.0)")
     parser.add_argument("--v-b", type=float, default=0.05, help="bow speed m/s (default 0.05)")
     parser.add_argument("--check-halves", action="store_true",
                         help="classifier stationarity check (two halves must agree)")
-    parser.add_argument("--params", type=InputPath, metavar="YAML",
-                        help="base model parameters (the preset sets the feature toggles)")
     parser.add_argument("--out", type=OutputPath,
                         help="output directory (default schelleng_out/<preset>[_fs_off])")
+    add_model_arguments(parser)
     add_engine_arguments(parser)
 
 

@@ -384,6 +384,16 @@ def load_stored(out_dir: str | os.PathLike, table: Table, final: str, what: str,
 
 
 # --- command line -------------------------------------------------------------------------
+def add_model_arguments(parser: argparse.ArgumentParser) -> None:
+    """The model options shared by the sweep subcommands (a preset sets the feature toggles)."""
+    from bowsim_core.outputs import InputPath
+
+    parser.add_argument("--forward-slip", choices=("on", "off"), default="on",
+                        help="forward slip toggle (spec §5.4), default on")
+    parser.add_argument("--params", type=InputPath, metavar="YAML",
+                        help="base model parameters (the preset sets the feature toggles)")
+
+
 def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
     """The engine, resume and progress options shared by the sweep subcommands."""
     parser.add_argument("--workers", type=int,
