@@ -169,7 +169,7 @@ def run(args) -> int:
     cfg = _config(args)
     out = Path(args.out) if args.out else DEFAULT_OUT / f"{args.preset}_b{args.beta:g}"
     resume_command = args.command_line + ("" if args.resume else " --resume")
-    d, wall = run_from_cli(args, out, args.resume,
+    d, wall = run_from_cli(out, args.resume,
                            lambda: run_diagram(cfg, out, resume=args.resume,
                                                **engine_options(args)), resume_command)
     if not d.complete:

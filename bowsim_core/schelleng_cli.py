@@ -98,7 +98,7 @@ def _run_one(args, preset: str, out: Path, resume: bool | None):
             smap = load_map(out)
             if cfg.matches(smap.metadata):
                 return smap, 0.0
-    return run_from_cli(args, out, resume,
+    return run_from_cli(out, resume,
                         lambda: run_map(cfg, out, resume=resume, **engine_options(args)),
                         _resume_command(args))
 

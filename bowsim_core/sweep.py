@@ -419,8 +419,7 @@ def engine_options(args: argparse.Namespace) -> dict:
             "progress": not args.no_progress}
 
 
-def run_from_cli(args: argparse.Namespace, out: Path, resume: bool, run: Callable[[], object],
-                 resume_command: str):
+def run_from_cli(out: Path, resume: bool, run: Callable[[], object], resume_command: str):
     """``run()`` (a sweep into ``out``) for a subcommand: refuse an ``out`` that holds a sweep
     without ``resume``, and say how to continue after Ctrl-C. Returns (result, wall s)."""
     if not resume and (out / "metadata.json").exists():
