@@ -16,11 +16,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import time
 from pathlib import Path
 
 from bowsim_core.errors import ParameterError
-from bowsim_core.outputs import InputPath, OutputPath, write_text
+from bowsim_core.outputs import OutputPath, write_text
+from bowsim_core.sweep import (
+    add_engine_arguments,
+    add_model_arguments,
+    engine_options,
+    run_from_cli,
+)
 
 DEFAULT_OUT = Path("schelleng_out")
 
@@ -50,32 +55,16 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     what.add_argument("--compare", nargs=2, metavar=("DIR_A", "DIR_B"),
                       help="side-by-side and difference plot of two stored maps")
     what.add_argument("--plot", metavar="DIR", help="re-draw the figure of a stored map")
-    parser.add_argument("--forward-slip", choices=("on", "off"), default="on",
-                        help="forward slip toggle (spec §5.4), default on")
     parser.add_argument("--n-beta", type=int, default=20, help="β values (default 20)")
     parser.add_argument("--n-force", type=int, default=20, help="force values (default 20)")
     parser.add_argument("--duration", type=float, default=1.0, help="s per run (default 1.0)")
     parser.add_argument("--v-b", type=float, default=0.05, help="bow speed m/s (default 0.05)")
     parser.add_argument("--check-halves", action="store_true",
                         help="classifier stationarity check (two halves must agree)")
-    parser.add_argument("--params", type=InputPath, metavar="YAML",
-                        help="base model parameters (the preset sets the feature toggles)")
     parser.add_argument("--out", type=OutputPath,
                         help="output directory (default schelleng_out/<preset>[_fs_off])")
-    parser.add_argument("--workers", type=int,
-                        help="local processes or LocalCluster workers (default: every core; "
-                             "an external --scheduler has its own workers)")
-    engine = parser.add_mutually_exclusive_group()
-    engine.add_argument("--scheduler", metavar="URL",
-                        help="run on an existing Dask scheduler, e.g. tcp://HOST:8786")
-    engine.add_argument("--dask-local", action="store_true",
-                        help="run on a Dask LocalCluster of --workers processes")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue the sweep stored in --out (only missing cells run)")
-    parser.add_argument("--batch", type=int, help="cells per task (default automatic)")
-    parser.add_argument("--max-cells", type=int,
-                        help="stop after this many new cells (resume later)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_model_arguments(parser)
+    add_engine_arguments(parser)
 
 
 def _config(args, preset: str):
@@ -109,19 +98,9 @@ def _run_one(args, preset: str, out: Path, resume: bool | None):
             smap = load_map(out)
             if cfg.matches(smap.metadata):
                 return smap, 0.0
-    elif not resume and (out / "metadata.json").exists():
-        raise ParameterError("out", str(out), "a folder without a sweep, or --resume",
-                             message=f"out = {str(out)!r} already holds a sweep; continue it "
-                             f"with: {_resume_command(args)} (or choose another --out folder)")
-    t0 = time.perf_counter()
-    try:
-        smap = run_map(cfg, out, workers=args.workers, scheduler=args.scheduler,
-                       dask_local=args.dask_local, resume=resume, batch=args.batch,
-                       max_cells=args.max_cells, progress=not args.no_progress)
-    except KeyboardInterrupt as exc:
-        raise KeyboardInterrupt(f"{str(exc) or 'interrupted'}; continue with: "
-                                f"{_resume_command(args)}") from None
-    return smap, time.perf_counter() - t0
+    return run_from_cli(out, resume,
+                        lambda: run_map(cfg, out, resume=resume, **engine_options(args)),
+                        _resume_command(args))
 
 
 def summarize(smap, rigid=None) -> dict:
