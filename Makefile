@@ -7,8 +7,9 @@ STAMP_DEPS  := .venv/.bowsim-deps
 STAMP_BUILD := ros_ws/install/.bowsim-build
 WS_SOURCES  := $(shell find ros_ws/src/bowsim_msgs bowsim_nodes -type f ! -path '*/__pycache__/*' ! -name '*.pyc' 2>/dev/null)
 IN_ENV      := . tools/env.sh &&
+STK_DRIVER  := benchmarks/stk_bowed/build/bowed_driver
 
-.PHONY: help setup test lint demo bench clean
+.PHONY: help setup test lint demo bench stk-peer clean
 
 help:
 	@echo "make demo   - run the end-to-end demo (sets everything up first)"
@@ -36,8 +37,18 @@ test: lint
 demo: setup
 	$(IN_ENV) python tools/demo.py
 
-bench: setup
+bench: setup stk-peer
 	$(IN_ENV) python benchmarks/run.py
 
+# the STK Bowed peer of bench_peer.py; without libstk-dev the stk_* keys are left out
+stk-peer:
+	@if [ -f /usr/include/stk/Bowed.h ]; then $(MAKE) --no-print-directory $(STK_DRIVER); \
+	else echo "make stk-peer: libstk-dev is missing (sudo apt-get install libstk-dev);" \
+	  "bench_peer.py leaves the stk_* keys out"; fi
+
+$(STK_DRIVER): benchmarks/stk_bowed/driver.cpp
+	mkdir -p $(@D)
+	g++ -O2 -std=c++17 -Wall -o $@ $< -lstk
+
 clean:
-	rm -rf ros_ws/build ros_ws/install ros_ws/log
+	rm -rf ros_ws/build ros_ws/install ros_ws/log benchmarks/stk_bowed/build
