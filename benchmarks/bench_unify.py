@@ -30,6 +30,8 @@ import os
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -97,25 +99,47 @@ for line in sys.stdin:
 
 
 class Child:
-    """A child process of one source tree that times runs on request."""
+    """A child process of one source tree that answers one JSON line per request line.
 
-    def __init__(self, tree: Path) -> None:
+    :param tree: the source tree (its ``bowsim_core`` is imported).
+    :param code: the child's program (``CHILD`` by default: timings of this script).
+    """
+
+    def __init__(self, tree: Path, code: str = CHILD) -> None:
         env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1",
                    OMP_NUM_THREADS="1")
-        self.proc = subprocess.Popen([sys.executable, "-c", CHILD], cwd=tree, env=env,
+        self.proc = subprocess.Popen([sys.executable, "-c", code], cwd=tree, env=env,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
 
-    def time(self, kind: str, path: str) -> dict:
-        self.proc.stdin.write(f"{kind} {path} {SIM_S} {BLOCK}\n")
+    def ask(self, request: str) -> dict:
+        self.proc.stdin.write(request + "\n")
         self.proc.stdin.flush()
         line = self.proc.stdout.readline()
         if not line:
-            raise RuntimeError(f"benchmark child failed on {kind} {path}")
+            raise RuntimeError(f"benchmark child failed on {request!r}")
         return json.loads(line)
+
+    def time(self, kind: str, path: str) -> dict:
+        return self.ask(f"{kind} {path} {SIM_S} {BLOCK}")
 
     def close(self) -> None:
         self.proc.stdin.close()
         self.proc.wait()
+
+
+@contextmanager
+def checkout(commit: str) -> Iterator[Path]:
+    """A temporary `git worktree` of ``commit`` (removed afterwards): the previous code of an
+    A/B comparison, so that no copy of it stays in this tree."""
+    with tempfile.TemporaryDirectory(prefix="bowsim-ab-") as tmp:
+        tree = Path(tmp) / "old"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q",
+                        str(tree), commit], check=True)
+        try:
+            yield tree
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
+                            str(tree)], check=False)
 
 
 def _median(xs: list[float]) -> float:
@@ -125,36 +149,29 @@ def _median(xs: list[float]) -> float:
 
 def main() -> int:
     figures: dict[str, float] = {"unify_load_avg_1min": round(os.getloadavg()[0], 2)}
-    with tempfile.TemporaryDirectory(prefix="bowsim-unify-") as tmp:
-        old_tree = Path(tmp) / "old"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q",
-                        str(old_tree), UNIFY_BASE], check=True)
-        try:
-            new, old = Child(ROOT), Child(old_tree)
-            ratios: dict[str, list[float]] = {}
+    with checkout(UNIFY_BASE) as old_tree:
+        new, old = Child(ROOT), Child(old_tree)
+        ratios: dict[str, list[float]] = {}
+        for kind in ("base", "full"):
+            old.time(kind, "fixed")  # first use: compile / load, designs
+            new.time(kind, "fixed")
+            new.time(kind, "moving")
+            figures[f"moving_design_share_cold_{kind}"] = round(
+                new.time(kind, "sweep")["design_share"], 3)
+        for _ in range(ROUNDS):
             for kind in ("base", "full"):
-                old.time(kind, "fixed")  # first use: compile / load, designs
-                new.time(kind, "fixed")
-                new.time(kind, "moving")
-                figures[f"moving_design_share_cold_{kind}"] = round(
-                    new.time(kind, "sweep")["design_share"], 3)
-            for _ in range(ROUNDS):
-                for kind in ("base", "full"):
-                    t_old = old.time(kind, "fixed")["ns"]
-                    t_new = new.time(kind, "fixed")["ns"]
-                    t_mov = new.time(kind, "moving")["ns"]
-                    sweep = new.time(kind, "sweep")
-                    for key, val in ((f"{kind}_unify_ratio", t_old / t_new),
-                                     (f"moving_fraction_{kind}", t_new / t_mov),
-                                     (f"moving_sweep_fraction_{kind}", t_new / sweep["ns"]),
-                                     (f"moving_design_share_{kind}", sweep["design_share"]),
-                                     (f"{kind}_ns_per_sample", t_new)):
-                        ratios.setdefault(key, []).append(val)
-            new.close()
-            old.close()
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
-                            str(old_tree)], check=False)
+                t_old = old.time(kind, "fixed")["ns"]
+                t_new = new.time(kind, "fixed")["ns"]
+                t_mov = new.time(kind, "moving")["ns"]
+                sweep = new.time(kind, "sweep")
+                for key, val in ((f"{kind}_unify_ratio", t_old / t_new),
+                                 (f"moving_fraction_{kind}", t_new / t_mov),
+                                 (f"moving_sweep_fraction_{kind}", t_new / sweep["ns"]),
+                                 (f"moving_design_share_{kind}", sweep["design_share"]),
+                                 (f"{kind}_ns_per_sample", t_new)):
+                    ratios.setdefault(key, []).append(val)
+        new.close()
+        old.close()
     for key, vals in ratios.items():
         figures[key] = round(_median(vals), 3)
         if "ratio" in key or "fraction" in key:

@@ -94,17 +94,15 @@ R_XB = 0  # a_B^X = r_B * d_B (rigid) or p_B * e (modal)
 R_XF = 1  # a_F^X = r_F * d_F
 R_TB = 2  # b_B = r_tB * t_B
 R_TF = 3  # b_F = r_tF * t_F
-R_PROBE = 4  # probe: the bow departure toward the probe over 2|x_p - x_b| (feed-forward)
-R_YB = 5  # a_B^Y = r_B * d_B^Y (rigid) or p_B * e_Y (modal)
-R_YF = 6  # a_F^Y = r_F * d_F^Y
-R_PROBE_Y = 7  # Y probe, same filter as R_PROBE on the Y departures
-R_CFR = 8  # c_fr: frog round trip of c_fr^out
-R_CTIP = 9  # c_tip: tip round trip of c_tip^out (rigid tip) or tip -> contact leg of u_T^out
-R_UFR = 10  # u_fr: frog round trip of u_fr^out
-R_UTIP = 11  # u_tip: tip round trip of u_tip^out (rigid tip) or tip -> contact leg of u_L^out
-R_TIP_T = 12  # u_T^in at the tip: contact -> tip leg of c_tip^out (stick modes)
-R_TIP_L = 13  # u_L^in at the tip: contact -> tip leg of u_tip^out (stick modes)
-N_ROLES = 14
+R_YB = 4  # a_B^Y = r_B * d_B^Y (rigid) or p_B * e_Y (modal)
+R_YF = 5  # a_F^Y = r_F * d_F^Y
+R_CFR = 6  # c_fr: frog round trip of c_fr^out
+R_CTIP = 7  # c_tip: tip round trip of c_tip^out (rigid tip) or tip -> contact leg of u_T^out
+R_UFR = 8  # u_fr: frog round trip of u_fr^out
+R_UTIP = 9  # u_tip: tip round trip of u_tip^out (rigid tip) or tip -> contact leg of u_L^out
+R_TIP_T = 10  # u_T^in at the tip: contact -> tip leg of c_tip^out (stick modes)
+R_TIP_L = 11  # u_L^in at the tip: contact -> tip leg of u_tip^out (stick modes)
+N_ROLES = 12
 
 # --- float parameters pv ----------------------------------------------------------------------
 P_Z0 = 0  # string impedance Z0 (N s/m)
@@ -128,7 +126,8 @@ F_PROBE_SIDE = 3  # probe on the bridge side (0: add a_B) or the finger side (1:
 F_DUAL = 4  # Y string + transverse hair + Eq. (7)-(8)
 F_HAIR_L = 5  # longitudinal hair, Eq. (9')-(10')
 F_STICK = 6  # stick modes at the tip, Eq. (11')
-N_FLAGS = 7
+F_PROBE_FIR = 7  # fixed path: the probe filter runs after the loop (`bowsim_core.probe`)
+N_FLAGS = 8
 
 # --- carried float state cs, int state istate -----------------------------------------------
 S_VB = 0  # smoothed bow speed (m/s)
@@ -297,9 +296,9 @@ def _make_step_loop(core2: bool, moving: bool):
         inv2ZbL = 0.5 / pv[P_ZBL] if hair_l else 0.0
         w_s = Z0 / (Z0 + Zbt)  # Eq. (7) weights
         w_h = Zbt / (Z0 + Zbt)
-        c_xb, c_xf, c_tb, c_tf, c_p = (roles[R_XB], roles[R_XF], roles[R_TB], roles[R_TF],
-                                       roles[R_PROBE])
-        c_yb, c_yf, c_py = roles[R_YB], roles[R_YF], roles[R_PROBE_Y]
+        c_xb, c_xf, c_tb, c_tf = roles[R_XB], roles[R_XF], roles[R_TB], roles[R_TF]
+        c_yb, c_yf = roles[R_YB], roles[R_YF]
+        probe_fir = not moving and flags[F_PROBE_FIR] != 0
         c_cfr, c_ctip, c_ufr, c_utip = roles[R_CFR], roles[R_CTIP], roles[R_UFR], roles[R_UTIP]
         c_tip_t, c_tip_l = roles[R_TIP_T], roles[R_TIP_L]
         body, body_m, tip, tip_m = junc
@@ -444,27 +443,31 @@ def _make_step_loop(core2: bool, moving: bool):
             v_tr = a_B + a_F + f * inv2Z0
             v_px = v_tr
             v_py = V_match
-            if moving:
+            if probe_fir:  # the probe rows take (arrival, departure toward x_p): the
+                # feed-forward filter and the integral follow per block (`bowsim_core.probe`)
+                v_px = a_F if probe_finger else a_B
+                r_px = d_F if probe_finger else d_B
+                r_py = 0.0
+                if dual:
+                    v_py = a_FY if probe_finger else a_BY
+                    r_py = d_FY if probe_finger else d_BY
+            elif moving:
                 d_p = gp[G_LX] - gp[G_HXF] - gp[G_PROBE]
                 if (gp[G_PROBE] - bt * gp[G_LX] >= config.MOVING_PROBE_MIN_GAP
                         and d_p >= config.MOVING_MIN_LINE_DELAY):
                     v_px = line_velocity(lines, L_XN, n, d_p)
                     if dual:
                         v_py = line_velocity(lines, L_YN, n, d_p)
-            else:
-                if c_p >= 0:
-                    v_px = _arrival(ci, head, outbuf, hist, nh, c_p, n)
-                    v_px += a_F if probe_finger else a_B
-                if dual and c_py >= 0:
-                    v_py = _arrival(ci, head, outbuf, hist, nh, c_py, n)
-                    v_py += a_FY if probe_finger else a_BY
-            y_px += h * v_px
-            y_py += h * v_py
+            if not probe_fir:
+                y_px += h * v_px
+                y_py += h * v_py
+                r_px = y_px
+                r_py = y_py
             # 8. record (§12)
             c = i_out + i
             out[O_VTR, c] = v_tr
             out[O_W, c] = w
-            out[O_PDX, c] = y_px
+            out[O_PDX, c] = r_px
             out[O_PVX, c] = v_px
             out[O_FBX, c] = F_x
             out[O_VBX, c] = V_x
@@ -474,7 +477,7 @@ def _make_step_loop(core2: bool, moving: bool):
             out[O_FNOM, c] = F_s
             out[O_VB, c] = vb_s
             if core2:
-                out[O_PDY, c] = y_py
+                out[O_PDY, c] = r_py
                 out[O_PVY, c] = v_py
                 out[O_FBY, c] = F_y
                 out[O_VBY, c] = V_y

@@ -57,14 +57,16 @@ from bowsim_core.kernel import (
     N_CS,
     N_IS,
     N_ROLES,
+    O_PDX,
+    O_PDY,
+    O_PVX,
+    O_PVY,
     P_ZBL,
     P_ZBT,
     P_ZC,
     P_ZEFF,
     R_CFR,
     R_CTIP,
-    R_PROBE,
-    R_PROBE_Y,
     R_TB,
     R_TF,
     R_TIP_L,
@@ -75,6 +77,8 @@ from bowsim_core.kernel import (
     R_XF,
     R_YB,
     R_YF,
+    S_PROBE_X,
+    S_PROBE_Y,
     Controls,
     Junctions,
     Scalars,
@@ -142,22 +146,19 @@ class FullModel:
         if feat.torsion:
             add(R_TB, CH_TB, fl["torsion_bridge"])
             add(R_TF, CH_TF, fl["torsion_finger"])
-        # the probe filter of the base model (same rule, same delay)
-        self.probe = _Model._probe_filter(self)
-        probe_finger = float(num.probe_position) > self.beta * s.L
-        if self.probe is not None:
-            add(R_PROBE, CH_DF if probe_finger else CH_DB, self.probe)
         if dual:  # §7.1
             add(R_YB, CH_EY if self.modal else CH_DBY, fl["string_bridge"])
             add(R_YF, CH_DFY, fl["string_finger"])
-            if self.probe is not None:
-                add(R_PROBE_Y, CH_DFY if probe_finger else CH_DBY, self.probe)
         self.roles = roles
         self._convs = convs
         self.bank = build_bank([(ch, f.offset, f.kernel) for ch, f in convs], N_CH,
                                block_override)
         Z0, Zt = float(s.Z0), float(s.Z_t)
-        _shared_scalars(self, probe_finger)
+        # the probe filter of the base model (same rule, same delay), on X and Y
+        self.probe = _Model._probe_filter(self)
+        self.probe_finger = float(num.probe_position) > self.beta * s.L
+        probes = ((O_PVX, O_PDX, S_PROBE_X), (O_PVY, O_PDY, S_PROBE_Y))
+        _shared_scalars(self, probes[:1 + int(dual)])
         self.pv[P_ZEFF] = load_line_impedance(Z0, Zt if feat.torsion else None)  # (T1)
         self.pv[P_ZC] = load_line_impedance(Z0, Zt if feat.torsion else None,
                                             hp.Z_bL0 if hair_l else None)  # (L1)
@@ -203,4 +204,6 @@ class FullModel:
         step_loop(True, False)(n0, Controls(v_b, F, f_drive, np.full(n, self.beta)),
                                bank_arrays(self.bank), no_lines(), self.junc, self.scal, out,
                                st, 0)
+        if self.probe_stage is not None:
+            self.probe_stage(out, self.cs)
         return full_block(n0, self.fs, out, st, v_b, F, f"beta = {self.beta}")

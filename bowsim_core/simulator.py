@@ -17,8 +17,9 @@ Conventions of the outputs (see also docs/architecture.md):
   as (departure toward x_p, passed through the one-way filter over 2D of ``design_one_way``:
   delay, one-way constant-Q loss, dispersion and the low-pass) + (the arrival at the bow from
   that side): the wave travelling away from the bow passed x_p D ago, and the wave travelling
-  toward the bow passed x_p D before arriving now. That costs one filter per step, and the
-  bridge lumping does not shift it. Within N_min/2 samples of the bow it reports v_tr. The
+  toward the bow passed x_p D before arriving now. The filter runs per block after the step
+  loop (`bowsim_core.probe`), and the bridge lumping does not shift it. Within N_min/2 samples
+  of the bow it reports v_tr. The
   displacement is its running integral (rectangle rule) from t = 0, i.e. relative to the
   string's position at the start.
 """
@@ -45,6 +46,7 @@ from bowsim_core.kernel import (
     CH_TF,
     F_FORWARD_SLIP,
     F_MODAL,
+    F_PROBE_FIR,
     F_PROBE_SIDE,
     F_TORSION,
     FULL_FIELDS,
@@ -60,6 +62,8 @@ from bowsim_core.kernel import (
     O_FBX,
     O_FFLUC,
     O_FNOM,
+    O_PDX,
+    O_PVX,
     O_VB,
     O_VBEFF,
     O_VC,
@@ -73,12 +77,12 @@ from bowsim_core.kernel import (
     P_ZC,
     P_ZEFF,
     P_ZT,
-    R_PROBE,
     R_TB,
     R_TF,
     R_XB,
     R_XF,
     S_F,
+    S_PROBE_X,
     S_VB,
     Bank,
     Controls,
@@ -89,6 +93,7 @@ from bowsim_core.kernel import (
     step_loop,
 )
 from bowsim_core.params import validate_controls
+from bowsim_core.probe import ProbeStage
 from bowsim_core.reflection import design_one_way, string_filters
 from bowsim_core.states import STICK
 from bowsim_core.warmup import ensure_compiled
@@ -290,9 +295,13 @@ class Decimator:
 
     :param fs: input rate (Hz); fs / out_rate must be a power of 2.
     :param out_rate: output rate (Hz), 44.1 kHz by default.
+    :param fields: the float fields to decimate (`OUT_FIELDS` by default; each field is
+        filtered on its own, so a subset gives those fields bit for bit). `__call__` needs
+        them all; `decimate` takes any subset, the empty one too (the states only).
     """
 
-    def __init__(self, fs: float, out_rate: float = config.OUTPUT_RATE_DEFAULT) -> None:
+    def __init__(self, fs: float, out_rate: float = config.OUTPUT_RATE_DEFAULT,
+                 fields: tuple[str, ...] = OUT_FIELDS) -> None:
         ratio = fs / out_rate
         stages = int(round(np.log2(ratio))) if ratio >= 1 else -1
         if stages < 0 or abs(2.0 ** stages - ratio) > 1e-9 * ratio:
@@ -300,23 +309,37 @@ class Decimator:
                                  "decimation to the output rate needs a power-of-2 ratio")
         self.fs, self.out_rate, self.stages = float(fs), float(out_rate), stages
         self.taps = halfband_taps()
-        self._exact = np.array([name in EXACT_FIELDS for name in OUT_FIELDS], np.uint8)
+        self.fields = tuple(fields)
+        self._exact = np.array([name in EXACT_FIELDS for name in self.fields], np.uint8)
         self.reset()
 
     def reset(self) -> None:
         """Forget the filter history (back to t = 0)."""
-        nt, nf = self.taps.size, len(OUT_FIELDS)
+        nt, nf = self.taps.size, len(self.fields)
         self._tails = [np.zeros((nf, nt - 1)) for _ in range(self.stages)]
         self._stails = [np.full(nt - 1, STICK, np.uint8) for _ in range(self.stages)]
         self._next = [0] * (self.stages + 1)
 
     def __call__(self, block: SignalBlock) -> SignalBlock:
         """Decimate the next block of the run; returns the output-rate SignalBlock."""
+        first, st, x = self.decimate(block)
+        return SignalBlock(first_sample=first, sample_rate=self.out_rate,
+                           state=np.ascontiguousarray(st),
+                           **{name: np.ascontiguousarray(x[r])
+                              for r, name in enumerate(OUT_FIELDS)})
+
+    def decimate(self, block: SignalBlock) -> tuple[int, np.ndarray, np.ndarray]:
+        """Decimate the next block of the run: (first output sample, states, rows of
+        ``fields`` at the output rate)."""
         if block.first_sample != self._next[0]:
             raise ValueError(f"Decimator expects step {self._next[0]}, got block at "
                              f"{block.first_sample}")
-        x = np.empty((len(OUT_FIELDS), len(block)))
-        _stack_rows(tuple(getattr(block, name) for name in OUT_FIELDS), x)
+        x = np.empty((len(self.fields), len(block)))
+        if self.fields == OUT_FIELDS:  # one GIL-free copy (the fast-mode node's path)
+            _stack_rows(tuple(getattr(block, name) for name in OUT_FIELDS), x)
+        else:
+            for r, name in enumerate(self.fields):
+                x[r] = getattr(block, name)
         st = block.state
         first = block.first_sample
         for k in range(self.stages):
@@ -331,10 +354,7 @@ class Decimator:
             x, st = y[:, :m], sy[:m]
             first = (n0 + 1) // 2
         self._next[0] = block.first_sample + len(block)
-        return SignalBlock(first_sample=first, sample_rate=self.out_rate,
-                           state=np.ascontiguousarray(st),
-                           **{name: np.ascontiguousarray(x[r])
-                              for r, name in enumerate(OUT_FIELDS)})
+        return first, st, x
 
 
 # ---------------------------------------------------------------------------------------------
@@ -363,15 +383,12 @@ class _Model:
             specs += [(CH_TB, self.filters["torsion_bridge"]),
                       (CH_TF, self.filters["torsion_finger"])]
             roles[R_TB], roles[R_TF] = 2, 3
-        self.probe = self._probe_filter()
-        probe_finger = float(num.probe_position) > self.beta * s.L
-        if self.probe is not None:
-            roles[R_PROBE] = len(specs)
-            specs.append((CH_DF if probe_finger else CH_DB, self.probe))
         self.roles = roles
         self.bank = build_bank([(ch, f.offset, f.kernel) for ch, f in specs], N_CH_BASE,
                                block_override)
-        _shared_scalars(self, probe_finger)
+        self.probe = self._probe_filter()
+        self.probe_finger = float(num.probe_position) > self.beta * s.L
+        _shared_scalars(self, ((O_PVX, O_PDX, S_PROBE_X),))
         Z0, Zt = float(s.Z0), float(s.Z_t)
         Zeff = 1.0 / (1.0 / Z0 + 1.0 / Zt) if feat.torsion else Z0  # (T1)
         self.pv[P_ZEFF] = self.pv[P_ZC] = Zeff  # (L1) without the longitudinal hair
@@ -401,8 +418,7 @@ class _Model:
 
     def diagnostics(self) -> dict:
         """Per-filter design diagnostics plus the convolver layout (spec §12)."""
-        filts = list(self.filters.values()) + ([self.probe] if self.probe is not None else [])
-        return _diagnostics(self, filts)
+        return _diagnostics(self, list(self.filters.values()))
 
     def reset(self, v_b0: float, F0: float) -> None:
         """§11 start for bow speed v_b0: sawtooth X histories, everything else zero, stick."""
@@ -416,6 +432,8 @@ class _Model:
         beta = np.full(n, self.beta)
         step_loop(False, False)(n0, Controls(v_b, F, f_drive, beta), bank_arrays(self.bank),
                                 no_lines(), self.junc, self.scal, out, st, 0)
+        if self.probe_stage is not None:
+            self.probe_stage(out, self.cs)
         return _signal_block(n0, self.fs, out, st, v_b, F, beta, f"beta = {self.beta}")
 
 
@@ -430,10 +448,13 @@ def bank_arrays(bank) -> Bank:
     return Bank(bank.ci, bank.head, bank.parts, bank.fdl, bank.outbuf, bank.hist, bank.nh)
 
 
-def _shared_scalars(model, probe_finger: bool) -> None:
-    """Create ``model.pv`` and ``model.flags`` and fill the slots every model shares: Z0,
-    Z_t, the friction law, h, the smoothing alpha; torsion, modal bridge, forward slip, probe
-    side. The load-line impedances and the core II slots are the model's."""
+def _shared_scalars(model, probe_rows) -> None:
+    """Create ``model.pv``, ``model.flags`` and ``model.probe_stage`` and fill the slots every
+    model shares: Z0, Z_t, the friction law, h, the smoothing alpha; torsion, modal bridge,
+    forward slip, probe side and filter. ``probe_rows`` are the (velocity row, displacement
+    row, carried slot) of the probes (`bowsim_core.probe.ProbeStage`) of ``model.probe``
+    (None: at the bow, no filter). The load-line impedances and the core II slots are the
+    model's."""
     s, fr, feat = model.params.string, model.params.friction, model.params.features
     model.pv = np.zeros(N_PV)
     model.pv[P_Z0], model.pv[P_ZT] = float(s.Z0), float(s.Z_t)
@@ -444,13 +465,19 @@ def _shared_scalars(model, probe_finger: bool) -> None:
     model.flags[F_TORSION] = int(bool(feat.torsion))
     model.flags[F_MODAL] = int(model.modal)
     model.flags[F_FORWARD_SLIP] = int(bool(feat.forward_slip))
-    model.flags[F_PROBE_SIDE] = int(probe_finger)
+    model.flags[F_PROBE_SIDE] = int(model.probe_finger)
+    model.flags[F_PROBE_FIR] = int(model.probe is not None)
+    model.probe_stage = (None if model.probe is None else
+                         ProbeStage(model.probe.offset, model.probe.kernel, 1.0 / model.fs,
+                                    probe_rows))
 
 
 def _diagnostics(model, filts, **extra) -> dict:
     """Per-filter design diagnostics plus the convolver layout (spec §12) of a model whose
     convolver c runs ``filts[c]``; a filter run by several convolvers is listed once (the
-    first). ``extra`` items follow the filters."""
+    first), and the probe filter last (`bowsim_core.probe`: all direct, after the step loop,
+    so block 0).
+    ``extra`` items follow the filters."""
     from bowsim_core.fftconv import C_BLOCK, C_HEAD_LEN, C_N_PART
 
     out = {"fs": model.fs, "f_c": float(model.params.numerics.f_c), "beta": model.beta,
@@ -465,6 +492,10 @@ def _diagnostics(model, filts, **extra) -> dict:
                  direct_taps=int(model.bank.ci[c, C_HEAD_LEN]),
                  fft_partitions=int(model.bank.ci[c, C_N_PART]))
         out["filters"][name] = d
+    if model.probe is not None:
+        d = model.probe.diagnostics.as_dict()
+        d.update(block=0, direct_taps=int(model.probe.kernel.size), fft_partitions=0)
+        out["filters"][model.probe.diagnostics.name] = d
     return out
 
 
@@ -485,6 +516,11 @@ def _sawtooth_start(model, v_b0: float, F0: float) -> None:
         ring[idx] = val
         ring[idx + nh] = val
     _prime(b.ci, b.fdl, b.hist, nh)
+    if model.probe_stage is not None:  # X departures toward x_p; Y at rest
+        n = np.arange(-model.probe_stage.history, 0)
+        d_B, d_F = sawtooth_departures(n, model.fs, model.f0, v_b0, model.beta)
+        x = d_F if model.probe_finger else d_B
+        model.probe_stage.reset([x] + [np.zeros(n.size)] * (len(model.probe_stage.rows) - 1))
     model.cs[:] = 0.0
     model.cs[S_VB], model.cs[S_F] = v_b0, F0
     model.istate[I_STATE] = STICK
@@ -713,6 +749,26 @@ class Simulator:
         return blk
 
 
+class _LazyOutput(SignalBlock):
+    """A whole run decimated by `Decimator` (`Run.output`): the states at construction,
+    each float field on its first access (bit for bit what decimating every field gives)."""
+
+    def __init__(self, internal: SignalBlock, out_rate: float) -> None:
+        self._internal, self._out_rate = internal, out_rate
+        first, st, _ = self._decimator(()).decimate(internal)
+        self.first_sample, self.sample_rate, self.state = first, out_rate, st
+
+    def _decimator(self, fields) -> Decimator:
+        return Decimator(self._internal.sample_rate, self._out_rate, fields)
+
+    def __getattr__(self, name: str):  # only for attributes not set yet
+        if name not in OUT_FIELDS:
+            raise AttributeError(name)
+        _, _, x = self._decimator((name,)).decimate(self._internal)
+        setattr(self, name, x[0])
+        return x[0]
+
+
 @dataclass(eq=False)
 class Run:
     """Result of `simulate`: signals at f_s and at the output rate, plus diagnostics."""
@@ -723,9 +779,9 @@ class Run:
 
     @functools.cached_property
     def output(self) -> SignalBlock:
-        """The run decimated to 44.1 kHz (`Decimator`; state by its group-delay rule)."""
-        return Decimator(self.internal.sample_rate,
-                         self.params.numerics.output_rate)(self.internal)
+        """The run decimated to 44.1 kHz (`Decimator`; state by its group-delay rule), each
+        float field decimated when first read."""
+        return _LazyOutput(self.internal, float(self.params.numerics.output_rate))
 
     def write_wav(self, path, normalize: bool = True) -> float:
         """Write the X bridge force at 44.1 kHz as a 32-bit float WAV.

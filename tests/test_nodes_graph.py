@@ -25,6 +25,7 @@ from bowsim_msgs.msg import (  # noqa: E402
     ContactBlock,
     RegimeLabel,
     RunConfig,
+    StringBlock,
 )
 from bowsim_nodes.classifier_node import ClassifierNode  # noqa: E402
 from bowsim_nodes.gesture_node import GestureNode  # noqa: E402
@@ -53,6 +54,7 @@ class Probe(Node):
         super().__init__("probe", **kwargs)
         self.contact: list[ContactBlock] = []
         self.bridge: list[BridgeBlock] = []
+        self.string: list[StringBlock] = []
         self.labels: list[RegimeLabel] = []
         self.changes: list[RegimeLabel] = []
         self.configs: list[RunConfig] = []
@@ -63,6 +65,7 @@ class Probe(Node):
         deep = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(ContactBlock, qos.CONTACT_TOPIC, self.contact.append, deep)
         self.create_subscription(BridgeBlock, qos.BRIDGE_TOPIC, self.bridge.append, deep)
+        self.create_subscription(StringBlock, qos.STRING_TOPIC, self.string.append, deep)
         self.create_subscription(RegimeLabel, qos.REGIME_TOPIC, self.labels.append, deep)
         self.create_subscription(RegimeLabel, qos.REGIME_CHANGE_TOPIC, self.changes.append,
                                  qos.REGIME_CHANGE_QOS)
@@ -126,6 +129,41 @@ def test_mid_wedge_constant_gesture_is_helmholtz(executor, ros_context, spin):
     assert n["probe"].changes and n["probe"].changes[-1].regime_name == "helmholtz"
     assert n["classifier"].counters["gaps"] == 0  # nothing lost in fast mode
     assert n["probe"].configs and n["probe"].configs[-1].body == "rigid"
+
+
+def test_published_blocks_equal_the_streaming_core_and_the_naive_reference(
+        executor, ros_context, spin):
+    """What the node publishes (default controls, 96-sample blocks) is, bit for bit, a
+    streaming `Simulator` + `Decimator` of the same controls, and to 1e-12 the per-sample
+    naive reference (tests/naive.py: direct sums, the probe filter inside the step) decimated:
+    the probe filter after the step loop (`bowsim_core.probe`) changes nothing published."""
+    from bowsim_core.simulator import CONTROL_SMOOTHING_S, OUT_FIELDS, Decimator, SignalBlock
+    from bowsim_core.simulator import Simulator as CoreSimulator
+    from tests.naive import kernel_naive
+
+    n = graph(executor, ros_context, sim={"block_size": 96, "duration_s": 2 * 96 / FS_OUT},
+              classifier=False)
+    sim, probe = n["simulator"], n["probe"]
+    assert spin(executor, lambda: len(probe.string) >= 2 and len(probe.bridge) >= 2, 20.0)
+    got = {name: np.concatenate([messages.view(getattr(m, name)) for m in probe.string[:2]])
+           for name in ("bow_point_velocity", "torsion_velocity", "probe_velocity_x",
+                        "probe_displacement_x")}
+    for src, dst in (("bridge_force_x", "force_x"), ("bridge_velocity_x", "velocity_x")):
+        got[src] = np.concatenate([messages.view(getattr(m, dst)) for m in probe.bridge[:2]])
+    steps = 2 * sim.n_step
+    core, dec = CoreSimulator(sim.params, 0.1), Decimator(sim.fs)
+    stream = SignalBlock.concatenate([dec(core.step(sim.n_step, 0.05, 0.5)) for _ in range(2)])
+    ref = kernel_naive(sim.params, 0.1, np.full(steps, 0.05), np.full(steps, 0.5),
+                       smoothing_s=CONTROL_SMOOTHING_S)
+    zeros = {name: np.zeros(steps) for name in OUT_FIELDS}
+    naive = Decimator(sim.fs, fields=tuple(got)).decimate(SignalBlock(
+        first_sample=0, sample_rate=sim.fs, state=ref["state"],
+        **{**zeros, **{name: ref[name] for name in got}}))[2]
+    for r, (name, x) in enumerate(got.items()):
+        np.testing.assert_array_equal(x, getattr(stream, name), err_msg=name)
+        scale = max(1.0, float(np.max(np.abs(naive[r]))))
+        np.testing.assert_allclose(x, naive[r], rtol=0, atol=1e-12 * scale, err_msg=name)
+    assert np.ptp(got["probe_velocity_x"]) > 0.01  # the probe moves: a live comparison
 
 
 def test_far_above_fmax_is_not_helmholtz(executor, ros_context, spin):

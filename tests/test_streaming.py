@@ -11,7 +11,7 @@ from scipy.io import wavfile
 from bowsim_core import config
 from bowsim_core.errors import ParameterError
 from bowsim_core.params import ModelParams
-from bowsim_core.simulator import Decimator, SignalBlock, Simulator, simulate
+from bowsim_core.simulator import OUT_FIELDS, Decimator, SignalBlock, Simulator, simulate
 
 FS = 88200.0
 
@@ -150,15 +150,30 @@ def test_wav_export(tmp_path):
     assert np.max(np.abs(data)) == pytest.approx(0.99, rel=1e-6)
 
 
+def test_run_output_decimates_a_field_when_it_is_read(tmp_path):
+    """`Run.output` decimates lazily, per field, and `write_wav` only the X bridge force;
+    every field is still bit for bit the whole run through one `Decimator`."""
+    run = simulate(_params(), 0.02, 0.05, 0.5, 0.1)
+    out = run.output
+    assert not set(vars(out)) & set(OUT_FIELDS)  # nothing filtered yet
+    run.write_wav(tmp_path / "bridge.wav")
+    assert set(vars(out)) & set(OUT_FIELDS) == {"bridge_force_x"}
+    _assert_same(out, Decimator(FS)(run.internal))  # reads (so decimates) every field
+    assert set(OUT_FIELDS) <= set(vars(out))
+
+
 def test_diagnostics_name_every_filter():
     d = simulate(_params(), 0.01, 0.05, 0.5, 0.05).diagnostics
     assert set(d["filters"]) == {"string_bridge", "string_finger", "torsion_bridge",
                                  "torsion_finger", "probe"}
     tb = d["filters"]["torsion_bridge"]
     assert tb["short_segment"] and "N_min" in tb["reason"]  # 2 beta L / c_t f_s < 8 here
-    for f in d["filters"].values():
+    for name, f in d["filters"].items():
         assert f["E_nc"] <= 1e-3 and f["max_abs_R"] <= 1.0 + 1e-12
-        assert f["block"] >= 1 and f["direct_taps"] + f["fft_partitions"] >= 1
+        if name == "probe":  # not in the bank: all direct, per block after the step loop
+            assert (f["block"], f["fft_partitions"]) == (0, 0) and f["direct_taps"] >= 1
+        else:
+            assert f["block"] >= 1 and f["direct_taps"] + f["fft_partitions"] >= 1
 
 
 @pytest.mark.parametrize("model", ["base", "core2"])

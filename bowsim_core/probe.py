@@ -1,0 +1,85 @@
+"""The fixed-beta probe output, computed per block after the step loop (spec §12).
+
+The probe velocity is feed-forward and output only (`bowsim_core.simulator` module
+docstring): v_p[n] = a[n] + sum_k P[k] d[n - o - k], the arrival from the probe's side plus
+the departure toward x_p through the one-way filter P over 2|x_p - x_b| (offset o, taps P),
+and the displacement its running integral y += h v_p from t = 0. The step loop records a and
+d in the probe rows (`bowsim_core.kernel.F_PROBE_FIR`); `ProbeStage` turns them into v_p and
+y in place, carrying the last o + len(P) - 1 departures across blocks. Each output is summed
+in the same order whatever the block, so streaming equals offline bit for bit.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from bowsim_core import config
+
+TILE = 256
+"""Outputs per tile of `_probe_fir`: the tile's accumulators stay in L1 across the taps."""
+
+
+# nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
+@numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
+def _probe_fir(rev, tail, v, d, h, y0):
+    """One block of one probe, in place: ``v`` (arrivals a, m/s) becomes v_p and ``d``
+    (departures toward x_p, m/s) the displacement y (m) from ``y0``.
+
+    ``rev`` is P reversed and ``tail`` the last o + len(P) - 1 departures before the block
+    (updated in place): over the departures x extended in front by the tail,
+    v_p[i] = a[i] + sum_j rev[j] x[i + j]. Returns the last y.
+    """
+    t_len = tail.size
+    n = v.size
+    x = np.empty(t_len + n)
+    x[:t_len] = tail
+    x[t_len:] = d
+    acc = np.empty(TILE)
+    y = y0
+    for t0 in range(0, n, TILE):
+        t1 = min(n, t0 + TILE)
+        acc[:t1 - t0] = 0.0
+        for j in range(rev.size):
+            r = rev[j]
+            for m in range(t1 - t0):
+                acc[m] += r * x[t0 + m + j]
+        for m in range(t1 - t0):
+            v[t0 + m] += acc[m]
+            y += h * v[t0 + m]
+            d[t0 + m] = y
+    tail[:] = x[n:]
+    return y
+
+
+class ProbeStage:
+    """The per-block probe filter of one fixed-beta model (module docstring).
+
+    :param offset: first lag o of the one-way filter (samples, >= 1).
+    :param kernel: its taps P (``kernel[k]`` at lag o + k).
+    :param h: time step 1/f_s (s).
+    :param rows: pairs (velocity row, displacement row) of the step loop's output to process
+        (X, and Y with dual polarisation), with their carried displacement slots ``S_*``
+        as a third element.
+    """
+
+    def __init__(self, offset: int, kernel: np.ndarray, h: float, rows) -> None:
+        self.rev = np.ascontiguousarray(np.asarray(kernel, np.float64)[::-1])
+        self.h = float(h)
+        self.rows = tuple(rows)
+        self.history = int(offset) + kernel.size - 1
+        """Departures before a block that its outputs read (o + len(P) - 1)."""
+        self.tails = np.zeros((len(self.rows), self.history))
+
+    def reset(self, histories) -> None:
+        """Back to t = 0: ``histories[r]`` holds the departures of row pair r at steps
+        -history .. -1 (m/s; the §11 start)."""
+        for r, hist in enumerate(histories):
+            self.tails[r] = hist
+
+    def __call__(self, out: np.ndarray, cs: np.ndarray) -> None:
+        """Turn the probe rows of a step-loop block ``out`` into v_p and y (in place),
+        continuing the displacements carried in ``cs``."""
+        for r, (r_v, r_y, s_y) in enumerate(self.rows):
+            cs[s_y] = _probe_fir(self.rev, self.tails[r], out[r_v], out[r_y], self.h,
+                                 cs[s_y])
