@@ -26,11 +26,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench_unify import _median  # noqa: E402
+from bench_unify import summarise  # noqa: E402
 
 STK_DRIVER = ROOT / "benchmarks" / "stk_bowed" / "build" / "bowed_driver"
 SIM_S = 2.0  # simulated seconds per timing
-ROUNDS = 5
+ROUNDS = 7
 V_B, F_NOM, BETA = 0.05, 0.5, 0.1  # bowsim's bowing (m/s, N, x_b/L): Helmholtz motion
 
 
@@ -76,18 +76,14 @@ def main() -> int:
     n = int(SIM_S * fs)
     rounds: dict[str, list[float]] = {}
     for _ in range(ROUNDS):
-        r = {kind: step_ns(sim, n) for kind, sim in sims.items()}
+        r = {f"{kind}_ns_88k": step_ns(sim, n) for kind, sim in sims.items()}
         if has_stk:
-            r["stk"] = stk_ns(fs, f0)
-            r["stk_cost_ratio"] = r["base"] / r["stk"]
-        r["full_over_base"] = r["full"] / r["base"]
+            r["stk_ns_88k"] = stk_ns(fs, f0)
+            r["stk_cost_ratio"] = r["base_ns_88k"] / r["stk_ns_88k"]
+        r["full_over_base"] = r["full_ns_88k"] / r["base_ns_88k"]
         for key, val in r.items():
             rounds.setdefault(key, []).append(val)
-    names = {"stk": "stk_ns_88k", "base": "base_ns_88k", "full": "full_ns_88k"}
-    for key, vals in rounds.items():
-        name = names.get(key, key)
-        figures[name] = round(_median(vals), 3)
-        figures[f"{name}_spread"] = round(max(vals) / min(vals), 3)
+    figures.update(summarise(rounds))
     print(json.dumps(figures))
     return 0
 

@@ -147,6 +147,15 @@ def _median(xs: list[float]) -> float:
     return s[len(s) // 2] if len(s) % 2 else 0.5 * (s[len(s) // 2 - 1] + s[len(s) // 2])
 
 
+def summarise(rounds: dict[str, list[float]]) -> dict[str, float]:
+    """Each figure's median over its rounds, and ``<key>_spread`` = max/min over them."""
+    out = {}
+    for key, vals in rounds.items():
+        out[key] = round(_median(vals), 3)
+        out[f"{key}_spread"] = round(max(vals) / min(vals), 3)
+    return out
+
+
 def main() -> int:
     figures: dict[str, float] = {"unify_load_avg_1min": round(os.getloadavg()[0], 2)}
     with checkout(UNIFY_BASE) as old_tree:

@@ -16,8 +16,36 @@ import numpy as np
 
 from bowsim_core import config
 
-TILE = 256
-"""Outputs per tile of `_probe_fir`: the tile's accumulators stay in L1 across the taps."""
+LANES = 8
+"""Outputs summed side by side by `_probe_fir` (each in its own register, taps in order)."""
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
+def _fir_lanes(rev, x, acc):
+    """acc[i] = sum_j rev[j] x[i + j], `LANES` outputs at a time (acc.size a multiple of
+    it): each output in its own register, its taps summed in order."""
+    i = 0
+    while i + LANES <= acc.size:
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+        for j in range(rev.size):
+            r = rev[j]
+            a0 += r * x[i + j]
+            a1 += r * x[i + 1 + j]
+            a2 += r * x[i + 2 + j]
+            a3 += r * x[i + 3 + j]
+            a4 += r * x[i + 4 + j]
+            a5 += r * x[i + 5 + j]
+            a6 += r * x[i + 6 + j]
+            a7 += r * x[i + 7 + j]
+        acc[i] = a0
+        acc[i + 1] = a1
+        acc[i + 2] = a2
+        acc[i + 3] = a3
+        acc[i + 4] = a4
+        acc[i + 5] = a5
+        acc[i + 6] = a6
+        acc[i + 7] = a7
+        i += LANES
 
 
 # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
@@ -28,27 +56,24 @@ def _probe_fir(rev, tail, v, d, h, y0):
 
     ``rev`` is P reversed and ``tail`` the last o + len(P) - 1 departures before the block
     (updated in place): over the departures x extended in front by the tail,
-    v_p[i] = a[i] + sum_j rev[j] x[i + j]. Returns the last y.
+    v_p[i] = a[i] + sum_j rev[j] x[i + j]. Every output goes through the same code
+    (`_fir_lanes`, the block padded to a multiple of `LANES`), so its sum does not depend on
+    where the block starts. Returns the last y.
     """
     t_len = tail.size
     n = v.size
-    x = np.empty(t_len + n)
+    n_pad = -(-n // LANES) * LANES
+    x = np.zeros(t_len + n_pad)
     x[:t_len] = tail
-    x[t_len:] = d
-    acc = np.empty(TILE)
+    x[t_len:t_len + n] = d
+    tail[:] = x[n:n + t_len]
+    acc = np.empty(n_pad)
+    _fir_lanes(rev, x, acc)
     y = y0
-    for t0 in range(0, n, TILE):
-        t1 = min(n, t0 + TILE)
-        acc[:t1 - t0] = 0.0
-        for j in range(rev.size):
-            r = rev[j]
-            for m in range(t1 - t0):
-                acc[m] += r * x[t0 + m + j]
-        for m in range(t1 - t0):
-            v[t0 + m] += acc[m]
-            y += h * v[t0 + m]
-            d[t0 + m] = y
-    tail[:] = x[n:]
+    for i in range(n):
+        v[i] += acc[i]
+        y += h * v[i]
+        d[i] = y
     return y
 
 

@@ -80,7 +80,10 @@ def main(group: str) -> int:
     import numpy as np
 
     from bowsim_core.params import ModelParams
-    from bowsim_core.simulator import non_finite_fields, simulate
+    from bowsim_core.simulator import Decimator, non_finite_fields, simulate
+
+    def decimated(run):  # the streaming decimator of every field (the ROS node's)
+        return Decimator(run.internal.sample_rate)(run.internal)
 
     base = ModelParams()
     n = int(0.01 * base.numerics.fs)
@@ -89,7 +92,7 @@ def main(group: str) -> int:
         rigid = dataclasses.replace(base, features=dataclasses.replace(base.features,
                                                                        body="rigid"))
         for params in (base, rigid):
-            non_finite_fields(simulate(params, 0.01, 0.05, 0.4, 0.1).output)  # decimator too
+            non_finite_fields(decimated(simulate(params, 0.01, 0.05, 0.4, 0.1)))
         print(next(stages), flush=True)
         simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
         print(next(stages), flush=True)
@@ -100,7 +103,7 @@ def main(group: str) -> int:
         full = dataclasses.replace(base, features=dataclasses.replace(
             base.features, body="modal_2d", dual_polarization=True, hair_longitudinal=True,
             stick_modes=True))
-        non_finite_fields(simulate(full, 0.01, 0.05, 0.4, 0.1).output)
+        non_finite_fields(decimated(simulate(full, 0.01, 0.05, 0.4, 0.1)))
         print(next(stages), flush=True)
         simulate(full, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))
     print(next(stages), flush=True)
