@@ -83,9 +83,8 @@ class ProbeStage:
     :param offset: first lag o of the one-way filter (samples, >= 1).
     :param kernel: its taps P (``kernel[k]`` at lag o + k).
     :param h: time step 1/f_s (s).
-    :param rows: pairs (velocity row, displacement row) of the step loop's output to process
-        (X, and Y with dual polarisation), with their carried displacement slots ``S_*``
-        as a third element.
+    :param rows: triples (velocity row ``O_*``, displacement row ``O_*``, carried
+        displacement slot ``S_*``) of the probes to process: X, and Y with dual polarisation.
     """
 
     def __init__(self, offset: int, kernel: np.ndarray, h: float, rows) -> None:
