@@ -64,9 +64,12 @@ def _probe_fir(rev, tail, v, d, h, y0):
     n = v.size
     n_pad = -(-n // LANES) * LANES
     x = np.zeros(t_len + n_pad)
-    x[:t_len] = tail
-    x[t_len:t_len + n] = d
-    tail[:] = x[n:n + t_len]
+    for j in range(t_len):  # loops, not slice copies: no shape-check message to compile
+        x[j] = tail[j]
+    for j in range(n):
+        x[t_len + j] = d[j]
+    for j in range(t_len):
+        tail[j] = x[n + j]
     acc = np.empty(n_pad)
     _fir_lanes(rev, x, acc)
     y = y0

@@ -520,7 +520,7 @@ def _start(model, v_b0: float, F0: float, initial: str) -> None:
     _prime(b.ci, b.fdl, b.hist, nh)
     if model.probe_stage is not None:  # X departures toward x_p; Y at rest
         n = np.arange(-model.probe_stage.history, 0)
-        d_B, d_F = sawtooth_departures(n, model.fs, model.f0, v_b0, model.beta)
+        d_B, d_F = start_departures(initial, n, model.fs, model.f0, v_b0, model.beta)
         x = d_F if model.probe_finger else d_B
         model.probe_stage.reset([x] + [np.zeros(n.size)] * (len(model.probe_stage.rows) - 1))
     model.cs[:] = 0.0
