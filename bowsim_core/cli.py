@@ -35,6 +35,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "rrd": ("bowsim_core.viz", "convert a recorded .mcap run to a Rerun .rrd (bowsim layout)"),
     "schelleng": ("bowsim_core.schelleng_cli", "Schelleng-map sweeps, figures, seed maps M1-M5"),
     "seed-case": ("bowsim_core.seed_cases", "the seed's reference cases: dual polarisation, hair"),
+    "track": ("bowsim_core.video", "track the string in a high-speed video: a trace CSV"),
 }
 
 
