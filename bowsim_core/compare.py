@@ -466,22 +466,29 @@ def format_metrics(metrics: dict, labels: tuple[str, str]) -> str:
     return "\n".join(out)
 
 
-def log_comparison(result: Comparison, rrd_path: str | os.PathLike,
-                   recording_id: str) -> None:
+def log_comparison(result: Comparison, rrd_path: str | os.PathLike, recording_id: str,
+                   overlay: tuple | None = None) -> None:
     """Write the overlaid and side-by-side Rerun views of ``result`` to ``rrd_path`` (which
-    appears only once complete)."""
+    appears only once complete); with ``overlay`` = (video path, geometry path, frame rate
+    [Hz], line tracks) the video beside them (:func:`bowsim_core.video_viz.log_video`)."""
     with atomic_output(rrd_path) as tmp:
-        _log_comparison(result, tmp, recording_id)
+        _log_comparison(result, tmp, recording_id, overlay)
 
 
-def _log_comparison(result: Comparison, rrd_path: Path, recording_id: str) -> None:
+def _log_comparison(result: Comparison, rrd_path: Path, recording_id: str,
+                    overlay: tuple | None) -> None:
     import rerun as rr
 
     from bowsim_core import viz
 
     comps = sorted(result.reference)
     rec = rr.RecordingStream(viz.APPLICATION_ID, recording_id=recording_id)
-    rec.save(rrd_path, default_blueprint=viz.comparison_blueprint(comps, result.labels))
+    rec.save(rrd_path, default_blueprint=viz.comparison_blueprint(
+        comps, result.labels, video=overlay is not None))
+    if overlay is not None:
+        from bowsim_core.video_viz import log_video
+
+        log_video(rec, *overlay, result)
     frames = np.arange(result.t.size)
     idx = [rr.TimeColumn("frame", sequence=frames),
            rr.TimeColumn(viz.SIM_TIME, duration=result.t)]
@@ -513,7 +520,8 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``bowsim compare``."""
     parser.add_argument("run", type=InputPath, help="simulated run (.mcap): the reference")
     parser.add_argument("other", type=InputPath,
-                        help="video trace (.csv, see bowsim_core.trace) or a second run (.mcap)")
+                        help="video trace (.csv, see bowsim_core.trace), a second run (.mcap), "
+                             "or with --track a video")
     parser.add_argument("--component", choices=("x", "y"), default="x",
                         help="component used for the alignment (default x)")
     parser.add_argument("--quantity", choices=("displacement", "velocity"), default=None,
@@ -528,6 +536,10 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--period-lock", action=argparse.BooleanOptionalAction, default=True,
                         help="search the lag within +-P/2 only (P from the run; default), "
                              "or within +-max-lag")
+    parser.add_argument("--track", type=InputPath, default=None, metavar="GEOMETRY.yaml",
+                        help="the second argument is a video: track it with this geometry "
+                             "sidecar (bowsim track) to <video>.trace.csv, then compare and "
+                             "write the Rerun view with the video (default <video>.trace.rrd)")
     parser.add_argument("--rrd", type=OutputPath, default=None,
                         help="also write the Rerun comparison view")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
@@ -548,45 +560,81 @@ def _place_trace(run_path: str | os.PathLike, duration: float, margin: float,
                                             f" (none at the trace's beta = {beta:g})"), start)
 
 
+def compare_trace(run_path: str | os.PathLike, tr: VideoTrace, *, quantity: str | None = None,
+                  component: str = "x", start: float | None = None, max_lag: float = 0.01,
+                  period_lock: bool = True) -> tuple[Comparison, str]:
+    """Compare a video trace with a run (see :func:`compare`); without ``start`` the trace
+    goes into the run's Helmholtz span at its beta (:func:`_place_trace`). Returns the
+    comparison and the placement note."""
+    q = quantity or tr.quantity
+    other = motion_from_trace(tr.as_velocity() if q == "velocity" else tr.as_displacement(),
+                              label="video (SYNTHETIC)" if tr.synthetic else "video")
+    ref = motion_from_run(run_path, q)
+    placement = "--start"
+    if start is None:
+        placement, start = _place_trace(run_path, other.duration, max_lag, tr.beta)
+    return compare(ref, other, component=component, start=start, max_lag=max_lag,
+                   period_lock=period_lock), placement
+
+
+def _track(args: argparse.Namespace):
+    """``--track``: the video tracked to ``<video>.trace.csv`` (and its confidence CSV)."""
+    from bowsim_core import video
+
+    out = video.default_paths(args.other)[1]
+    tr, tracks = video.track_file(args.other, args.track, out)
+    print(video.summary(tr, tracks) + f"\ntrace: {out}")
+    return tr, tracks
+
+
 def run(args: argparse.Namespace) -> int:
-    """``bowsim compare RUN.mcap TRACE.csv|OTHER.mcap``."""
-    placement = "--start" if args.start is not None else "centred in the run"
+    """``bowsim compare RUN.mcap TRACE.csv|OTHER.mcap|VIDEO --track GEOMETRY.yaml``."""
+    overlay = None
     if Path(args.other).suffix.lower() == ".mcap":
+        if args.track is not None:
+            raise ParameterError("track", args.track, "a video as the second argument",
+                                 message=f"--track {args.track!r} needs a video as the second "
+                                         f"argument, not the run {args.other!r}")
         q = args.quantity or "displacement"
         other = motion_from_run(args.other, q, label=Path(args.other).stem)
         ref = motion_from_run(args.run, q, label=Path(args.run).stem)
         margin = max(args.max_lag, 0.5 / PERIOD_FMIN) + 1.0 / other.fs
         other = trim(other, other.t0 + margin, other.t0 + other.duration - margin)
-        if args.start is None:  # same sim-time placement: a lag is a real time shift
-            placement, args.start = "the same sim time", other.t0
+        placement, start = "--start", args.start
+        if start is None:  # same sim-time placement: a lag is a real time shift
+            placement, start = "the same sim time", other.t0
+        res = compare(ref, other, component=args.component, start=start,
+                      max_lag=args.max_lag, period_lock=args.period_lock)
     else:
-        tr = load_trace(args.other)
-        q = args.quantity or tr.quantity
-        other = motion_from_trace(tr.as_velocity() if q == "velocity"
-                                  else tr.as_displacement(),
-                                  label="video (SYNTHETIC)" if tr.synthetic else "video")
-        ref = motion_from_run(args.run, q)
-        if args.start is None:
-            placement, args.start = _place_trace(args.run, other.duration, args.max_lag,
-                                                 tr.beta)
-    res = compare(ref, other, component=args.component, start=args.start,
-                  max_lag=args.max_lag, period_lock=args.period_lock)
+        if args.track is None:
+            tr = load_trace(args.other)
+        else:
+            tr, tracks = _track(args)
+            overlay = (args.other, args.track, tr.frame_rate, tracks)
+        res, placement = compare_trace(args.run, tr, quantity=args.quantity,
+                                       component=args.component, start=args.start,
+                                       max_lag=args.max_lag, period_lock=args.period_lock)
     res.metrics["placement"] = placement
-    if args.rrd:
+    rrd = args.rrd
+    if rrd is None and overlay is not None:
+        from bowsim_core.video import default_paths
+
+        rrd = default_paths(args.other)[1].with_suffix(".rrd")
+    if rrd:
         from bowsim_core import viz
 
         viz.ensure_analytics_disabled()
         with RunReader(args.run) as r:
             rid = r.metadata().get("bowsim", {}).get("run_id") or Path(args.run).stem
-        log_comparison(res, args.rrd, rid)
+        log_comparison(res, rrd, rid, overlay)
     if args.json:
         print(json.dumps(res.metrics, indent=1, sort_keys=True))
     else:
         print(f"{res.labels[1]} vs {res.labels[0]}: {res.quantity} {res.component}, "
               f"{res.metrics['frames']} frames at {res.fs:g} Hz")
         print(format_metrics(res.metrics, res.labels))
-        if args.rrd:
+        if rrd:
             from bowsim_core import viz
 
-            viz.print_open_command(args.rrd)
+            viz.print_open_command(rrd)
     return 0

@@ -22,7 +22,7 @@ import re
 import subprocess
 import sys
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +55,7 @@ class Video:
 
     :param frame_rate: from the container [Hz], None for image sequences.
     :param files: the image files of a sequence, in order (empty for a container).
+    :param array: frames held in memory (:meth:`from_array`), else None.
     """
 
     path: str
@@ -62,9 +63,19 @@ class Video:
     shape: tuple[int, int]
     frame_rate: float | None
     files: tuple[str, ...] = ()
+    array: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    @classmethod
+    def from_array(cls, frames: np.ndarray, frame_rate: float | None = None,
+                   label: str = "<memory>") -> Video:
+        """Frames (n, rows, columns) already in memory, e.g. rendered ones."""
+        return cls(label, len(frames), tuple(frames.shape[1:]), frame_rate, array=frames)
 
     def frames(self) -> Iterator[np.ndarray]:
         """The frames as float64 grey images (colour: mean of the channels)."""
+        if self.array is not None:
+            yield from (f.astype(np.float64) for f in self.array)
+            return
         if self.files:
             import imageio.v3 as iio
 

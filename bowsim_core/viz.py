@@ -27,7 +27,7 @@ import os
 import shutil
 import subprocess
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +37,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from bowsim_core.errors import DataFileError, plural
+from bowsim_core.errors import DataFileError, ParameterError, plural
 from bowsim_core.mcap_io import BlockSeries, RunReader
 from bowsim_core.outputs import InputPath, OutputError, OutputPath, atomic_output, same_file
 
@@ -46,6 +46,7 @@ SAMPLE, SIM_TIME = "sample", "sim_time"
 STRING, BRIDGE, CONTACT = "/sim/string", "/sim/bridge", "/sim/contact"
 CONTROLS, CONFIG, REGIME = "/gesture/controls", "/sim/config", "/classifier/regime"
 ORBIT = "/string/orbit"
+VIDEO = "/video"
 REGIME_ENTITY = "/classifier/regime"
 REGIME_CHANGE = "/classifier/regime_change"
 CHANGES_ENTITY = "/classifier/changes"
@@ -94,10 +95,11 @@ SERIES: tuple[Series, ...] = (
 _COLORS = ([31, 119, 180], [255, 127, 14])
 
 
-def blueprint(orbit: bool = False) -> rrb.Blueprint:
+def blueprint(orbit: bool = False, video: tuple[str, ...] = ()) -> rrb.Blueprint:
     """The run layout: signals on the left; the X-Y orbit (with ``orbit``: the run has a Y
     signal), regime track, gesture F, v_b and beta (an axis each) and the regime changes on
-    the right. The time cursor opens paused at the start of ``sim_time``."""
+    the right; with ``video`` (its tracked components) the video first
+    (:func:`video_views`). The time cursor opens paused at the start of ``sim_time``."""
     def ts(name: str, entities: Iterable[str]) -> rrb.TimeSeriesView:
         ents = list(entities)
         return rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ {e}" for e in ents],
@@ -114,6 +116,9 @@ def blueprint(orbit: bool = False) -> rrb.Blueprint:
     if orbit:
         right.insert(0, rrb.Spatial2DView(name="X-Y orbit at the probe [mm]", origin=ORBIT))
         shares.insert(0, 3)
+    if video:
+        right[:0] = video_views(list(video))
+        shares[:0] = [3] + [2] * len(video)
 
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -135,8 +140,20 @@ def blueprint(orbit: bool = False) -> rrb.Blueprint:
     )
 
 
-def comparison_blueprint(components: list[str], labels: tuple[str, str]) -> rrb.Blueprint:
-    """Simulation and video (or a second run): overlaid per component, and side by side."""
+def video_views(components: list[str]) -> list:
+    """The high-speed video with its tracking lines and points, and per component the
+    tracked and simulated displacement (:mod:`bowsim_core.video_viz`)."""
+    return [rrb.Spatial2DView(name="High-speed video: tracked (red), simulated (blue)",
+                              origin=VIDEO),
+            *(rrb.TimeSeriesView(name=f"{c} at the tracked point [mm]", origin=f"{VIDEO}/{c}",
+                                 plot_legend=rrb.PlotLegend(visible=True))
+              for c in components)]
+
+
+def comparison_blueprint(components: list[str], labels: tuple[str, str],
+                         video: bool = False) -> rrb.Blueprint:
+    """Simulation and video (or a second run): overlaid per component, and side by side;
+    with ``video`` the video itself (:func:`video_views`)."""
     ref, other = labels
     overlay = [rrb.TimeSeriesView(name=f"{c}: {ref} and {other} overlaid", origin="/compare",
                                   contents=[f"+ /compare/sim/{c}", f"+ /compare/video/{c}"],
@@ -147,6 +164,8 @@ def comparison_blueprint(components: list[str], labels: tuple[str, str]) -> rrb.
     right = [rrb.TextDocumentView(name="Metrics", origin="/compare/metrics")]
     if len(components) == 2:
         right.insert(0, rrb.Spatial2DView(name="X-Y orbits [mm]", origin="/compare/orbit"))
+    if video:
+        right[:0] = video_views(components)
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*overlay, side), rrb.Vertical(*right),
                        column_shares=[3, 1]),
@@ -412,7 +431,9 @@ def _run_id(reader: RunReader) -> str:
 
 
 def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
-                full_rate_path: str | os.PathLike | None = None) -> ConversionReport:
+                full_rate_path: str | os.PathLike | None = None,
+                video: tuple[tuple[str, ...], Callable[[rr.RecordingStream], None]] | None = None
+                ) -> ConversionReport:
     """Convert a recorded run to an ``.rrd`` at display rate with the bowsim blueprint (the
     orbit panel only if the run has a Y signal), and optionally the full-rate recording.
 
@@ -420,7 +441,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
     same id merges with it in the viewer (§3.1); the full-rate one is ``<run id>-full``, same
     application and blueprint, one click away in the viewer's recording list when both files
     are open. Each file appears only once complete
-    (:func:`~bowsim_core.outputs.atomic_output`).
+    (:func:`~bowsim_core.outputs.atomic_output`). ``video`` = (components, log function):
+    the function logs a video into the display-rate recording, the layout shows it.
     """
     rrd_path = Path(rrd_path)
     with RunReader(mcap_path) as reader, ExitStack() as stack:
@@ -434,8 +456,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
             if path is not None:
                 rec = rr.RecordingStream(APPLICATION_ID, recording_id=run_id + (
                     FULL_RATE_SUFFIX if full else ""))
-                rec.save(stack.enter_context(atomic_output(path)),
-                         default_blueprint=blueprint(orbit=has_y))
+                rec.save(stack.enter_context(atomic_output(path)), default_blueprint=blueprint(
+                    orbit=has_y, video=video[0] if video and not full else ()))
                 loggers.append(RunLogger(rec, full_rate=full))
         for segs in series.values():
             for seg in segs:
@@ -453,6 +475,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
                 for m in reader.messages(topic):
                     for log in loggers:
                         log.log_message(topic, m)
+        if video is not None:
+            video[1](loggers[0].rec)
         for log in loggers:
             log.finish()
             log.rec.flush()
@@ -573,14 +597,36 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                         help="also write every sample of the audio-rate series to this file "
                              f"(recording '<run id>{FULL_RATE_SUFFIX}'); the -o file has "
                              f"min/max envelopes per {ENVELOPE_S * 1e3:g} ms")
+    parser.add_argument("--video", type=InputPath, default=None,
+                        help="a high-speed video (MP4, AVI, folder or glob of frames) to show "
+                             "beside the run, tracked and aligned as bowsim compare --track")
+    parser.add_argument("--track", type=InputPath, default=None, metavar="GEOMETRY.yaml",
+                        help="geometry sidecar of --video (default <video>.track.yaml)")
 
 
 def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
-               full_rate_path: str | os.PathLike | None = None) -> ConversionReport:
+               full_rate_path: str | os.PathLike | None = None,
+               video: str | None = None, geometry: str | os.PathLike | None = None
+               ) -> ConversionReport:
     """Convert a run to ``.rrd`` (and the full-rate ``.rrd``) and print its regime timeline,
     the file paths and the command that opens it in Rerun (what ``bowsim rrd`` and ``make
-    demo`` show)."""
-    rep = mcap_to_rrd(mcap_path, rrd_path, full_rate_path=full_rate_path)
+    demo`` show); with ``video`` (tracked with ``geometry``, default
+    ``<video>.track.yaml``) the video beside the run, aligned by the compare lag."""
+    if video is not None:
+        from bowsim_core import compare, video_viz
+        from bowsim_core.video import default_paths, load_geometry, open_video, track
+
+        gpath = geometry or default_paths(video)[0]
+        tr, tracks = track(open_video(video), load_geometry(gpath), progress=True)
+        res, where = compare.compare_trace(mcap_path, tr)
+        print(f"video:  {video} at sim time {video_viz.frame_times(res, 1, 1.0)[0]:.6f} s "
+              f"(placed in {where}; lag {res.metrics['lag_s'] * 1e3:+.4f} ms, correlation "
+              f"{res.metrics['correlation']:.4f})")
+        rep = mcap_to_rrd(mcap_path, rrd_path, full_rate_path=full_rate_path, video=(
+            tuple(sorted(tracks)), lambda rec: video_viz.log_video(
+                rec, video, gpath, tr.frame_rate, tracks, res)))
+    else:
+        rep = mcap_to_rrd(mcap_path, rrd_path, full_rate_path=full_rate_path)
     with RunReader(mcap_path) as reader:
         print(format_regime_timeline(regime_timeline(reader)))
     print(f"run:    {Path(mcap_path).resolve()}")
@@ -596,9 +642,13 @@ def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
 
 
 def run(args: argparse.Namespace) -> int:
-    """``bowsim rrd RUN.mcap -o RUN.rrd [--full-rate FULL.rrd]``."""
+    """``bowsim rrd RUN.mcap -o RUN.rrd [--full-rate FULL.rrd] [--video VIDEO]``."""
     if args.full_rate is not None and same_file(args.full_rate, args.output):
         raise OutputError(f"--full-rate {args.full_rate!r} is the -o file; choose another path")
+    if args.track is not None and args.video is None:
+        raise ParameterError("track", args.track, "with --video", message=f"--track "
+                             f"{args.track!r} needs --video (allowed: only with --video)")
     ensure_analytics_disabled()
-    report_run(args.run, args.output, full_rate_path=args.full_rate)
+    report_run(args.run, args.output, full_rate_path=args.full_rate, video=args.video,
+               geometry=args.track)
     return 0
