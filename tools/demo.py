@@ -8,13 +8,18 @@
 3. Converts the run to ``runs/demo.rrd`` (display rate: min/max envelopes per 1 ms) and
    ``runs/demo_full.rrd`` (every sample) with the project's Rerun blueprint, prints the regime
    timeline the classifier published, the file paths, and the command that opens the result.
+   With them goes the shipped SYNTHETIC high-speed video (``bowsim rrd --video``): tracked,
+   aligned by the compare lag, beside the run in ``runs/demo.rrd``.
 4. Compares the run with the shipped (synthetic) high-speed-video trace of Helmholtz motion
    at beta = 0.1, in the run's Helmholtz part at that beta, and says what the figures mean.
+5. The whole chain from that video: ``bowsim compare runs/demo.mcap VIDEO --track
+   GEOMETRY.yaml`` (trace, comparison and ``runs/example_video_synthetic.trace.rrd``).
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -25,6 +30,7 @@ RUNS = ROOT / "runs"
 GESTURE = "crescendo_wedge.yaml"
 DURATION_S = 6.3  # sim time covered by the gesture script
 EXAMPLE_TRACE = ROOT / "bowsim_core" / "data" / "example_trace_synthetic.csv"
+EXAMPLE_VIDEO = ROOT / "bowsim_core" / "data" / "example_video_synthetic.mp4"
 
 
 def main() -> int:
@@ -47,9 +53,17 @@ def main() -> int:
         return 1
     print(f"bowsim demo: graph run took {time.monotonic() - t0:.1f} s wall", flush=True)
     ensure_analytics_disabled()
-    report_run(mcap, rrd, full_rate_path=full)
+    # the video and its geometry sidecar into runs/: the trace is written beside the video
+    video = RUNS / EXAMPLE_VIDEO.name
+    for src in (EXAMPLE_VIDEO, EXAMPLE_VIDEO.with_name(EXAMPLE_VIDEO.stem + ".track.yaml")):
+        shutil.copyfile(src, RUNS / src.name)
+    report_run(mcap, rrd, full_rate_path=full, video=str(video))
     print("\nbowsim demo: comparison with the shipped SYNTHETIC high-speed-video trace", flush=True)
-    return bowsim(["compare", str(mcap), str(EXAMPLE_TRACE)])
+    rc = bowsim(["compare", str(mcap), str(EXAMPLE_TRACE)])
+    print("\nbowsim demo: the shipped SYNTHETIC high-speed video, tracked and compared",
+          flush=True)
+    return rc or bowsim(["compare", str(mcap), str(video), "--track",
+                         str(RUNS / "example_video_synthetic.track.yaml")])
 
 
 if __name__ == "__main__":
