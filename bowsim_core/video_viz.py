@@ -53,7 +53,7 @@ def log_video(rec: rr.RecordingStream, video_path: str | os.PathLike,
         a, b = np.asarray(p0) + 0.5, np.asarray(p1) + 0.5  # Rerun: pixel centres at +0.5
         u = (b - a) / np.hypot(*(b - a))
         rec.log(f"{VIDEO}/line_{c}", rr.LineStrips2D([[a, b]], colors=[[255, 200, 0]],
-                                                    labels=[f"tracking line {c}"]), static=True)
+                                                    radii=[0.3]), static=True)
         s = tracks[c].position
         sim = np.interp(t, result.t, result.reference[c]) if c in result.reference else None
         pts = {"tracked": (s, TRACKED)}
@@ -61,7 +61,7 @@ def log_video(rec: rr.RecordingStream, video_path: str | os.PathLike,
             pts["simulated"] = (s.mean() + (sim - sim.mean()) * 1e3 / geom.mm_per_px,
                                 SIMULATED)
         for name, (pos, color) in pts.items():
-            rec.log(f"{VIDEO}/{name}_{c}", rr.Points2D.from_fields(colors=[color], radii=[1.5]),
+            rec.log(f"{VIDEO}/{name}_{c}", rr.Points2D.from_fields(colors=[color], radii=[2.0]),
                     static=True)
             rec.send_columns(f"{VIDEO}/{name}_{c}", indexes=time_col,
                              columns=rr.Points2D.columns(positions=a + pos[:, None] * u))
