@@ -359,7 +359,7 @@ def remove_background(profiles: np.ndarray) -> np.ndarray:
     return profiles - gain[:, None] * bg[None, :]
 
 
-def fit_string(r: np.ndarray) -> LineTrack:
+def fit_string(r: np.ndarray, source: str = "<profiles>") -> LineTrack:
     """Sub-pixel centre of the string in background-free profiles ``r`` (frames x samples):
     centroid about each frame's peak, then a Gauss-Newton fit of b + A exp(-(s-mu)^2/2w^2)
     in a window of +-FIT_HALF_WINDOW w (w: the median width of the first pass)."""
@@ -399,7 +399,7 @@ def fit_string(r: np.ndarray) -> LineTrack:
     ok = np.isfinite(mu) & (a > 0) & (mu >= x[:, 0]) & (mu <= x[:, -1])
     conf[~ok] = 0.0
     if ok.sum() < 2:
-        raise DataFileError("<video>", None, "no string found along the line (fit failed in "
+        raise DataFileError(source, None, "no string found along the line (fit failed in "
                             f"{n_f - int(ok.sum())} of {n_f} frames)")
     mu = np.where(ok, mu, np.interp(rows, rows[ok], mu[ok]))
     return LineTrack(mu, conf, np.where(ok, cnr, 0.0), int((~ok).sum()))
@@ -431,19 +431,22 @@ def track(video: Video, geom: Geometry, *, frame_rate: float | None = None,
         from tqdm import tqdm
 
         frames = tqdm(frames, total=video.n_frames, unit="frame", file=sys.stderr,
-                      desc="bowsim track")
+                      desc="bowsim track", disable=None)  # no bar when stderr is no TTY
     n = 0
     for img in frames:
-        if n >= video.n_frames or img.shape != video.shape:
+        if n >= video.n_frames:
+            raise DataFileError(video.path, None, f"more than the {video.n_frames} frames "
+                                "counted were decoded")
+        if img.shape != video.shape:
             raise DataFileError(video.path, None, f"frame {n} has shape {img.shape}, frame 0 "
-                                f"{video.shape}" if n < video.n_frames else
-                                "more frames than counted")
+                                f"{video.shape}")
         for c, op in ops.items():
             prof[c][n] = op @ img.ravel()
         n += 1
     if n != video.n_frames:
         raise DataFileError(video.path, None, f"{n} frames decoded, {video.n_frames} counted")
-    tracks = {c: fit_string(remove_background(p)) for c, p in prof.items()}
+    tracks = {c: fit_string(remove_background(p), f"{video.path} (line {c})")
+              for c, p in prof.items()}
     m_per_px = geom.mm_per_px * 1e-3
     comp = {c: (tracks[c].position * m_per_px if c in tracks else None) for c in ("x", "y")}
     desc = geom.description or f"tracked from {Path(video.path).name} by bowsim track"

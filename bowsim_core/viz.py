@@ -620,7 +620,7 @@ def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
         tr, tracks = track(open_video(video), load_geometry(gpath), progress=True)
         res, where = compare.compare_trace(mcap_path, tr)
         print(f"video:  {video} at sim time {video_viz.frame_times(res, 1, 1.0)[0]:.6f} s "
-              f"(placed in {where}; lag {res.metrics['lag_s'] * 1e3:+.4f} ms, correlation "
+              f"({where}; lag {res.metrics['lag_s'] * 1e3:+.4f} ms, correlation "
               f"{res.metrics['correlation']:.4f})")
         rep = mcap_to_rrd(mcap_path, rrd_path, full_rate_path=full_rate_path, video=(
             tuple(sorted(tracks)), lambda rec: video_viz.log_video(

@@ -116,6 +116,7 @@ def _errors_setup(tmp_path):
     scene = Scene(shape=(32, 128), column0=64.0)
     r = render(np.array([0.0, 1.0]), np.zeros(2), FR, 20, scene)
     write_sequence(tmp_path / "f", r.frames)
+    write_sequence(tmp_path / "blank", np.full_like(r.frames, 1000))
     (tmp_path / "empty").mkdir()
     (tmp_path / "bad.mp4").write_bytes(b"not a video at all" * 10)
     g = scene.geometry(0.138, FR)
@@ -133,6 +134,7 @@ def _errors_setup(tmp_path):
                                  "px leaves the 128 x 32 px frame"),
     (["f", "-g", "nofr.yaml"], 2, "frame_rate is unknown for the image sequence"),
     (["f", "-g", "key.yaml"], 1, "key.yaml: unknown key 'colour'"),
+    (["blank", "-g", "g.yaml"], 1, "blank (line x): no string found along the line"),
     (["f", "-g", "g.yaml", "--frame-rate", "-3"], 2, "--frame-rate = -3 is outside"),
     (["f", "--line", "1,2,3"], 2, "'1,2,3' is not COL0,ROW0,COL1,ROW1"),
     (["f", "--line", "20,15.5,107,15.5"], 2, "--mm-per-px is required with --line"),
