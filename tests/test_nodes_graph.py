@@ -507,6 +507,16 @@ def test_bringup_refuses_parameters_it_sets_itself(monkeypatch, capsys):
                           "sets gesture:script itself") and err.count("\n") == 1
 
 
+@pytest.mark.parametrize("value", ["-1", "nan"])
+def test_bringup_refuses_a_bad_duration_before_starting(monkeypatch, capsys, value):
+    """A negative or NaN --duration is one line and exit code 2 (a node refused it, exit 1)."""
+    monkeypatch.setattr(bringup, "factories", _not_started)
+    assert bringup.main(["--gesture", "", "--duration", value]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"bowsim bringup: --duration = {value} is outside the allowed range "
+                   "[0, inf) s: 0 runs until Ctrl-C\n")
+
+
 def test_bringup_refuses_ros_args_that_rcl_cannot_parse(monkeypatch, capsys):
     """A malformed -p rule is one line naming it and the form, exit code 2 (rclpy.init's
     RCLError was a traceback); rcl's own log line goes to the C stderr, not through Python."""

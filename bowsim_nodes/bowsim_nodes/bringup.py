@@ -240,6 +240,13 @@ def main(argv: list[str] | None = None) -> int:
         i = argv.index("--")
         argv, ros_args = argv[:i], argv[i + 1:] + ros_args
     args = build_parser().parse_args(argv)
+    if not args.duration >= 0.0:  # NaN too: one line, before any node starts
+        from bowsim_core.errors import ParameterError, interval
+
+        bad = ParameterError("--duration", args.duration, interval(0.0, None, False, unit="s"),
+                             "0 runs until Ctrl-C")
+        print(f"bowsim bringup: {bad}", file=sys.stderr)
+        return 2
     if args.params_file:
         ros_args = ["--ros-args", "--params-file", args.params_file] + \
             (ros_args[1:] if ros_args[:1] == ["--ros-args"] else ros_args)
