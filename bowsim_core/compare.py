@@ -492,19 +492,22 @@ def _log_comparison(result: Comparison, rrd_path: Path, recording_id: str,
     frames = np.arange(result.t.size)
     idx = [rr.TimeColumn("frame", sequence=frames),
            rr.TimeColumn(viz.SIM_TIME, duration=result.t)]
-    unit = "m" if result.quantity == "displacement" else "m/s"
+    # displacements about their means, as the metrics compare them (a tracking origin is
+    # arbitrary, so the raw video trace would sit apart from the simulated one)
+    centred = result.quantity == "displacement"
+    unit = "m, about its mean" if centred else "m/s"
     for side, data, color in (("sim", result.reference, [31, 119, 180]),
                               ("video", result.other, [214, 39, 40])):
         label = result.labels[0] if side == "sim" else result.labels[1]
+        shown = {c: np.asarray(data[c]) - (np.mean(data[c]) if centred else 0.0) for c in comps}
         for c in comps:
             ent = f"/compare/{side}/{c}"
             rec.log(ent, rr.SeriesLines(names=[f"{label} {c} [{unit}]"], colors=[color]),
                     static=True)
-            rec.send_columns(ent, indexes=idx,
-                             columns=rr.Scalars.columns(scalars=np.asarray(data[c])))
+            rec.send_columns(ent, indexes=idx, columns=rr.Scalars.columns(scalars=shown[c]))
         if len(comps) == 2:
             rec.log(f"/compare/orbit/{side}", rr.LineStrips2D(
-                [np.column_stack([data["x"], data["y"]]) * 1e3], colors=[color]), static=True)
+                [np.column_stack([shown["x"], shown["y"]]) * 1e3], colors=[color]), static=True)
     rec.log("/compare/metrics", rr.TextDocument(
         "```\n" + format_metrics(result.metrics, result.labels) + "\n```",
         media_type="text/markdown"), static=True)

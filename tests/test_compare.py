@@ -173,6 +173,9 @@ def test_compare_cli_with_run_and_two_runs(tmp_path, capsys):
     assert m["yx_ratio_reference"] == pytest.approx(0.3, rel=0.02)
     _, ents = read_rrd(rrd)
     assert ents["/compare/sim/x"].rows == ents["/compare/video/x"].rows == m["frames"]
+    for side in ("sim", "video"):  # drawn about their means, so they overlay
+        x = ents[f"/compare/{side}/x"].scalars
+        assert abs(x.mean()) < 1e-9 * np.abs(x).max() and np.ptp(x) > 0
     # two simulated runs: identical runs align at zero lag with correlation 1
     assert main(["compare", str(run), str(run), "--json"]) == 0
     m2 = json.loads(capsys.readouterr().out)
