@@ -2,8 +2,8 @@
 
 Prints one flat JSON object as its last line (keys documented in benchmarks/README.md):
 base_rtf, base_ns_per_sample, base_rtf_beta_<beta>, base_rtf_cpu, base_cpu_ns_per_sample,
-jit_cold_s, jit_cold_full_s, jit_warm_s, base_speedup_vs_naive, naive_ns_per_sample,
-load_average_1min.
+jit_cold_s, jit_cold_moving_s, jit_cold_full_s, jit_warm_s, base_speedup_vs_naive,
+naive_ns_per_sample, load_average_1min.
 """
 
 from __future__ import annotations
@@ -31,10 +31,12 @@ import dataclasses, sys, time
 t = time.perf_counter()
 from bowsim_core.params import ModelParams
 from bowsim_core.simulator import simulate
+import numpy as np
 p = ModelParams()
 if sys.argv[1] == "full":  # one core II feature: the full model's kernels too
     p = dataclasses.replace(p, features=dataclasses.replace(p.features, dual_polarization=True))
-simulate(p, 0.01, 0.05, 0.5, 0.1)
+beta = np.linspace(0.1, 0.11, 882) if sys.argv[1] == "moving" else 0.1  # 10 ms at f_s
+simulate(p, 0.01, 0.05, 0.5, beta)
 print(time.perf_counter() - t)
 """
 
@@ -55,6 +57,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as cache:
         jit_cold = _jit_time(cache)  # empty cache: compile the base model's kernels
         jit_warm = _jit_time(cache)  # same cache: load the compiled kernels
+        jit_cold_moving = _jit_time(cache, "moving")  # then a moving bow: its group only
     with tempfile.TemporaryDirectory() as cache:
         jit_cold_full = _jit_time(cache, "full")  # empty cache: base and core II kernels
     params = ModelParams()  # base model: modal_1d, torsion, stiffness, forward slip
@@ -91,6 +94,7 @@ def main() -> int:
     figures["naive_ns_per_sample"] = round(naive_ns, 0)
     figures["base_speedup_vs_naive"] = round(naive_ns / ns[0.1], 0)
     figures["jit_cold_s"] = round(jit_cold, 2)
+    figures["jit_cold_moving_s"] = round(jit_cold_moving, 2)
     figures["jit_cold_full_s"] = round(jit_cold_full, 2)
     figures["jit_warm_s"] = round(jit_warm, 2)
     print(json.dumps(figures))

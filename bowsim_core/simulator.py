@@ -590,8 +590,11 @@ class _MovingRun:
     """Adapter giving `bowsim_core.moving.MovingModel` the `_Model` interface."""
 
     def __init__(self, fixed) -> None:
+        from bowsim_core.model2 import uses_full_model
         from bowsim_core.moving import MovingModel
 
+        if not uses_full_model(fixed.params.features):  # the "full" group has its moving bow
+            ensure_compiled("moving")
         self.model = MovingModel(fixed)
         self.fs = fixed.fs
         self.target = fixed.beta  # the last commanded (raw) beta

@@ -6,11 +6,12 @@ numba runs right after compiling a kernel and the code it later loads from its o
 differ in the last bit of some results (measured: 8e-16 N in the bridge force from sample 1;
 with both flags off the two agree, but the kernels are 1.5-2x slower). A process that compiled
 the kernels itself would then not reproduce, bit for bit, a run of a process that loaded them.
-So the first `Simulator` of a model kind (`GROUPS`: the base model, or one with a core II
-feature) in a cache (``NUMBA_CACHE_DIR``, keyed by `bowsim_core.__init__`) runs
-``python -m bowsim_core.warmup GROUP``, which compiles and caches that kind's kernels with
-progress on stderr, and then loads them from the cache like every later process. A marker per
-kind records a finished warm-up; a lock file makes concurrent first users wait for one.
+So the first use of a group of kernels (`GROUPS`: the base model at a fixed bow position, its
+moving bow, or the core II model) in a cache (``NUMBA_CACHE_DIR``, keyed by
+`bowsim_core.__init__`) runs ``python -m bowsim_core.warmup GROUP``, which compiles and caches
+them with progress on stderr, and then loads them from the cache like every later process: a
+run compiles only what it uses. A marker per group records a finished warm-up; a lock file
+makes concurrent first users wait for one.
 """
 
 from __future__ import annotations
@@ -26,24 +27,24 @@ from pathlib import Path
 MARKER = ".bowsim-compiled"
 _CHILD = "BOWSIM_WARMUP_CHILD"
 
-GROUPS = {"base": ("base model, fixed bow position", "base model, moving bow",
-                   "regime classifier"),
-          "full": ("core II model, fixed bow position", "core II model, moving bow")}
-"""The warm-up stages of each model kind, in order; "full" needs "base" first (the shared
-decimator and classifier)."""
-ESTIMATE_S = {"base": 25, "full": 20}
-"""Cold compile time of each kind on the 2-core development VM (s; the compile's CPU time, 21-23 s
-and 17 s; `benchmarks/bench_core.py` measures the wall time as ``jit_cold_s`` and, with "base",
-``jit_cold_full_s``), for the first-run message."""
+GROUPS = {"base": ("base model", ("fixed bow position", "regime classifier")),
+          "moving": ("base model's moving bow", ("moving bow",)),
+          "full": ("core II model", ("fixed bow position", "moving bow"))}
+"""Per group, its title and warm-up stages in order; "moving" and "full" need "base" first (the
+shared decimator and classifier)."""
+ESTIMATE_S = {"base": 20, "moving": 20, "full": 20}
+"""Cold compile time of each group on the 2-core development VM (s; `benchmarks/bench_core.py`
+measures ``jit_cold_s``, the first fixed-beta run, and ``jit_cold_full_s``), for the first-run
+message."""
 
 
-def ensure_compiled(group: str = "base") -> None:
-    """Run the warm-up child of ``group`` (and the groups it needs) once per kernel cache;
-    a no-op when the cache is warm."""
+def ensure_compiled(*groups: str) -> None:
+    """Run the warm-up child of each of ``groups`` (default and first: "base") once per kernel
+    cache; a no-op when the cache is warm."""
     cache = os.environ.get("NUMBA_CACHE_DIR")
     if not cache or os.environ.get(_CHILD) or os.environ.get("NUMBA_DISABLE_JIT", "0") != "0":
         return
-    for g in dict.fromkeys(("base", group)):  # "base" first, once
+    for g in dict.fromkeys(("base", *groups)):  # "base" first, once
         marker = Path(cache) / f"{MARKER}-{g}"
         if marker.exists():
             continue
@@ -55,8 +56,8 @@ def ensure_compiled(group: str = "base") -> None:
 
 def _run_child(group: str) -> None:
     """Compile ``group`` in a child, relaying its progress to stderr."""
-    stages = GROUPS[group]
-    print(f"bowsim: compiling the simulation kernels, {group} model (first run of this "
+    title, stages = GROUPS[group]
+    print(f"bowsim: compiling the simulation kernels, {title} (first run of this "
           f"checkout and Python, about {ESTIMATE_S[group]} s on 2 cores; later runs load them)",
           file=sys.stderr, flush=True)
     t0 = time.monotonic()
@@ -88,18 +89,18 @@ def main(group: str) -> int:
 
     base = ModelParams()
     n = int(0.01 * base.numerics.fs)
-    stages = iter(GROUPS[group])
+    stages = iter(GROUPS[group][1])
     if group == "base":
         rigid = dataclasses.replace(base, features=dataclasses.replace(base.features,
                                                                        body="rigid"))
         for params in (base, rigid):
             non_finite_fields(decimated(simulate(params, 0.01, 0.05, 0.4, 0.1)))
         print(next(stages), flush=True)
-        simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
-        print(next(stages), flush=True)
         from bowsim_core import classifier
 
         classifier.warm_up()
+    elif group == "moving":
+        simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
     else:
         full = dataclasses.replace(base, features=dataclasses.replace(
             base.features, body="modal_2d", dual_polarization=True, hair_longitudinal=True,

@@ -18,25 +18,42 @@ from bowsim_core.params import ModelParams
 from bowsim_core.simulator import simulate
 p = ModelParams()
 p = dataclasses.replace(p, features=dataclasses.replace(p.features, body="rigid"))
-np.save(sys.argv[1], simulate(p, 0.05, 0.05, 0.2, 0.05).internal.bridge_force_x)
+beta = 0.05 if sys.argv[2] == "fixed" else np.linspace(0.05, 0.06, 4410)  # 0.05 s at f_s
+np.save(sys.argv[1], simulate(p, 0.05, 0.05, 0.2, beta).internal.bridge_force_x)
 """
 
 
-def test_cold_and_warm_cache_processes_agree_bit_for_bit(tmp_path):
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))  # an empty cache
+def _cold_then_warm(tmp_path, env, kind):
+    """Bridge force of a cold-cache and a warm-cache process, and their stderr."""
     outs, logs = [], []
     for name in ("cold", "warm"):
-        out = tmp_path / f"{name}.npy"
-        logs.append(subprocess.run([sys.executable, "-c", RUN, str(out)], env=env, check=True,
-                                   capture_output=True, text=True, timeout=600).stderr)
+        out = tmp_path / f"{kind}_{name}.npy"
+        logs.append(subprocess.run([sys.executable, "-c", RUN, str(out), kind], env=env,
+                                   check=True, capture_output=True, text=True,
+                                   timeout=600).stderr)
         outs.append(np.load(out))
-    assert (tmp_path / "numba" / ".bowsim-compiled-base").exists()
-    assert not (tmp_path / "numba" / ".bowsim-compiled-full").exists()  # only what runs needs
+    return outs, logs
+
+
+def test_cold_and_warm_cache_processes_agree_bit_for_bit(tmp_path):
+    cache = tmp_path / "numba"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))  # an empty cache
+    outs, logs = _cold_then_warm(tmp_path, env, "fixed")
+    assert (cache / ".bowsim-compiled-base").exists()
+    for group in ("moving", "full"):  # only what the run needs: a fixed bow, no core II
+        assert not (cache / f".bowsim-compiled-{group}").exists()
     assert np.array_equal(outs[0], outs[1])
     # the first run says what it does and how far it got; a warm one says nothing
-    assert "compiling the simulation kernels, base model" in logs[0]
-    assert "[3/3] regime classifier" in logs[0]
+    assert "compiling the simulation kernels, base model (" in logs[0]
+    assert "[2/2] regime classifier" in logs[0]
     assert "compiling" not in logs[1]
+    # a moving bow then compiles its own group, once, and is as reproducible
+    outs, logs = _cold_then_warm(tmp_path, env, "moving")
+    assert "compiling the simulation kernels, base model's moving bow (" in logs[0]
+    assert "base model (" not in logs[0] and "compiling" not in logs[1]
+    assert (cache / ".bowsim-compiled-moving").exists()
+    assert not (cache / ".bowsim-compiled-full").exists()
+    assert np.array_equal(outs[0], outs[1])
 
 
 def test_kernel_cache_lives_in_the_checkout():

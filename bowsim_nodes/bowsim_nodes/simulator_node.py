@@ -86,6 +86,7 @@ from bowsim_core.gesture import ControlBuffer, ControlSanitizer
 from bowsim_core.initial import INITIAL_CONDITIONS, SAWTOOTH, check_initial
 from bowsim_core.params import ModelParams
 from bowsim_core.simulator import KEEP, REPLACE, SLIDE, Decimator, Simulator, non_finite_fields
+from bowsim_core.warmup import ensure_compiled
 from bowsim_nodes import descriptors, handshake, messages, qos, spin, summary
 from bowsim_nodes.gesture_node import POLICY_PARAMS, declare_policy, policy_from
 
@@ -250,6 +251,7 @@ class SimulatorNode(Node):
         self._worker = (concurrent.futures.ThreadPoolExecutor(1, "bowsim-model")
                         if self.mode == "fast" else None)
         self._inflight: collections.deque[concurrent.futures.Future] = collections.deque()
+        ensure_compiled("moving")  # now, not at the gesture's first bow slide (a stall)
         self.sim = self._simulator(self.defaults[2])
         self.sim.step(1, v_b=self.defaults[1], F=self.defaults[0])  # compile the kernel now
         self.git = _git_revision()
