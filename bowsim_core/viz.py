@@ -6,7 +6,8 @@ session and a converted file look the same:
 
 * string, bridge and contact time series; F_eff against F_nom and V_bEff against v_b;
   the gesture's F, v_b and beta (one axis each); the regime labels as a state track; the
-  string's X-Y orbit at the probe point (only when the run has a Y signal);
+  string's X-Y orbit at the probe point (only when the run has a Y signal); the gesture on
+  the Schelleng plane, points coloured by label (:mod:`bowsim_core.plane`);
 * sample blocks go through ``send_columns`` on two timelines, ``sample`` (sequence: the exact
   output-rate sample index) and ``sim_time`` (duration, rounded to ns; §3.2);
 * display rate: a screen shows a few thousand points per plot, so the audio-rate series are
@@ -37,9 +38,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from bowsim_core import plane
 from bowsim_core.errors import DataFileError, plural
 from bowsim_core.mcap_io import BlockSeries, RunReader
 from bowsim_core.outputs import InputPath, OutputError, OutputPath, atomic_output, same_file
+from bowsim_core.params import ModelParams
 
 APPLICATION_ID = "bowsim"
 SAMPLE, SIM_TIME = "sample", "sim_time"
@@ -111,6 +114,8 @@ def blueprint(orbit: bool = False) -> rrb.Blueprint:
                              columns=rrb.TextLogColumns(timeline_columns=[SIM_TIME],
                                                         text_log_columns=["body"]))]
     shares = [1, 1, 1, 1, 2]
+    right.insert(0, plane.view())
+    shares.insert(0, 4)
     if orbit:
         right.insert(0, rrb.Spatial2DView(name="X-Y orbit at the probe [mm]", origin=ORBIT))
         shares.insert(0, 3)
@@ -193,11 +198,13 @@ class RunLogger:
         envelopes per :data:`ENVELOPE_S` (call :meth:`finish` at the end for the last bin).
     :param announce_orbit: send the blueprint with the orbit panel when the first block with
         a Y signal arrives (live: the layout is sent before any data).
+    :param schelleng: background of the Schelleng plane (:class:`~bowsim_core.plane.PlaneLogger`).
     """
 
     def __init__(self, rec: rr.RecordingStream, full_rate: bool = False,
-                 announce_orbit: bool = False):
+                 announce_orbit: bool = False, schelleng: str | os.PathLike | None = None):
         self.rec = rec
+        self.plane = plane.PlaneLogger(rec, schelleng)
         self.full_rate = bool(full_rate)
         self.announce_orbit = announce_orbit
         self.output_rate = DEFAULT_OUTPUT_RATE
@@ -234,6 +241,8 @@ class RunLogger:
                                  for s in self._by_topic[topic] for f in s.fields])
         if topic == CONTROLS:  # control-rate samples on the output-rate sample timeline
             t = sample / fs
+            self.plane.add_controls(t, np.asarray(arrays["beta"], dtype=np.float64),
+                                    np.asarray(arrays["force"], dtype=np.float64))
             index = np.rint(t * self.output_rate).astype(np.int64)
             self._send(topic, [rr.TimeColumn(SAMPLE, sequence=index),
                                rr.TimeColumn(SIM_TIME, duration=t)], block)
@@ -264,7 +273,9 @@ class RunLogger:
         self._send(topic, _time_columns(first, fs), rows)
 
     def finish(self) -> None:
-        """Send the envelope bins still open (the end of the run)."""
+        """Send the envelope bins still open (the end of the run), and the Schelleng map if
+        no run configuration came."""
+        self.plane.finish()
         for topic, b in list(self._open.items()):
             self._send_bins(topic, np.array([b.index]), b.fs, b.lo[None], b.hi[None])
         self._open.clear()
@@ -309,14 +320,18 @@ class RunLogger:
                 f"k={msg['slips_per_period']:.2f}, d={msg['slip_duty']:.3f}, "
                 f"confidence={msg['confidence']:.2f})"))
         elif topic == CONFIG:
+            self.plane.set_features(ModelParams.from_yaml(msg.get("parameters_yaml") or "{}")
+                                    .features)
             self.rec.log("/config", rr.TextDocument(_config_text(msg), media_type="text/markdown"),
                          static=True)
 
     def log_regimes(self, end_sample: np.ndarray, fs: float, names: list[str]) -> None:
-        """Regime labels as a state track, stamped at each window's end sample."""
+        """Regime labels as a state track and as points on the Schelleng plane, stamped at
+        each window's end sample."""
         end_sample = np.asarray(end_sample, dtype=np.int64)
         self.rec.send_columns(REGIME_ENTITY, indexes=_time_columns(end_sample, fs),
                               columns=rr.StateChange.columns(state=list(names)))
+        self.plane.log_labels(end_sample, fs, list(names), _time_columns)
 
     def log_series(self, series: BlockSeries) -> None:
         """A whole block topic (concatenated by the reader); gap samples are left out."""
@@ -398,6 +413,8 @@ class ConversionReport:
     labels: int
     orbits: int
     full_rate_path: Path | None = None
+    plane_points: int = 0               # labels drawn on the Schelleng plane
+    background: str = ""                # which Schelleng map is behind them
 
 
 def _run_id(reader: RunReader) -> str:
@@ -412,7 +429,8 @@ def _run_id(reader: RunReader) -> str:
 
 
 def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
-                full_rate_path: str | os.PathLike | None = None) -> ConversionReport:
+                full_rate_path: str | os.PathLike | None = None,
+                schelleng: str | os.PathLike | None = None) -> ConversionReport:
     """Convert a recorded run to an ``.rrd`` at display rate with the bowsim blueprint (the
     orbit panel only if the run has a Y signal), and optionally the full-rate recording.
 
@@ -420,7 +438,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
     same id merges with it in the viewer (§3.1); the full-rate one is ``<run id>-full``, same
     application and blueprint, one click away in the viewer's recording list when both files
     are open. Each file appears only once complete
-    (:func:`~bowsim_core.outputs.atomic_output`).
+    (:func:`~bowsim_core.outputs.atomic_output`). ``schelleng``: a ``bowsim schelleng`` output
+    directory behind the Schelleng plane (default: the closest shipped map, :mod:`.plane`).
     """
     rrd_path = Path(rrd_path)
     with RunReader(mcap_path) as reader, ExitStack() as stack:
@@ -436,7 +455,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
                     FULL_RATE_SUFFIX if full else ""))
                 rec.save(stack.enter_context(atomic_output(path)),
                          default_blueprint=blueprint(orbit=has_y))
-                loggers.append(RunLogger(rec, full_rate=full))
+                loggers.append(RunLogger(rec, full_rate=full, schelleng=schelleng))
         for segs in series.values():
             for seg in segs:
                 for log in loggers:
@@ -459,7 +478,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
             log.rec.disconnect()
     return ConversionReport(rrd_path, run_id, loggers[0].samples_logged, labels,
                             loggers[0].orbits,
-                            None if full_rate_path is None else Path(full_rate_path))
+                            None if full_rate_path is None else Path(full_rate_path),
+                            loggers[0].plane.points, loggers[0].plane.background or "")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -474,6 +494,8 @@ class RrdEntity:
     timelines: dict[str, np.ndarray]
     components: set[str]
     scalars: np.ndarray | None = None   # (rows, k) for Scalars entities
+    positions: np.ndarray | None = None  # (points, 2) for Points2D entities
+    colors: np.ndarray | None = None     # (points,) packed 0xRRGGBBAA for Points2D entities
 
 
 def read_rrd(path: str | os.PathLike) -> tuple[list[str], dict[str, RrdEntity]]:
@@ -507,7 +529,34 @@ def read_rrd(path: str | os.PathLike) -> tuple[list[str], dict[str, RrdEntity]]:
                 vals = np.array(rb.column(field).to_pylist(), dtype=np.float64)
                 vals = vals.reshape(len(vals), -1)
                 ent.scalars = vals if ent.scalars is None else np.vstack([ent.scalars, vals])
+            for name, attr, shape in (("Points2D:positions", "positions", (-1, 2)),
+                                      ("Points2D:colors", "colors", (-1,))):
+                if field == name:
+                    vals = np.array([v for row in rb.column(field).to_pylist() for v in row],
+                                    dtype=np.float64).reshape(shape)
+                    old = getattr(ent, attr)
+                    setattr(ent, attr, vals if old is None else np.concatenate([old, vals]))
     return rec_ids, out
+
+
+def _components(chunks) -> dict[str, dict[str, list]]:
+    """Per entity of ``chunks`` its components and their values (a list per row)."""
+    ents: dict[str, dict[str, list]] = {}
+    for c in chunks:
+        rb = c.to_record_batch()
+        comps = ents.setdefault(str(c.entity_path), {})
+        for name in rb.schema.names:
+            if ":" in name:
+                comps.setdefault(name, []).extend(rb.column(name).to_pylist())
+    return ents
+
+
+def read_rrd_static(path: str | os.PathLike) -> dict[str, dict[str, list]]:
+    """The static data of an ``.rrd`` (the recording's): per entity its components and values."""
+    from rerun.chunk import RrdReader
+
+    rd = RrdReader(str(path))
+    return _components([c for c in rd.stream().to_chunks() if c.is_static])
 
 
 def read_rrd_blueprint(path: str | os.PathLike) -> list[dict[str, dict[str, list]]]:
@@ -518,17 +567,7 @@ def read_rrd_blueprint(path: str | os.PathLike) -> list[dict[str, dict[str, list
     from rerun.chunk import RrdReader
 
     rd = RrdReader(str(path))
-    out = []
-    for store in rd.blueprints():
-        ents: dict[str, dict[str, list]] = {}
-        for c in rd.stream(store=store).to_chunks():
-            rb = c.to_record_batch()
-            comps = ents.setdefault(str(c.entity_path), {})
-            for name in rb.schema.names:
-                if ":" in name:
-                    comps.setdefault(name, []).extend(rb.column(name).to_pylist())
-        out.append(ents)
-    return out
+    return [_components(rd.stream(store=store).to_chunks()) for store in rd.blueprints()]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -573,20 +612,31 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                         help="also write every sample of the audio-rate series to this file "
                              f"(recording '<run id>{FULL_RATE_SUFFIX}'); the -o file has "
                              f"min/max envelopes per {ENVELOPE_S * 1e3:g} ms")
+    add_schelleng_argument(parser)
+
+
+def add_schelleng_argument(parser: argparse.ArgumentParser) -> None:
+    """``--schelleng DIR`` of ``bowsim rrd`` and the bridge node."""
+    parser.add_argument("--schelleng", type=InputPath, default=None, metavar="DIR",
+                        help="bowsim schelleng output behind the Schelleng-plane view "
+                             f"(default: the closest shipped map under {plane.SHIPPED})")
 
 
 def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
-               full_rate_path: str | os.PathLike | None = None) -> ConversionReport:
+               full_rate_path: str | os.PathLike | None = None,
+               schelleng: str | os.PathLike | None = None) -> ConversionReport:
     """Convert a run to ``.rrd`` (and the full-rate ``.rrd``) and print its regime timeline,
     the file paths and the command that opens it in Rerun (what ``bowsim rrd`` and ``make
     demo`` show)."""
-    rep = mcap_to_rrd(mcap_path, rrd_path, full_rate_path=full_rate_path)
+    rep = mcap_to_rrd(mcap_path, rrd_path, full_rate_path=full_rate_path, schelleng=schelleng)
     with RunReader(mcap_path) as reader:
         print(format_regime_timeline(regime_timeline(reader)))
     print(f"run:    {Path(mcap_path).resolve()}")
     print(f"rerun:  {rep.rrd_path.resolve()} (recording {rep.recording_id}, {rep.samples} "
           f"scalar samples at display rate, {rep.labels} regime labels, {rep.orbits} orbit "
           "strips)")
+    print(f"        Schelleng plane: {plural(rep.plane_points, 'label')} on the gesture's path; "
+          f"{rep.background}")
     if rep.full_rate_path is not None:
         print(f"        {rep.full_rate_path.resolve()} (recording "
               f"{rep.recording_id}{FULL_RATE_SUFFIX}: every sample; open both files and pick "
@@ -600,5 +650,5 @@ def run(args: argparse.Namespace) -> int:
     if args.full_rate is not None and same_file(args.full_rate, args.output):
         raise OutputError(f"--full-rate {args.full_rate!r} is the -o file; choose another path")
     ensure_analytics_disabled()
-    report_run(args.run, args.output, full_rate_path=args.full_rate)
+    report_run(args.run, args.output, full_rate_path=args.full_rate, schelleng=args.schelleng)
     return 0

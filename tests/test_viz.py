@@ -13,7 +13,7 @@ import rerun as rr  # noqa: E402
 from mcap_fixtures import BLOCK, FS, helmholtz_block, write_run  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
-from bowsim_core import viz  # noqa: E402
+from bowsim_core import plane, viz  # noqa: E402
 from bowsim_core.errors import DataFileError  # noqa: E402
 from bowsim_core.mcap_io import RunReader  # noqa: E402
 
@@ -53,7 +53,8 @@ def _views(path, store=-1):
 def _check(ents, labels):
     n_valid = (N_BLOCKS - len(SKIP)) * BLOCK
     assert set(ents) == SIGNAL_ENTITIES | GESTURE_ENTITIES | {
-        viz.REGIME_ENTITY, viz.ORBIT, viz.CHANGES_ENTITY}
+        viz.REGIME_ENTITY, viz.ORBIT, viz.CHANGES_ENTITY, plane.GESTURE_ENTITY}
+    assert ents[plane.GESTURE_ENTITY].rows == labels  # one point per label (test_plane.py)
     for e in SIGNAL_ENTITIES:
         assert ents[e].rows == n_valid, e
         sample = np.sort(ents[e].timelines["sample"])
@@ -260,6 +261,7 @@ def test_bridge_node_logs_live_topics(tmp_path, monkeypatch):
     bins = np.unique(np.arange(20 * BLOCK) // viz.envelope_bin(FS)).size  # the last one too
     assert ents["/bridge/force"].rows == 2 * bins and ents["/gesture/beta"].rows == 200
     assert ents[viz.ORBIT].rows == 20 and ents[viz.REGIME_ENTITY].rows == 10
+    assert ents[plane.GESTURE_ENTITY].rows == 10
 
 
 def test_regime_timeline_counts_windows_in_the_right_number():

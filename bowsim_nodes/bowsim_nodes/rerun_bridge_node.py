@@ -41,11 +41,15 @@ class RerunBridgeNode(Node):
 
     :param rec: the Rerun recording stream (its sink is set up by the caller).
     :param full_rate: log every sample of the audio-rate series (default: envelopes).
+    :param schelleng: a ``bowsim schelleng`` directory behind the Schelleng plane (default:
+        the closest shipped map).
     """
 
-    def __init__(self, rec: rr.RecordingStream, full_rate: bool = False, **kwargs):
+    def __init__(self, rec: rr.RecordingStream, full_rate: bool = False,
+                 schelleng: str | None = None, **kwargs):
         super().__init__("rerun_bridge", **kwargs)
-        self.logger = viz.RunLogger(rec, full_rate=full_rate, announce_orbit=True)
+        self.logger = viz.RunLogger(rec, full_rate=full_rate, announce_orbit=True,
+                                    schelleng=schelleng)
         self.received = {t: 0 for t in BRIDGED}
         self._decoders = {t: CdrDecoder(TOPICS[t][0]) for t in BRIDGED}
         for topic in BRIDGED:
@@ -75,12 +79,14 @@ def main(args=None) -> int:
     parser.add_argument("--full-rate", action="store_true",
                         help="log every sample of the audio-rate series (default: min/max "
                              f"envelopes per {viz.ENVELOPE_S * 1e3:g} ms)")
+    viz.add_schelleng_argument(parser)
     rr.script_add_args(parser)
     opts = parser.parse_args(argv)
     viz.ensure_analytics_disabled()
     rec = rr.script_setup(opts, viz.APPLICATION_ID, default_blueprint=viz.blueprint())
     try:
-        return spin.run([lambda: RerunBridgeNode(rec, full_rate=opts.full_rate)],
+        return spin.run([lambda: RerunBridgeNode(rec, full_rate=opts.full_rate,
+                                                 schelleng=opts.schelleng)],
                         [sys.argv[0], *ros_args])
     finally:
         rr.script_teardown(opts)
