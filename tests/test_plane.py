@@ -18,7 +18,7 @@ from mcap_fixtures import BLOCK, write_run  # noqa: E402
 from bowsim_core import plane, viz  # noqa: E402
 from bowsim_core.mcap_io import RunReader  # noqa: E402
 from bowsim_core.params import ModelParams  # noqa: E402
-from bowsim_core.schelleng import SchellengMap, preset_params  # noqa: E402
+from bowsim_core.schelleng import SchellengMap, load_map, preset_params  # noqa: E402
 from bowsim_core.states import REGIMES  # noqa: E402
 
 N_BLOCKS = 30
@@ -140,3 +140,15 @@ def test_rrd_cli_schelleng_option(run, tmp_path, capsys):
                  str(tmp_path)]) == 1
     assert capsys.readouterr().err == (f"bowsim rrd: error: {tmp_path / 'metadata.json'}: "
                                        "missing (not a Schelleng map directory)\n")
+
+
+def test_default_background_is_the_shipped_map_of_the_run_features(run, tmp_path):
+    """The fixture's run has the default features (those of M2): its shipped map, every cell."""
+    d, _, _ = run
+    assert plane.closest_shipped(ModelParams().features) == ("M2", [])
+    rep = viz.mcap_to_rrd(d / "run.mcap", tmp_path / "default.rrd")
+    assert rep.background.startswith("map: shipped M2 (modal_1d body); the run's feature set")
+    cells = viz.read_rrd_static(tmp_path / "default.rrd")[plane.MAP_ENTITY]
+    assert len(cells["Points2D:positions"][0]) == 400
+    assert cells["Points2D:colors"][0].count(_packed("helmholtz")) == sum(
+        r["regime"] == "helmholtz" for r in load_map(plane.SHIPPED / "M2").rows)
