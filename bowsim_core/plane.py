@@ -103,8 +103,8 @@ class PlaneLogger:
                 name, diff = pick
                 smap = load_map(SHIPPED / name)
                 text = f"map: shipped {name} ({PRESETS[name][0]}); " + (
-                    "the run's feature set" if not diff else "closest to the run, differs in "
-                    + ", ".join(diff))
+                    "matches the run's feature set" if not diff
+                    else "closest to the run, differs in " + ", ".join(diff))
         if smap is not None:
             self._log_map(smap)
             text += f"; cells at v_b = {smap.metadata['config'].get('v_b', '?')} m/s"

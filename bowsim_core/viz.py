@@ -5,9 +5,8 @@ converter ``bowsim rrd RUN.mcap -o RUN.rrd``; both log through :class:`RunLogger
 session and a converted file look the same:
 
 * string, bridge and contact time series; F_eff against F_nom and V_bEff against v_b;
-  the gesture's F, v_b and beta (one axis each); the regime labels as a state track; the
-  string's X-Y orbit at the probe point (only when the run has a Y signal); the gesture on
-  the Schelleng plane, points coloured by label (:mod:`bowsim_core.plane`);
+  the gesture's F, v_b, beta (an axis each) and on the Schelleng plane (:mod:`.plane`); regime
+  labels as a state track; the X-Y orbit at the probe point (only when the run has a Y signal);
 * sample blocks go through ``send_columns`` on two timelines, ``sample`` (sequence: the exact
   output-rate sample index) and ``sim_time`` (duration, rounded to ns; §3.2);
 * display rate: a screen shows a few thousand points per plot, so the audio-rate series are

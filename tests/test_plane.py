@@ -147,7 +147,8 @@ def test_default_background_is_the_shipped_map_of_the_run_features(run, tmp_path
     d, _, _ = run
     assert plane.closest_shipped(ModelParams().features) == ("M2", [])
     rep = viz.mcap_to_rrd(d / "run.mcap", tmp_path / "default.rrd")
-    assert rep.background.startswith("map: shipped M2 (modal_1d body); the run's feature set")
+    assert rep.background.startswith(
+        "map: shipped M2 (modal_1d body); matches the run's feature set")
     cells = viz.read_rrd_static(tmp_path / "default.rrd")[plane.MAP_ENTITY]
     assert len(cells["Points2D:positions"][0]) == 400
     assert cells["Points2D:colors"][0].count(_packed("helmholtz")) == sum(

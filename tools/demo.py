@@ -6,8 +6,9 @@
    with the bow sliding from one to the other between them.
 2. The recorder writes every topic to ``runs/demo.mcap`` (rosbag2's MCAP conventions).
 3. Converts the run to ``runs/demo.rrd`` (display rate: min/max envelopes per 1 ms) and
-   ``runs/demo_full.rrd`` (every sample) with the project's Rerun blueprint, prints the regime
-   timeline the classifier published, the file paths, and the command that opens the result.
+   ``runs/demo_full.rrd`` (every sample) with the project's Rerun blueprint (the gesture on
+   the Schelleng plane over the shipped M2 map included), prints the regime timeline the
+   classifier published, the file paths, and the command that opens the result.
 4. Compares the run with the shipped (synthetic) high-speed-video trace of Helmholtz motion
    at beta = 0.1, in the run's Helmholtz part at that beta, and says what the figures mean.
 """
