@@ -31,6 +31,8 @@ MAP_ENTITY, AXES_ENTITY, GESTURE_ENTITY = f"{PLANE}/map", f"{PLANE}/axes", f"{PL
 SHIPPED = Path(__file__).resolve().parents[1] / "docs" / "schelleng"
 """Shipped maps: ``SHIPPED/<preset>/`` (``metadata.json`` and ``map.csv``)."""
 _UNKNOWN_RGB = (128, 128, 128)
+MAP_ALPHA = 90
+"""Opacity (of 255) of the map's cells: the gesture's points, opaque and drawn on top, stand out."""
 _FEATURE_KEYS = ("body", "dual_polarization", "hair_longitudinal", "stick_modes", "torsion",
                  "bending_stiffness", "forward_slip")
 BETA_TICKS, FORCE_TICKS = (0.02, 0.05, 0.1, 0.2), (0.1, 0.2, 0.5, 1.0, 2.0)
@@ -117,8 +119,9 @@ class PlaneLogger:
         steps = [abs(np.diff(np.log10(g))[0]) for g in (smap.betas, smap.forces) if g.size > 1]
         self.rec.log(MAP_ENTITY, rr.Points2D(
             plane_xy([r["beta"] for r in rows], [r["F"] for r in rows]),
-            radii=0.5 * min(steps, default=0.1), colors=[regime_rgb(r["regime"]) for r in rows],
-            labels=[r["regime"] for r in rows], show_labels=False), static=True)
+            radii=0.5 * min(steps, default=0.1),
+            colors=[(*regime_rgb(r["regime"]), MAP_ALPHA) for r in rows],
+            labels=[r["regime"] for r in rows], show_labels=False, draw_order=10.0), static=True)
 
     def _log_axes(self, text: str) -> None:
         """Tick labels below and left of the plane, and ``text`` above it."""
@@ -149,7 +152,8 @@ class PlaneLogger:
             GESTURE_ENTITY, indexes=time_columns(np.asarray(end_sample)[ok], fs),
             columns=rr.Points2D.columns(positions=plane_xy(bf[:, 0], bf[:, 1]),
                                         colors=[regime_rgb(names[i]) for i in ok],
-                                        radii=np.full(ok.size, 0.012)))
+                                        radii=np.full(ok.size, 0.015),
+                                        draw_order=np.full(ok.size, 20.0)))
         self.points += ok.size
         keep = int(k.max())  # later labels end later: they never look further back
         self._t, self._beta_force = self._t[keep:], self._beta_force[keep:]

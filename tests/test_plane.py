@@ -26,9 +26,9 @@ BETAS = np.where(np.arange(N_BLOCKS) < 18, 0.1, 0.05)  # the bow moves at block 
 FORCE = 0.5  # the fixture's F_nom [N]
 
 
-def _packed(regime: str) -> int:
+def _packed(regime: str, alpha: int = 0xFF) -> int:
     r, g, b = plane.regime_rgb(regime)
-    return (r << 24) | (g << 16) | (b << 8) | 0xFF
+    return (r << 24) | (g << 16) | (b << 8) | alpha
 
 
 def _write_map(out, betas, forces, labels):
@@ -88,7 +88,7 @@ def test_background_cells_from_a_given_map(run):
                                                  [r["F"] for r in rows]).astype(np.float32))
     # discs touch along β (the finer log step: 0.05 -> 0.1 is log10 2, forces 2.5 and 2)
     np.testing.assert_array_equal(cells["Points2D:radii"][0], [np.float32(0.5 * np.log10(2))])
-    assert cells["Points2D:colors"][0] == [_packed(r["regime"]) for r in rows]
+    assert cells["Points2D:colors"][0] == [_packed(r["regime"], plane.MAP_ALPHA) for r in rows]
 
 def test_bridge_path_draws_the_same_points(run, tmp_path):
     """Messages one at a time in publication order (labels after their blocks, as live)."""
@@ -151,5 +151,5 @@ def test_default_background_is_the_shipped_map_of_the_run_features(run, tmp_path
         "map: shipped M2 (modal_1d body); matches the run's feature set")
     cells = viz.read_rrd_static(tmp_path / "default.rrd")[plane.MAP_ENTITY]
     assert len(cells["Points2D:positions"][0]) == 400
-    assert cells["Points2D:colors"][0].count(_packed("helmholtz")) == sum(
+    assert cells["Points2D:colors"][0].count(_packed("helmholtz", plane.MAP_ALPHA)) == sum(
         r["regime"] == "helmholtz" for r in load_map(plane.SHIPPED / "M2").rows)
