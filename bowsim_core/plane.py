@@ -134,7 +134,10 @@ class PlaneLogger:
             labels=[t[2] for t in ticks], radii=0.005, colors=[(200, 200, 200)]), static=True)
 
     def add_controls(self, t: np.ndarray, beta: np.ndarray, force: np.ndarray) -> None:
-        """Gesture samples at times ``t`` [s] (increasing): β and F_nom [N]."""
+        """Gesture samples at times ``t`` [s] (increasing): β and F_nom [N]. Times before the
+        last ones (a restarted run counts from 0 again) drop the earlier samples."""
+        if t.size and self._t.size and t[0] <= self._t[-1]:
+            self._t, self._beta_force = self._t[:0], self._beta_force[:0]
         self._t = np.concatenate([self._t, t])
         self._beta_force = np.vstack([self._beta_force, np.column_stack([beta, force])])
 

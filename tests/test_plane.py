@@ -153,3 +153,19 @@ def test_default_background_is_the_shipped_map_of_the_run_features(run, tmp_path
     assert len(cells["Points2D:positions"][0]) == 400
     assert cells["Points2D:colors"][0].count(_packed("helmholtz", plane.MAP_ALPHA)) == sum(
         r["regime"] == "helmholtz" for r in load_map(plane.SHIPPED / "M2").rows)
+
+
+def test_a_restarted_run_forgets_the_earlier_gesture(tmp_path):
+    """Live, a restart counts samples from 0 again: a label of the new run takes the new
+    run's (β, F), not the earlier run's at the same time."""
+    rec = rr.RecordingStream(viz.APPLICATION_ID, recording_id="restart")
+    rec.save(tmp_path / "restart.rrd")
+    log = plane.PlaneLogger(rec)
+    for beta, n in ((0.1, 30), (0.05, 10)):  # 30 ms at 0.1 with no label, restart at 0.05
+        log.add_controls(np.arange(n) / 1000.0, np.full(n, beta), np.full(n, FORCE))
+    log.log_labels(np.array([BLOCK // 2]), 44100.0, ["helmholtz"], viz._time_columns)
+    rec.flush()
+    rec.disconnect()
+    pts = viz.read_rrd(tmp_path / "restart.rrd")[1][plane.GESTURE_ENTITY]
+    np.testing.assert_array_equal(pts.positions, [[np.float32(np.log10(0.05)),
+                                                   np.float32(-np.log10(FORCE))]])
