@@ -32,10 +32,10 @@ GROUPS = {"base": ("base model", ("fixed bow position", "regime classifier")),
           "full": ("core II model", ("fixed bow position", "moving bow"))}
 """Per group, its title and warm-up stages in order; "moving" and "full" need "base" first (the
 shared decimator and classifier)."""
-ESTIMATE_S = {"base": 20, "moving": 20, "full": 20}
-"""Cold compile time of each group on the 2-core development VM (s; `benchmarks/bench_core.py`
-measures ``jit_cold_s``, the first fixed-beta run, and ``jit_cold_full_s``), for the first-run
-message."""
+ESTIMATE_S = {"base": 15, "moving": 15, "full": 25}
+"""Cold compile time of each group on the idle 2-core development VM (s; `benchmarks/bench_core.py`
+measures ``jit_cold_s``, the first fixed-beta run, ``jit_cold_moving_s`` and
+``jit_cold_full_s``), for the first-run message."""
 
 
 def ensure_compiled(*groups: str) -> None:
