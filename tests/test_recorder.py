@@ -60,6 +60,9 @@ def test_recorder_in_process(ctx, tmp_path):
     ex.add_node(rec)
     try:
         assert spin_until(ex, lambda: pubs["/sim/bridge"].get_subscription_count() > 0, 10.0)
+        # the latched config first: its late delivery (transient local) could otherwise come
+        # after the first controls, whose frame_id then writes the second provenance record
+        assert spin_until(ex, lambda: "/sim/config" in rec.writer.topics, 10.0)
         msgs = [m for m in graph_messages(40) if m[0] != "/sim/config"]
         sent: dict[str, int] = {}
         for topic, msg in msgs:  # paced: the publishers keep only 10..100 messages (KEEP_LAST)
