@@ -520,7 +520,7 @@ def test_bringup_refuses_a_bad_duration_before_starting(monkeypatch, capsys, val
 def test_bringup_refuses_ros_args_that_rcl_cannot_parse(monkeypatch, capsys):
     """A malformed -p rule is one line naming it and the form, exit code 2 (rclpy.init's
     RCLError was a traceback); rcl's own log line goes to the C stderr, not through Python."""
-    monkeypatch.setattr(bringup, "factories", lambda _args: [_not_started])  # no node made
+    monkeypatch.setattr(bringup, "factories", lambda *_a, **_k: [_not_started])  # no node
     argv = ["--gesture", "", "--", "--ros-args", "-p", "/x:y:=1"]
     assert bringup.main(argv) == 2
     err = capsys.readouterr().err

@@ -184,10 +184,12 @@ def make_executor(mode: str, context=None) -> Executor:
 
 
 def factories(args: argparse.Namespace,
-              overrides: dict[str, dict[str, object]] | None = None) -> list:
+              overrides: dict[str, dict[str, object]] | None = None,
+              params: dict[str, dict[str, object]] | None = None) -> list:
     """Node constructors with their parameter overrides, in start order.
 
     :param overrides: further parameters per node name, on top (benchmarks, tests).
+    :param params: ``node_parameters(args)`` when the caller has them (it loads the gesture).
     """
     from rclpy.parameter import Parameter
 
@@ -195,7 +197,7 @@ def factories(args: argparse.Namespace,
     from bowsim_nodes.gesture_node import GestureNode
     from bowsim_nodes.simulator_node import BLOCK_SIZE, SimulatorNode
 
-    params = node_parameters(args)
+    params = node_parameters(args) if params is None else params
     if args.mode == "fast" and events_executor() is None:  # one block per turn, see above
         params["simulator"]["block_size"] = BLOCK_SIZE["realtime"]
     for name, extra in (overrides or {}).items():
@@ -250,22 +252,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.params_file:
         ros_args = ["--ros-args", "--params-file", args.params_file] + \
             (ros_args[1:] if ros_args[:1] == ["--ros-args"] else ros_args)
+    from bowsim_core.errors import DataFileError
     from bowsim_nodes import spin, summary
 
-    try:
-        gesture_initial(args.gesture)
-    except ValueError as exc:  # DataFileError: "<file>[:<line>]: what"
+    try:  # loads the --gesture file once: a bad one is refused before any node starts
+        params = node_parameters(args)
+    except DataFileError as exc:  # "<file>[:<line>]: what"
         print(f"bowsim bringup: --gesture {exc}", file=sys.stderr)
         return 2
-    try:
-        clash = set_by_bringup(spin.parameter_rules(ros_args), node_parameters(args))
-    except ValueError as exc:
+    except ValueError as exc:  # --features
         print(f"bowsim bringup: {exc}", file=sys.stderr)
         return 2
+    clash = set_by_bringup(spin.parameter_rules(ros_args), params)
     if clash:
         print(f"bowsim bringup: {clash}", file=sys.stderr)
         return 2
-    made = factories(args)
+    made = factories(args, params=params)
     nodes: dict = {}
     finished_at: list[float] = []
 
