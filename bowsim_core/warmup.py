@@ -69,7 +69,9 @@ def _run_child(group: str) -> None:
               file=sys.stderr, flush=True)
     err = proc.stderr.read()
     code = proc.wait()
-    if code == -signal.SIGINT:  # Ctrl-C: the next first user compiles
+    # Ctrl-C (the next first user compiles): a child interrupted while its interpreter starts
+    # exits 1 with a fatal start-up error that ends in KeyboardInterrupt, not by SIGINT
+    if code == -signal.SIGINT or (code != 0 and err.rstrip().endswith("KeyboardInterrupt")):
         raise KeyboardInterrupt("interrupted while compiling the numba kernels")
     if code != 0:  # compile in-process instead; only bit-reproducibility is lost
         print(f"bowsim: kernel warm-up failed:\n{err}", file=sys.stderr)

@@ -161,8 +161,10 @@ def test_ctrl_c_during_a_sweep_says_what_is_stored_and_how_to_resume(tmp_path, c
     assert 2 <= len(stored) < 6
     resume = shlex.join(["bowsim", *argv, "--resume"])
     assert proc.returncode == 1
-    assert err == (f"bowsim schelleng: interrupted: {len(stored)} of 6 cells are stored in {out}; "
-                   f"continue with: {resume}\n")
+    *warm_up, last = err.splitlines()  # a cold kernel cache adds the warm-up's progress first
+    assert last == (f"bowsim schelleng: interrupted: {len(stored)} of 6 cells are stored in {out}; "
+                    f"continue with: {resume}"), err
+    assert all(line.startswith(("bowsim: compiling ", "bowsim:   [")) for line in warm_up), err
     # the same command again says how to continue; the command it names resumes
     assert bowsim(argv) == 2
     assert f"already holds a sweep; continue it with: {resume} (or" in one_line(capsys)
@@ -190,9 +192,19 @@ def test_ctrl_c_while_the_kernels_compile_is_an_interruption(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
     children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+
+    def child_runs():  # exec'd: a SIGINT between fork and exec would be lost with the fork
+        for pid in children.read_text().split():
+            try:
+                if b"bowsim_core.warmup" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                    return True
+            except OSError:  # gone meanwhile
+                pass
+        return False
+
     try:
         end = time.monotonic() + 60.0
-        while proc.poll() is None and time.monotonic() < end and not children.read_text():
+        while proc.poll() is None and time.monotonic() < end and not child_runs():
             time.sleep(0.01)  # until the warm-up child runs
         os.killpg(proc.pid, signal.SIGINT)
         err = proc.communicate(timeout=60)[1]
@@ -202,6 +214,32 @@ def test_ctrl_c_while_the_kernels_compile_is_an_interruption(tmp_path):
     lines = err.splitlines()  # the first-run message, then the interruption
     assert lines[0].startswith("bowsim: compiling the simulation kernels, base model"), err
     assert lines[-1] == "stopped: interrupted while compiling the numba kernels", err
+    assert not (cache / ".bowsim-compiled-base").exists()
+
+
+def test_ctrl_c_while_the_warm_up_child_starts_is_an_interruption(tmp_path):
+    # a SIGINT that reaches the child during its interpreter's start-up (site import; a CI run
+    # hit it once) makes a fatal start-up error, exit 1, rather than a death by SIGINT
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(
+        "import os, signal\n"
+        "if os.environ.get('BOWSIM_WARMUP_CHILD'):\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n")
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    script = ("import sys\n"
+              "from bowsim_core.warmup import ensure_compiled\n"
+              "try:\n"
+              "    ensure_compiled()\n"
+              "except KeyboardInterrupt as exc:\n"
+              "    sys.exit(f'stopped: {exc}')\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache),
+           "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.stderr.splitlines()[-1] == "stopped: interrupted while compiling the numba kernels", \
+        proc.stderr
     assert not (cache / ".bowsim-compiled-base").exists()
 
 
