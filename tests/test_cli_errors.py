@@ -238,8 +238,8 @@ def test_ctrl_c_while_the_warm_up_child_starts_is_an_interruption(tmp_path):
            "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                           text=True, timeout=120)
-    assert proc.stderr.splitlines()[-1] == "stopped: interrupted while compiling the numba kernels", \
-        proc.stderr
+    last = proc.stderr.splitlines()[-1]
+    assert last == "stopped: interrupted while compiling the numba kernels", proc.stderr
     assert not (cache / ".bowsim-compiled-base").exists()
 
 
