@@ -33,6 +33,7 @@ is reported (``position_mismatch_m``), not hidden.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -43,7 +44,7 @@ import numpy as np
 from scipy import signal as sps
 
 from bowsim_core.errors import DataFileError, ParameterError
-from bowsim_core.mcap_io import RunReader
+from bowsim_core.mcap_io import MessageLog, RunReader
 from bowsim_core.outputs import InputPath, OutputPath, atomic_output
 from bowsim_core.trace import VideoTrace, load_trace, resample
 
@@ -89,13 +90,22 @@ class Motion:
         return v
 
 
-def motion_from_run(path: str | os.PathLike, quantity: str = "displacement",
+Run = str | os.PathLike | RunReader | MessageLog
+"""A run: the path of its ``.mcap``, an open reader, or the messages of a live one."""
+
+
+def _reading(run: Run) -> contextlib.AbstractContextManager:
+    """``run`` as a reader in a ``with`` block (a path is opened and closed)."""
+    return RunReader(run) if isinstance(run, (str, os.PathLike)) else contextlib.nullcontext(run)
+
+
+def motion_from_run(run: Run, quantity: str = "displacement",
                     label: str = "simulation") -> Motion:
-    """Probe-point motion of a recorded run (``/sim/string``) with the bow position of
+    """Probe-point motion of a run (``/sim/string``) with the bow position of
     ``/sim/contact``, gaps as NaN."""
     if quantity not in ("displacement", "velocity"):
         raise ParameterError("quantity", quantity, "{displacement, velocity}")
-    with RunReader(path) as r:
+    with _reading(run) as r:
         s = r.signals(STRING)
         beta = None
         if CONTACT in r.topics and r.message_count(CONTACT):
@@ -106,7 +116,7 @@ def motion_from_run(path: str | os.PathLike, quantity: str = "displacement",
     return Motion(label=label, t0=s.first_sample / s.sample_rate, fs=s.sample_rate,
                   x=s.signals[f"probe_{kind}_x"], y=s.signals[f"probe_{kind}_y"],
                   quantity=quantity, position=float(pos[0]) if pos is not None else math.nan,
-                  source=str(path), beta=beta)
+                  source=str(r.path), beta=beta)
 
 
 def motion_from_trace(tr: VideoTrace, label: str = "video") -> Motion:
@@ -136,7 +146,7 @@ def same_beta(a: float, b: float) -> bool:
     return abs(a - b) <= BETA_TOLERANCE * max(abs(a), abs(b))
 
 
-def helmholtz_start(run_path: str | os.PathLike, duration: float, margin: float,
+def helmholtz_start(run: Run, duration: float, margin: float,
                     beta: float | None = None) -> float | None:
     """Start time [s] that centres ``duration`` (plus ``margin`` [s] either side) in the
     longest run of consecutive Helmholtz labels (where a video of steady bowing belongs);
@@ -147,7 +157,7 @@ def helmholtz_start(run_path: str | os.PathLike, duration: float, margin: float,
     """
     from bowsim_core.viz import REGIME
 
-    with RunReader(run_path) as r:
+    with _reading(run) as r:
         if REGIME not in r.topics or not r.message_count(REGIME):
             return None
         tab = r.table(REGIME)
@@ -548,36 +558,38 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
 
 
-def _place_trace(run_path: str | os.PathLike, duration: float, margin: float,
+def _place_trace(run: Run, duration: float, margin: float,
                  beta: float | None) -> tuple[str, float | None]:
     """Where a trace goes without ``--start``: the placement note and the start [s] (None:
     centred in the run)."""
     if beta is not None:
-        start = helmholtz_start(run_path, duration, margin, beta)
+        start = helmholtz_start(run, duration, margin, beta)
         if start is not None:
             return f"the longest Helmholtz span at the trace's beta = {beta:g}", start
-    start = helmholtz_start(run_path, duration, margin)
+    start = helmholtz_start(run, duration, margin)
     if start is None:
         return "centred in the run (no Helmholtz span long enough)", None
     return ("the longest Helmholtz span" + ("" if beta is None else
                                             f" (none at the trace's beta = {beta:g})"), start)
 
 
-def compare_trace(run_path: str | os.PathLike, tr: VideoTrace, *, quantity: str | None = None,
+def compare_trace(run: Run, tr: VideoTrace, *, quantity: str | None = None,
                   component: str = "x", start: float | None = None, max_lag: float = 0.01,
-                  period_lock: bool = True) -> tuple[Comparison, str]:
+                  period_lock: bool = True) -> Comparison:
     """Compare a video trace with a run (see :func:`compare`); without ``start`` the trace
-    goes into the run's Helmholtz span at its beta (:func:`_place_trace`). Returns the
-    comparison and the placement note."""
+    goes into the run's Helmholtz span at its beta (:func:`_place_trace`), which
+    ``metrics["placement"]`` notes."""
     q = quantity or tr.quantity
     other = motion_from_trace(tr.as_velocity() if q == "velocity" else tr.as_displacement(),
                               label="video (SYNTHETIC)" if tr.synthetic else "video")
-    ref = motion_from_run(run_path, q)
+    ref = motion_from_run(run, q)
     placement = "--start"
     if start is None:
-        placement, start = _place_trace(run_path, other.duration, max_lag, tr.beta)
-    return compare(ref, other, component=component, start=start, max_lag=max_lag,
-                   period_lock=period_lock), placement
+        placement, start = _place_trace(run, other.duration, max_lag, tr.beta)
+    res = compare(ref, other, component=component, start=start, max_lag=max_lag,
+                  period_lock=period_lock)
+    res.metrics["placement"] = placement
+    return res
 
 
 def _track(args: argparse.Namespace):
@@ -608,16 +620,16 @@ def run(args: argparse.Namespace) -> int:
             placement, start = "the same sim time", other.t0
         res = compare(ref, other, component=args.component, start=start,
                       max_lag=args.max_lag, period_lock=args.period_lock)
+        res.metrics["placement"] = placement
     else:
         if args.track is None:
             tr = load_trace(args.other)
         else:
             tr, tracks = _track(args)
             overlay = (args.other, args.track, tr.frame_rate, tracks)
-        res, placement = compare_trace(args.run, tr, quantity=args.quantity,
-                                       component=args.component, start=args.start,
-                                       max_lag=args.max_lag, period_lock=args.period_lock)
-    res.metrics["placement"] = placement
+        res = compare_trace(args.run, tr, quantity=args.quantity, component=args.component,
+                            start=args.start, max_lag=args.max_lag,
+                            period_lock=args.period_lock)
     rrd = args.rrd
     if rrd is None and overlay is not None:
         from bowsim_core.video import default_paths

@@ -878,47 +878,102 @@ class RunReader:
     def table(self, topic: str) -> dict[str, np.ndarray]:
         """Scalar fields of every message of ``topic`` as columns (``header`` flattened to
         ``stamp_ns`` and ``frame_id``), plus ``log_time`` and ``publish_time`` [ns]."""
-        rows = self.messages(topic)
-        cols: dict[str, list] = {}
-        for r in rows:
-            for k, v in r.items():
-                if k == "header":
-                    cols.setdefault("stamp_ns", []).append(
-                        v["stamp"]["sec"] * 1_000_000_000 + v["stamp"]["nanosec"])
-                    cols.setdefault("frame_id", []).append(v["frame_id"])
-                elif isinstance(v, (int, float, str, bool, np.generic)):
-                    cols.setdefault(k.lstrip("_"), []).append(v)
-        return {k: np.asarray(v) for k, v in cols.items()}
+        return _table(self.messages(topic))
 
     def segments(self, topic: str) -> list[BlockSeries]:
         """A block topic as contiguous series; a new segment starts where ``first_sample``
         goes backwards (simulator reset, replay loop)."""
         type_name = self.topics[self.channel(topic).topic]
-        blk = _block_fields(type_name)
-        if blk is None:
-            raise DataFileError(topic, None, f"type {type_name} is not a block topic "
-                                "(first_sample, a sample rate and array fields)")
-        _, rate_field = blk
         dec = CdrDecoder(type_name)
-        groups: list[list[dict[str, Any]]] = []
-        nxt = None
-        for _, m in self.iter_raw([topic]):
-            d = dec.decode(m.data)
-            first = int(d["first_sample"])
-            if nxt is None or first < nxt:
-                groups.append([])
-            groups[-1].append(d)
-            arrays = [v for v in d.values() if isinstance(v, np.ndarray)]
-            nxt = first + (len(arrays[0]) if arrays else 0)
-        return [_concat(topic, type_name, rate_field, g) for g in groups]
+        return _segments(topic, type_name, (dec.decode(m.data) for _, m in self.iter_raw([topic])))
 
     def signals(self, topic: str) -> BlockSeries:
         """The one segment of a block topic (:meth:`segments` if the run was reset)."""
-        segs = self.segments(topic)
-        if len(segs) != 1:
-            raise DataFileError(self.path, None, f"{topic} has {len(segs)} segments "
-                                "(simulator resets); use RunReader.segments()")
-        return segs[0]
+        return _one_segment(self.path, topic, self.segments(topic))
+
+
+class MessageLog:
+    """Decoded messages as they arrive (the live Rerun bridge), read like a :class:`RunReader`
+    (``topics``, ``message_count``, ``table``, ``segments``, ``signals``).
+
+    :param types: topic -> type name of the topics kept.
+    :param fields: per topic, the array fields kept (copied out of the message); the scalars
+        are always kept. Default: every field.
+    """
+
+    path = "<live>"
+
+    def __init__(self, types: dict[str, str], fields: dict[str, Iterable[str]] | None = None):
+        self.topics = dict(types)
+        self._fields = {t: frozenset(f) for t, f in (fields or {}).items()}
+        self._messages: dict[str, list[dict[str, Any]]] = {t: [] for t in types}
+
+    def add(self, topic: str, msg: dict[str, Any]) -> None:
+        """Keep ``msg`` (decoded by :class:`CdrDecoder`) of ``topic``; other topics are
+        ignored."""
+        if topic not in self._messages:
+            return
+        keep = self._fields.get(topic)
+        if keep is not None:
+            msg = {k: (np.array(v) if k in keep else None) if isinstance(v, np.ndarray) else v
+                   for k, v in msg.items()}
+            msg = {k: v for k, v in msg.items() if v is not None}
+        self._messages[topic].append(msg)
+
+    def message_count(self, topic: str) -> int:
+        """Messages kept of ``topic``."""
+        return len(self._messages.get(topic, ()))
+
+    def table(self, topic: str) -> dict[str, np.ndarray]:
+        """Scalar fields as columns, as :meth:`RunReader.table` (without the log times)."""
+        return _table(self._messages[topic])
+
+    def segments(self, topic: str) -> list[BlockSeries]:
+        """A block topic as contiguous series, as :meth:`RunReader.segments`."""
+        return _segments(topic, self.topics[topic], self._messages[topic])
+
+    def signals(self, topic: str) -> BlockSeries:
+        """The one segment of a block topic."""
+        return _one_segment(self.path, topic, self.segments(topic))
+
+
+def _table(rows: Iterable[dict[str, Any]]) -> dict[str, np.ndarray]:
+    cols: dict[str, list] = {}
+    for r in rows:
+        for k, v in r.items():
+            if k == "header":
+                cols.setdefault("stamp_ns", []).append(
+                    v["stamp"]["sec"] * 1_000_000_000 + v["stamp"]["nanosec"])
+                cols.setdefault("frame_id", []).append(v["frame_id"])
+            elif isinstance(v, (int, float, str, bool, np.generic)):
+                cols.setdefault(k.lstrip("_"), []).append(v)
+    return {k: np.asarray(v) for k, v in cols.items()}
+
+
+def _segments(topic: str, type_name: str, decoded: Iterable[dict[str, Any]]
+              ) -> list[BlockSeries]:
+    blk = _block_fields(type_name)
+    if blk is None:
+        raise DataFileError(topic, None, f"type {type_name} is not a block topic "
+                            "(first_sample, a sample rate and array fields)")
+    _, rate_field = blk
+    groups: list[list[dict[str, Any]]] = []
+    nxt = None
+    for d in decoded:
+        first = int(d["first_sample"])
+        if nxt is None or first < nxt:
+            groups.append([])
+        groups[-1].append(d)
+        arrays = [v for v in d.values() if isinstance(v, np.ndarray)]
+        nxt = first + (len(arrays[0]) if arrays else 0)
+    return [_concat(topic, type_name, rate_field, g) for g in groups]
+
+
+def _one_segment(path: Any, topic: str, segs: list[BlockSeries]) -> BlockSeries:
+    if len(segs) != 1:
+        raise DataFileError(path, None, f"{topic} has {len(segs)} segments "
+                            "(simulator resets); use RunReader.segments()")
+    return segs[0]
 
 
 def _concat(topic: str, type_name: str, rate_field: str, blocks: list[dict]) -> BlockSeries:

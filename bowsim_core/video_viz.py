@@ -1,5 +1,6 @@
 """The high-speed video beside the simulation in Rerun (``bowsim rrd --video``, ``bowsim
-compare VIDEO --track``; layout in :mod:`bowsim_core.viz`).
+compare VIDEO --track``, the live bridge's ``--video``: :class:`LiveVideo`; layout in
+:mod:`bowsim_core.viz`).
 
 Frame i goes on the run's ``sim_time`` at start - lag + i / frame rate, the alignment that
 :func:`bowsim_core.compare.compare` finds. An MP4 is logged as a Rerun video asset
@@ -17,11 +18,15 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from bowsim_core import compare
 from bowsim_core.compare import Comparison
-from bowsim_core.video import LineTrack, load_geometry, open_video
-from bowsim_core.viz import SIM_TIME, VIDEO
+from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.mcap_io import MessageLog
+from bowsim_core.video import LineTrack, default_paths, load_geometry, open_video, track
+from bowsim_core.viz import CONTACT, REGIME, SIM_TIME, STRING, VIDEO
 
 TRACKED, SIMULATED = [214, 39, 40], [31, 119, 180]
+STATUS = f"{VIDEO}/status"
 
 
 def frame_times(result: Comparison, n_frames: int, frame_rate: float) -> np.ndarray:
@@ -30,11 +35,21 @@ def frame_times(result: Comparison, n_frames: int, frame_rate: float) -> np.ndar
             + np.arange(n_frames) / frame_rate)
 
 
+def placement_line(video_path: str | os.PathLike, result: Comparison) -> str:
+    """Where the video goes: its first frame's sim time, the placement note
+    (``metrics["placement"]``), the lag and the correlation."""
+    m = result.metrics
+    return (f"{video_path} at sim time {frame_times(result, 1, 1.0)[0]:.6f} s "
+            f"({m['placement']}; lag {m['lag_s'] * 1e3:+.4f} ms, correlation "
+            f"{m['correlation']:.4f})")
+
+
 def log_video(rec: rr.RecordingStream, video_path: str | os.PathLike,
               geometry_path: str | os.PathLike, frame_rate: float,
               tracks: dict[str, LineTrack], result: Comparison) -> None:
-    """Log the video (tracked at ``frame_rate`` [Hz] into ``tracks``), the lines and the
-    tracked and simulated points (see the module)."""
+    """Log the video (tracked at ``frame_rate`` [Hz] into ``tracks``), the lines, the tracked
+    and simulated points (see the module) and, at ``/video/status``, :func:`placement_line`."""
+    rec.log(STATUS, rr.TextDocument(f"video {placement_line(video_path, result)}"), static=True)
     geom = load_geometry(geometry_path)
     vid = open_video(video_path)
     t = frame_times(result, vid.n_frames, frame_rate)
@@ -70,3 +85,91 @@ def log_video(rec: rr.RecordingStream, video_path: str | os.PathLike,
                     static=True)
             rec.send_columns(ent, indexes=time_col, columns=rr.Scalars.columns(
                 scalars=(pos - s.mean()) * geom.mm_per_px))
+
+
+class LiveVideo:
+    """The video on the live Rerun bridge (``rerun_bridge --video VIDEO``).
+
+    The video is tracked when the bridge starts. The run's probe motion, bow position and
+    regime labels are kept (:class:`~bowsim_core.mcap_io.MessageLog`) until the video can be
+    placed as ``bowsim compare`` places it: in a Helmholtz span at the trace's beta long enough
+    for the video and the lag window (:func:`~bowsim_core.compare.helmholtz_start` on the
+    labels so far: the first such span, centred in it as far as it has come), aligned by the
+    compare lag. :meth:`add` then logs it (:func:`log_video`) and drops the kept messages. At
+    the end of a run without such a span, :meth:`finish` places it over the whole run, or logs
+    at ``/video/status`` why the video is not shown.
+
+    :param types: topic -> message type of :data:`TOPICS`.
+    :param max_lag: the lag window [s], as ``bowsim compare --max-lag``.
+    """
+
+    TOPICS = (STRING, CONTACT, REGIME)
+    """What the placement reads."""
+    CHECK_EVERY_S = 0.05
+    """Sim time [s] between two placement attempts (each reads every label kept)."""
+
+    def __init__(self, video_path: str | os.PathLike, geometry_path: str | os.PathLike | None,
+                 types: dict[str, str], max_lag: float = 0.01):
+        self.video_path, self.max_lag = str(video_path), max_lag
+        self.geometry_path = geometry_path or default_paths(self.video_path)[0]
+        self.trace, self.tracks = track(open_video(self.video_path),
+                                        load_geometry(self.geometry_path), progress=True)
+        q = self.trace.quantity
+        self._log: MessageLog | None = MessageLog(
+            {t: types[t] for t in self.TOPICS},
+            fields={STRING: (f"probe_{q}_x", f"probe_{q}_y"), CONTACT: ("beta",)})
+        self._next_check = 0  # sample
+        self.status: str | None = None
+        """What became of the video: where it went, or why it is not shown; None until then."""
+
+    @property
+    def components(self) -> tuple[str, ...]:
+        """The tracked components (the layout's video views)."""
+        return tuple(sorted(self.tracks))
+
+    def add(self, rec: rr.RecordingStream, topic: str, msg: dict) -> str | None:
+        """Take one decoded message; returns :attr:`status` when it placed the video in
+        ``rec``."""
+        if self._log is None:
+            return None
+        self._log.add(topic, msg)
+        if topic != REGIME:
+            return None
+        end, fs = int(msg["window_end_sample"]), float(msg["sample_rate"])
+        if end < self._next_check:
+            return None
+        self._next_check = end + round(self.CHECK_EVERY_S * fs)
+        duration = self.trace.time.size / self.trace.frame_rate
+        start = compare.helmholtz_start(self._log, duration, self.max_lag, self.trace.beta)
+        if start is None:
+            return None
+        where = "the first Helmholtz span long enough" + (
+            "" if self.trace.beta is None else f" at the trace's beta = {self.trace.beta:g}")
+        try:
+            return self._place(rec, start, where)
+        except (ParameterError, DataFileError):  # the probe motion is not all here yet
+            return None
+
+    def finish(self, rec: rr.RecordingStream) -> tuple[bool, str]:
+        """At the end of the run: place the video over the whole run if :meth:`add` did not
+        (as ``bowsim compare``), or log why it is not shown. Returns whether it is shown, and
+        :attr:`status`."""
+        if self._log is not None:
+            try:
+                self._place(rec, None, None)
+            except (ParameterError, DataFileError) as exc:
+                self._log = None
+                self.status = f"video {self.video_path} not shown: {exc}"
+                rec.log(STATUS, rr.TextDocument(self.status), static=True)
+                return False, self.status
+        return True, self.status
+
+    def _place(self, rec: rr.RecordingStream, start: float | None, where: str | None) -> str:
+        res = compare.compare_trace(self._log, self.trace, start=start, max_lag=self.max_lag)
+        if where is not None:
+            res.metrics["placement"] = where
+        self._log = None
+        log_video(rec, self.video_path, self.geometry_path, self.trace.frame_rate, self.tracks,
+                  res)
+        self.status = f"video {placement_line(self.video_path, res)}"
+        return self.status

@@ -218,11 +218,14 @@ class RunLogger:
     :param announce_orbit: send the blueprint with the orbit panel when the first block with
         a Y signal arrives (live: the layout is sent before any data).
     :param schelleng: background of the Schelleng plane (:class:`~bowsim_core.plane.PlaneLogger`).
+    :param video: the tracked components of a video in the layout (:func:`blueprint`).
     """
 
     def __init__(self, rec: rr.RecordingStream, full_rate: bool = False,
-                 announce_orbit: bool = False, schelleng: str | os.PathLike | None = None):
+                 announce_orbit: bool = False, schelleng: str | os.PathLike | None = None,
+                 video: tuple[str, ...] = ()):
         self.rec = rec
+        self.video = video
         self.plane = plane.PlaneLogger(rec, schelleng)
         self.full_rate = bool(full_rate)
         self.announce_orbit = announce_orbit
@@ -308,7 +311,7 @@ class RunLogger:
         if not (y[ok] != 0).any():
             return
         if self.orbits == 0 and self.announce_orbit:
-            self.rec.send_blueprint(blueprint(orbit=True))
+            self.rec.send_blueprint(blueprint(orbit=True, video=self.video))
         self.orbits += 1
         self.rec.set_time(SAMPLE, sequence=int(sample[0]))
         self.rec.set_time(SIM_TIME, duration=float(sample[0] / fs))
@@ -636,12 +639,18 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                         help="also write every sample of the audio-rate series to this file "
                              f"(recording '<run id>{FULL_RATE_SUFFIX}'); the -o file has "
                              f"min/max envelopes per {ENVELOPE_S * 1e3:g} ms")
+    add_video_arguments(parser, "beside the run")
+    add_schelleng_argument(parser)
+
+
+def add_video_arguments(parser: argparse.ArgumentParser, where: str) -> None:
+    """``--video VIDEO [--track GEOMETRY.yaml]`` of ``bowsim rrd`` and the bridge node (the
+    video shown ``where``)."""
     parser.add_argument("--video", type=InputPath, default=None,
                         help="a high-speed video (MP4, AVI, folder or glob of frames) to show "
-                             "beside the run, tracked and aligned as bowsim compare --track")
+                             f"{where}, tracked and aligned as bowsim compare --track")
     parser.add_argument("--track", type=InputPath, default=None, metavar="GEOMETRY.yaml",
                         help="geometry sidecar of --video (default <video>.track.yaml)")
-    add_schelleng_argument(parser)
 
 
 def add_schelleng_argument(parser: argparse.ArgumentParser) -> None:
@@ -667,10 +676,8 @@ def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
 
         gpath = geometry or default_paths(video)[0]
         tr, tracks = track(open_video(video), load_geometry(gpath), progress=True)
-        res, where = compare.compare_trace(mcap_path, tr)
-        print(f"video:  {video} at sim time {video_viz.frame_times(res, 1, 1.0)[0]:.6f} s "
-              f"({where}; lag {res.metrics['lag_s'] * 1e3:+.4f} ms, correlation "
-              f"{res.metrics['correlation']:.4f})")
+        res = compare.compare_trace(mcap_path, tr)
+        print(f"video:  {video_viz.placement_line(video, res)}")
         shown = (tuple(sorted(tracks)), lambda rec: video_viz.log_video(
             rec, video, gpath, tr.frame_rate, tracks, res))
     rep = mcap_to_rrd(mcap_path, rrd_path, full_rate_path=full_rate_path, video=shown,

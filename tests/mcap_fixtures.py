@@ -152,6 +152,53 @@ def graph_messages(n_blocks: int, skip: tuple[int, ...] = (), *, y_ratio: float 
     return out
 
 
+def bridge_rrd(path, sent, video=None):
+    """Run a ``rerun_bridge`` node in process (its own context, discovery as the environment
+    says) on the ``(topic, message)`` pairs ``sent``, published in order, each bridged one
+    waited for; the recording goes to ``path`` with the bridge's layout. Returns the node
+    (destroyed: its end-of-run logging done)."""
+    import time
+
+    import rclpy
+    import rerun as rr
+    from bowsim_nodes.recorder_node import message_class
+    from bowsim_nodes.rerun_bridge_node import RerunBridgeNode
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from bowsim_core import viz
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    rec = rr.RecordingStream(viz.APPLICATION_ID, recording_id="bridge")
+    rec.save(path, default_blueprint=viz.blueprint(video=() if video is None
+                                                   else video.components))
+    src = Node("synthetic", context=ctx)
+    pubs = {t: src.create_publisher(message_class(ty), t, q) for t, (ty, q) in TOPICS.items()}
+    node = RerunBridgeNode(rec, video=video, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(src)
+    ex.add_node(node)
+    try:
+        end = time.monotonic() + 10
+        while pubs["/sim/string"].get_subscription_count() == 0 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        for topic, msg in sent:  # paced: wait for each bridged message
+            before = node.received.get(topic)
+            pubs[topic].publish(msg)
+            while (before is not None and node.received[topic] == before
+                   and time.monotonic() < end):
+                ex.spin_once(timeout_sec=0.01)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        src.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    rec.flush()
+    rec.disconnect()
+    return node
+
+
 def write_run(output, n_blocks: int = 30, skip: tuple[int, ...] = (), *, y_ratio: float = 0.3,
               beta=BETA, regimes=None, **kw):
     """Write a synthetic run (every bowsim topic, :func:`graph_messages`) with

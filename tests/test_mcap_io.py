@@ -259,6 +259,29 @@ def test_reader_arrays_contiguous_with_gaps(run_bytes):
             r.signals("/classifier/regime")
 
 
+def test_message_log_reads_live_messages_as_the_reader_reads_the_file(run_bytes):
+    data, _, _ = run_bytes
+    with mcap_io.RunReader(io.BytesIO(data)) as r:
+        types = r.topics
+        log = mcap_io.MessageLog({t: types[t] for t in ("/sim/string", "/classifier/regime")},
+                                 fields={"/sim/string": ("probe_velocity_x",)})
+        for t, m in r.iter_raw():
+            log.add(t, mcap_io.CdrDecoder(types[t]).decode(m.data))  # others are ignored
+        s, live = r.signals("/sim/string"), log.signals("/sim/string")
+        assert list(live.signals) == ["probe_velocity_x"]  # only the field kept
+        np.testing.assert_array_equal(live.signals["probe_velocity_x"],
+                                      s.signals["probe_velocity_x"])  # the gap NaN too
+        assert live.gaps == s.gaps and (live.valid == s.valid).all()
+        np.testing.assert_array_equal(live.block_values["probe_position"],
+                                      s.block_values["probe_position"])
+        tab, live_tab = r.table("/classifier/regime"), log.table("/classifier/regime")
+        assert set(live_tab) == set(tab) - {"log_time", "publish_time"}
+        for k, v in live_tab.items():
+            np.testing.assert_array_equal(v, tab[k])
+        assert log.message_count("/classifier/regime") == r.message_count("/classifier/regime")
+        assert log.message_count("/sim/bridge") == 0
+
+
 def test_log_time_strictly_increasing_in_file_order():
     from bowsim_nodes import messages
 

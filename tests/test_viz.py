@@ -218,44 +218,10 @@ def test_rrd_cli_and_errors(run_path, tmp_path, capsys):
 
 def test_bridge_node_logs_live_topics(tmp_path, monkeypatch):
     """The rerun_bridge node, in process with synthetic publishers, writes the same layout."""
-    import time
-
-    import rclpy
-    from bowsim_nodes.qos import TOPICS
-    from bowsim_nodes.recorder_node import message_class
-    from bowsim_nodes.rerun_bridge_node import RerunBridgeNode
-    from mcap_fixtures import graph_messages
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
+    from mcap_fixtures import bridge_rrd, graph_messages
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    rec = rr.RecordingStream(viz.APPLICATION_ID, recording_id="bridge")
-    rec.save(tmp_path / "bridge.rrd", default_blueprint=viz.blueprint())
-    src = Node("synthetic", context=ctx)
-    pubs = {t: src.create_publisher(message_class(ty), t, q) for t, (ty, q) in TOPICS.items()}
-    node = RerunBridgeNode(rec, context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(src)
-    ex.add_node(node)
-    try:
-        end = time.monotonic() + 10
-        while pubs["/sim/string"].get_subscription_count() == 0 and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.01)
-        for topic, msg in graph_messages(20):  # paced: wait for each bridged message
-            before = node.received.get(topic)
-            pubs[topic].publish(msg)
-            while (before is not None and node.received[topic] == before
-                   and time.monotonic() < end):
-                ex.spin_once(timeout_sec=0.01)
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        src.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-    rec.flush()
-    rec.disconnect()
+    node = bridge_rrd(tmp_path / "bridge.rrd", graph_messages(20))
     _, ents = viz.read_rrd(tmp_path / "bridge.rrd")
     assert node.received["/sim/string"] == 20 and node.received["/classifier/regime"] == 10
     bins = np.unique(np.arange(20 * BLOCK) // viz.envelope_bin(FS)).size  # the last one too

@@ -10,11 +10,15 @@ messages, never from arrival (style lesson 9). The sink is chosen with Rerun's u
 
     ros2 run bowsim_nodes rerun_bridge --save run.rrd
     python -m bowsim_nodes.rerun_bridge_node --serve --full-rate --ros-args -p use_sim_time:=true
+    ros2 run bowsim_nodes rerun_bridge --video clip.mp4 [--track clip.track.yaml]
 
 The audio-rate series are logged at display rate (min/max envelopes per
 ``viz.ENVELOPE_S``; the last bin is sent in ``destroy_node``) unless ``--full-rate``; the X-Y
-orbit panel is added to the layout when the first block with a Y signal arrives. Rerun
-analytics are switched off before a viewer is started (§3.8).
+orbit panel is added to the layout when the first block with a Y signal arrives. With
+``--video`` a high-speed video is tracked at start and goes beside the run once the run has a
+Helmholtz span for it, aligned by the compare lag (:class:`bowsim_core.video_viz.LiveVideo`;
+where it went, or why not, is logged and kept at ``/video/status``). Rerun analytics are
+switched off before a viewer is started (§3.8).
 """
 
 from __future__ import annotations
@@ -25,8 +29,10 @@ import rerun as rr
 from rclpy.node import Node
 
 from bowsim_core import viz
-from bowsim_core.cli import ArgumentParser
+from bowsim_core.cli import ArgumentParser, one_line
+from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.mcap_io import CdrDecoder
+from bowsim_core.video_viz import LiveVideo
 from bowsim_nodes import spin
 from bowsim_nodes.qos import TOPICS
 from bowsim_nodes.recorder_node import message_class
@@ -43,13 +49,17 @@ class RerunBridgeNode(Node):
     :param full_rate: log every sample of the audio-rate series (default: envelopes).
     :param schelleng: a ``bowsim schelleng`` directory behind the Schelleng plane (default:
         the closest shipped map).
+    :param video: a tracked video to place beside the run (its components must be in the
+        layout sent to ``rec``: ``viz.blueprint(video=video.components)``).
     """
 
     def __init__(self, rec: rr.RecordingStream, full_rate: bool = False,
-                 schelleng: str | None = None, **kwargs):
+                 schelleng: str | None = None, video: LiveVideo | None = None, **kwargs):
         super().__init__("rerun_bridge", **kwargs)
+        self.rec, self.video = rec, video
         self.logger = viz.RunLogger(rec, full_rate=full_rate, announce_orbit=True,
-                                    schelleng=schelleng)
+                                    schelleng=schelleng,
+                                    video=() if video is None else video.components)
         self.received = {t: 0 for t in BRIDGED}
         self._decoders = {t: CdrDecoder(TOPICS[t][0]) for t in BRIDGED}
         for topic in BRIDGED:
@@ -59,12 +69,19 @@ class RerunBridgeNode(Node):
                                      raw=True)
 
     def _on_message(self, topic: str, data: bytes) -> None:
-        self.logger.log_message(topic, self._decoders[topic].decode(data))
+        msg = self._decoders[topic].decode(data)
+        self.logger.log_message(topic, msg)
         self.received[topic] += 1
+        if self.video is not None and (placed := self.video.add(self.rec, topic, msg)):
+            self.get_logger().info(placed)
 
     def destroy_node(self) -> None:
-        """Send the last envelope bins, then destroy the node."""
+        """Send the last envelope bins (and the video, if the run did not place it yet), then
+        destroy the node."""
         self.logger.finish()
+        if self.video is not None and self.video.status is None:
+            shown, status = self.video.finish(self.rec)
+            (self.get_logger().info if shown else self.get_logger().warning)(status)
         super().destroy_node()
 
 
@@ -80,13 +97,24 @@ def main(args=None) -> int:
                         help="log every sample of the audio-rate series (default: min/max "
                              f"envelopes per {viz.ENVELOPE_S * 1e3:g} ms)")
     viz.add_schelleng_argument(parser)
+    viz.add_video_arguments(parser, "beside the run once it has a Helmholtz span for it")
     rr.script_add_args(parser)
     opts = parser.parse_args(argv)
+    if opts.track is not None and opts.video is None:
+        parser.error(f"--track {opts.track!r} needs --video")
     viz.ensure_analytics_disabled()
-    rec = rr.script_setup(opts, viz.APPLICATION_ID, default_blueprint=viz.blueprint())
+    video = None
+    if opts.video is not None:  # tracked before a viewer starts
+        try:
+            video = LiveVideo(opts.video, opts.track, {t: TOPICS[t][0] for t in LiveVideo.TOPICS})
+        except (ParameterError, DataFileError, OSError) as exc:
+            print(f"rerun_bridge: error: {one_line(str(exc), {})}", file=sys.stderr)
+            return 1
+    rec = rr.script_setup(opts, viz.APPLICATION_ID, default_blueprint=viz.blueprint(
+        video=() if video is None else video.components))
     try:
         return spin.run([lambda: RerunBridgeNode(rec, full_rate=opts.full_rate,
-                                                 schelleng=opts.schelleng)],
+                                                 schelleng=opts.schelleng, video=video)],
                         [sys.argv[0], *ros_args])
     finally:
         rr.script_teardown(opts)
