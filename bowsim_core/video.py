@@ -36,8 +36,13 @@ from bowsim_core.trace import VideoTrace, write_trace
 
 IMAGE_SUFFIXES = (".tif", ".tiff", ".png")
 CONTAINER_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv")
-GEOMETRY_KEYS = ("lines", "mm_per_px", "known_length", "position", "band_px", "frame_rate",
-                 "beta", "synthetic", "description")
+GEOMETRY_KEYS = ("lines", "angles_deg", "mm_per_px", "known_length", "position", "band_px",
+                 "frame_rate", "beta", "synthetic", "description")
+#: The direction in the string's X-Y plane (spec §2) that a line named x or y measures [deg].
+AXIS_ANGLES = {"x": 0.0, "y": 90.0}
+#: Two views give X and Y only if their directions differ by at least this much [deg].
+MIN_VIEW_SEPARATION_DEG = 15.0
+_LINE_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 #: Default width of the averaging band along the string [px].
 BAND_PX = 15.0
 #: Gauss-Newton iterations of the profile fit; half-window in string widths sigma.
@@ -172,8 +177,13 @@ def _container_rate(path: str) -> float | None:
 class Geometry:
     """Where and how to track.
 
-    :param lines: component (``"x"``/``"y"``) -> ((col0, row0), (col1, row1)) [px]: a line
-        across the string, from its start to its end is the + direction of the component.
+    :param lines: name -> ((col0, row0), (col1, row1)) [px]: a line across the string, from
+        its start to its end the + direction of what it measures.
+    :param angles_deg: name -> the direction in the string's X-Y plane (spec §2, from +X
+        towards +Y) that the line measures [deg]: a view sees u = X cos(theta) + Y sin(theta).
+        Lines named ``x`` and ``y`` measure 0 and 90 (:data:`AXIS_ANGLES`); any other name
+        needs its angle, e.g. two diagonal views at +-45 deg, or a view and its mirror image
+        in one frame. X and Y are then solved for from every line (:meth:`solve`).
     :param mm_per_px: image scale [mm/px]. :param position: tracked point from the bridge [m].
     :param band_px: width of the band along the string averaged into the profile [px].
     :param frame_rate: [Hz], None: from the container.
@@ -182,16 +192,35 @@ class Geometry:
     lines: dict[str, tuple[tuple[float, float], tuple[float, float]]]
     mm_per_px: float
     position: float
+    angles_deg: dict[str, float] = field(default_factory=dict)
     band_px: float = BAND_PX
     frame_rate: float | None = None
     beta: float | None = None
     synthetic: bool = False
     description: str = ""
 
+    def angle(self, name: str) -> float:
+        """The direction line ``name`` measures [deg]."""
+        return self.angles_deg.get(name, AXIS_ANGLES.get(name, math.nan))
+
+    def solve(self, u: dict[str, np.ndarray]) -> dict[str, np.ndarray | None]:
+        """``x`` and ``y`` (None where no line gives it) from each line's displacement ``u``
+        [any unit; frames]: the axis lines as they are, views in other directions by least
+        squares of u_k = X cos(theta_k) + Y sin(theta_k) over every line."""
+        if set(self.lines) <= set(AXIS_ANGLES):
+            return {c: u.get(c) for c in ("x", "y")}
+        names = sorted(self.lines)
+        th = np.radians([self.angle(n) for n in names])
+        a = np.column_stack([np.cos(th), np.sin(th)])
+        xy = np.linalg.lstsq(a, np.stack([u[n] for n in names]), rcond=None)[0]
+        return {"x": xy[0], "y": xy[1]}
+
     def to_yaml(self) -> str:
         """The sidecar text (:func:`load_geometry` reads it back)."""
-        d = {"lines": {c: [list(map(float, p)) for p in ln] for c, ln in self.lines.items()},
-             "mm_per_px": self.mm_per_px, "position": self.position, "band_px": self.band_px}
+        d = {"lines": {c: [list(map(float, p)) for p in ln] for c, ln in self.lines.items()}}
+        if self.angles_deg:
+            d["angles_deg"] = {c: float(a) for c, a in self.angles_deg.items()}
+        d.update(mm_per_px=self.mm_per_px, position=self.position, band_px=self.band_px)
         for k in ("frame_rate", "beta"):
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
@@ -240,9 +269,12 @@ def geometry_from_dict(d: dict, where: str = "<geometry>") -> Geometry:
         if k not in d:
             raise DataFileError(where, None, f"key {k!r} is missing")
     lines = d["lines"]
-    if not (isinstance(lines, dict) and lines and set(lines) <= {"x", "y"}):
-        raise DataFileError(where, None, f"lines = {lines!r}: a mapping with x and/or y, "
-                            "each [[col0, row0], [col1, row1]]")
+    if not (isinstance(lines, dict) and lines
+            and all(isinstance(c, str) and _LINE_NAME.match(c) for c in lines)):
+        raise DataFileError(where, None, f"lines = {lines!r}: a mapping of line names (x, y, "
+                            "or any lower-case name with angles_deg) to [[col0, row0], "
+                            "[col1, row1]]")
+    angles = _angles(where, d.get("angles_deg", {}), lines)
     out = {}
     for c, ln in lines.items():
         if not (isinstance(ln, list | tuple) and len(ln) == 2):
@@ -268,12 +300,53 @@ def geometry_from_dict(d: dict, where: str = "<geometry>") -> Geometry:
     if not isinstance(syn, bool):
         raise DataFileError(where, None, f"synthetic = {syn!r} is not one of true, false")
     return Geometry(
-        lines=out, mm_per_px=scale, position=_positive(where, "position", d["position"]),
+        lines=out, angles_deg=angles, mm_per_px=scale,
+        position=_positive(where, "position", d["position"]),
         band_px=_positive(where, "band_px", d.get("band_px", BAND_PX)),
         frame_rate=(None if d.get("frame_rate") is None
                     else _positive(where, "frame_rate", d["frame_rate"])),
         beta=None if d.get("beta") is None else _positive(where, "beta", d["beta"], 0.5),
         synthetic=syn, description=str(d.get("description", "")))
+
+
+def _angles(where: str, given, lines: dict) -> dict[str, float]:
+    """``angles_deg``, checked: one per line not named x or y, none that contradicts an axis
+    name, and a single line measuring an axis or two directions at least
+    :data:`MIN_VIEW_SEPARATION_DEG` apart."""
+    if not isinstance(given, dict) or set(given) - set(lines):
+        raise DataFileError(where, None, f"angles_deg = {given!r}: a mapping of line names "
+                            f"({', '.join(lines)}) to degrees")
+    out = {}
+    for c, a in given.items():
+        try:
+            v = float(a)
+        except (TypeError, ValueError):
+            raise DataFileError(where, None, f"angles_deg.{c} = {a!r} is not a number"
+                                ) from None
+        if not (-180.0 <= v <= 180.0):
+            raise DataFileError(where, None, f"angles_deg.{c} = {show(v)} is outside the "
+                                "allowed range [-180, 180] deg")
+        if c in AXIS_ANGLES and v != AXIS_ANGLES[c]:
+            raise DataFileError(where, None, f"angles_deg.{c} = {show(v)}: a line named {c} "
+                                f"measures {AXIS_ANGLES[c]:g} deg (allowed: {AXIS_ANGLES[c]:g}, "
+                                "or another name for another direction)")
+        out[c] = v
+    missing = [c for c in lines if c not in AXIS_ANGLES and c not in out]
+    if missing:
+        raise DataFileError(where, None, f"angles_deg.{missing[0]} is missing: a line not "
+                            "named x or y needs the direction it measures in the X-Y plane "
+                            "[deg]")
+    deg = [out.get(c, AXIS_ANGLES.get(c)) for c in lines]
+    if len(lines) == 1 and next(iter(lines)) not in AXIS_ANGLES:
+        raise DataFileError(where, None, f"one line at angles_deg = {show(deg[0])} sees "
+                            "X cos(theta) + Y sin(theta) only; give a second view (or its "
+                            "mirror image) in another direction, or name the line x or y")
+    sep = max(abs(math.sin(math.radians(a - b))) for a in deg for b in deg)
+    if len(lines) > 1 and sep < math.sin(math.radians(MIN_VIEW_SEPARATION_DEG)):
+        raise DataFileError(where, None, f"the lines' directions ({', '.join(map(show, deg))} "
+                            f"deg) differ by less than {MIN_VIEW_SEPARATION_DEG:g} deg: X and "
+                            "Y cannot be told apart")
+    return out
 
 
 def load_geometry(path: str | os.PathLike) -> Geometry:
@@ -448,7 +521,7 @@ def track(video: Video, geom: Geometry, *, frame_rate: float | None = None,
     tracks = {c: fit_string(remove_background(p), f"{video.path} (line {c})")
               for c, p in prof.items()}
     m_per_px = geom.mm_per_px * 1e-3
-    comp = {c: (tracks[c].position * m_per_px if c in tracks else None) for c in ("x", "y")}
+    comp = geom.solve({c: t.position * m_per_px for c, t in tracks.items()})
     desc = geom.description or f"tracked from {Path(video.path).name} by bowsim track"
     tr = VideoTrace(time=np.arange(n) / fr, x=comp["x"], y=comp["y"], quantity="displacement",
                     position=geom.position, frame_rate=fr, beta=geom.beta,

@@ -12,6 +12,7 @@ beside it both displacements [mm] as time series under ``/video/<component>``.
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -44,6 +45,16 @@ def placement_line(video_path: str | os.PathLike, result: Comparison) -> str:
             f"{m['correlation']:.4f})")
 
 
+def _along(angle_deg: float, xy: dict[str, np.ndarray]) -> np.ndarray | None:
+    """The displacement a line measuring ``angle_deg`` sees, X cos + Y sin (None if a
+    component it needs is missing)."""
+    w = {"x": math.cos(math.radians(angle_deg)), "y": math.sin(math.radians(angle_deg))}
+    w = {k: v for k, v in w.items() if abs(v) > 1e-12}
+    if not set(w) <= set(xy):
+        return None
+    return sum(v * xy[k] for k, v in w.items())
+
+
 def log_video(rec: rr.RecordingStream, video_path: str | os.PathLike,
               geometry_path: str | os.PathLike, frame_rate: float,
               tracks: dict[str, LineTrack], result: Comparison) -> None:
@@ -70,7 +81,8 @@ def log_video(rec: rr.RecordingStream, video_path: str | os.PathLike,
         rec.log(f"{VIDEO}/line_{c}", rr.LineStrips2D([[a, b]], colors=[[255, 200, 0]],
                                                     radii=[0.3]), static=True)
         s = tracks[c].position
-        sim = np.interp(t, result.t, result.reference[c]) if c in result.reference else None
+        sim = _along(geom.angle(c), {k: np.interp(t, result.t, v)
+                                     for k, v in result.reference.items()})
         pts = {"tracked": (s, TRACKED)}
         if sim is not None:
             pts["simulated"] = (s.mean() + (sim - sim.mean()) * 1e3 / geom.mm_per_px,

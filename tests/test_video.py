@@ -112,6 +112,36 @@ def test_two_views_give_both_polarisations(sim, tmp_path):
     assert _rms_px(tr, ry.truth_px, geom, scene, "y") <= GOAL_PX
 
 
+def test_two_diagonal_views_give_both_polarisations(sim, tmp_path):
+    # two views at +-45 deg in one frame (e.g. a camera and its mirror image): each sees
+    # X cos(theta) + Y sin(theta); bowsim track solves for X and Y
+    t, u, probe = sim
+    y = -0.3 * np.interp(t - 2e-4, t, u)
+    views = {"front": 45.0, "mirror": -45.0}
+    scene = Scene(shape=(32, 256), seed=5)
+    r = {n: render(t, np.cos(np.radians(a)) * u + np.sin(np.radians(a)) * y, FR, 300,
+                   Scene(shape=(32, 256), seed=k), t_start=T_START)
+         for k, (n, a) in enumerate(views.items())}
+    seq = write_sequence(tmp_path / "diag", np.concatenate([v.frames for v in r.values()], 1))
+    line = scene.geometry(probe, FR).lines["x"]
+    geom = video.Geometry(lines={"front": line, "mirror": tuple((c, w + 32) for c, w in line)},
+                          angles_deg=views, mm_per_px=scene.mm_per_px, position=probe,
+                          frame_rate=FR)
+    gpath = tmp_path / "diag.track.yaml"
+    gpath.write_text(geom.to_yaml())
+    assert video.load_geometry(gpath) == geom
+    out = tmp_path / "diag.trace.csv"
+    assert main(["track", str(seq), "-g", str(gpath), "-o", str(out)]) == 0
+    tr = trace.load_trace(out)
+    assert tr.components == ["x", "y"]
+    a, b = (r[n].truth_px - r[n].truth_px.mean() for n in views)  # rendered centres [px]
+    truth = {"x": (a + b) / np.sqrt(2), "y": (a - b) / np.sqrt(2)}
+    for c in ("x", "y"):
+        err = tr.component(c) * 1e3 / scene.mm_per_px - truth[c]
+        assert np.sqrt(np.mean((err - err.mean()) ** 2)) <= GOAL_PX, c
+    assert np.ptp(truth["y"]) > 0.2 * np.ptp(truth["x"])  # Y is really there
+
+
 def _errors_setup(tmp_path):
     scene = Scene(shape=(32, 128), column0=64.0)
     r = render(np.array([0.0, 1.0]), np.zeros(2), FR, 20, scene)
@@ -124,6 +154,13 @@ def _errors_setup(tmp_path):
     (tmp_path / "nofr.yaml").write_text(scene.geometry(0.138, None).to_yaml())
     (tmp_path / "out.yaml").write_text(g.to_yaml().replace("- 107.0", "- 140.0", 1))
     (tmp_path / "key.yaml").write_text(g.to_yaml() + "colour: red\n")
+    diag = g.to_yaml().replace("  x:\n", "  d:\n")
+    (tmp_path / "one.yaml").write_text(diag + "angles_deg: {d: 45}\n")
+    (tmp_path / "noangle.yaml").write_text(diag)
+    (tmp_path / "xangle.yaml").write_text(g.to_yaml() + "angles_deg: {x: 30}\n")
+    two = g.to_yaml().replace("  x:\n", "  d:\n  - - 20.0\n    - 10.0\n  - - 107.0\n"
+                              "    - 10.0\n  x:\n")
+    (tmp_path / "parallel.yaml").write_text(two + "angles_deg: {d: 10}\n")
 
 
 @pytest.mark.parametrize("args, code, message", [
@@ -134,6 +171,12 @@ def _errors_setup(tmp_path):
                                  "px leaves the 128 x 32 px frame"),
     (["f", "-g", "nofr.yaml"], 2, "frame_rate is unknown for the image sequence"),
     (["f", "-g", "key.yaml"], 1, "key.yaml: unknown key 'colour'"),
+    (["f", "-g", "one.yaml"], 1, "one line at angles_deg = 45 sees X cos(theta) + Y sin(theta) "
+                                 "only; give a second view"),
+    (["f", "-g", "noangle.yaml"], 1, "angles_deg.d is missing: a line not named x or y needs"),
+    (["f", "-g", "xangle.yaml"], 1, "angles_deg.x = 30: a line named x measures 0 deg"),
+    (["f", "-g", "parallel.yaml"], 1, "the lines' directions (10, 0 deg) differ by less than "
+                                      "15 deg"),
     (["blank", "-g", "g.yaml"], 1, "blank (line x): no string found along the line"),
     (["f", "-g", "g.yaml", "--frame-rate", "-3"], 2, "--frame-rate = -3 is outside"),
     (["f", "--line", "1,2,3"], 2, "'1,2,3' is not COL0,ROW0,COL1,ROW1"),
