@@ -17,6 +17,7 @@ import csv
 import dataclasses
 import io
 import json
+import logging
 import multiprocessing
 import os
 import platform
@@ -253,10 +254,23 @@ def check_scheduler(scheduler: str) -> None:
             "tcp://HOST:8786") from None
 
 
+class _EarlyCancelRecord(logging.Filter):
+    """Drop the one traceback that ``distributed.utils.sync`` logs (through tornado) when a
+    Ctrl-C comes before it has its future: its ``cancel`` callback then reads an unbound
+    variable (distributed 2026.11); the interruption itself is reported in one line."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "sync.<locals>.cancel" not in record.getMessage()
+
+
 def _dask_engine(work, cfg, tasks: list, workers: int, scheduler: str | None
                  ) -> Generator[list[dict], None, None]:
     from distributed import Client, LocalCluster
     from distributed import as_completed as dask_completed
+
+    tornado_log = logging.getLogger("tornado.application")
+    if not any(isinstance(f, _EarlyCancelRecord) for f in tornado_log.filters):
+        tornado_log.addFilter(_EarlyCancelRecord())
 
     cluster = None
     if scheduler is None:
@@ -264,8 +278,12 @@ def _dask_engine(work, cfg, tasks: list, workers: int, scheduler: str | None
         # process only, which closes the cluster (an interrupted worker prints a traceback)
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
+            # the workers log only CRITICAL: closing the cluster on Ctrl-C cancels their
+            # running tasks (a WARNING each) and may cut a heartbeat (an ERROR with a
+            # traceback), after the one-line "interrupted" message; a task's own failure
+            # still reaches this process through its future
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+                                   dashboard_address=None, silence_logs=logging.CRITICAL)
         finally:
             signal.signal(signal.SIGINT, previous)
     client = Client(cluster if cluster is not None else scheduler)

@@ -136,10 +136,14 @@ def test_schelleng_unreachable_scheduler_fails_fast_and_leaves_nothing(tmp_path,
     assert not out.exists()
 
 
-def test_ctrl_c_during_a_sweep_says_what_is_stored_and_how_to_resume(tmp_path, capsys):
+@pytest.mark.parametrize("engine", [[], ["--dask-local"]], ids=["pool", "dask"])
+def test_ctrl_c_during_a_sweep_says_what_is_stored_and_how_to_resume(tmp_path, capsys, engine):
+    # with --dask-local, closing the cluster cancels the workers' running tasks: their logs
+    # stay quiet, so the one line stays the last
     out = tmp_path / "map"
     argv = ["schelleng", "--preset", "M1", "--n-beta", "2", "--n-force", "3", "--duration",
-            "0.15", "--out", str(out), "--workers", "2", "--batch", "1", "--no-progress"]
+            "0.15" if not engine else "1.5", "--out", str(out), "--workers", "2", "--batch",
+            "1", "--no-progress", *engine]
     cells = out / "cells.csv"
     # a new session, so that the SIGINT goes to the whole process group, as Ctrl-C does
     proc = subprocess.Popen([sys.executable, "-m", "bowsim_core.cli", *argv], text=True,
