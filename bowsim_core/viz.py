@@ -1,22 +1,15 @@
 """Rerun views of bowsim runs: the one blueprint module (ros-integration.md §3).
 
-Used by the live bridge node (``bowsim_nodes.rerun_bridge_node``) and by the offline
-converter ``bowsim rrd RUN.mcap -o RUN.rrd``; both log through :class:`RunLogger`, so a live
-session and a converted file look the same:
-
-* string, bridge and contact time series; F_eff against F_nom and V_bEff against v_b;
-  the gesture's F, v_b, beta (an axis each) and on the Schelleng plane (:mod:`.plane`); regime
-  labels as a state track; the X-Y orbit at the probe point (only when the run has a Y signal);
-* sample blocks go through ``send_columns`` on two timelines, ``sample`` (sequence: the exact
-  output-rate sample index) and ``sim_time`` (duration, rounded to ns; §3.2);
-* display rate: a screen shows a few thousand points per plot, so the audio-rate series are
-  logged as min/max envelopes per :data:`ENVELOPE_S` (two rows per bin, both stamped at the
-  bin's first sample); the full-rate recording (every sample, recording id
-  ``<run id>-full``) is a second file, or the bridge's ``--full-rate``. The control-rate
-  gesture is always logged in full. The MCAP stays the complete archive (§3.4).
-
-:func:`read_rrd` reads an ``.rrd`` back (``rerun.chunk.RrdReader``, the 0.41 location, §3.6).
-Rerun analytics stay off in project commands (:func:`ensure_analytics_disabled`, §3.8).
+The live bridge (``bowsim_nodes.rerun_bridge_node``) and ``bowsim rrd RUN.mcap -o RUN.rrd``
+both log through :class:`RunLogger`, so a live session and a converted file look the same:
+string, bridge and contact series, F_eff against F_nom and V_bEff against v_b, the gesture's
+F, v_b and beta (an axis each, and on the Schelleng plane, :mod:`.plane`), the regime track and
+the X-Y orbit (only with a Y signal). Blocks go through ``send_columns`` on the ``sample``
+(exact output-rate index) and ``sim_time`` (ns) timelines (§3.2). The audio-rate series are
+min/max envelopes per :data:`ENVELOPE_S` (two rows per bin, at its first sample); every sample
+goes to a second recording ``<run id>-full`` (or the bridge's ``--full-rate``), the gesture is
+logged in full, and the MCAP stays the complete archive (§3.4). :func:`read_rrd` reads an
+``.rrd`` back (``rerun.chunk.RrdReader``, §3.6); analytics stay off (§3.8).
 """
 
 from __future__ import annotations

@@ -180,7 +180,7 @@ def bridge_rrd(path, sent, video=None):
     ex.add_node(src)
     ex.add_node(node)
     try:
-        end = time.monotonic() + 10
+        end = time.monotonic() + 60  # a guard only: each message is waited for
         while pubs["/sim/string"].get_subscription_count() == 0 and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.01)
         for topic, msg in sent:  # paced: wait for each bridged message

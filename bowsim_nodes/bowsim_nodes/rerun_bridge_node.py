@@ -12,13 +12,10 @@ messages, never from arrival (style lesson 9). The sink is chosen with Rerun's u
     python -m bowsim_nodes.rerun_bridge_node --serve --full-rate --ros-args -p use_sim_time:=true
     ros2 run bowsim_nodes rerun_bridge --video clip.mp4 [--track clip.track.yaml]
 
-The audio-rate series are logged at display rate (min/max envelopes per
-``viz.ENVELOPE_S``; the last bin is sent in ``destroy_node``) unless ``--full-rate``; the X-Y
-orbit panel is added to the layout when the first block with a Y signal arrives. With
-``--video`` a high-speed video is tracked at start and goes beside the run once the run has a
-Helmholtz span for it, aligned by the compare lag (:class:`bowsim_core.video_viz.LiveVideo`;
-where it went, or why not, is logged and kept at ``/video/status``). Rerun analytics are
-switched off before a viewer is started (§3.8).
+The audio-rate series are min/max envelopes per ``viz.ENVELOPE_S`` (the last bin is sent in
+``destroy_node``) unless ``--full-rate``; the X-Y orbit panel comes with the first Y signal;
+a ``--video`` goes beside the run once it has a Helmholtz span for it
+(:class:`bowsim_core.video_viz.LiveVideo`). Rerun analytics are off before a viewer starts.
 """
 
 from __future__ import annotations
