@@ -1,12 +1,9 @@
 """The ``rerun_bridge`` node: live bowsim topics into a Rerun recording.
 
-Raw subscriptions (ros-integration.md §1.10) are decoded with
-:class:`bowsim_core.mcap_io.CdrDecoder` and logged by :class:`bowsim_core.viz.RunLogger`, the
-same logger and blueprint as the offline converter ``bowsim rrd`` (§3): sample blocks go
-through ``send_columns`` on the ``sample`` / ``sim_time`` timelines, timestamps come from the
-messages, never from arrival (style lesson 9). The sink is chosen with Rerun's usual flags
-(``rr.script_add_args``: ``--spawn`` is the default without a flag, ``--serve``, ``--connect
-[--url]``, ``--save FILE.rrd``, ``--headless``, ``--stdout``)::
+Raw subscriptions (ros-integration.md §1.10), decoded by ``mcap_io.CdrDecoder``, are logged by
+``viz.RunLogger`` as ``bowsim rrd`` logs a file (§3), stamped from the messages, never from
+arrival (style lesson 9). The sink is Rerun's usual flags (``rr.script_add_args``: ``--spawn``
+by default, ``--serve``, ``--connect [--url]``, ``--save FILE.rrd``, ``--headless``)::
 
     ros2 run bowsim_nodes rerun_bridge --save run.rrd
     python -m bowsim_nodes.rerun_bridge_node --serve --full-rate --ros-args -p use_sim_time:=true
