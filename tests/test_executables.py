@@ -89,7 +89,9 @@ def test_installed_executables_find_each_other_and_exit_cleanly(domain, tmp_path
         for name, proc in procs.items():
             try:
                 codes[name] = proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
+            except subprocess.TimeoutExpired:  # where it is goes into its log (spin.run)
+                proc.send_signal(signal.SIGUSR1)
+                time.sleep(1.0)
                 proc.kill()
                 codes[name] = "hung"
         executor.shutdown()
@@ -105,7 +107,7 @@ def test_installed_executables_find_each_other_and_exit_cleanly(domain, tmp_path
 
 def _tail(logs) -> str:
     """The end of every process's log (read by path: the processes still write to it)."""
-    return "\n".join(f"--- {name}\n{Path(f.name).read_text()[-1500:]}"
+    return "\n".join(f"--- {name}\n{Path(f.name).read_text()[-4000:]}"
                      for name, f in logs.items())
 
 

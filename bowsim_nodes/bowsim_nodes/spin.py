@@ -12,11 +12,13 @@ every 0.1 s; the context stays valid until the nodes are destroyed.
 
 A parameter given on the command line (``--ros-args -p NODE:NAME:=VALUE`` for one node,
 ``-p NAME:=VALUE`` for every node that has it) that no node declares is refused, with the
-known names, before anything spins: rclpy would ignore it silently.
+known names, before anything spins: rclpy would ignore it silently. ``kill -USR1 PID`` prints
+every thread's Python stack to stderr (``faulthandler``): where a node that does not stop is.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -44,6 +46,7 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
         ``exit_code`` a node set by the end of its ``destroy_node`` (``--strict``).
     """
     stop: list[int] = []
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
     nodes: list[Node] = []
