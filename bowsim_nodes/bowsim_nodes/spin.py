@@ -46,7 +46,8 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
         ``exit_code`` a node set by the end of its ``destroy_node`` (``--strict``).
     """
     stop: list[int] = []
-    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    if sys.__stderr__ is not None:  # the process's own stderr (a test's capture has no fd)
+        faulthandler.register(signal.SIGUSR1, file=sys.__stderr__, all_threads=True)
     previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
     nodes: list[Node] = []
