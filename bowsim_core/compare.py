@@ -582,10 +582,11 @@ def compare_trace(run: Run, tr: VideoTrace, *, quantity: str | None = None,
     q = quantity or tr.quantity
     other = motion_from_trace(tr.as_velocity() if q == "velocity" else tr.as_displacement(),
                               label="video (SYNTHETIC)" if tr.synthetic else "video")
-    ref = motion_from_run(run, q)
-    placement = "--start"
-    if start is None:
-        placement, start = _place_trace(run, other.duration, max_lag, tr.beta)
+    with _reading(run) as r:  # a path is opened once
+        ref = motion_from_run(r, q)
+        placement = "--start"
+        if start is None:
+            placement, start = _place_trace(r, other.duration, max_lag, tr.beta)
     res = compare(ref, other, component=component, start=start, max_lag=max_lag,
                   period_lock=period_lock)
     res.metrics["placement"] = placement

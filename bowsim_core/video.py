@@ -555,14 +555,25 @@ def default_paths(video: str) -> tuple[Path, Path]:
     return base.with_name(base.name + ".track.yaml"), base.with_name(base.name + ".trace.csv")
 
 
+def track_video(video_path: str, geometry_path: str | os.PathLike | None = None, *,
+                frame_rate: float | None = None, progress: bool = True
+                ) -> tuple[Path, VideoTrace, dict[str, LineTrack]]:
+    """Track ``video_path`` with its sidecar (default ``<video>.track.yaml``, returned) with a
+    progress bar: what ``bowsim track``, ``compare --track``, ``rrd --video`` and the bridge's
+    ``--video`` run."""
+    gpath = Path(geometry_path or default_paths(video_path)[0])
+    tr, tracks = track(open_video(video_path), load_geometry(gpath), frame_rate=frame_rate,
+                       progress=progress)
+    return gpath, tr, tracks
+
+
 def track_file(video_path: str, geometry_path: str | os.PathLike, out: str | os.PathLike, *,
                frame_rate: float | None = None, progress: bool = True
                ) -> tuple[VideoTrace, dict[str, LineTrack]]:
-    """Track ``video_path`` with the sidecar ``geometry_path``, write the trace CSV ``out``
-    (unit mm) and its confidence CSV; what ``bowsim track`` and ``bowsim compare --track``
-    run."""
-    geom = load_geometry(geometry_path)
-    tr, tracks = track(open_video(video_path), geom, frame_rate=frame_rate, progress=progress)
+    """:func:`track_video`, then write the trace CSV ``out`` (unit mm) and its confidence
+    CSV."""
+    _, tr, tracks = track_video(video_path, geometry_path, frame_rate=frame_rate,
+                                progress=progress)
     write_trace(out, tr, unit="mm")
     write_confidence(confidence_path(out), tr, tracks)
     return tr, tracks

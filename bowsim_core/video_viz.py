@@ -23,7 +23,7 @@ from bowsim_core import compare
 from bowsim_core.compare import Comparison
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.mcap_io import MessageLog
-from bowsim_core.video import LineTrack, default_paths, load_geometry, open_video, track
+from bowsim_core.video import LineTrack, load_geometry, open_video, track_video
 from bowsim_core.viz import CONTACT, REGIME, SIM_TIME, STRING, VIDEO
 
 TRACKED, SIMULATED = [214, 39, 40], [31, 119, 180]
@@ -62,17 +62,17 @@ def log_video(rec: rr.RecordingStream, video_path: str | os.PathLike,
     and simulated points (see the module) and, at ``/video/status``, :func:`placement_line`."""
     rec.log(STATUS, rr.TextDocument(f"video {placement_line(video_path, result)}"), static=True)
     geom = load_geometry(geometry_path)
-    vid = open_video(video_path)
-    t = frame_times(result, vid.n_frames, frame_rate)
+    n_frames = next(iter(tracks.values())).position.size  # one per frame tracked
+    t = frame_times(result, n_frames, frame_rate)
     time_col = [rr.TimeColumn(SIM_TIME, duration=t)]
     if Path(video_path).suffix.lower() == ".mp4":
         asset = rr.AssetVideo(path=video_path)
         rec.log(VIDEO, asset, static=True)
-        ts = asset.read_frame_timestamps_nanos()[:vid.n_frames]
+        ts = asset.read_frame_timestamps_nanos()[:n_frames]
         rec.send_columns(VIDEO, indexes=[rr.TimeColumn(SIM_TIME, duration=t[:len(ts)])],
                          columns=rr.VideoFrameReference.columns_nanos(ts))
     else:
-        for ti, img in zip(t, vid.frames(), strict=True):
+        for ti, img in zip(t, open_video(video_path).frames(), strict=True):
             rec.set_time(SIM_TIME, duration=float(ti))
             rec.log(VIDEO, rr.Image(np.clip(np.rint(img), 0, 65535).astype(np.uint16)))
     for c, (p0, p1) in geom.lines.items():
@@ -123,9 +123,7 @@ class LiveVideo:
     def __init__(self, video_path: str | os.PathLike, geometry_path: str | os.PathLike | None,
                  types: dict[str, str], max_lag: float = 0.01):
         self.video_path, self.max_lag = str(video_path), max_lag
-        self.geometry_path = geometry_path or default_paths(self.video_path)[0]
-        self.trace, self.tracks = track(open_video(self.video_path),
-                                        load_geometry(self.geometry_path), progress=True)
+        self.geometry_path, self.trace, self.tracks = track_video(self.video_path, geometry_path)
         q = self.trace.quantity
         self._log: MessageLog | None = MessageLog(
             {t: types[t] for t in self.TOPICS},

@@ -665,10 +665,9 @@ def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
     shown = None
     if video is not None:
         from bowsim_core import compare, video_viz
-        from bowsim_core.video import default_paths, load_geometry, open_video, track
+        from bowsim_core.video import track_video
 
-        gpath = geometry or default_paths(video)[0]
-        tr, tracks = track(open_video(video), load_geometry(gpath), progress=True)
+        gpath, tr, tracks = track_video(video, geometry)
         res = compare.compare_trace(mcap_path, tr)
         print(f"video:  {video_viz.placement_line(video, res)}")
         shown = (tuple(sorted(tracks)), lambda rec: video_viz.log_video(
