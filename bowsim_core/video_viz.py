@@ -129,6 +129,8 @@ class LiveVideo:
             {t: types[t] for t in self.TOPICS},
             fields={STRING: (f"probe_{q}_x", f"probe_{q}_y"), CONTACT: ("beta",)})
         self._next_check = 0  # sample
+        self._streak_from: int | None = None  # end sample: first label of this Helmholtz run
+        self._long_streak = False  # a run of Helmholtz labels long enough since the last check
         self.status: str | None = None
         """What became of the video: where it went, or why it is not shown; None until then."""
 
@@ -146,10 +148,22 @@ class LiveVideo:
         if topic != REGIME:
             return None
         end, fs = int(msg["window_end_sample"]), float(msg["sample_rate"])
+        duration = self.trace.time.size / self.trace.frame_rate
+        if msg["regime_name"] != "helmholtz":
+            self._streak_from = None
+        elif self._streak_from is None:
+            self._streak_from = end
+        # what helmholtz_start needs at least (a long enough run of Helmholtz labels, at any
+        # beta), so it reads the kept messages only when it can find something
+        long_now = (self._streak_from is not None
+                    and end / fs - self._streak_from / fs >= duration + 2 * self.max_lag)
+        self._long_streak |= long_now
         if end < self._next_check:
             return None
         self._next_check = end + round(self.CHECK_EVERY_S * fs)
-        duration = self.trace.time.size / self.trace.frame_rate
+        if not self._long_streak:
+            return None
+        self._long_streak = long_now
         start = compare.helmholtz_start(self._log, duration, self.max_lag, self.trace.beta)
         if start is None:
             return None

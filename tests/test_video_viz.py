@@ -116,12 +116,18 @@ def _live(run, clip, gpath, rrd, *, drop=()):
     return placed, at, len(msgs), shown
 
 
-def test_live_video_is_placed_at_the_first_helmholtz_span_long_enough(chain, tmp_path):
+def test_live_video_is_placed_at_the_first_helmholtz_span_long_enough(chain, tmp_path,
+                                                                      monkeypatch):
     # the fixture's labels: Helmholtz from 0.11 s to 0.20 s at beta = 0.1; the video (30 ms)
     # and the lag window (10 ms either side) fit from the label at 0.16 s on
     run, clip, gpath, f0 = chain
     rrd = tmp_path / "live.rrd"
+    calls = []
+    real = compare.helmholtz_start
+    monkeypatch.setattr(compare, "helmholtz_start", lambda *a, **k: calls.append(a[1:]) or
+                        real(*a, **k))
     placed, at, n, shown = _live(run, clip, gpath, rrd)
+    assert len(calls) == 1  # the kept messages are read only once a span can be long enough
     assert placed is not None and at < n // 2, (at, n)  # during the run, not at its end
     assert "the first Helmholtz span long enough at the trace's beta = 0.1" in placed
     assert shown == (True, placed)
