@@ -103,6 +103,12 @@ control period keeps its line delay >= MOVING_MIN_LINE_DELAY (beta >= beta_line 
 beta every step (`bowsim_core.moving`). The line comes back once the period's
 lowest beta is >= (1 + MOVING_LINE_HYSTERESIS) beta_line, so a bow resting near beta_line
 does not switch back and forth."""
+MOVING_NUT_BLOCK = 32
+"""[E] The nut-end filters compute up to this many outputs in one pass
+(`bowsim_core.lines._nut_outputs`): their inputs, the waves arriving at the nut, are final
+D - 4 steps ahead (D the line delay), so a block of L <= D - 5 outputs, cut at control-period
+starts, reads each tap window once for all of them instead of once per step. An output does
+not depend on the block it is computed in."""
 MOVING_PROBE_MIN_GAP = 9.0
 """Least distance (samples of X travel) between the moving bow and a probe on the nut side
 for the probe to be read off the line: the taps of the read at the probe and those of the

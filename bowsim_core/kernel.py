@@ -63,7 +63,7 @@ X force at the bow while the contact is free (N; impulse responses of linear tes
 bow position beta (smoothed and delayed on the moving path; recorded only on the fixed one)."""
 Bank = namedtuple("Bank", "ci head parts fdl outbuf hist nh")
 """The convolver bank's tables and state (`bowsim_core.fftconv.ConvBank`)."""
-Lines = namedtuple("Lines", "rail uh fo thist fk fi fade gp tab tk ti tgrid dbeta")
+Lines = namedtuple("Lines", "rail uh fo thist fk fi fade gp tab tk ti tgrid dbeta acc")
 """The moving bow's delay lines, end filters, design tables and geometry
 (`bowsim_core.lines`)."""
 Junctions = namedtuple("Junctions", "body body_m tip tip_m")
@@ -178,7 +178,7 @@ def no_lines() -> Lines:
     return Lines(rail=z, uh=z, fo=z, thist=z, fk=z, fi=np.zeros((0, 0, 0), np.int64),
                  fade=np.zeros((0, 0), np.int64), gp=z, tab=np.zeros((0, 0)),
                  tk=np.zeros((0, 0, 0)), ti=np.zeros((0, 0, 0), np.int64),
-                 tgrid=np.zeros((0, 0)), dbeta=z)
+                 tgrid=np.zeros((0, 0)), dbeta=z, acc=z)
 
 
 # --- per-step stages, inlined into the loop ----------------------------------------------
@@ -307,7 +307,10 @@ def _make_step_loop(core2: bool, moving: bool):
         prev = istate[I_STATE]
         b_min = _min_block(ci)
         # moving bow (§4.5): ring masks, structure and the probe's place on the nut-side line
-        gp, tab, fo, thist = lines.gp, lines.tab, lines.fo, lines.thist
+        rail, uh, fo, thist, fk, fi, fade, gp, tab, acc = (lines.rail, lines.uh, lines.fo,
+                                                           lines.thist, lines.fk, lines.fi,
+                                                           lines.fade, lines.gp, lines.tab,
+                                                           lines.acc)
         nr = fo.size // N_LROWS
         mask = nr - 1
         nt = thist.size // N_TH
@@ -327,8 +330,6 @@ def _make_step_loop(core2: bool, moving: bool):
                 # is known, one period late (`bowsim_core.moving`)
                 _control(n, bt, beta[i:i + period].min(), torsion, dual, lines)
                 lumped = gp[G_LUMP] != 0.0
-            if moving:
-                _outputs(n, torsion, dual, lines)
             # 2. arrivals at the bow (§4.1, §4.2): reflection functions, or the lines read at
             # the bow's fractional positions (§4.5)
             b_B = 0.0
@@ -337,8 +338,10 @@ def _make_step_loop(core2: bool, moving: bool):
             a_FY = 0.0
             if moving:
                 delays = line_delays(bt, gp)
+                _outputs(rail, uh, fo, fk, fi, fade, gp, acc, n, delays, torsion, dual)
                 dxb, dxf, dtb2, dtf = delays
-                a_B, a_F = string_arrivals(lines, L_XB, L_XN, n, bt, dxb, dxf, lumped, sigma_B)
+                a_B, a_F = string_arrivals(fo, uh, tab, gp, L_XB, L_XN, n, bt, dxb, dxf, lumped,
+                                           sigma_B)
                 if torsion:
                     if dtb2 >= sinc_min:
                         b_B = -_read(thist, TH_T * nt, nt - 1, n - dtb2, tab)
@@ -346,8 +349,8 @@ def _make_step_loop(core2: bool, moving: bool):
                         b_B = -_read_short(thist, TH_T * nt, nt - 1, n - dtb2, n)
                     b_F = _read(fo, L_TN * nr, mask, n - dtf, tab)
                 if dual:
-                    a_BY, a_FY = string_arrivals(lines, L_YB, L_YN, n, bt, dxb, dxf, lumped,
-                                                 sigma_B)
+                    a_BY, a_FY = string_arrivals(fo, uh, tab, gp, L_YB, L_YN, n, bt, dxb, dxf,
+                                                 lumped, sigma_B)
             else:
                 a_B, a_F = _pair(ci, head, outbuf, hist, nh, c_xb, c_xf, n)
                 if torsion:
@@ -404,8 +407,8 @@ def _make_step_loop(core2: bool, moving: bool):
             i_x = d_B
             i_y = d_BY
             if moving:
-                i_x, i_y = _write(n, delays, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual,
-                                  lines)
+                i_x, i_y = _write(rail, thist, gp, tab, n, delays, d_B, d_F, d_BY, d_FY, t_B,
+                                  t_F, torsion, dual)
             F_y = 2.0 * Z0 * i_y
             V_y = 0.0
             if modal and core2:
@@ -417,9 +420,9 @@ def _make_step_loop(core2: bool, moving: bool):
                 V_x = 0.0
             if moving:  # the waves leaving the bridge (rigid: sigma = -1 is in the end filter)
                 if modal:
-                    _inputs(n, V_x - i_x, V_y - i_y, torsion, dual, lines)
+                    _inputs(rail, uh, n, V_x - i_x, V_y - i_y, torsion, dual)
                 else:
-                    _inputs(n, i_x, i_y, torsion, dual, lines)
+                    _inputs(rail, uh, n, i_x, i_y, torsion, dual)
             elif modal:
                 _push(hist, nh, CH_E, n, V_x - d_B)
                 if dual:
@@ -455,9 +458,9 @@ def _make_step_loop(core2: bool, moving: bool):
                 d_p = gp[G_LX] - gp[G_HXF] - gp[G_PROBE]
                 if (gp[G_PROBE] - bt * gp[G_LX] >= config.MOVING_PROBE_MIN_GAP
                         and d_p >= config.MOVING_MIN_LINE_DELAY):
-                    v_px = line_velocity(lines, L_XN, n, d_p)
+                    v_px = line_velocity(rail, fo, tab, L_XN, n, d_p)
                     if dual:
-                        v_py = line_velocity(lines, L_YN, n, d_p)
+                        v_py = line_velocity(rail, fo, tab, L_YN, n, d_p)
             if not probe_fir:
                 y_px += h * v_px
                 y_py += h * v_py

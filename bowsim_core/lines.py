@@ -11,7 +11,7 @@ flat time rings of ``N_LROWS`` rows (row r at ``r * ring_length``), indexed by s
   slot is consumed and cleared when its step comes.
 * ``uh``: the end-filter inputs (double-written rings of ``nu`` steps): the wave leaving the
   bridge junction (bridge rows: e for the modal bridge, the arriving wave for the rigid one)
-  and the waves arriving at the nut.
+  and the waves arriving at the nut (copied off ``rail`` a block ahead, `_nut_outputs`).
 * ``fo``: the end-filter outputs, the waves leaving each end toward the bow; the bow *reads*
   its arrivals at n - D with `_read`.
 * ``thist``: the bow's departures toward the bridge (rows ``TH_T`` torsion, ``TH_XB``,
@@ -39,6 +39,7 @@ import numba
 import numpy as np
 
 from bowsim_core import config
+from bowsim_core.probe import LANES, _fir_lanes
 
 # --- geometry parameters gp (samples) --------------------------------------------------------
 G_LX = 0  # one-way X delay of the whole string, L f_s / c0
@@ -53,7 +54,9 @@ G_BMIN = 8  # the moving path's beta range [beta_min, beta_max)
 G_BMAX = 9
 G_BLINE = 10  # least beta of the bridge-side line (`bowsim_core.moving.line_beta`)
 G_SWITCHES = 11  # structure switches so far (a count)
-N_GP = 12
+G_DONE_X = 12  # the string's nut-end outputs exist for the steps before this one
+G_DONE_T = 13  # the torsional ones likewise
+N_GP = 14
 
 # --- line rows (rail, uh, fo) and departure-history rows (thist) ------------------------------
 L_XB, L_XN, L_TN, L_YB, L_YN = range(5)
@@ -138,28 +141,31 @@ def _splat(ring, base, mask, p, value, tab):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def string_arrivals(lines, row_b, row_n, n, beta, dxb, dxf, lumped, sigma_B):
+def string_arrivals(fo, uh, tab, gp, row_b, row_n, n, beta, dxb, dxf, lumped, sigma_B):
     """(a_B, a_F) of one string polarisation at step n, read off its lines at the bow's
     fractional positions; with the bridge side lumped, a_B is its §4.3.4 fractional pure
-    delay of the bridge-output history, sign ``sigma_B``."""
-    fo, uh, tab = lines.fo, lines.uh, lines.tab
+    delay of the bridge-output history, sign ``sigma_B``.
+
+    The per-step stages take the `bowsim_core.kernel.Lines` arrays they use, not the
+    bundle: a field taken from a bundle inside an inlined stage costs numba an atomic
+    reference-count pair per step."""
     nr = fo.size // N_LROWS
     nu = uh.size // (2 * N_LROWS)
     if lumped:
-        a_B = sigma_B * _read(uh, row_b * 2 * nu, nu - 1, n - 2.0 * beta * lines.gp[G_LX], tab)
+        a_B = sigma_B * _read(uh, row_b * 2 * nu, nu - 1, n - 2.0 * beta * gp[G_LX], tab)
     else:
         a_B = _read(fo, row_b * nr, nr - 1, n - dxb, tab)
     return a_B, _read(fo, row_n * nr, nr - 1, n - dxf, tab)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def line_velocity(lines, row_n, n, d_p):
+def line_velocity(rail, fo, tab, row_n, n, d_p):
     """String velocity at step n where the line ``row_n`` toward the nut is d_p samples of
     travel short of its virtual end: the wave that will arrive there d_p later plus the wave
     that left the end d_p ago."""
-    nr = lines.fo.size // N_LROWS
-    return (_read(lines.rail, row_n * nr, nr - 1, n + d_p, lines.tab)
-            + _read(lines.fo, row_n * nr, nr - 1, n - d_p, lines.tab))
+    nr = fo.size // N_LROWS
+    return (_read(rail, row_n * nr, nr - 1, n + d_p, tab)
+            + _read(fo, row_n * nr, nr - 1, n - d_p, tab))
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
@@ -179,11 +185,10 @@ def _fir(fk, fi, slot, which, uh, row, nu, k):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _write(n, delays, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual, lines):
+def _write(rail, thist, gp, tab, n, delays, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual):
     """Write the bow's departures of step n into the lines at the bow's `line_delays`
     ``delays``; return the string waves (X, Y) arriving at the bridge junction at step n: the
     lines' bridge ends, or (lumped) this step's departures toward the bridge (§4.3.5)."""
-    rail, thist, gp, tab = lines.rail, lines.thist, lines.gp, lines.tab
     nr = rail.size // N_LROWS
     mask = nr - 1
     nt = thist.size // N_TH
@@ -215,55 +220,106 @@ def _write(n, delays, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual, lines):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _take(rail, row, nr, k, uh, nu, m):
-    """Move the wave arriving at the nut on line ``row`` at step k into its end-filter input."""
-    x = rail[row * nr + k]
-    rail[row * nr + k] = 0.0
-    uh[2 * nu * row + m] = x
-    uh[2 * nu * row + m + nu] = x
-
-
-@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _inputs(n, u_x, u_y, torsion, dual, lines):
-    """Store the end-filter inputs of step n: ``u_x``, ``u_y`` (the string waves leaving the
-    bridge junction) and the waves arriving at the nut (consumed from the lines)."""
-    rail, uh = lines.rail, lines.uh
+def _inputs(rail, uh, n, u_x, u_y, torsion, dual):
+    """Store the bridge-end inputs of step n, ``u_x`` and ``u_y`` (the string waves leaving
+    the bridge junction), and free the nut-side slots of step n (their waves are already in
+    the nut-end inputs, `_nut_outputs`)."""
     nr = rail.size // N_LROWS
     nu = uh.size // (2 * N_LROWS)
     k = n & (nr - 1)
     m = n & (nu - 1)
     uh[2 * nu * L_XB + m] = u_x
     uh[2 * nu * L_XB + m + nu] = u_x
-    _take(rail, L_XN, nr, k, uh, nu, m)
+    rail[L_XN * nr + k] = 0.0
     if torsion:
-        _take(rail, L_TN, nr, k, uh, nu, m)
+        rail[L_TN * nr + k] = 0.0
     if dual:
         uh[2 * nu * L_YB + m] = u_y
         uh[2 * nu * L_YB + m + nu] = u_y
-        _take(rail, L_YN, nr, k, uh, nu, m)
+        rail[L_YN * nr + k] = 0.0
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _outputs(n, torsion, dual, lines):
-    """Every end's output at step n (from inputs up to n - 1, after the control-rate update
-    of step n), cross-faded over the control period (§4.5)."""
-    uh, fo, fk, fi, fade, gp = lines.uh, lines.fo, lines.fk, lines.fi, lines.fade, lines.gp
+def _fade_weight(fade, slot, m):
+    """Weight of the new design of end ``slot`` at step m (1: no fade under way)."""
+    if fade[slot, 0] == 0:
+        return 1.0
+    return min(1.0, (m - fade[slot, 1]) / fade[slot, 2])
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _nut_run(rail, uh, fo, fk, fi, fade, acc, row, slot, m0, ln_out):
+    """Outputs of nut end ``slot`` on line ``row`` at steps m0 .. m0 + ln_out - 1 into
+    ``fo``, after copying the waves arriving at the nut at those steps off ``rail`` into the
+    end-filter inputs. Each output is summed by `bowsim_core.probe._fir_lanes` in a padded
+    block of `LANES`, so its value does not depend on the block it is computed in."""
     nr = fo.size // N_LROWS
     nu = uh.size // (2 * N_LROWS)
-    lumped = gp[G_LUMP] != 0.0
-    for row in range(N_LROWS):
-        bridge = row == L_XB or row == L_YB
-        if ((bridge and lumped) or (row == L_TN and not torsion)
-                or (row >= L_YB and not dual)):
-            continue
-        slot = row if row < N_ENDS else row - N_ENDS  # Y rows use the X designs (§7.1)
-        y = _fir(fk, fi, slot, 1, uh, row, nu, n)
-        if fade[slot, 0] != 0:
-            w = min(1.0, (n - fade[slot, 1]) / fade[slot, 2])
+    kmax = fk.size // (2 * N_ENDS)
+    nb = config.MOVING_NUT_BLOCK
+    for m in range(m0, m0 + ln_out):
+        x = rail[row * nr + (m & (nr - 1))]
+        uh[2 * nu * row + (m & (nu - 1))] = x
+        uh[2 * nu * row + (m & (nu - 1)) + nu] = x
+    n_pad = -(-ln_out // LANES) * LANES
+    for which in range(0 if _fade_weight(fade, slot, m0) < 1.0 else 1, 2):  # old: if fading
+        off = fi[slot, which, 0]
+        ln = fi[slot, which, 1]
+        ks = (2 * slot + which) * kmax
+        us = 2 * nu * row + ((m0 - off - ln + 1) & (nu - 1))  # the window of output m0
+        _fir_lanes(fk[ks:ks + ln], uh[us:us + ln + n_pad - 1],
+                   acc[which * nb:which * nb + n_pad])
+    for i in range(ln_out):
+        y = acc[nb + i]
+        w = _fade_weight(fade, slot, m0 + i)
+        if w < 1.0:
+            y = acc[i] + w * (y - acc[i])
+        fo[row * nr + ((m0 + i) & (nr - 1))] = y
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _nut_block(n, d, gp, done):
+    """Outputs to compute from step n for a nut end whose outputs stop at ``gp[done]``: 0 if
+    they reach beyond n, else L, the largest power of two <= ``config.MOVING_NUT_BLOCK`` with
+    L <= d - 5 (``d`` the line delay: the waves of steps < n + d - 4 have arrived, the bow's
+    writes reach no earlier) that ends by the next control period."""
+    if n < gp[done]:
+        return 0
+    period = config.MOVING_CONTROL_PERIOD
+    lim = min(min(float(config.MOVING_NUT_BLOCK), d - 5.0), float(period - n % period))
+    ln_out = 1
+    while 2 * ln_out <= lim:
+        ln_out *= 2
+    gp[done] = float(n + ln_out)
+    return ln_out
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _outputs(rail, uh, fo, fk, fi, fade, gp, acc, n, delays, torsion, dual):
+    """Every end's output at step n, after the control-rate update of step n, cross-faded
+    over the control period (§4.5): the bridge ends from their inputs up to n - 1, the nut
+    ends a block at a time (`_nut_block`); ``delays`` are the bow's `line_delays` at n."""
+    nr = fo.size // N_LROWS
+    nu = uh.size // (2 * N_LROWS)
+    if gp[G_LUMP] == 0.0:
+        for row in (L_XB, L_YB):  # the Y rows use the X designs (§7.1)
+            if row == L_YB and not dual:
+                break
+            y = _fir(fk, fi, E_XB, 1, uh, row, nu, n)
+            w = _fade_weight(fade, E_XB, n)
             if w < 1.0:
-                y0 = _fir(fk, fi, slot, 0, uh, row, nu, n)
+                y0 = _fir(fk, fi, E_XB, 0, uh, row, nu, n)
                 y = y0 + w * (y - y0)
-        fo[row * nr + (n & (nr - 1))] = y
+            fo[row * nr + (n & (nr - 1))] = y
+    ln_out = _nut_block(n, delays[1], gp, G_DONE_X)
+    if ln_out:
+        _nut_run(rail, uh, fo, fk, fi, fade, acc, L_XN, E_XN, n, ln_out)
+        if dual:
+            _nut_run(rail, uh, fo, fk, fi, fade, acc, L_YN, E_XN, n, ln_out)
+    if torsion:
+        ln_out = _nut_block(n, delays[3], gp, G_DONE_T)
+        if ln_out:
+            _nut_run(rail, uh, fo, fk, fi, fade, acc, L_TN, E_TN, n, ln_out)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
@@ -407,16 +463,18 @@ def preroll(n0, beta, d, torsion, dual, passive, lines):
     The bridge is passive: rigid, or (``passive``) the modal bridge at rest with e = -i, as
     in §11.
     """
-    delays = line_delays(beta, lines.gp)
+    rail, uh, fo, thist, fk, fi, fade, gp, tab, acc = (lines.rail, lines.uh, lines.fo,
+                                                       lines.thist, lines.fk, lines.fi,
+                                                       lines.fade, lines.gp, lines.tab,
+                                                       lines.acc)
+    delays = line_delays(beta, gp)
     for i in range(d.shape[1]):
         n = n0 + i
-        _outputs(n, torsion, dual, lines)
-        i_x, i_y = _write(n, delays, d[0, i], d[1, i], d[2, i], d[3, i], d[4, i], d[5, i],
-                          torsion, dual, lines)
-        if passive:
-            _inputs(n, -i_x, -i_y, torsion, dual, lines)
-        else:
-            _inputs(n, i_x, i_y, torsion, dual, lines)
+        _outputs(rail, uh, fo, fk, fi, fade, gp, acc, n, delays, torsion, dual)
+        i_x, i_y = _write(rail, thist, gp, tab, n, delays, d[0, i], d[1, i], d[2, i], d[3, i],
+                          d[4, i], d[5, i], torsion, dual)
+        sign = -1.0 if passive else 1.0
+        _inputs(rail, uh, n, sign * i_x, sign * i_y, torsion, dual)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)

@@ -52,6 +52,8 @@ from bowsim_core.lines import (
     G_BLINE,
     G_BMAX,
     G_BMIN,
+    G_DONE_T,
+    G_DONE_X,
     G_HTF,
     G_HXB_MIN,
     G_HXF,
@@ -286,7 +288,8 @@ class MovingModel:
                                                               self.beta_line)
         self.tables = tables(self.params)
         reach = config.FRAC_DELAY_TAPS + 8
-        nr = 1 << int(np.ceil(np.log2(max(self.gp[G_LX], self.gp[G_LT]) + reach)))
+        ahead = config.MOVING_NUT_BLOCK  # the nut ends' outputs run up to a block ahead
+        nr = 1 << int(np.ceil(np.log2(max(self.gp[G_LX], self.gp[G_LT]) + reach + ahead)))
         nt = 1 << int(np.ceil(np.log2(2.0 * 0.5 * self.gp[G_LT] + reach)))
         nu = config.MOVING_FFT_LENGTH  # every end filter ends before N/2
         tb = self.tables
@@ -296,7 +299,8 @@ class MovingModel:
                            fi=np.zeros((N_ENDS, 2, 2), np.int64),
                            fade=np.zeros((N_ENDS, 3), np.int64), gp=self.gp,
                            tab=frac_delay_table(), tk=tb.tk, ti=tb.ti, tgrid=tb.tgrid,
-                           dbeta=np.full(N_ENDS, np.nan))
+                           dbeta=np.full(N_ENDS, np.nan),
+                           acc=np.zeros(2 * config.MOVING_NUT_BLOCK))
         self.beta_s = self.beta0  # smoothed beta (carried)
         self.pending = np.full(config.MOVING_CONTROL_PERIOD, self.beta0)  # delayed beta
         self._alpha = float(base.pv[P_ALPHA])
@@ -319,6 +323,7 @@ class MovingModel:
         ln.dbeta[:] = np.nan
         self.gp[G_LUMP] = float(beta < self.beta_line)
         self.gp[G_SWITCHES] = 0.0
+        self.gp[G_DONE_X] = self.gp[G_DONE_T] = -np.inf  # no nut-end outputs yet
         self.tables.fill(beta - 1e-3, beta + 1e-3)
         for slot in range(1 if self.lumped else 0, N_ENDS if self.torsion else 2):
             _put(ln, slot, beta)
