@@ -12,8 +12,9 @@ compile-time constants of a closure, so each kind compiles only its own branches
   so they stay in the bank on both paths.
 
 State comes in a few bundles (namedtuples of arrays): `Controls`, `Bank`, `Lines` (empty on
-the fixed path), `Junctions` (bridge body and stick tip, `modal_arrays`) and `Scalars`
-(roles ``R_*``, parameters ``P_*``, flags ``F_*``, carried state ``S_*`` / ``I_*``).
+the fixed path), `Junctions` (bridge body and stick tip, `modal_arrays`), `Scalars` (roles
+``R_*``, parameters ``P_*``, flags ``F_*``, carried state ``S_*`` / ``I_*``) and `Probe` (the
+fixed path's probe filter, run on the block after the loop; empty on the moving path).
 Departure histories are bank channels ``CH_*``; a role maps to a convolver, -1 if absent.
 
 Lumping (§4.3.5): on the fixed path the bridge-side round trip sits on the return leg, so the
@@ -23,6 +24,7 @@ in the bridge-end filter (`bowsim_core.moving`).
 
 from __future__ import annotations
 
+import math
 from collections import namedtuple
 
 import numba
@@ -54,6 +56,7 @@ from bowsim_core.lines import (
     line_velocity,
     string_arrivals,
 )
+from bowsim_core.probe import Probe, _probe_fir
 from bowsim_core.states import FREE
 
 # --- bundles --------------------------------------------------------------------------------
@@ -172,13 +175,15 @@ def modal_arrays(body):
     return modes, np.vstack([body.M, body.Gamma])
 
 
-def no_lines() -> Lines:
-    """The empty `Lines` bundle of the fixed-beta path (same array types as the moving one)."""
-    z = np.zeros(0)
-    return Lines(rail=z, uh=z, fo=z, thist=z, fk=z, fi=np.zeros((0, 0, 0), np.int64),
-                 fade=np.zeros((0, 0), np.int64), gp=z, tab=np.zeros((0, 0)),
+_Z = np.zeros(0)
+NO_LINES = Lines(rail=_Z, uh=_Z, fo=_Z, thist=_Z, fk=_Z, fi=np.zeros((0, 0, 0), np.int64),
+                 fade=np.zeros((0, 0), np.int64), gp=_Z, tab=np.zeros((0, 0)),
                  tk=np.zeros((0, 0, 0)), ti=np.zeros((0, 0, 0), np.int64),
-                 tgrid=np.zeros((0, 0)), dbeta=z, acc=z)
+                 tgrid=np.zeros((0, 0)), dbeta=_Z, acc=_Z)
+"""The empty `Lines` bundle of the fixed-beta path (same array types as the moving one; empty
+arrays, so one shared bundle)."""
+NO_PROBE = Probe(rev=_Z, tails=np.zeros((0, 0)), rows=np.zeros((0, 3), np.int64))
+"""The empty `Probe` bundle (moving path, or the probe at the bow)."""
 
 
 # --- per-step stages, inlined into the loop ----------------------------------------------
@@ -268,14 +273,15 @@ def _make_step_loop(core2: bool, moving: bool):
 
     # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
     @numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
-    def step_loop(n0, ctl, bank, lines, junc, sc, out, state_out, i_out):
+    def step_loop(n0, ctl, bank, lines, junc, sc, probe, out, state_out):
         """Advance by ``ctl.v_b.size`` steps from global step ``n0`` (spec §10).
 
         On the moving path ``ctl.beta`` holds one control period more than the block (the
         control-rate decisions look ahead, `bowsim_core.moving`). Step i is written to
-        column ``i_out + i`` of ``out`` (rows ``O_*``, SI units) and ``state_out``
-        (contact states, `bowsim_core.states`). Non-finite values are not tested here (a
-        branch per step); the caller checks the outputs of every block.
+        column i of ``out`` (rows ``O_*``, SI units) and ``state_out`` (contact states,
+        `bowsim_core.states`); then the ``probe`` filter runs on the block. Returns whether
+        the block's bridge force, contact and bow-point velocity (and, core II, F_fluc and
+        V_bEff) are all finite: a non-finite state anywhere reaches them.
         """
         ci, head, parts, fdl, outbuf, hist, nh = bank
         pv, flags, roles, cs, istate = sc.pv, sc.flags, sc.roles, sc.cs, sc.istate
@@ -467,7 +473,7 @@ def _make_step_loop(core2: bool, moving: bool):
                 r_px = y_px
                 r_py = y_py
             # 8. record (§12)
-            c = i_out + i
+            c = i
             out[O_VTR, c] = v_tr
             out[O_W, c] = w
             out[O_PDX, c] = r_px
@@ -496,6 +502,17 @@ def _make_step_loop(core2: bool, moving: bool):
         cs[S_PROBE_Y] = y_py
         cs[S_VPRED] = v_pred
         istate[I_STATE] = prev
+        for r in range(probe.rows.shape[0]):
+            r_v, r_y, s_y = probe.rows[r, 0], probe.rows[r, 1], probe.rows[r, 2]
+            cs[s_y] = _probe_fir(probe.rev, probe.tails[r], out[r_v], out[r_y], h, cs[s_y])
+        for c in range(v_b.size):
+            if not (math.isfinite(out[O_FBX, c]) and math.isfinite(out[O_VC, c])
+                    and math.isfinite(out[O_VTR, c])):
+                return False
+            if core2 and not (math.isfinite(out[O_FFLUC, c])
+                              and math.isfinite(out[O_VBEFF, c])):
+                return False
+        return True
 
     return step_loop
 

@@ -53,7 +53,6 @@ from bowsim_core.kernel import (
     F_DUAL,
     F_HAIR_L,
     F_STICK,
-    FULL_FIELDS,
     N_CH,
     N_CS,
     N_IS,
@@ -80,12 +79,9 @@ from bowsim_core.kernel import (
     R_YF,
     S_PROBE_X,
     S_PROBE_Y,
-    Controls,
     Junctions,
     Scalars,
     modal_arrays,
-    no_lines,
-    step_loop,
 )
 from bowsim_core.params import validate_controls
 from bowsim_core.reflection import hair_filters, string_filters
@@ -198,14 +194,6 @@ class FullModel:
 
     def run(self, n0: int, v_b, F, f_drive):
         """Advance by len(v_b) steps from global step n0; returns a SignalBlock."""
-        from bowsim_core.simulator import bank_arrays, full_block
+        from bowsim_core.simulator import run_fixed
 
-        n = v_b.size
-        out = np.empty((len(FULL_FIELDS), n))
-        st = np.empty(n, np.uint8)
-        step_loop(True, False)(n0, Controls(v_b, F, f_drive, np.full(n, self.beta)),
-                               bank_arrays(self.bank), no_lines(), self.junc, self.scal, out,
-                               st, 0)
-        if self.probe_stage is not None:
-            self.probe_stage(out, self.cs)
-        return full_block(n0, self.fs, out, st, v_b, F, f"beta = {self.beta}")
+        return run_fixed(self, n0, v_b, F, f_drive)

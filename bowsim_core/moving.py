@@ -35,6 +35,7 @@ from bowsim_core.kernel import (
     M_QR,
     N_CS,
     N_IS,
+    NO_PROBE,
     P_ALPHA,
     S_F,
     S_VB,
@@ -392,13 +393,14 @@ class MovingModel:
                 f"{config.MOVING_MIN_LINE_DELAY + 1:g} samples, and the nut-side line delays "
                 f">= {config.MOVING_MIN_LINE_DELAY:g} samples")
 
-    def run(self, n0: int, v_b, F, f_drive, beta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def run(self, n0: int, v_b, F, f_drive, beta) -> tuple:
         """Advance by len(v_b) steps from global step n0 with raw bow positions ``beta``
         (checked by `check_beta`).
 
-        Returns (output rows ``FULL_FIELDS``, of which the base model fills the first
-        ``len(BASE_FIELDS)``; states; the bow position used per step: smoothed and one
-        control period late, module docstring).
+        Returns (whether the outputs are finite, as the step loop found them; output rows
+        ``FULL_FIELDS``, of which the base model fills the first ``len(BASE_FIELDS)``;
+        states; the bow position used per step: smoothed and one control period late,
+        module docstring).
         """
         n = v_b.size
         period = config.MOVING_CONTROL_PERIOD
@@ -410,9 +412,9 @@ class MovingModel:
             self.tables.fill(float(bs.min()) - 1e-3, float(bs.max()) + 1e-3)
         out = np.empty((len(FULL_FIELDS), n))
         st = np.empty(n, np.uint8)
-        step_loop(self.core2, True)(n0, Controls(v_b, F, f_drive, bs), self.bank, self.lines,
-                                    self.junc, self.scal, out, st, 0)
-        return out, st, bs[:n]
+        ok = step_loop(self.core2, True)(n0, Controls(v_b, F, f_drive, bs), self.bank,
+                                         self.lines, self.junc, self.scal, NO_PROBE, out, st)
+        return ok, out, st, bs[:n]
 
     def _probe_on_line(self) -> bool:
         """Whether the probe is read off the nut-side line at the next step's beta."""

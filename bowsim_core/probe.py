@@ -4,17 +4,25 @@ The probe velocity is feed-forward and output only (`bowsim_core.simulator` modu
 docstring): v_p[n] = a[n] + sum_k P[k] d[n - o - k], the arrival from the probe's side plus
 the departure toward x_p through the one-way filter P over 2|x_p - x_b| (offset o, taps P),
 and the displacement its running integral y += h v_p from t = 0. The step loop records a and
-d in the probe rows (`bowsim_core.kernel.F_PROBE_FIR`); `ProbeStage` turns them into v_p and
-y in place, carrying the last o + len(P) - 1 departures across blocks. Each output is summed
+d in the probe rows (`bowsim_core.kernel.F_PROBE_FIR`) and, at the end of the same call, turns
+them into v_p and y in place (`_probe_fir` on the `ProbeStage` bundle), carrying the last
+o + len(P) - 1 departures across blocks. Each output is summed
 in the same order whatever the block, so streaming equals offline bit for bit.
 """
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numba
 import numpy as np
 
 from bowsim_core import config
+
+Probe = namedtuple("Probe", "rev tails rows")
+"""A fixed-path probe filter as the step loop takes it (`bowsim_core.kernel`): its taps
+reversed, the departures each probe carries across blocks (float64 [k, history]) and per
+probe the (velocity row, displacement row, carried slot) (int64 [k, 3]); k = 0: none."""
 
 LANES = 8
 """Outputs summed side by side by `_probe_fir` (each in its own register, taps in order)."""
@@ -85,28 +93,21 @@ class ProbeStage:
 
     :param offset: first lag o of the one-way filter (samples, >= 1).
     :param kernel: its taps P (``kernel[k]`` at lag o + k).
-    :param h: time step 1/f_s (s).
     :param rows: triples (velocity row ``O_*``, displacement row ``O_*``, carried
         displacement slot ``S_*``) of the probes to process: X, and Y with dual polarisation.
     """
 
-    def __init__(self, offset: int, kernel: np.ndarray, h: float, rows) -> None:
-        self.rev = np.ascontiguousarray(np.asarray(kernel, np.float64)[::-1])
-        self.h = float(h)
+    def __init__(self, offset: int, kernel: np.ndarray, rows) -> None:
         self.rows = tuple(rows)
         self.history = int(offset) + kernel.size - 1
         """Departures before a block that its outputs read (o + len(P) - 1)."""
-        self.tails = np.zeros((len(self.rows), self.history))
+        self.bundle = Probe(rev=np.ascontiguousarray(np.asarray(kernel, np.float64)[::-1]),
+                            tails=np.zeros((len(self.rows), self.history)),
+                            rows=np.array(self.rows, np.int64).reshape(-1, 3))
+        """The `Probe` the step loop runs."""
 
     def reset(self, histories) -> None:
         """Back to t = 0: ``histories[r]`` holds the departures of row pair r at steps
         -history .. -1 (m/s; the §11 start)."""
         for r, hist in enumerate(histories):
-            self.tails[r] = hist
-
-    def __call__(self, out: np.ndarray, cs: np.ndarray) -> None:
-        """Turn the probe rows of a step-loop block ``out`` into v_p and y (in place),
-        continuing the displacements carried in ``cs``."""
-        for r, (r_v, r_y, s_y) in enumerate(self.rows):
-            cs[s_y] = _probe_fir(self.rev, self.tails[r], out[r_v], out[r_y], self.h,
-                                 cs[s_y])
+            self.bundle.tails[r] = hist

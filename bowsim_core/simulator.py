@@ -59,15 +59,12 @@ from bowsim_core.kernel import (
     N_IS,
     N_PV,
     N_ROLES,
-    O_FBX,
-    O_FFLUC,
+    NO_LINES,
+    NO_PROBE,
     O_FNOM,
     O_PDX,
     O_PVX,
     O_VB,
-    O_VBEFF,
-    O_VC,
-    O_VTR,
     P_ALPHA,
     P_H,
     P_MU_D,
@@ -89,7 +86,6 @@ from bowsim_core.kernel import (
     Junctions,
     Scalars,
     modal_arrays,
-    no_lines,
     step_loop,
 )
 from bowsim_core.params import validate_controls
@@ -427,15 +423,7 @@ class _Model:
 
     def run(self, n0: int, v_b, F, f_drive) -> SignalBlock:
         """Advance by len(v_b) steps from global step n0."""
-        n = v_b.size
-        out = np.empty((len(BASE_FIELDS), n))
-        st = np.empty(n, np.uint8)
-        beta = np.full(n, self.beta)
-        step_loop(False, False)(n0, Controls(v_b, F, f_drive, beta), bank_arrays(self.bank),
-                                no_lines(), self.junc, self.scal, out, st, 0)
-        if self.probe_stage is not None:
-            self.probe_stage(out, self.cs)
-        return _signal_block(n0, self.fs, out, st, v_b, F, beta, f"beta = {self.beta}")
+        return run_fixed(self, n0, v_b, F, f_drive)
 
 
 def _control_alpha(fs: float) -> float:
@@ -450,11 +438,12 @@ def bank_arrays(bank) -> Bank:
 
 
 def _shared_scalars(model, probe_rows) -> None:
-    """Create ``model.pv``, ``model.flags`` and ``model.probe_stage`` and fill the slots every
-    model shares: Z0, Z_t, the friction law, h, the smoothing alpha; torsion, modal bridge,
-    forward slip, probe side and filter. ``probe_rows`` are the (velocity row, displacement
-    row, carried slot) of the probes (`bowsim_core.probe.ProbeStage`) of ``model.probe``
-    (None: at the bow, no filter). The load-line impedances and the core II slots are the
+    """Create ``model.pv``, ``model.flags``, ``model.probe_stage`` and the step loop's bundles
+    of the bank and the probe (``bank_b``, ``probe_b``), and fill the slots every model
+    shares: Z0, Z_t, the friction law, h, the smoothing alpha; torsion, modal bridge, forward
+    slip, probe side and filter. ``probe_rows`` are the (velocity row, displacement row,
+    carried slot) of the probes (`bowsim_core.probe.ProbeStage`) of ``model.probe`` (None:
+    at the bow, no filter). The load-line impedances and the core II slots are the
     model's."""
     s, fr, feat = model.params.string, model.params.friction, model.params.features
     model.pv = np.zeros(N_PV)
@@ -469,8 +458,9 @@ def _shared_scalars(model, probe_rows) -> None:
     model.flags[F_PROBE_SIDE] = int(model.probe_finger)
     model.flags[F_PROBE_FIR] = int(model.probe is not None)
     model.probe_stage = (None if model.probe is None else
-                         ProbeStage(model.probe.offset, model.probe.kernel, 1.0 / model.fs,
-                                    probe_rows))
+                         ProbeStage(model.probe.offset, model.probe.kernel, probe_rows))
+    model.probe_b = NO_PROBE if model.probe is None else model.probe_stage.bundle
+    model.bank_b = bank_arrays(model.bank)  # the same arrays: a reset writes them in place
 
 
 def _diagnostics(model, filts, **extra) -> dict:
@@ -530,10 +520,30 @@ def _start(model, v_b0: float, F0: float, initial: str) -> None:
         modes[M_QR:M_QI + 1] = 0.0  # q = 0: the body and the stick start at rest
 
 
-def _signal_block(n0: int, fs: float, out, st, v_b, F, beta, beta_note: str) -> SignalBlock:
-    """Check a base-kernel block for non-finite state and wrap its rows as a SignalBlock."""
+def run_fixed(model, n0: int, v_b, F, f_drive) -> SignalBlock:
+    """Advance a fixed-beta model (`_Model` or `bowsim_core.model2.FullModel`) by len(v_b)
+    steps from global step n0."""
     n = v_b.size
-    check_finite(n0, fs, (out[O_FBX], out[O_VC], out[O_VTR]), v_b, F, beta_note)
+    out = np.empty((len(FULL_FIELDS) if model.core2 else len(BASE_FIELDS), n))
+    st = np.empty(n, np.uint8)
+    beta = np.full(n, model.beta)
+    ok = step_loop(model.core2, False)(n0, Controls(v_b, F, f_drive, beta), model.bank_b,
+                                       NO_LINES, model.junc, model.scal, model.probe_b, out,
+                                       st)
+    return signal_block(ok, model.core2, n0, model.fs, out, st, v_b, F, beta,
+                        f"beta = {model.beta}")
+
+
+def signal_block(ok: bool, core2: bool, n0: int, fs: float, out, st, v_b, F, beta,
+                 note: str) -> SignalBlock:
+    """Wrap a step-loop block as a SignalBlock: ``ok`` as the loop returned it
+    (`check_finite`); rows ``FULL_FIELDS`` (core II) or, for the base model, the first
+    ``BASE_FIELDS`` with the other fields derived, ``beta`` the bow position used."""
+    check_finite(ok, n0, fs, out, v_b, F, note)
+    if core2:
+        return SignalBlock(first_sample=n0, sample_rate=fs, state=st,
+                           **{name: out[r] for r, name in enumerate(FULL_FIELDS)})
+    n = v_b.size
     fields_ = {name: out[r] for r, name in enumerate(BASE_FIELDS)}
     zeros = np.zeros(n)
     zeros.setflags(write=False)  # one shared read-only array for the absent Y signals
@@ -546,13 +556,13 @@ def _signal_block(n0: int, fs: float, out, st, v_b, F, beta, beta_note: str) -> 
     return SignalBlock(first_sample=n0, sample_rate=fs, state=st, **fields_)
 
 
-def check_finite(n0: int, fs: float, rows: tuple, v_b, F, note: str) -> None:
-    """Raise FloatingPointError if a kernel output row of the block from step ``n0`` holds a
-    non-finite value (a non-finite state anywhere propagates into the rows given), naming the
-    first such step, its time and controls; ``note`` describes the bow position."""
-    if _all_finite(rows):
+def check_finite(ok: bool, n0: int, fs: float, out, v_b, F, note: str) -> None:
+    """Unless ``ok`` (the step loop found the block finite), raise FloatingPointError naming
+    the first step of the block from ``n0`` with a non-finite output, its time and controls;
+    ``note`` describes the bow position."""
+    if ok:
         return
-    bad = int(np.argmin(np.isfinite(np.sum(rows, axis=0))))
+    bad = int(np.argmin(np.isfinite(out).all(axis=0)))
     raise FloatingPointError(
         f"non-finite state at step {n0 + bad} (t = {(n0 + bad) / fs:.6f} s): the run "
         f"diverged; check the parameters ({note}, v_b = {v_b[bad]}, F = {F[bad]})")
@@ -579,13 +589,6 @@ def _beta_control(beta, n: int) -> np.ndarray | None:
     return np.full(n, float(b)) if b.ndim == 0 else np.ascontiguousarray(b)
 
 
-def full_block(n0: int, fs: float, out, st, v_b, F, note: str) -> SignalBlock:
-    """Check a core II block (rows ``FULL_FIELDS``) for non-finite state and wrap it."""
-    check_finite(n0, fs, (out[O_VTR], out[O_FBX], out[O_FFLUC], out[O_VBEFF]), v_b, F, note)
-    return SignalBlock(first_sample=n0, sample_rate=fs, state=st,
-                       **{name: out[r] for r, name in enumerate(FULL_FIELDS)})
-
-
 class _MovingRun:
     """Adapter giving `bowsim_core.moving.MovingModel` the `_Model` interface."""
 
@@ -610,11 +613,9 @@ class _MovingRun:
             beta = np.full(v_b.size, self.target)
         elif beta.size:
             self.target = float(beta[-1])
-        out, st, bs = self.model.run(n0, v_b, F, f_drive, beta)
-        if self.model.core2:
-            return full_block(n0, self.fs, out, st, v_b, F, "moving beta")
-        return _signal_block(n0, self.fs, out[:len(BASE_FIELDS)], st, v_b, F, bs,
-                             "moving beta")
+        ok, out, st, bs = self.model.run(n0, v_b, F, f_drive, beta)
+        return signal_block(ok, self.model.core2, n0, self.fs, out, st, v_b, F, bs,
+                            "moving beta")
 
 
 # ---------------------------------------------------------------------------------------------
