@@ -61,7 +61,7 @@ def load_line_impedance(Z0: float, Z_t: float | None = None,
     return 1.0 / inv
 
 
-@njit(cache=True, fastmath=config.FASTMATH)
+@njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _outer_root(s_h, Z_c, F_eff, mu_s, mu_d, v0):
     """Outer (smaller) root s < 0 of the backward-slip quadratic (spec §5.3), or NaN.
 
@@ -83,7 +83,7 @@ def _outer_root(s_h, Z_c, F_eff, mu_s, mu_d, v0):
     return np.nan
 
 
-@njit(cache=True, fastmath=config.FASTMATH)
+@njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def solve_contact(s_h, Z_c, F_eff, prev_state, mu_s, mu_d, v0, forward_slip):
     """Solve the friction junction for one time step (spec §5.3-5.4).
 

@@ -80,6 +80,7 @@ from bowsim_core.lines import (
     table_cell,
     table_of,
 )
+from bowsim_core.params import _first_outside
 from bowsim_core.reflection import _design
 from bowsim_core.states import STICK
 
@@ -208,6 +209,7 @@ class EndTables:
         self.ti = np.zeros((N_TABLES, k_max, 2), np.int64)
         self.filled = np.zeros((N_TABLES, k_max), bool)
         self.diagnostics: dict[tuple[int, int], dict] = {}
+        self._span = (np.inf, -np.inf)  # a beta interval whose entries are all designed
 
     def _slot(self, t: int) -> tuple[int, bool]:
         return {T_XB: (E_XB, False), T_XN: (E_XN, False), T_XNL: (E_XN, True),
@@ -216,6 +218,9 @@ class EndTables:
     def fill(self, b_lo: float, b_hi: float) -> int:
         """Design every entry that a design beta in [b_lo, b_hi] interpolates from; returns
         how many were new."""
+        lo, hi = self._span
+        if lo <= b_lo and b_hi <= hi:  # the usual case: a block inside what came before
+            return 0
         new = 0
         for t in range(N_TABLES):
             if t == T_TN and not self.torsion:
@@ -236,6 +241,8 @@ class EndTables:
                     self.diagnostics[t, j] = f.diagnostics.as_dict()
                     self.filled[t, j] = True
                     new += 1
+        overlap = b_lo <= hi and lo <= b_hi
+        self._span = (min(lo, b_lo), max(hi, b_hi)) if overlap else (b_lo, b_hi)
         return new
 
     def taps(self, slot: int, beta: float, lumped: bool) -> np.ndarray:
@@ -383,9 +390,8 @@ class MovingModel:
     def check_beta(self, beta: np.ndarray) -> None:
         """Refuse raw bow positions outside `beta_range` (then the smoothed ones, convex
         combinations of them and of the current one, stay inside too)."""
-        bad = (beta < self.beta_min) | (beta >= self.beta_max)
-        if bad.any():
-            i = int(np.argmax(bad))
+        i = _first_outside(beta, self.beta_min, self.beta_max, False, True)
+        if i >= 0:
             raise ParameterError(
                 f"beta[{i}]", float(beta[i]), f"[{self.beta_min:.4g}, {self.beta_max:.4g})",
                 "the moving-bow path (spec §4.5): the torsional bridge-side round trip must be "

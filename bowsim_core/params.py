@@ -424,29 +424,39 @@ def _read_text(path_or_text: str | os.PathLike) -> tuple[str, str]:
 
 def _check_array(name: str, value: Any, lo: float | None, hi: float | None,
                  lo_open: bool, hi_open: bool, allowed: str) -> None:
-    a = np.asarray(value)
-    if a.dtype == bool or not (np.issubdtype(a.dtype, np.number)
-                               and not np.iscomplexobj(a)):
-        raise ParameterError(name, value, "real numbers",
-                             message=f"{name} must be a real number or array of them")
+    bounds = (-math.inf if lo is None else float(lo), math.inf if hi is None else float(hi),
+              lo_open or lo is None, hi_open or hi is None)
+    if type(value) is float:  # the common scalar, without an array round trip
+        if not _inside(value, *bounds):
+            raise ParameterError(name, value, allowed)
+        return
+    a = value
+    if not (isinstance(a, np.ndarray) and a.dtype == np.float64):
+        a = np.asarray(value)
+        if a.dtype == bool or not (np.issubdtype(a.dtype, np.number)
+                                   and not np.iscomplexobj(a)):
+            raise ParameterError(name, value, "real numbers",
+                                 message=f"{name} must be a real number or array of them")
     flat = np.ascontiguousarray(a, dtype=np.float64).ravel()
-    idx = _first_outside(flat, -math.inf if lo is None else float(lo),
-                         math.inf if hi is None else float(hi), lo_open or lo is None,
-                         hi_open or hi is None)
+    idx = _first_outside(flat, *bounds)
     if idx >= 0:
         label = name if a.ndim == 0 else f"{name}[{idx}]"
         raise ParameterError(label, float(flat[idx]), allowed)
 
 
+@numba.njit(cache=True, inline="always")
+def _inside(v, lo, hi, lo_open, hi_open):
+    """Whether v is finite and inside (lo, hi), each end open or closed."""
+    return (math.isfinite(v) and (v > lo if lo_open else v >= lo)
+            and (v < hi if hi_open else v <= hi))
+
+
 # nogil, one pass: the fast-mode ROS node validates every block's controls on its worker thread
 @numba.njit(cache=True, nogil=True)
 def _first_outside(a, lo, hi, lo_open, hi_open):
-    """Index of the first value of ``a`` that is non-finite or outside (lo, hi) (each end
-    open or closed), or -1."""
+    """Index of the first value of ``a`` that is not `_inside` (lo, hi), or -1."""
     for i in range(a.size):
-        v = a[i]
-        if not (math.isfinite(v) and (v > lo if lo_open else v >= lo)
-                and (v < hi if hi_open else v <= hi)):
+        if not _inside(a[i], lo, hi, lo_open, hi_open):
             return i
     return -1
 

@@ -543,10 +543,8 @@ def signal_block(ok: bool, core2: bool, n0: int, fs: float, out, st, v_b, F, bet
     if core2:
         return SignalBlock(first_sample=n0, sample_rate=fs, state=st,
                            **{name: out[r] for r, name in enumerate(FULL_FIELDS)})
-    n = v_b.size
     fields_ = {name: out[r] for r, name in enumerate(BASE_FIELDS)}
-    zeros = np.zeros(n)
-    zeros.setflags(write=False)  # one shared read-only array for the absent Y signals
+    zeros = _zeros(v_b.size)
     fields_.update(
         probe_displacement_y=zeros, probe_velocity_y=zeros, bridge_force_y=zeros,
         bridge_velocity_y=zeros, fluctuating_force=zeros, match_velocity=zeros,
@@ -554,6 +552,14 @@ def signal_block(ok: bool, core2: bool, n0: int, fs: float, out, st, v_b, F, bet
         effective_bow_velocity=out[O_VB],  # V_bEff = v_b without the hair (§8)
         beta=beta)
     return SignalBlock(first_sample=n0, sample_rate=fs, state=st, **fields_)
+
+
+@functools.lru_cache(maxsize=4)
+def _zeros(n: int) -> np.ndarray:
+    """A shared read-only array of n zeros: the base model's absent Y signals."""
+    zeros = np.zeros(n)
+    zeros.setflags(write=False)
+    return zeros
 
 
 def check_finite(ok: bool, n0: int, fs: float, out, v_b, F, note: str) -> None:
