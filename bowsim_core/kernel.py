@@ -270,9 +270,14 @@ def _modes_step(modes, mats, i_x, i_y):
 
 def _make_step_loop(core2: bool, moving: bool):
     """Compile-time specialisation of the §10 loop (module docstring)."""
+    # The base model's moving bow has no convolver in the bank and no probe filter, so nothing
+    # in its loop allocates: it compiles without numba's reference counting (_nrt=False),
+    # whose atomic increments for the arrays handed to the inlined stages took 15 % of its
+    # step (measured with perf); the other kinds keep it.
+    banked = core2 or not moving
 
     # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
-    @numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
+    @numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True, _nrt=banked)
     def step_loop(n0, ctl, bank, lines, junc, sc, probe, out, state_out):
         """Advance by ``ctl.v_b.size`` steps from global step ``n0`` (spec §10).
 
@@ -327,14 +332,17 @@ def _make_step_loop(core2: bool, moving: bool):
         for i in range(v_b.size):
             n = n0 + i
             bt = beta[i]
-            if b_min > 0 and (n & (b_min - 1)) == 0:
+            if banked and b_min > 0 and (n & (b_min - 1)) == 0:
                 _block_updates(ci, parts, fdl, outbuf, hist, nh, n)
             # 1. controls (one-pole smoothing, §4.5; exact for constant controls)
             vb_s = _one_pole(vb_s, v_b[i], alpha)
             F_s = _one_pole(F_s, F_nom[i], alpha)
             if moving and n % period == 0:  # control rate (§4.5): the whole period's beta
                 # is known, one period late (`bowsim_core.moving`)
-                _control(n, bt, beta[i:i + period].min(), torsion, dual, lines)
+                low = bt
+                for k in range(i + 1, i + period):
+                    low = min(low, beta[k])
+                _control(n, bt, low, torsion, dual, lines)
                 lumped = gp[G_LUMP] != 0.0
             # 2. arrivals at the bow (§4.1, §4.2): reflection functions, or the lines read at
             # the bow's fractional positions (§4.5)
@@ -502,7 +510,7 @@ def _make_step_loop(core2: bool, moving: bool):
         cs[S_PROBE_Y] = y_py
         cs[S_VPRED] = v_pred
         istate[I_STATE] = prev
-        for r in range(probe.rows.shape[0]):
+        for r in range(probe.rows.shape[0] if banked else 0):
             r_v, r_y, s_y = probe.rows[r, 0], probe.rows[r, 1], probe.rows[r, 2]
             cs[s_y] = _probe_fir(probe.rev, probe.tails[r], out[r_v], out[r_y], h, cs[s_y])
         for c in range(v_b.size):

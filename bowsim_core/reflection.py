@@ -20,10 +20,12 @@ delay-free loop, §4.1).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from bowsim_core import config
@@ -187,6 +189,29 @@ def wavenumber(omega, c: float, stiffness: tuple[float, float, float] | None = N
     return (w / c) * np.sqrt(2.0 / (1.0 + np.sqrt(1.0 + 4.0 * B * m_s * w * w / (T * T))))
 
 
+@numba.njit(cache=True)
+def _dtft(x, theta):
+    """sum_n x[n] exp(-i theta n) by Horner's rule (a complex exponential per tap costs more
+    than the rest of a design)."""
+    z = complex(math.cos(theta), -math.sin(theta))
+    acc = 0j
+    for n in range(x.size - 1, -1, -1):
+        acc = acc * z + x[n]
+    return acc
+
+
+@functools.lru_cache(maxsize=16)
+def _grid(N: int, fs: float, c: float, stiffness, f_c, lp_power: float):
+    """The beta-independent part of a design on the N-point grid: (omega, k(omega),
+    H_LP^lp_power), read-only; the moving bow's design tables reuse it for every entry."""
+    f = np.arange(N // 2 + 1) * (fs / N)
+    w = 2.0 * np.pi * f
+    out = (w, wavenumber(w, c, stiffness), lowpass(f, f_c) ** lp_power)
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
 def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line, length_m,
             reason="", lp_power=1.0, energy_window=None, advance_s=0.0):
     """Core of §4.3.1-4.3.2 for a propagation path of length ``path_m`` (2l or one way).
@@ -198,12 +223,8 @@ def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line,
     """
     tau = path_m / c
     N = int(n_fft) if n_fft is not None else fft_length(tau * fs, Q)
-    f = np.arange(N // 2 + 1) * (fs / N)
-    w = 2.0 * np.pi * f
-    R = sigma * np.exp(-1j * wavenumber(w, c, stiffness) * path_m - w * tau / (2.0 * Q))
-    if advance_s:
-        R *= np.exp(1j * w * advance_s)
-    R *= lowpass(f, f_c) ** lp_power
+    w, k, H_lp = _grid(N, float(fs), float(c), stiffness, f_c, float(lp_power))
+    R = sigma * np.exp(-1j * (k * path_m - w * advance_s) - w * tau / (2.0 * Q)) * H_lp
     r = np.fft.irfft(R, N)
     energy = float(np.dot(r, r))
     E_nc = float(r[0] ** 2 + np.dot(r[N // 2:], r[N // 2:])) / energy  # step 1
@@ -218,8 +239,7 @@ def _design(name, path_m, c, Q, sigma, fs, f_c, f_ref, stiffness, n_fft, q_line,
     kernel = r[offset:n_end + 1].copy()
     # step 3: DTFT magnitude at f_ref equals the design value
     if f_ref is not None:
-        n = offset + np.arange(kernel.size)
-        H_ref = abs(np.dot(kernel, np.exp(-2j * np.pi * f_ref * n / fs)))
+        H_ref = abs(_dtft(kernel, 2.0 * math.pi * f_ref / fs))  # |e^{-i theta offset}| = 1
         target = (math.exp(-2.0 * math.pi * f_ref * tau / (2.0 * Q))
                   * float(lowpass(f_ref, f_c)) ** lp_power)
         kernel *= target / H_ref
