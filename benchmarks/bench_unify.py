@@ -12,9 +12,11 @@ Prints one flat JSON object as its last line (benchmarks/README.md):
 * ``moving_sweep_fraction_base``, ``moving_sweep_fraction_full``: the same for a triangle
   sweep 0.08 -> 0.12 -> 0.08 (the control-rate redesigns and cross-fades run inside the
   loop, interpolated from the design tables), and ``moving_design_share_*``: the share of the
-  sweep's time spent designing table entries (`bowsim_core.moving.EndTables.fill`), with
-  ``_cold`` the first sweep of the process (every entry it visits is new) and the plain key
-  the median of the later ones.
+  sweep's time spent designing end filters (`bowsim_core.moving.end_filter`), with ``_cold``
+  the first sweep of the process and the plain key the median of the later ones; the tables
+  are built with the model, before the run, so both should be 0.
+* ``moving_table_build_s_*``: CPU seconds to build the design tables of one parameter set
+  (`bowsim_core.moving.EndTables`, every entry designed), the cost that moved off the run.
 
 Each figure is the median over ``ROUNDS`` interleaved rounds; ``*_spread`` is max/min.
 Times are the child's CPU time (single-threaded), which a busy machine disturbs less than
@@ -71,15 +73,15 @@ def run(kind, path, sim_s, block):
     sim.step(block, 0.05, 0.5, **({"beta": beta[:block]} if moving else {}))
     sim.reset()
     design = [0.0]
-    if moving:  # time the end-filter designs (table entries filled on first use)
-        from bowsim_core.moving import EndTables
-        orig = EndTables.fill
-        def timed(self, *a):
+    if moving:  # time any end-filter design during the run (the tables are built before it)
+        import bowsim_core.moving as mv
+        orig = mv.end_filter
+        def timed(*a):
             t = time.process_time()
-            out = orig(self, *a)
+            out = orig(*a)
             design[0] += time.process_time() - t
             return out
-        EndTables.fill = timed
+        mv.end_filter = timed
     t0 = time.process_time()
     for a in range(0, n, block):
         b = min(block, n - a)
@@ -89,12 +91,19 @@ def run(kind, path, sim_s, block):
             sim.step(b, 0.05, 0.5)
     cpu = time.process_time() - t0
     if moving:
-        EndTables.fill = orig
+        mv.end_filter = orig
     return {"ns": cpu / n * 1e9, "design_share": design[0] / cpu}
+
+def build(kind):
+    from bowsim_core.moving import EndTables
+    t = time.process_time()
+    EndTables(params(kind))
+    return {"s": time.process_time() - t}
 
 for line in sys.stdin:
     kind, path, sim_s, block = line.split()
-    print(json.dumps(run(kind, path, float(sim_s), int(block))), flush=True)
+    out = build(kind) if path == "build" else run(kind, path, float(sim_s), int(block))
+    print(json.dumps(out), flush=True)
 '''
 
 
@@ -173,10 +182,12 @@ def main() -> int:
                 t_new = new.time(kind, "fixed")["ns"]
                 t_mov = new.time(kind, "moving")["ns"]
                 sweep = new.time(kind, "sweep")
+                t_build = new.time(kind, "build")["s"]
                 for key, val in ((f"{kind}_unify_ratio", t_old / t_new),
                                  (f"moving_fraction_{kind}", t_new / t_mov),
                                  (f"moving_sweep_fraction_{kind}", t_new / sweep["ns"]),
                                  (f"moving_design_share_{kind}", sweep["design_share"]),
+                                 (f"moving_table_build_s_{kind}", t_build),
                                  (f"{kind}_ns_per_sample", t_new)):
                     ratios.setdefault(key, []).append(val)
         new.close()

@@ -27,7 +27,7 @@ bridge-side structure (line or lumped) and, per end, a new design when the bow p
 quantised for that end moved, cross-faded over the period. Designs are interpolated linearly
 (taps) between neighbouring entries of a design table over beta (``tk``: taps in lag order
 from each entry's offset; ``ti``: offset, length; ``tgrid``: first beta, step, entries; one
-table per ``T_*``), filled ahead of each block by `bowsim_core.moving.EndTables`; ``dbeta``
+table per ``T_*``), built before the run by `bowsim_core.moving.EndTables`; ``dbeta``
 holds each slot's design beta (NaN: none).
 """
 

@@ -180,9 +180,10 @@ def end_filter(params, beta: float, slot: int, lumped: bool = False):
 class EndTables:
     """Design tables of the end filters over beta for one parameter set (`bowsim_core.lines`).
 
-    Entries sit at ``config.MOVING_TABLE_STEP_*`` steps in beta and are designed
-    (`end_filter`) when a block first needs them (`fill`), so a run pays only for the bow
-    positions it visits; `tables` keeps them per parameter set for every model.
+    Entries sit at ``config.MOVING_TABLE_STEP_*`` steps in beta over the moving path's range
+    and are all designed (`end_filter`) when the tables are built, so no design runs while
+    the bow moves; `tables` keeps them per parameter set for every model. An entry whose
+    design fails §4.3.2 is kept as refused: a block that would use it raises (`check`).
     """
 
     def __init__(self, params) -> None:
@@ -207,48 +208,38 @@ class EndTables:
         k_max = int(self.tgrid[:, 2].max())
         self.tk = np.zeros((N_TABLES, k_max, config.MOVING_FFT_LENGTH // 2))
         self.ti = np.zeros((N_TABLES, k_max, 2), np.int64)
-        self.filled = np.zeros((N_TABLES, k_max), bool)
-        self.diagnostics: dict[tuple[int, int], dict] = {}
-        self._span = (np.inf, -np.inf)  # a beta interval whose entries are all designed
-
-    def _slot(self, t: int) -> tuple[int, bool]:
-        return {T_XB: (E_XB, False), T_XN: (E_XN, False), T_XNL: (E_XN, True),
-                T_TN: (E_TN, False)}[t]
-
-    def fill(self, b_lo: float, b_hi: float) -> int:
-        """Design every entry that a design beta in [b_lo, b_hi] interpolates from; returns
-        how many were new."""
-        lo, hi = self._span
-        if lo <= b_lo and b_hi <= hi:  # the usual case: a block inside what came before
-            return 0
-        new = 0
+        self.diagnostics: dict[tuple[int, int], object] = {}
+        self.refused: dict[tuple[int, int], ParameterError] = {}
         for t in range(N_TABLES):
             if t == T_TN and not self.torsion:
                 continue
+            slot, lumped = {T_XB: (E_XB, False), T_XN: (E_XN, False), T_XNL: (E_XN, True),
+                            T_TN: (E_TN, False)}[t]
+            b0, step, n_entries = self.tgrid[t]
             d_lo, d_hi = self.domain[t]
+            for j in range(int(n_entries)):
+                try:
+                    f = end_filter(params, min(max(b0 + j * step, d_lo), d_hi), slot, lumped)
+                except ParameterError as exc:
+                    self.refused[t, j] = exc
+                    continue
+                self.tk[t, j, :f.kernel.size] = f.kernel
+                self.ti[t, j] = (f.offset, f.kernel.size)
+                self.diagnostics[t, j] = f.diagnostics
+
+    def check(self, b_lo: float, b_hi: float) -> None:
+        """Raise the design failure of a refused entry that a design beta in [b_lo, b_hi]
+        interpolates from (the usual parameter sets have none)."""
+        for t, j in self.refused:
             # the entries `bowsim_core.lines.table_cell` takes for any beta in the range (it
             # clamps to the grid; entries beyond the domain repeat its edge design)
-            j_lo = table_cell(t, b_lo, self.tgrid)[0]
-            j_hi = table_cell(t, b_hi, self.tgrid)[0] + 1
-            for j in range(j_lo, j_hi + 1):
-                if not self.filled[t, j]:
-                    slot, lumped = self._slot(t)
-                    b0, step, _ = self.tgrid[t]
-                    beta = float(np.clip(b0 + j * step, d_lo, d_hi))
-                    f = end_filter(self.params, beta, slot, lumped)
-                    self.tk[t, j, :f.kernel.size] = f.kernel
-                    self.ti[t, j] = (f.offset, f.kernel.size)
-                    self.diagnostics[t, j] = f.diagnostics.as_dict()
-                    self.filled[t, j] = True
-                    new += 1
-        overlap = b_lo <= hi and lo <= b_hi
-        self._span = (min(lo, b_lo), max(hi, b_hi)) if overlap else (b_lo, b_hi)
-        return new
+            if table_cell(t, b_lo, self.tgrid)[0] <= j <= table_cell(t, b_hi, self.tgrid)[0] + 1:
+                raise self.refused[t, j]
 
     def taps(self, slot: int, beta: float, lumped: bool) -> np.ndarray:
         """The dense taps r[0..] of end ``slot`` designed at ``beta`` as the loop installs
         them (the interpolation of `bowsim_core.lines._install`); for references and tests."""
-        self.fill(beta, beta)
+        self.check(beta, beta)
         t = table_of(slot, lumped)
         j, w = table_cell(t, beta, self.tgrid)
         r = np.zeros(config.MOVING_FFT_LENGTH)
@@ -260,7 +251,8 @@ class EndTables:
 
 @functools.lru_cache(maxsize=4)
 def tables(params) -> EndTables:
-    """The shared `EndTables` of a parameter set (up to 14 MB each at 88.2 kHz)."""
+    """The shared `EndTables` of a parameter set (up to 14 MB and about 480 designs, 0.2-0.5 s
+    on one core, at 88.2 kHz)."""
     return EndTables(params)
 
 
@@ -332,7 +324,8 @@ class MovingModel:
         self.gp[G_LUMP] = float(beta < self.beta_line)
         self.gp[G_SWITCHES] = 0.0
         self.gp[G_DONE_X] = self.gp[G_DONE_T] = -np.inf  # no nut-end outputs yet
-        self.tables.fill(beta - 1e-3, beta + 1e-3)
+        if self.tables.refused:
+            self.tables.check(beta - 1e-3, beta + 1e-3)
         for slot in range(1 if self.lumped else 0, N_ENDS if self.torsion else 2):
             _put(ln, slot, beta)
         self.beta_s = float(beta)
@@ -414,8 +407,8 @@ class MovingModel:
         bs[:period] = self.pending
         self.beta_s = smooth(beta, self.beta_s, self._alpha, bs[period:])
         self.pending = bs[n:].copy()
-        if n:
-            self.tables.fill(float(bs.min()) - 1e-3, float(bs.max()) + 1e-3)
+        if n and self.tables.refused:
+            self.tables.check(float(bs.min()) - 1e-3, float(bs.max()) + 1e-3)
         out = np.empty((len(FULL_FIELDS), n))
         st = np.empty(n, np.uint8)
         ok = step_loop(self.core2, True)(n0, Controls(v_b, F, f_drive, bs), self.bank,
@@ -436,7 +429,7 @@ class MovingModel:
                 continue
             t = table_of(slot, self.lumped)
             j, w = table_cell(t, beta, self.tables.tgrid)
-            d = self.tables.diagnostics[t, j + int(round(w))]
+            d = self.tables.diagnostics[t, j + int(round(w))].as_dict()
             out[d["name"]] = d
         return out
 
@@ -457,5 +450,5 @@ class MovingModel:
                                 "control_period": config.MOVING_CONTROL_PERIOD,
                                 "kernel_taps": config.FRAC_DELAY_TAPS,
                                 "kernel_phases": config.FRAC_DELAY_PHASES,
-                                "designs_cached": int(self.tables.filled.sum())},
+                                "table_designs": len(self.tables.diagnostics)},
                 "filters": self._filter_diagnostics()}

@@ -84,6 +84,7 @@ from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.errors import DataFileError, ParameterError, plural
 from bowsim_core.gesture import ControlBuffer, ControlSanitizer
 from bowsim_core.initial import INITIAL_CONDITIONS, SAWTOOTH, check_initial
+from bowsim_core.moving import tables as moving_tables
 from bowsim_core.params import ModelParams
 from bowsim_core.simulator import KEEP, REPLACE, SLIDE, Decimator, Simulator, non_finite_fields
 from bowsim_core.warmup import ensure_compiled
@@ -251,7 +252,8 @@ class SimulatorNode(Node):
         self._worker = (concurrent.futures.ThreadPoolExecutor(1, "bowsim-model")
                         if self.mode == "fast" else None)
         self._inflight: collections.deque[concurrent.futures.Future] = collections.deque()
-        ensure_compiled("moving")  # now, not at the gesture's first bow slide (a stall)
+        ensure_compiled("moving")  # now, not at the gesture's first bow slide (a stall),
+        moving_tables(self.params)  # and its end-filter design tables (about 0.2 s)
         self.sim = self._simulator(self.defaults[2])
         self.sim.step(1, v_b=self.defaults[1], F=self.defaults[0])  # compile the kernel now
         self.git = _git_revision()
@@ -683,6 +685,7 @@ class SimulatorNode(Node):
                         load(model[name])
                 self._pending = (new, self._simulator(self.sim.beta, new))
                 self._pending[1].step(1, v_b=self.defaults[1], F=self.defaults[0])
+                moving_tables(new)
             except (ParameterError, DataFileError, ValueError, OSError) as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
