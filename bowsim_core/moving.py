@@ -405,10 +405,11 @@ class MovingModel:
         period = config.MOVING_CONTROL_PERIOD
         bs = np.empty(n + period)
         bs[:period] = self.pending
-        self.beta_s = smooth(beta, self.beta_s, self._alpha, bs[period:])
-        self.pending = bs[n:].copy()
-        if n and self.tables.refused:
+        beta_s = smooth(beta, self.beta_s, self._alpha, bs[period:])
+        if n and self.tables.refused:  # before any state changes: a refused block leaves none
             self.tables.check(float(bs.min()) - 1e-3, float(bs.max()) + 1e-3)
+        self.beta_s = beta_s
+        self.pending = bs[n:].copy()
         out = np.empty((len(FULL_FIELDS), n))
         st = np.empty(n, np.uint8)
         ok = step_loop(self.core2, True)(n0, Controls(v_b, F, f_drive, bs), self.bank,

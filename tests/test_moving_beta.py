@@ -348,6 +348,44 @@ def test_beta_range():
     np.testing.assert_allclose(tab[-1], np.eye(8)[4], atol=1e-15)
 
 
+def test_design_tables_are_built_before_the_run_and_refused_entries_raise(monkeypatch):
+    """The end-filter design tables are built whole with the first moving model, so no
+    design runs while the bow moves; an entry whose design fails is kept as refused, and
+    only a block whose bow positions would use it raises, naming beta."""
+    import bowsim_core.moving as mv
+
+    p0 = _params()
+    p = dataclasses.replace(p0, numerics=dataclasses.replace(
+        p0.numerics, probe_position=1.01 * p0.numerics.probe_position))  # tables of its own
+    calls = []
+    design = mv.end_filter
+
+    def refusing(params, beta, slot, lumped=False):
+        calls.append(beta)
+        if slot == mv.E_XB and abs(beta - 0.15) < 1e-3:
+            raise ParameterError("beta", beta, "the moving-bow range", "end filter: test")
+        return design(params, beta, slot, lumped)
+
+    monkeypatch.setattr(mv, "end_filter", refusing)
+    try:
+        sim = Simulator(p, 0.1)
+        sim.step(1000, V_B, 0.5)
+        sim.step(3000, V_B, 0.5, beta=np.linspace(0.1, 0.13, 3000))  # the tables are built
+        tb = mv.tables(p)
+        assert len(tb.refused) == 1 and len(tb.diagnostics) + 1 == len(calls)
+        n_designs = len(calls)
+        sim.step(3000, V_B, 0.5, beta=np.linspace(0.13, 0.12, 3000))
+        assert len(calls) == n_designs  # nothing designed while the bow moves
+        n_before = sim.n
+        with pytest.raises(ParameterError, match="end filter: test") as exc:
+            sim.step(3000, V_B, 0.5, beta=np.linspace(0.12, 0.16, 3000))
+        assert exc.value.field == "beta" and sim.n == n_before
+        blk = sim.step(3000, V_B, 0.5, beta=np.full(3000, 0.12))  # and the run goes on
+        assert np.all(np.isfinite(blk.bridge_force_x))
+    finally:
+        mv.tables.cache_clear()
+
+
 @pytest.mark.parametrize("features", [{}, {"body": "modal_2d", "dual_polarization": True,
                                            "hair_longitudinal": True, "stick_modes": True}])
 def test_placement_rule(features):
