@@ -270,23 +270,25 @@ def _modes_step(modes, mats, i_x, i_y):
 
 def _make_step_loop(core2: bool, moving: bool):
     """Compile-time specialisation of the §10 loop (module docstring)."""
-    # The base model's moving bow has no convolver in the bank and no probe filter, so nothing
-    # in its loop allocates: it compiles without numba's reference counting (_nrt=False),
-    # whose atomic increments for the arrays handed to the inlined stages took 15 % of its
-    # step (measured with perf); the other kinds keep it.
-    banked = core2 or not moving
+    # The moving path runs its bank's block updates between calls (`bowsim_core.moving`) and
+    # has no probe filter, so nothing in its loop allocates: it compiles without numba's
+    # reference counting (_nrt=False), whose atomic increments for the arrays handed to the
+    # inlined line stages took 15-23 % of its step (measured with perf).
+    fixed = not moving
 
     # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
-    @numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True, _nrt=banked)
-    def step_loop(n0, ctl, bank, lines, junc, sc, probe, out, state_out):
+    @numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True, _nrt=fixed)
+    def step_loop(n0, ctl, bank, lines, junc, sc, probe, out, state_out, i_out):
         """Advance by ``ctl.v_b.size`` steps from global step ``n0`` (spec §10).
 
         On the moving path ``ctl.beta`` holds one control period more than the block (the
-        control-rate decisions look ahead, `bowsim_core.moving`). Step i is written to
-        column i of ``out`` (rows ``O_*``, SI units) and ``state_out`` (contact states,
-        `bowsim_core.states`); then the ``probe`` filter runs on the block. Returns whether
-        the block's bridge force, contact and bow-point velocity (and, core II, F_fluc and
-        V_bEff) are all finite: a non-finite state anywhere reaches them.
+        control-rate decisions look ahead, and the bank's block updates are the caller's:
+        a call must not cross a block start, `bowsim_core.moving`). Step i is written to
+        column ``i_out + i`` of ``out`` (rows ``O_*``, SI units) and ``state_out`` (contact
+        states, `bowsim_core.states`); then, on the fixed path, the ``probe`` filter runs on
+        the block. Returns whether the block's bridge force, contact and bow-point velocity
+        (and, core II, F_fluc and V_bEff) are all finite: a non-finite state anywhere
+        reaches them.
         """
         ci, head, parts, fdl, outbuf, hist, nh = bank
         pv, flags, roles, cs, istate = sc.pv, sc.flags, sc.roles, sc.cs, sc.istate
@@ -332,7 +334,7 @@ def _make_step_loop(core2: bool, moving: bool):
         for i in range(v_b.size):
             n = n0 + i
             bt = beta[i]
-            if banked and b_min > 0 and (n & (b_min - 1)) == 0:
+            if fixed and b_min > 0 and (n & (b_min - 1)) == 0:
                 _block_updates(ci, parts, fdl, outbuf, hist, nh, n)
             # 1. controls (one-pole smoothing, §4.5; exact for constant controls)
             vb_s = _one_pole(vb_s, v_b[i], alpha)
@@ -481,38 +483,39 @@ def _make_step_loop(core2: bool, moving: bool):
                 r_px = y_px
                 r_py = y_py
             # 8. record (§12)
-            out[O_VTR, i] = v_tr
-            out[O_W, i] = w
-            out[O_PDX, i] = r_px
-            out[O_PVX, i] = v_px
-            out[O_FBX, i] = F_x
-            out[O_VBX, i] = V_x
-            out[O_F, i] = f
-            out[O_S, i] = s
-            out[O_VC, i] = v_h + f * inv2Zeff
-            out[O_FNOM, i] = F_s
-            out[O_VB, i] = vb_s
+            c = i_out + i
+            out[O_VTR, c] = v_tr
+            out[O_W, c] = w
+            out[O_PDX, c] = r_px
+            out[O_PVX, c] = v_px
+            out[O_FBX, c] = F_x
+            out[O_VBX, c] = V_x
+            out[O_F, c] = f
+            out[O_S, c] = s
+            out[O_VC, c] = v_h + f * inv2Zeff
+            out[O_FNOM, c] = F_s
+            out[O_VB, c] = vb_s
             if core2:
-                out[O_PDY, i] = r_py
-                out[O_PVY, i] = v_py
-                out[O_FBY, i] = F_y
-                out[O_VBY, i] = V_y
-                out[O_FEFF, i] = F_eff
-                out[O_VBEFF, i] = V_bEff
-                out[O_FFLUC, i] = F_fluc
-                out[O_VMATCH, i] = V_match
-                out[O_BETA, i] = bt
-            state_out[i] = st
+                out[O_PDY, c] = r_py
+                out[O_PVY, c] = v_py
+                out[O_FBY, c] = F_y
+                out[O_VBY, c] = V_y
+                out[O_FEFF, c] = F_eff
+                out[O_VBEFF, c] = V_bEff
+                out[O_FFLUC, c] = F_fluc
+                out[O_VMATCH, c] = V_match
+                out[O_BETA, c] = bt
+            state_out[c] = st
         cs[S_VB] = vb_s
         cs[S_F] = F_s
         cs[S_PROBE_X] = y_px
         cs[S_PROBE_Y] = y_py
         cs[S_VPRED] = v_pred
         istate[I_STATE] = prev
-        for r in range(probe.rows.shape[0] if banked else 0):
+        for r in range(probe.rows.shape[0] if fixed else 0):
             r_v, r_y, s_y = probe.rows[r, 0], probe.rows[r, 1], probe.rows[r, 2]
             cs[s_y] = _probe_fir(probe.rev, probe.tails[r], out[r_v], out[r_y], h, cs[s_y])
-        for c in range(v_b.size):
+        for c in range(i_out, i_out + v_b.size):
             if not (math.isfinite(out[O_FBX, c]) and math.isfinite(out[O_VC, c])
                     and math.isfinite(out[O_VTR, c])):
                 return False

@@ -18,6 +18,7 @@ import numpy as np
 
 from bowsim_core import config
 from bowsim_core.errors import ParameterError
+from bowsim_core.fftconv import _block_updates, _min_block
 from bowsim_core.initial import SAWTOOTH, start_departures
 from bowsim_core.kernel import (
     CH_DB,
@@ -276,6 +277,7 @@ class MovingModel:
         self._base_bank = b = base.bank
         self.bank = Bank(np.ascontiguousarray(b.ci[:base.n_free]), b.head, b.parts, b.fdl,
                          b.outbuf, b.hist, b.nh)
+        self._b_min = int(_min_block(self.bank.ci))  # block updates every _b_min steps (0: none)
         j = base.junc
         self.junc = Junctions(j.body.copy(), j.body_m, j.tip.copy(), j.tip_m)
         self.cs = np.zeros(N_CS)
@@ -412,8 +414,20 @@ class MovingModel:
         self.pending = bs[n:].copy()
         out = np.empty((len(FULL_FIELDS), n))
         st = np.empty(n, np.uint8)
-        ok = step_loop(self.core2, True)(n0, Controls(v_b, F, f_drive, bs), self.bank,
-                                         self.lines, self.junc, self.scal, NO_PROBE, out, st)
+        loop, bank, b_min = step_loop(self.core2, True), self.bank, self._b_min
+        ok = True
+        a = 0
+        while a < n:  # calls that end at the bank's block starts, each update before its step
+            m = n0 + a
+            b = n
+            if b_min:
+                if m & (b_min - 1) == 0:
+                    _block_updates(bank.ci, bank.parts, bank.fdl, bank.outbuf, bank.hist,
+                                   bank.nh, m)
+                b = min(n, a + b_min - (m & (b_min - 1)))
+            ok &= loop(m, Controls(v_b[a:b], F[a:b], f_drive[a:b], bs[a:b + period]), bank,
+                       self.lines, self.junc, self.scal, NO_PROBE, out, st, a)
+            a = b
         return ok, out, st, bs[:n]
 
     def _probe_on_line(self) -> bool:

@@ -529,7 +529,7 @@ def run_fixed(model, n0: int, v_b, F, f_drive) -> SignalBlock:
     beta = np.full(n, model.beta)
     ok = step_loop(model.core2, False)(n0, Controls(v_b, F, f_drive, beta), model.bank_b,
                                        NO_LINES, model.junc, model.scal, model.probe_b, out,
-                                       st)
+                                       st, 0)
     return signal_block(ok, model.core2, n0, model.fs, out, st, v_b, F, beta,
                         f"beta = {model.beta}")
 
