@@ -147,8 +147,8 @@ def string_arrivals(fo, uh, tab, gp, row_b, row_n, n, beta, dxb, dxf, lumped, si
     delay of the bridge-output history, sign ``sigma_B``.
 
     The per-step stages take the `bowsim_core.kernel.Lines` arrays they use, not the
-    bundle: a field taken from a bundle inside an inlined stage costs numba an atomic
-    reference-count pair per step."""
+    bundle: with numba's reference counting on (`preroll`), a field taken from a bundle in
+    an inlined stage costs an atomic pair per step."""
     nr = fo.size // N_LROWS
     nu = uh.size // (2 * N_LROWS)
     if lumped:
