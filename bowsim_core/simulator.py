@@ -539,7 +539,7 @@ def signal_block(ok: bool, core2: bool, n0: int, fs: float, out, st, v_b, F, bet
     """Wrap a step-loop block as a SignalBlock: ``ok`` as the loop returned it
     (`check_finite`); rows ``FULL_FIELDS`` (core II) or, for the base model, the first
     ``BASE_FIELDS`` with the other fields derived, ``beta`` the bow position used."""
-    check_finite(ok, n0, fs, out, v_b, F, note)
+    check_finite(ok, n0, fs, out[:len(FULL_FIELDS if core2 else BASE_FIELDS)], v_b, F, note)
     if core2:
         return SignalBlock(first_sample=n0, sample_rate=fs, state=st,
                            **{name: out[r] for r, name in enumerate(FULL_FIELDS)})

@@ -176,14 +176,19 @@ def test_diagnostics_name_every_filter():
             assert f["block"] >= 1 and f["direct_taps"] + f["fft_partitions"] >= 1
 
 
-@pytest.mark.parametrize("model", ["base", "core2"])
+@pytest.mark.parametrize("model", ["base", "core2", "base moving", "core2 moving"])
 def test_non_finite_state_is_reported(model):
-    params = _params() if model == "base" else _params(**CORE2["dual-modal_2d-hair_l-stick"])
-    sim = Simulator(params, beta=0.1)
-    sim.step(10, 0.05, 0.5)
-    sim._model.bank.hist[:] = np.nan  # corrupt the state: the next step must notice
-    with pytest.raises(FloatingPointError, match="non-finite state at step 10"):
-        sim.step(10, 0.05, 0.5)
+    params = _params(**({} if model.startswith("base") else CORE2["dual-modal_2d-hair_l-stick"]))
+    moving = model.endswith("moving")
+    sim = Simulator(params, beta=0.1, moving_beta=moving)
+    beta = {"beta": np.full(10, 0.1)} if moving else {}
+    sim.step(10, 0.05, 0.5, **beta)
+    # corrupt the state: the next step must notice (and name it, not a row the kind leaves
+    # unwritten)
+    state = sim._model.model.lines.fo if moving else sim._model.bank.hist
+    state[:] = np.nan
+    with pytest.raises(FloatingPointError, match="non-finite state at step 10 "):
+        sim.step(10, 0.05, 0.5, **beta)
 
 
 @pytest.mark.parametrize("kwargs,field", [
