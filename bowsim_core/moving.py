@@ -188,7 +188,6 @@ class EndTables:
     """
 
     def __init__(self, params) -> None:
-        self.params = params
         self.torsion = bool(params.features.torsion)
         lo, hi = beta_range(params)
         b_line = line_beta(params)
@@ -326,8 +325,7 @@ class MovingModel:
         self.gp[G_LUMP] = float(beta < self.beta_line)
         self.gp[G_SWITCHES] = 0.0
         self.gp[G_DONE_X] = self.gp[G_DONE_T] = -np.inf  # no nut-end outputs yet
-        if self.tables.refused:
-            self.tables.check(beta - 1e-3, beta + 1e-3)
+        self.tables.check(beta - 1e-3, beta + 1e-3)
         for slot in range(1 if self.lumped else 0, N_ENDS if self.torsion else 2):
             _put(ln, slot, beta)
         self.beta_s = float(beta)
