@@ -268,10 +268,27 @@ class _Field:
     length: int = 0    # fixed array length
 
 
-def _parse_fields(type_name: str) -> list[_Field]:
+def split_definition(type_name: str, definition: str) -> dict[str, str]:
+    """The ``.msg`` texts of a concatenated ``ros2msg`` definition (an MCAP schema's data, in
+    :func:`message_definition`'s format): full type name -> text, ``type_name`` first.
+
+    :raises DataFileError: a section header is not ``MSG: pkg/Type``.
+    """
+    root, *sections = definition.split(f"\n{_DELIMITER}\n")
+    texts = {full_type_name(type_name): root}
+    for section in sections:
+        head, _, text = section.partition("\n")
+        if not head.startswith("MSG: "):
+            raise DataFileError(type_name, None, f"malformed schema: section header {head!r}, "
+                                "expected 'MSG: pkg/Type'")
+        texts[full_type_name(head[5:].strip())] = text
+    return texts
+
+
+def _parse_fields(type_name: str, text: str) -> list[_Field]:
     pkg = _split_type(type_name)[0]
     fields = []
-    for raw in _msg_text(type_name).splitlines():
+    for raw in text.splitlines():
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
@@ -296,32 +313,58 @@ def _parse_fields(type_name: str) -> list[_Field]:
     return fields
 
 
+def _layouts(type_name: str, texts: dict[str, str] | None) -> dict[str, list[_Field]]:
+    """Fields of ``type_name`` and of every message type it contains, from ``texts``
+    (:func:`split_definition`) or, without them, the installed definitions."""
+    out: dict[str, list[_Field]] = {}
+
+    def add(t: str) -> None:
+        if texts is None:
+            text = _msg_text(t)
+        elif t in texts:
+            text = texts[t]
+        else:
+            raise DataFileError(type_name, None, f"malformed schema: no 'MSG: {t}' section")
+        out[t] = _parse_fields(t, text)
+        for f in out[t]:
+            if f.base not in PRIMITIVE_TYPES and f.base not in out:
+                add(f.base)
+
+    add(type_name)
+    return out
+
+
 class CdrDecoder:
     """Decode CDR bytes of one message type into a dict (nested messages as dicts).
 
     Primitive arrays come back as read-only numpy views into the message bytes
     (``np.frombuffer``); strings as ``str``. Only little-endian CDR (``00 01``) is accepted.
+
+    :param type_name: ``pkg/msg/Type`` or ``pkg/Type``.
+    :param definition: the ``ros2msg`` definition the bytes were written with (an MCAP
+        schema's data), so that a file recorded with an older or newer version of a type is
+        read by its own layout; default: the installed definition.
     """
 
-    _cache: dict[str, list[_Field]] = {}
+    _cache: dict[tuple[str, str | None], dict[str, list[_Field]]] = {}
 
-    def __init__(self, type_name: str):
+    def __init__(self, type_name: str, definition: str | None = None):
         self.type_name = full_type_name(type_name)
-        self._layout(self.type_name)
+        key = (self.type_name, definition)
+        if key not in self._cache:
+            self._cache[key] = _layouts(self.type_name, None if definition is None
+                                        else split_definition(self.type_name, definition))
+        self._types = self._cache[key]
 
-    @classmethod
-    def _layout(cls, type_name: str) -> list[_Field]:
-        if type_name not in cls._cache:
-            cls._cache[type_name] = _parse_fields(type_name)
-            for f in cls._cache[type_name]:
-                if f.base not in PRIMITIVE_TYPES:
-                    cls._layout(f.base)
-        return cls._cache[type_name]
+    @property
+    def layout(self) -> list[_Field]:
+        """Top-level fields, in wire order."""
+        return self._types[self.type_name]
 
     @property
     def fields(self) -> list[str]:
         """Top-level field names, in wire order."""
-        return [f.name for f in self._cache[self.type_name]]
+        return [f.name for f in self.layout]
 
     def decode(self, data: bytes | memoryview, max_fields: int | None = None) -> dict[str, Any]:
         """Decode one message; ``max_fields`` stops after that many top-level fields."""
@@ -338,7 +381,7 @@ class CdrDecoder:
 
     def _decode(self, type_name: str, buf, off: int, max_fields: int | None = None):
         out: dict[str, Any] = {}
-        for i, f in enumerate(self._cache[type_name]):
+        for i, f in enumerate(self._types[type_name]):
             if max_fields is not None and i >= max_fields:
                 break
             if f.kind == "scalar":
@@ -397,14 +440,14 @@ def stamp_ns(data: bytes | memoryview) -> int:
 
 def _stamp_first(type_name: str) -> bool:
     """True if the type's first field is a std_msgs/Header or a builtin_interfaces/Time."""
-    fields = CdrDecoder._layout(full_type_name(type_name))
+    fields = CdrDecoder(type_name).layout
     return bool(fields) and fields[0].kind == "scalar" and fields[0].base in (
         "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
 
 
 def _block_fields(type_name: str) -> tuple[int, str] | None:
     """For a block type (first_sample + *rate + arrays): (fields up to the first array, rate)."""
-    fields = CdrDecoder._layout(full_type_name(type_name))
+    fields = CdrDecoder(type_name).layout
     names = [f.name for f in fields]
     rates = [f.name for f in fields if f.name.endswith("rate") and f.base == "float64"]
     seqs = [i for i, f in enumerate(fields) if f.kind == "sequence" and f.base in _PRIM_DTYPE]
@@ -459,6 +502,7 @@ def provenance_from_run_config(cfg: dict[str, Any]) -> dict[str, str]:
         "body": cfg["body"],
         "sample_rate": repr(float(cfg["sample_rate"])),
         "output_sample_rate": repr(float(cfg["output_sample_rate"])),
+        "initial_condition": cfg.get("initial_condition", ""),
     }
 
 
@@ -843,6 +887,19 @@ class RunReader:
                                 f"no topic {topic!r}; topics: {sorted(self.topics)}")
         return self._channel_by_topic[topic]
 
+    def definition(self, topic: str) -> str:
+        """The ``ros2msg`` definition ``topic`` was recorded with (its schema's data)."""
+        try:
+            return self.summary.schemas[self.channel(topic).schema_id].data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise DataFileError(self.path, None, f"schema of {topic} is not UTF-8 text "
+                                f"({exc})") from None
+
+    def decoder(self, topic: str) -> CdrDecoder:
+        """A decoder for ``topic`` by the file's own schema (which may differ from the
+        installed definition of its type)."""
+        return CdrDecoder(self.topics[topic], self.definition(topic))
+
     def message_count(self, topic: str) -> int:
         """Messages on ``topic`` according to the Statistics record."""
         return int(self.summary.statistics.channel_message_counts.get(self.channel(topic).id, 0))
@@ -867,7 +924,7 @@ class RunReader:
     def messages(self, topic: str) -> list[dict[str, Any]]:
         """Decoded messages of ``topic`` (arrays as numpy views), with ``_log_time`` and
         ``_publish_time`` [ns] added."""
-        dec = CdrDecoder(self.topics[self.channel(topic).topic])
+        dec = self.decoder(topic)
         out = []
         for _, m in self.iter_raw([topic]):
             d = dec.decode(m.data)
@@ -884,7 +941,7 @@ class RunReader:
         """A block topic as contiguous series; a new segment starts where ``first_sample``
         goes backwards (simulator reset, replay loop)."""
         type_name = self.topics[self.channel(topic).topic]
-        dec = CdrDecoder(type_name)
+        dec = self.decoder(topic)
         return _segments(topic, type_name, (dec.decode(m.data) for _, m in self.iter_raw([topic])))
 
     def signals(self, topic: str) -> BlockSeries:

@@ -369,7 +369,7 @@ class RunLogger:
 
 def _config_text(cfg: dict[str, Any]) -> str:
     keys = ("run_id", "software_version", "git_revision", "body", "dual_polarization",
-            "sample_rate", "output_sample_rate", "gesture_source")
+            "sample_rate", "output_sample_rate", "gesture_source", "initial_condition")
     lines = [f"* **{k}**: {cfg[k]}" for k in keys if k in cfg]
     return "# Run configuration\n\n" + "\n".join(lines) + (
         "\n\n```yaml\n" + cfg.get("parameters_yaml", "") + "\n```\n")

@@ -98,6 +98,46 @@ def run_config_msg(run_id: str = "test-run"):
     return m
 
 
+CONFIG_TYPE = "bowsim_msgs/msg/RunConfig"
+
+
+def config_definition(change: str) -> str:
+    """The installed ``RunConfig`` definition as another version of bowsim would have it:
+    ``"older"`` without ``initial_condition``, ``"newer"`` with a ``float64 future_field`` after
+    it."""
+    from bowsim_core.mcap_io import message_definition
+
+    text = message_definition(CONFIG_TYPE)
+    root, sep, deps = text.partition("\n" + "=" * 80 + "\n")
+    if change == "older":
+        root = root.replace("string initial_condition\n", "")
+    else:
+        root = root.rstrip("\n") + "\nfloat64 future_field\n"
+    assert root != text.partition("\n" + "=" * 80 + "\n")[0]
+    return root + sep + deps
+
+
+def write_config_version(path, change: str, stamp_ns: int = 0) -> dict:
+    """An MCAP with one ``/sim/config`` message written by ``mcap_ros2`` with
+    :func:`config_definition` (``change``), with summary; returns the message's fields."""
+    from mcap_ros2.writer import Writer
+
+    msg = run_config_msg("old-run")
+    fields = {k: getattr(msg, k) for k in msg.get_fields_and_field_types() if k != "header"}
+    fields["header"] = {"stamp": {"sec": stamp_ns // 1_000_000_000,
+                                  "nanosec": stamp_ns % 1_000_000_000}, "frame_id": "simulator"}
+    fields.pop("initial_condition")
+    if change == "newer":
+        fields["initial_condition"], fields["future_field"] = "rest", 2.5
+    with open(path, "wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef(CONFIG_TYPE, config_definition(change))
+        w.write_message("/sim/config", schema, fields, log_time=stamp_ns + 1,
+                        publish_time=stamp_ns)
+        w.finish()
+    return fields
+
+
 def label_msg(end: int, code: int = 0):
     from bowsim_core.states import REGIMES
 

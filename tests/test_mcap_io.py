@@ -23,7 +23,9 @@ from mcap_fixtures import (  # noqa: E402
     FS,
     RECEIVED_AT,
     check_rosbag2_conventions,
+    config_definition,
     helmholtz_block,
+    write_config_version,
     write_run,
 )
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
@@ -396,3 +398,32 @@ def test_recover_cli(tmp_path, chunked_run):
     assert records["bowsim"][-1]["software_version"] == "0.1.0"
     (tmp_path / "junk.mcap").write_bytes(b"junk")
     assert main(["recover", str(tmp_path / "junk.mcap"), "-o", str(tmp_path / "f2.mcap")]) == 1
+
+
+@pytest.mark.parametrize("change", ["older", "newer"])
+def test_reader_decodes_by_the_file_schema_not_the_installed_type(tmp_path, change):
+    """A RunConfig recorded by another version of bowsim_msgs (a field fewer or one more) is
+    read by its own schema, field for field."""
+    path = tmp_path / f"{change}.mcap"
+    sent = write_config_version(path, change)
+    with mcap_io.RunReader(path) as r:
+        (got,) = r.messages("/sim/config")
+        assert r.definition("/sim/config") == config_definition(change)
+    assert ("initial_condition" in got) == (change == "newer")
+    if change == "newer":
+        assert (got["initial_condition"], got["future_field"]) == ("rest", 2.5)
+    for k, v in sent.items():
+        assert got[k] == (list(v) if isinstance(v, list) else v), k
+    # the installed layout reads the older bytes wrongly: this is what the schema is for
+    if change == "older":
+        with open(path, "rb") as f:
+            data = next(make_reader(f).iter_messages())[2].data
+        with pytest.raises(DataFileError, match="malformed CDR"):
+            mcap_io.CdrDecoder("bowsim_msgs/msg/RunConfig").decode(data)
+
+
+def test_malformed_schema_sections_are_named():
+    with pytest.raises(DataFileError, match="section header"):
+        mcap_io.CdrDecoder("bowsim_msgs/msg/RunConfig", "string a\n" + "=" * 80 + "\nMSX: x/Y\n")
+    with pytest.raises(DataFileError, match="no 'MSG: std_msgs/msg/Header' section"):
+        mcap_io.CdrDecoder("bowsim_msgs/msg/RunConfig", "std_msgs/Header header\nstring a\n")

@@ -278,6 +278,7 @@ def test_initial_rest_from_the_parameter_and_a_gesture_script(ros_context, tmp_p
     sim = SimulatorNode(context=ros_context, parameter_overrides=p(initial="rest"))
     try:
         assert sim.sim.initial == "rest"
+        assert sim._run_config().initial_condition == "rest"  # in /sim/config and recordings
         sim.sim.reset()
         assert not np.any(sim.sim.step(200, v_b=0.0, F=0.5).bridge_force_x)
     finally:

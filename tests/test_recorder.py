@@ -15,8 +15,9 @@ import yaml
 
 pytest.importorskip("rclpy")
 import rclpy  # noqa: E402
+from bowsim_nodes.messages import message_class  # noqa: E402
 from bowsim_nodes.qos import TOPICS  # noqa: E402
-from bowsim_nodes.recorder_node import RecorderNode, message_class  # noqa: E402
+from bowsim_nodes.recorder_node import RecorderNode  # noqa: E402
 from conftest import spin_until  # noqa: E402
 from domain_coordinator import domain_id  # noqa: E402
 from mcap_fixtures import (  # noqa: E402

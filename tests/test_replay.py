@@ -13,12 +13,17 @@ import time
 import pytest
 
 pytest.importorskip("rclpy")
+from bowsim_nodes.messages import message_class  # noqa: E402
 from bowsim_nodes.qos import TOPICS  # noqa: E402
-from bowsim_nodes.recorder_node import RecorderNode, message_class  # noqa: E402
+from bowsim_nodes.recorder_node import RecorderNode  # noqa: E402
 from bowsim_nodes.replay_node import ReplayNode  # noqa: E402
 from conftest import spin_until  # noqa: E402
 from domain_coordinator import domain_id  # noqa: E402
-from mcap_fixtures import check_rosbag2_conventions, write_run  # noqa: E402
+from mcap_fixtures import (  # noqa: E402
+    check_rosbag2_conventions,
+    write_config_version,
+    write_run,
+)
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -97,6 +102,35 @@ def test_replay_loop_and_filters(ctx, tmp_path):
     assert got[:13] == [441 * k for k in range(12)] + [0]  # loops restart the sample count
 
 
+@pytest.mark.parametrize("change", ["older", "newer"])
+def test_replay_reencodes_another_version_of_a_type(ctx, tmp_path, change):
+    """A RunConfig recorded without (or with more than) today's fields reaches a subscriber
+    of today's type, field for field, with the missing field at its default."""
+    src = tmp_path / "config.mcap"
+    sent = write_config_version(src, change)
+    rep = ReplayNode(context=ctx, parameter_overrides=_params(input=str(src), rate=0.0))
+    sink = Node("sink", context=ctx)
+    got = []
+    sink.create_subscription(message_class(TOPICS["/sim/config"][0]), "/sim/config", got.append,
+                             TOPICS["/sim/config"][1])
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(rep)
+    ex.add_node(sink)
+    try:
+        assert spin_until(ex, lambda: len(got) == 1, timeout=20)
+    finally:
+        ex.shutdown()
+        rep.destroy_node()
+        sink.destroy_node()
+    assert set(rep._reencode) == {"/sim/config"}
+    (msg,) = got
+    assert msg.initial_condition == ("rest" if change == "newer" else "")
+    for k, v in sent.items():
+        if k not in ("header", "future_field", "initial_condition"):
+            assert getattr(msg, k) == v, k
+    assert msg.header.frame_id == "simulator"
+
+
 @pytest.fixture(scope="module")
 def graph_run(tmp_path_factory):
     """A real (short) recording of the graph: simulator, gesture, classifier, recorder."""
@@ -119,6 +153,7 @@ def test_graph_recording_follows_rosbag2_and_keeps_provenance(graph_run):
     assert json.loads(prov["gesture_files"])[0].endswith("crescendo_wedge.yaml")
     assert "string:" in prov["parameters_yaml"] and json.loads(prov["data_file_sha256"])
     assert prov["run_id"] and prov["git_revision"] and json.loads(prov["software_versions"])
+    assert prov["initial_condition"] == "sawtooth"
     end = json.loads(records["bowsim_run_end"][-1]["topics"])
     assert end["/sim/bridge"]["messages"] > 0 and end["/sim/bridge"]["gaps"] == 0
     with mcap_io.RunReader(graph_run) as r:  # log_time: the recorder's (sim) clock at receipt

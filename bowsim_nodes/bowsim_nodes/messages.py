@@ -9,6 +9,7 @@ assigning an ndarray, whose setter copies element by element) and come out as ze
 from __future__ import annotations
 
 import array
+import importlib
 from collections.abc import Mapping
 
 import numpy as np
@@ -29,6 +30,34 @@ CONTACT_FIELDS = {name: name for name in (
     "nominal_bow_velocity", "beta")}
 
 _NS = 1_000_000_000
+
+
+def message_class(type_name: str):
+    """``pkg/msg/Type`` -> the rosidl message class (no rosidl_runtime_py here, §0)."""
+    pkg, ns, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
+
+
+def message_from_dict(cls, values: Mapping):
+    """A ``cls`` message from a decoded one (:class:`~bowsim_core.mcap_io.CdrDecoder`'s dict,
+    perhaps of another version of the type): each field of ``cls`` that ``values`` has is
+    copied (nested messages recursively); the others keep their defaults."""
+    msg = cls()
+    for name, kind in cls.get_fields_and_field_types().items():
+        if name not in values:
+            continue
+        value = values[name]
+        inner = kind.split("<", 1)[1].split(",")[0].rstrip(">") if kind.startswith(
+            "sequence<") else kind.split("[")[0]
+        if "/" in inner:
+            pkg, typ = inner.split("/")
+            sub = message_class(f"{pkg}/msg/{typ}")
+            value = (message_from_dict(sub, value) if inner == kind
+                     else [message_from_dict(sub, v) for v in value])
+        elif isinstance(value, np.ndarray):
+            value = value.tolist()
+        setattr(msg, name, value)
+    return msg
 
 
 def doubles(values) -> array.array:

@@ -29,7 +29,6 @@ every bowsim topic with ``/clock`` and ``/diagnostics``), ``compression`` (zstd|
 
 from __future__ import annotations
 
-import importlib
 import json
 import time
 from pathlib import Path
@@ -51,7 +50,7 @@ from bowsim_core.mcap_io import (
 )
 from bowsim_nodes import spin, summary
 from bowsim_nodes.gesture_node import find_config
-from bowsim_nodes.messages import diagnostic_status, time_msg
+from bowsim_nodes.messages import diagnostic_status, message_class, time_msg
 from bowsim_nodes.qos import (
     CONFIG_TOPIC,
     CONTROLS_TOPIC,
@@ -67,12 +66,6 @@ SIMULATOR_COUNTS = ("run_id", "run_finished", "blocks_simulated", "blocks_publis
                     "controls_lost", "controls_late", "control_underruns", "wait_for_missing")
 #: Subscription depth for recording: absorbs bursts of a fast-mode simulator (§2.4, §2.11).
 RECORD_DEPTH = 1000
-
-
-def message_class(type_name: str):
-    """``pkg/msg/Type`` -> the rosidl message class (no rosidl_runtime_py here, §0)."""
-    pkg, ns, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{ns}"), name)
 
 
 def offered_qos(profile: QoSProfile) -> OfferedQos:

@@ -10,7 +10,9 @@ that time (the recorded ``/clock`` is not replayed), so consumers with ``use_sim
 the recording. Publishers use the
 recorded QoS (reliability and durability of the recorded publishers when they agree, so the
 latched ``/sim/config`` stays latched), ``publisher.publish(bytes)`` sends the bytes unchanged
-(§1.10).
+(§1.10). A topic recorded with another definition of its type (an older ``RunConfig``) is
+decoded by its own schema and re-encoded as the installed type, with a warning naming the
+fields that get defaults or are dropped.
 
 Parameters: ``input`` (the ``.mcap``), ``rate`` (>= 0, default 1), ``loop`` (bool),
 ``topics`` (only these; default all), ``exclude_topics`` (e.g. ``/classifier/regime`` when
@@ -27,11 +29,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from bowsim_core.mcap_io import RunReader
+from bowsim_core.mcap_io import CdrDecoder, RunReader, message_definition
 from bowsim_nodes import spin
-from bowsim_nodes.messages import clock_msg
+from bowsim_nodes.messages import clock_msg, message_class, message_from_dict
 from bowsim_nodes.qos import CLOCK_QOS, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, TOPICS
-from bowsim_nodes.recorder_node import message_class
 
 #: Contract topics whose header stamp is sim time (``/diagnostics`` carries each node's clock).
 SIM_STAMPED = frozenset(TOPICS) - {DIAGNOSTICS_TOPIC}
@@ -98,6 +99,16 @@ class ReplayNode(Node):
             message_class(recorded[t]), t,
             replay_qos(t, self.reader.channel(t).metadata.get("offered_qos_profiles", "")))
             for t in self.topics}
+        self._reencode = {t: self.reader.decoder(t) for t in self.topics
+                          if self.reader.definition(t) != message_definition(recorded[t])}
+        for t, dec in self._reencode.items():
+            ours = CdrDecoder(recorded[t]).fields
+            missing = [f for f in ours if f not in dec.fields]
+            extra = [f for f in dec.fields if f not in ours]
+            self.get_logger().warning(
+                f"replay: {t} was recorded with another definition of {recorded[t]}; its "
+                f"messages are re-encoded as the installed type (fields at their defaults: "
+                f"{', '.join(missing) or 'none'}; fields dropped: {', '.join(extra) or 'none'})")
         self._clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
                            if self.clock_on else None)
         self.published = {t: 0 for t in self.topics}
@@ -134,7 +145,11 @@ class ReplayNode(Node):
             if self._clock_pub is not None and self._sim_ns > self._last_clock:
                 self._clock_pub.publish(clock_msg(self._sim_ns))
                 self._last_clock = self._sim_ns
-            self._pubs[topic].publish(bytes(m.data))
+            if topic in self._reencode:
+                self._pubs[topic].publish(message_from_dict(
+                    self._pubs[topic].msg_type, self._reencode[topic].decode(m.data)))
+            else:
+                self._pubs[topic].publish(bytes(m.data))
             self.published[topic] += 1
             self._next = next(self._iter, None)
             if budget is not None:

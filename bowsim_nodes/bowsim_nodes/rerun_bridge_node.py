@@ -28,8 +28,8 @@ from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.mcap_io import CdrDecoder
 from bowsim_core.video_viz import LiveVideo
 from bowsim_nodes import spin
+from bowsim_nodes.messages import message_class
 from bowsim_nodes.qos import TOPICS
-from bowsim_nodes.recorder_node import message_class
 
 #: Topics shown live (the MCAP keeps everything).
 BRIDGED = (viz.STRING, viz.BRIDGE, viz.CONTACT, viz.CONTROLS, viz.REGIME, viz.REGIME_CHANGE,

@@ -379,7 +379,7 @@ class SimulatorNode(Node):
             output_sample_rate=float(p.numerics.output_rate), block_size=self.block_size,
             lowpass_cutoff_hz=float(p.numerics.f_c), parameters_yaml=p.to_yaml(),
             data_files=[t.path for t in tables], data_file_sha256=[t.sha256 for t in tables],
-            gesture_source=f"topic:{qos.CONTROLS_TOPIC}")
+            gesture_source=f"topic:{qos.CONTROLS_TOPIC}", initial_condition=self.initial)
         msg.header.stamp = messages.time_msg(messages.sample_time_ns(self.n, self.fs))
         msg.header.frame_id = "simulator"
         return msg

@@ -41,3 +41,7 @@ string[] data_files
 string[] data_file_sha256
 # Source of the bow gesture, e.g. "topic:/gesture/controls".
 string gesture_source
+# The string's state at the run's start: "sawtooth" (the ideal Helmholtz motion, spec §11) or
+# "rest" (string, torsion, body, hair and stick at rest: an attack). Recordings made before
+# this field existed lack it.
+string initial_condition
