@@ -154,3 +154,80 @@ def classify_transient(state, fs: float, f0: float, beta: float, f_c: float, *,
                          False, int(starts.size), first, marks)
     return Transient(True, float(starts[i]) / fs, i, _kind(marks[:i]), i == 0,
                      int(starts.size), first, marks)
+
+
+ATTACK_TOL = 0.05
+"""Relative tolerance of a measured attack [E]: the bow speed's deviation from a·t over the
+ramp (relative to the final speed), and the change of F and β over it."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Attack:
+    """A Guettler attack measured from a gesture's control samples (:func:`measure_attack`).
+
+    Attributes
+    ----------
+    start_s : float
+        Bow start: the last zero-speed sample before the bow moves [s].
+    a : float
+        Acceleration [m/s²], the least-squares slope of \\|v_b\\| from the bow start.
+    v_final : float
+        Bow speed after the ramp [m/s] (signed).
+    F : float
+        Force over the ramp (its median) [N].
+    beta : float
+        Bow position over the ramp (its median).
+    ramp_end_s : float
+        First sample at the final speed [s].
+    """
+
+    start_s: float
+    a: float
+    v_final: float
+    F: float
+    beta: float
+    ramp_end_s: float
+
+
+def measure_attack(t, velocity, force, beta) -> tuple[Attack | None, str]:
+    """The attack a gesture plays, from its control samples since the run's start.
+
+    The bow must be at rest at the first sample, then speed up at a constant acceleration
+    (within `ATTACK_TOL` of a·t) at a constant F and β (within `ATTACK_TOL`) to a speed
+    it holds: an ``attack`` segment (`bowsim_core.gesture.attack_speed`), or any recorded
+    gesture that does the same.
+
+    :param t: sample times [s], increasing; :param velocity: v_b [m/s];
+    :param force: F_nom [N]; :param beta: β, all of the same length.
+    :returns: ``(attack, "")``; ``(None, "")`` while the samples end before the ramp does;
+        ``(None, why)`` if the gesture is not an attack.
+    """
+    t, v, F, b = (np.asarray(x, dtype=np.float64) for x in (t, velocity, force, beta))
+    moving = np.flatnonzero(v != 0.0)
+    if moving.size == 0:
+        return None, ""
+    k0 = int(moving[0]) - 1
+    if k0 < 0:
+        return None, f"the bow moves at the first control sample (v_b = {v[0]:g} m/s)"
+    s = np.sign(v[k0 + 1]) * v[k0:]  # speed in the direction the bow starts in
+    stops = np.flatnonzero(np.diff(s) <= 0.0)
+    if stops.size == 0:
+        return None, ""
+    m = int(stops[0])  # s[m] is the final speed: the first sample it is held at
+    tau, ramp = t[k0:k0 + m] - t[k0], s[:m]
+    if m < 2:
+        return None, (f"the bow reaches {s[m]:g} m/s within one control sample: no "
+                      "measurable acceleration")
+    a = float(tau @ ramp / (tau @ tau))
+    end = k0 + m + 1
+    if not np.all(F[k0:end] > 0):
+        return None, "the bow force is 0 during the ramp"
+    checks = (("bow speed", np.max(np.abs(ramp - a * tau)) / s[m], "differs from a·t by"),
+              ("force", np.ptp(F[k0:end]) / np.max(F[k0:end]), "changes by"),
+              ("beta", np.ptp(b[k0:end]) / np.max(b[k0:end]), "changes by"))
+    for what, dev, verb in checks:
+        if dev > ATTACK_TOL:
+            return None, (f"the {what} {verb} {100 * dev:.3g} % during the ramp (more than "
+                          f"{100 * ATTACK_TOL:g} %)")
+    return Attack(float(t[k0]), a, float(v[k0 + m]), float(np.median(F[k0:end])),
+                  float(np.median(b[k0:end])), float(t[k0 + m])), ""

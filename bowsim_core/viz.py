@@ -109,7 +109,7 @@ def blueprint(orbit: bool = False, video: tuple[str, ...] = ()) -> rrb.Blueprint
                              columns=rrb.TextLogColumns(timeline_columns=[SIM_TIME],
                                                         text_log_columns=["body"]))]
     shares = [1, 1, 1, 1, 2]
-    right.insert(0, plane.view())
+    right.insert(0, rrb.Horizontal(plane.view(), plane.guettler_view(), column_shares=[3, 2]))
     shares.insert(0, 4)
     if orbit:
         right.insert(0, rrb.Spatial2DView(name="X-Y orbit at the probe [mm]", origin=ORBIT))
@@ -211,15 +211,18 @@ class RunLogger:
     :param announce_orbit: send the blueprint with the orbit panel when the first block with
         a Y signal arrives (live: the layout is sent before any data).
     :param schelleng: background of the Schelleng plane (:class:`~bowsim_core.plane.PlaneLogger`).
+    :param guettler: background of the Guettler plane
+        (:class:`~bowsim_core.plane.GuettlerPlaneLogger`).
     :param video: the tracked components of a video in the layout (:func:`blueprint`).
     """
 
     def __init__(self, rec: rr.RecordingStream, full_rate: bool = False,
                  announce_orbit: bool = False, schelleng: str | os.PathLike | None = None,
-                 video: tuple[str, ...] = ()):
+                 video: tuple[str, ...] = (), guettler: str | os.PathLike | None = None):
         self.rec = rec
         self.video = video
         self.plane = plane.PlaneLogger(rec, schelleng)
+        self.guettler = plane.GuettlerPlaneLogger(rec, guettler)
         self.full_rate = bool(full_rate)
         self.announce_orbit = announce_orbit
         self.output_rate = DEFAULT_OUTPUT_RATE
@@ -256,8 +259,10 @@ class RunLogger:
                                  for s in self._by_topic[topic] for f in s.fields])
         if topic == CONTROLS:  # control-rate samples on the output-rate sample timeline
             t = sample / fs
-            self.plane.add_controls(t, np.asarray(arrays["beta"], dtype=np.float64),
-                                    np.asarray(arrays["force"], dtype=np.float64))
+            beta, force, velocity = (np.asarray(arrays[k], dtype=np.float64)
+                                     for k in ("beta", "force", "velocity"))
+            self.plane.add_controls(t, beta, force)
+            self.guettler.add_controls(t, velocity, force, beta)
             index = np.rint(t * self.output_rate).astype(np.int64)
             self._send(topic, [rr.TimeColumn(SAMPLE, sequence=index),
                                rr.TimeColumn(SIM_TIME, duration=t)], block)
@@ -289,8 +294,9 @@ class RunLogger:
 
     def finish(self) -> None:
         """Send the envelope bins still open (the end of the run), and the Schelleng map if
-        no run configuration came."""
+        no run configuration came; say what the Guettler plane shows if still open."""
         self.plane.finish()
+        self.guettler.finish()
         for topic, b in list(self._open.items()):
             self._send_bins(topic, np.array([b.index]), b.fs, b.lo[None], b.hi[None])
         self._open.clear()
@@ -335,18 +341,20 @@ class RunLogger:
                 f"k={msg['slips_per_period']:.2f}, d={msg['slip_duty']:.3f}, "
                 f"confidence={msg['confidence']:.2f})"))
         elif topic == CONFIG:
-            self.plane.set_features(ModelParams.from_yaml(msg.get("parameters_yaml") or "{}")
-                                    .features)
+            features = ModelParams.from_yaml(msg.get("parameters_yaml") or "{}").features
+            self.plane.set_features(features)
+            self.guettler.set_config(features, msg.get("initial_condition", ""))
             self.rec.log("/config", rr.TextDocument(_config_text(msg), media_type="text/markdown"),
                          static=True)
 
     def log_regimes(self, end_sample: np.ndarray, fs: float, names: list[str]) -> None:
-        """Regime labels as a state track and as points on the Schelleng plane, stamped at
-        each window's end sample."""
+        """Regime labels as a state track and as points on the Schelleng and Guettler planes,
+        stamped at each window's end sample."""
         end_sample = np.asarray(end_sample, dtype=np.int64)
         self.rec.send_columns(REGIME_ENTITY, indexes=_time_columns(end_sample, fs),
                               columns=rr.StateChange.columns(state=list(names)))
         self.plane.log_labels(end_sample, fs, list(names), _time_columns)
+        self.guettler.log_labels(end_sample, fs, list(names), _time_columns)
 
     def log_series(self, series: BlockSeries) -> None:
         """A whole block topic (concatenated by the reader); gap samples are left out."""
@@ -430,6 +438,8 @@ class ConversionReport:
     full_rate_path: Path | None = None
     plane_points: int = 0               # labels drawn on the Schelleng plane
     background: str = ""                # which Schelleng map is behind them
+    attack_points: int = 0              # labels drawn on the Guettler plane
+    attack: str = ""                    # the attack and the Guettler diagram behind it
 
 
 def _run_id(reader: RunReader) -> str:
@@ -446,7 +456,8 @@ def _run_id(reader: RunReader) -> str:
 def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
                 full_rate_path: str | os.PathLike | None = None,
                 video: tuple[tuple[str, ...], Callable[[rr.RecordingStream], None]] | None = None,
-                schelleng: str | os.PathLike | None = None) -> ConversionReport:
+                schelleng: str | os.PathLike | None = None,
+                guettler: str | os.PathLike | None = None) -> ConversionReport:
     """Convert a recorded run to an ``.rrd`` at display rate with the bowsim blueprint (the
     orbit panel only if the run has a Y signal), and optionally the full-rate recording.
 
@@ -456,8 +467,9 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
     are open. Each file appears only once complete
     (:func:`~bowsim_core.outputs.atomic_output`). ``video`` = (components, log function):
     the function logs a video into the display-rate recording, the layout shows it.
-    ``schelleng``: a ``bowsim schelleng`` output directory behind the Schelleng plane
-    (default: the closest shipped map, :mod:`.plane`).
+    ``schelleng``: a ``bowsim schelleng`` output directory behind the Schelleng plane, and
+    ``guettler`` a ``bowsim guettler`` one behind the Guettler plane (default: the closest
+    shipped ones, :mod:`.plane`).
     """
     rrd_path = Path(rrd_path)
     with RunReader(mcap_path) as reader, ExitStack() as stack:
@@ -473,7 +485,11 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
                     FULL_RATE_SUFFIX if full else ""))
                 rec.save(stack.enter_context(atomic_output(path)), default_blueprint=blueprint(
                     orbit=has_y, video=video[0] if video and not full else ()))
-                loggers.append(RunLogger(rec, full_rate=full, schelleng=schelleng))
+                loggers.append(RunLogger(rec, full_rate=full, schelleng=schelleng,
+                                         guettler=guettler))
+        for m in reader.messages(CONFIG) if CONFIG in reader.topics else ():
+            for log in loggers:  # first: the Guettler plane needs the initial condition
+                log.log_message(CONFIG, m)
         for segs in series.values():
             for seg in segs:
                 for log in loggers:
@@ -485,11 +501,10 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
             for log in loggers:
                 log.log_regimes(tab["window_end_sample"], float(tab["sample_rate"][0]),
                                 [str(n) for n in tab["regime_name"]])
-        for topic in (REGIME_CHANGE, CONFIG):
-            if topic in reader.topics:
-                for m in reader.messages(topic):
-                    for log in loggers:
-                        log.log_message(topic, m)
+        if REGIME_CHANGE in reader.topics:
+            for m in reader.messages(REGIME_CHANGE):
+                for log in loggers:
+                    log.log_message(REGIME_CHANGE, m)
         if video is not None:
             video[1](loggers[0].rec)
         for log in loggers:
@@ -499,7 +514,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
     return ConversionReport(rrd_path, run_id, loggers[0].samples_logged, labels,
                             loggers[0].orbits,
                             None if full_rate_path is None else Path(full_rate_path),
-                            loggers[0].plane.points, loggers[0].plane.background or "")
+                            loggers[0].plane.points, loggers[0].plane.background or "",
+                            loggers[0].guettler.points, loggers[0].guettler.text or "")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -633,7 +649,7 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                              f"(recording '<run id>{FULL_RATE_SUFFIX}'); the -o file has "
                              f"min/max envelopes per {ENVELOPE_S * 1e3:g} ms")
     add_video_arguments(parser, "beside the run")
-    add_schelleng_argument(parser)
+    add_plane_arguments(parser)
 
 
 def add_video_arguments(parser: argparse.ArgumentParser, where: str) -> None:
@@ -646,22 +662,27 @@ def add_video_arguments(parser: argparse.ArgumentParser, where: str) -> None:
                         help="geometry sidecar of --video (default <video>.track.yaml)")
 
 
-def add_schelleng_argument(parser: argparse.ArgumentParser) -> None:
-    """``--schelleng DIR`` of ``bowsim rrd`` and the bridge node."""
+def add_plane_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--schelleng DIR`` and ``--guettler DIR`` of ``bowsim rrd`` and the bridge node."""
     parser.add_argument("--schelleng", type=InputPath, default=None, metavar="DIR",
                         help="bowsim schelleng output behind the Schelleng-plane view "
                              f"(default: the closest shipped map under {plane.SHIPPED})")
+    parser.add_argument("--guettler", type=InputPath, default=None, metavar="DIR",
+                        help="bowsim guettler output behind the Guettler-plane view of an "
+                             "attack from rest (default: the closest shipped diagram under "
+                             f"{plane.SHIPPED_GUETTLER})")
 
 
 def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
                full_rate_path: str | os.PathLike | None = None,
                video: str | None = None, geometry: str | os.PathLike | None = None,
-               schelleng: str | os.PathLike | None = None) -> ConversionReport:
+               schelleng: str | os.PathLike | None = None,
+               guettler: str | os.PathLike | None = None) -> ConversionReport:
     """Convert a run to ``.rrd`` (and the full-rate ``.rrd``) and print its regime timeline,
     the file paths and the command that opens it in Rerun (what ``bowsim rrd`` and ``make
     demo`` show); with ``video`` (tracked with ``geometry``, default
     ``<video>.track.yaml``) the video beside the run, aligned by the compare lag;
-    ``schelleng`` as `mcap_to_rrd`."""
+    ``schelleng`` and ``guettler`` as `mcap_to_rrd`."""
     shown = None
     if video is not None:
         from bowsim_core import compare, video_viz
@@ -673,7 +694,7 @@ def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
         shown = (tuple(sorted(tracks)), lambda rec: video_viz.log_video(
             rec, video, gpath, tr.frame_rate, tracks, res))
     rep = mcap_to_rrd(mcap_path, rrd_path, full_rate_path=full_rate_path, video=shown,
-                      schelleng=schelleng)
+                      schelleng=schelleng, guettler=guettler)
     with RunReader(mcap_path) as reader:
         print(format_regime_timeline(regime_timeline(reader)))
     print(f"run:    {Path(mcap_path).resolve()}")
@@ -682,6 +703,8 @@ def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
           "strips)")
     print(f"        Schelleng plane: {plural(rep.plane_points, 'label')} on the gesture's path; "
           f"{rep.background}")
+    print(f"        Guettler plane: {plural(rep.attack_points, 'label')} at the attack's point; "
+          f"{rep.attack}")
     if rep.full_rate_path is not None:
         print(f"        {rep.full_rate_path.resolve()} (recording "
               f"{rep.recording_id}{FULL_RATE_SUFFIX}: every sample; open both files and pick "
@@ -699,5 +722,5 @@ def run(args: argparse.Namespace) -> int:
                              f"{args.track!r} needs --video (allowed: only with --video)")
     ensure_analytics_disabled()
     report_run(args.run, args.output, full_rate_path=args.full_rate, video=args.video,
-               geometry=args.track, schelleng=args.schelleng)
+               geometry=args.track, schelleng=args.schelleng, guettler=args.guettler)
     return 0

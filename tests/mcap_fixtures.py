@@ -87,11 +87,12 @@ def helmholtz_block(first: int, n: int = BLOCK, fs: float = FS, y_ratio: float =
     return Block(first, fs, fields)
 
 
-def run_config_msg(run_id: str = "test-run"):
+def run_config_msg(run_id: str = "test-run", initial: str = ""):
     from bowsim_msgs.msg import RunConfig
 
-    m = RunConfig(run_id=run_id, software_version="0.1.0", git_revision="abc123",
-                  body="rigid", sample_rate=88200.0, output_sample_rate=FS, block_size=BLOCK,
+    m = RunConfig(run_id=run_id, initial_condition=initial, software_version="0.1.0",
+                  git_revision="abc123", body="rigid", sample_rate=88200.0,
+                  output_sample_rate=FS, block_size=BLOCK,
                   parameters_yaml="string:\n  f0: 146.8\n", gesture_source="script:test",
                   data_files=["bowsim_core/data/body_modes_synthetic_v1.csv"],
                   data_file_sha256=["0" * 64])
@@ -158,17 +159,21 @@ def label_msg(end: int, code: int = 0):
 
 
 def graph_messages(n_blocks: int, skip: tuple[int, ...] = (), *, y_ratio: float = 0.3,
-                   beta=BETA, regimes=None):
+                   beta=BETA, regimes=None, velocity=None, initial: str = ""):
     """``(topic, message)`` in publication order for ``n_blocks`` 10 ms blocks.
 
     :param beta: the bow position, one value or one per block.
+    :param velocity: the bow speed per control sample (1 kHz, 10 per block; default
+        0.05 m/s throughout).
+    :param initial: the run configuration's ``initial_condition``.
     :param regimes: per block the regime code of the label ending with it (None: no label);
         default: none for the first 10 blocks, helmholtz up to half way, multiple slip after.
     """
     betas = np.broadcast_to(np.asarray(beta, dtype=np.float64), (n_blocks,))
     if regimes is None:
         regimes = [None if k < 10 else 0 if k < n_blocks // 2 else 1 for k in range(n_blocks)]
-    out = [("/sim/config", run_config_msg())]
+    v_b = np.full(10 * n_blocks, 0.05) if velocity is None else np.asarray(velocity, float)
+    out = [("/sim/config", run_config_msg(initial=initial))]
     last_code = None
     for k in range(n_blocks):
         if k in skip:
@@ -178,7 +183,8 @@ def graph_messages(n_blocks: int, skip: tuple[int, ...] = (), *, y_ratio: float 
         stamp = messages.sample_time_ns(first, FS)
         out.append(("/clock", messages.clock_msg(stamp)))
         out.append(("/gesture/controls", messages.bow_control(
-            stamp, 10 * k, 1000.0, np.full(10, 0.5), np.full(10, 0.05), np.full(10, betas[k]),
+            stamp, 10 * k, 1000.0, np.full(10, 0.5), v_b[10 * k:10 * k + 10],
+            np.full(10, betas[k]),
             "script:test")))
         out.append(("/sim/string", messages.string_block(blk, PROBE)))
         out.append(("/sim/bridge", messages.bridge_block(blk)))
@@ -201,7 +207,7 @@ def bridge_rrd(path, sent, video=None):
 
     import rclpy
     import rerun as rr
-    from bowsim_nodes.recorder_node import message_class
+    from bowsim_nodes.messages import message_class
     from bowsim_nodes.rerun_bridge_node import RerunBridgeNode
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -240,7 +246,7 @@ def bridge_rrd(path, sent, video=None):
 
 
 def write_run(output, n_blocks: int = 30, skip: tuple[int, ...] = (), *, y_ratio: float = 0.3,
-              beta=BETA, regimes=None, **kw):
+              beta=BETA, regimes=None, velocity=None, initial: str = "", **kw):
     """Write a synthetic run (every bowsim topic, :func:`graph_messages`) with
     :class:`McapRunWriter` (``kw``).
 
@@ -252,7 +258,8 @@ def write_run(output, n_blocks: int = 30, skip: tuple[int, ...] = (), *, y_ratio
         if topic != "/diagnostics":  # QoS as discovery reports the contract publishers
             w.add_topic(topic, type_name, [replace(offered_qos(qos), history="unknown", depth=0)])
     sent = [(t, serialize_message(m)) for t, m in graph_messages(
-        n_blocks, skip, y_ratio=y_ratio, beta=beta, regimes=regimes)]
+        n_blocks, skip, y_ratio=y_ratio, beta=beta, regimes=regimes, velocity=velocity,
+        initial=initial)]
     for i, (topic, data) in enumerate(sent):
         w.write(topic, data, receive_time=RECEIVED_AT + i)
     w.finish()

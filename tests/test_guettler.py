@@ -16,7 +16,14 @@ import pytest
 
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.gesture import attack_speed, parse_gesture
-from bowsim_core.guettler import KINDS, N_HELMHOLTZ, classify_transient, slip_episodes
+from bowsim_core.guettler import (
+    ATTACK_TOL,
+    KINDS,
+    N_HELMHOLTZ,
+    classify_transient,
+    measure_attack,
+    slip_episodes,
+)
 from bowsim_core.params import ModelParams
 from bowsim_core.schelleng import preset_params
 from bowsim_core.simulator import Simulator, simulate
@@ -117,6 +124,57 @@ def test_attack_segment_and_initial_in_a_gesture_script():
     assert np.all(track.force == 0.4) and np.all(track.beta == 0.1)
     assert track.velocity[0] == 0.0 and track.velocity[-1] == 0.1
     np.testing.assert_array_equal(attack_speed(t, 2.0, -0.1), -track.velocity)
+
+
+def _controls(script: str, r: float = 1000.0):
+    track = parse_gesture("start: {force: 0.5, velocity: 0.0, beta: 0.1}\nsegments:\n"
+                          + script, "a.yaml", control_rate=r)
+    return np.arange(len(track)) / r, track.velocity, track.force, track.beta
+
+
+@pytest.mark.parametrize(("a", "v", "r"), [(2.0, 0.1, 1000.0), (0.37, -0.2, 1000.0),
+                                           (5.9, 0.1, 250.0)])
+def test_an_attack_is_measured_from_its_controls(a, v, r):
+    """The (a, F) point of an attack segment after a hold at rest, from the control samples
+    alone: exact a, v_final, F and β; undecided until the ramp's end is seen."""
+    t, vel, F, b = _controls(f"  - hold: {{duration: 0.05}}\n  - attack: {{duration: 1, "
+                             f"acceleration: {a}, velocity: {v}, force: 0.8, beta: 0.07}}\n", r)
+    start = round(0.05 * r)
+    got, why = measure_attack(t, vel, F, b)
+    assert why == "" and got is not None
+    assert got.a == pytest.approx(a, rel=1e-12) and got.v_final == v
+    assert (got.F, got.beta, got.start_s) == (0.8, 0.07, t[start])
+    ramp_end = start + math.ceil(abs(v) / a * r - 1e-9)
+    assert got.ramp_end_s == t[ramp_end]
+    assert measure_attack(t[:ramp_end + 1], vel[:ramp_end + 1], F[:ramp_end + 1],
+                          b[:ramp_end + 1]) == (None, "")  # the held speed not seen yet
+    assert measure_attack(t[:ramp_end + 2], vel[:ramp_end + 2], F[:ramp_end + 2],
+                          b[:ramp_end + 2])[0] == got
+    assert measure_attack(t[:start], vel[:start], F[:start], b[:start]) == (None, "")
+
+
+@pytest.mark.parametrize(("script", "why"), [
+    ("  - hold: {duration: 0.01}\n  - constant: {duration: 0.2, velocity: 0.1}\n",
+     "the bow reaches 0.1 m/s within one control sample"),
+    ("  - attack: {duration: 0.2, acceleration: 1, velocity: 0.1}\n"
+     "  - constant: {duration: 0.1, velocity: 0.2}\n", None),  # an attack, then anything
+    ("  - ramp: {duration: 0.1, velocity: [0.0, 0.1], force: [0.5, 0.6]}\n"
+     "  - hold: {duration: 0.1}\n", "the force changes by 16.7 % during the ramp"),
+    ("  - ramp: {duration: 0.05, velocity: [0.0, 0.05]}\n"
+     "  - ramp: {duration: 0.05, velocity: [0.06, 0.2]}\n  - hold: {duration: 0.1}\n",
+     "the bow speed differs from a·t by"),
+    ("  - attack: {duration: 0.2, acceleration: 1, velocity: 0.1, force: 0}\n",
+     "the bow force is 0 during the ramp"),
+])
+def test_gestures_that_are_not_attacks_say_why(script, why):
+    got, reason = measure_attack(*_controls(script))
+    if why is None:
+        assert reason == "" and got.a == pytest.approx(1.0) and got.v_final == 0.1
+    else:
+        assert got is None and reason.startswith(why), reason
+    assert measure_attack(*_controls("  - constant: {duration: 0.1, velocity: 0.1}\n")) == (
+        None, "the bow moves at the first control sample (v_b = 0.1 m/s)")
+    assert ATTACK_TOL == 0.05
 
 
 @pytest.mark.parametrize(("text", "message"), [

@@ -43,16 +43,19 @@ class RerunBridgeNode(Node):
     :param full_rate: log every sample of the audio-rate series (default: envelopes).
     :param schelleng: a ``bowsim schelleng`` directory behind the Schelleng plane (default:
         the closest shipped map).
+    :param guettler: a ``bowsim guettler`` directory behind the Guettler plane (default: the
+        closest shipped diagram).
     :param video: a tracked video to place beside the run (its components must be in the
         layout sent to ``rec``: ``viz.blueprint(video=video.components)``).
     """
 
     def __init__(self, rec: rr.RecordingStream, full_rate: bool = False,
-                 schelleng: str | None = None, video: LiveVideo | None = None, **kwargs):
+                 schelleng: str | None = None, video: LiveVideo | None = None,
+                 guettler: str | None = None, **kwargs):
         super().__init__("rerun_bridge", **kwargs)
         self.rec, self.video = rec, video
         self.logger = viz.RunLogger(rec, full_rate=full_rate, announce_orbit=True,
-                                    schelleng=schelleng,
+                                    schelleng=schelleng, guettler=guettler,
                                     video=() if video is None else video.components)
         self.received = {t: 0 for t in BRIDGED}
         self._decoders = {t: CdrDecoder(TOPICS[t][0]) for t in BRIDGED}
@@ -90,7 +93,7 @@ def main(args=None) -> int:
     parser.add_argument("--full-rate", action="store_true",
                         help="log every sample of the audio-rate series (default: min/max "
                              f"envelopes per {viz.ENVELOPE_S * 1e3:g} ms)")
-    viz.add_schelleng_argument(parser)
+    viz.add_plane_arguments(parser)
     viz.add_video_arguments(parser, "beside the run once it has a Helmholtz span for it")
     rr.script_add_args(parser)
     opts = parser.parse_args(argv)
@@ -108,7 +111,8 @@ def main(args=None) -> int:
         video=() if video is None else video.components))
     try:
         return spin.run([lambda: RerunBridgeNode(rec, full_rate=opts.full_rate,
-                                                 schelleng=opts.schelleng, video=video)],
+                                                 schelleng=opts.schelleng, video=video,
+                                                 guettler=opts.guettler)],
                         [sys.argv[0], *ros_args])
     finally:
         rr.script_teardown(opts)
