@@ -1,14 +1,15 @@
-"""The gesture on the Schelleng plane (spec §15.1) in Rerun, live and offline.
+"""The gesture on the Schelleng plane (spec §15.1) and an attack on the Guettler plane in Rerun.
 
-A 2-D view of the (β, F) plane in log-transformed coordinates: x = log10 β, y = −log10(F/N)
-(Rerun's 2-D y axis points down, so more force is higher up). The background is a Schelleng
-map of the run's feature set as coloured discs, one per cell (β_i, F_j), by §14 label with the
-colours of ``schelleng_plot.MARKERS``: a ``bowsim schelleng`` output directory, or the
-shipped map under ``docs/schelleng/<preset>/`` closest to the run's features (which one is
-written in the view). Over it, each classifier label is a point at the gesture's (β, F_nom)
-at the end of the label's window, in its colour, on the ``sample``/``sim_time`` timelines;
-the view shows every point up to the time cursor. Used by :class:`bowsim_core.viz.RunLogger`
-(the bridge node and ``bowsim rrd`` alike).
+Two 2-D views in log coordinates, x = log10 β (or log10 a), y = −log10(F/N) (Rerun's y axis
+points down, so more force is higher up), each over a background of discs, one per cell:
+a Schelleng map of the run's features coloured by §14 label (``schelleng_plot.MARKERS``),
+and a Guettler diagram coloured by transient length. Backgrounds are a given output
+directory or the closest shipped one (the text below the plane says which). Each classifier
+label is a point in its colour on the ``sample``/``sim_time`` timelines: on the Schelleng
+plane at the gesture's (β, F_nom) at the end of its window (every point up to the cursor);
+on the Guettler plane at the attack's measured (a, F) (`bowsim_core.guettler.measure_attack`)
+for a run from rest. Used by :class:`bowsim_core.viz.RunLogger` (the bridge node and
+``bowsim rrd`` alike); docs/schelleng.md and docs/guettler.md describe the views.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import json
 import math
 import os
 import re
+import textwrap
 from collections.abc import Callable
 from pathlib import Path
 
@@ -46,6 +48,8 @@ MAP_ALPHA = 90
 _FEATURE_KEYS = ("body", "dual_polarization", "hair_longitudinal", "stick_modes", "torsion",
                  "bending_stiffness", "forward_slip")
 BETA_TICKS, FORCE_TICKS = (0.02, 0.05, 0.1, 0.2), (0.1, 0.2, 0.5, 1.0, 2.0)
+TEXT_WIDTH = 40
+"""Characters per line of the text below a plane (it says what the background is)."""
 
 
 def regime_rgb(regime: str) -> tuple[int, int, int]:
@@ -71,11 +75,13 @@ def view() -> rrb.Spatial2DView:
 def log_axes(rec: rr.RecordingStream, entity: str, x_ticks, x_format: str, force_ticks,
              text: str) -> None:
     """Static tick labels below (``x_ticks``, ``x_format``) and left (``force_ticks`` [N]) of
-    a plane with coordinates :func:`plane_xy`, and ``text`` above it."""
+    a plane with coordinates :func:`plane_xy`, and ``text`` (wrapped) below them."""
     lo_x, lo_f = min(x_ticks) / 1.3, min(force_ticks) / 1.3
+    lines = textwrap.wrap(text, TEXT_WIDTH)
+    mid_x = math.sqrt(min(x_ticks) * max(x_ticks))
     ticks = [(x, lo_f, x_format.format(x)) for x in x_ticks] + [
-        (lo_x, f, f"F={f:g} N") for f in force_ticks] + [(min(x_ticks), max(force_ticks) * 1.6,
-                                                          text)]
+        (lo_x, f, f"F={f:g} N") for f in force_ticks] + [
+        (mid_x, lo_f / (1.5 * 1.2 ** len(lines)), "\n".join(lines))]
     rec.log(entity, rr.Points2D(plane_xy([t[0] for t in ticks], [t[1] for t in ticks]),
                                 labels=[t[2] for t in ticks], radii=0.005,
                                 colors=[(200, 200, 200)]), static=True)
@@ -299,8 +305,8 @@ class GuettlerPlaneLogger:
         self.features, self.initial = features, initial
         self.attack, self.why = None, ""
         if initial != REST:
-            self._decide(None, f"the run starts from {initial or 'an unrecorded state'}, "
-                         "not from rest")
+            start = f"the {initial}" if initial else "an unrecorded state"
+            self._decide(None, f"the run starts from {start}, not from rest")
         else:
             self._log_background(None)
             self._measure()

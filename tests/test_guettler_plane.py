@@ -171,3 +171,18 @@ def test_rrd_cli_guettler_option(attack_run, tmp_path, capsys):
                  str(tmp_path)]) == 1
     assert capsys.readouterr().err == (f"bowsim rrd: error: {tmp_path / 'metadata.json'}: "
                                        "missing (not a Guettler diagram directory)\n")
+
+
+@pytest.mark.ros
+def test_live_bridge_node_draws_the_attack(attack_run, tmp_path):
+    """The rerun_bridge node, fed the run's messages over ROS, draws the conversion's points."""
+    from bowsim_nodes.qos import TOPICS
+    from mcap_fixtures import bridge_rrd
+
+    d, rep = attack_run
+    node = bridge_rrd(tmp_path / "bridge.rrd", [
+        (t, m) for t, m in graph_messages(N_BLOCKS, velocity=VELOCITY, initial="rest")
+        if t in TOPICS])
+    for a, b in zip(_points(tmp_path / "bridge.rrd"), _points(d / "run.rrd"), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert node.logger.guettler.text == rep.attack

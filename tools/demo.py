@@ -15,6 +15,9 @@
    at beta = 0.1, in the run's Helmholtz part at that beta, and says what the figures mean.
 5. The whole chain from that video: ``bowsim compare runs/demo.mcap VIDEO --track
    GEOMETRY.yaml`` (trace, comparison and ``runs/example_video_synthetic.trace.rrd``).
+6. An attack from rest (``attack_from_rest.yaml``: a = 2 m/s² to 0.1 m/s at F = 0.5 N,
+   β = 0.1) through the same graph into ``runs/attack.mcap`` and ``runs/attack.rrd``: its
+   point on the Guettler plane over the shipped M2 diagram, in the colour of each label.
 """
 
 from __future__ import annotations
@@ -30,8 +33,27 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs"
 GESTURE = "crescendo_wedge.yaml"
 DURATION_S = 6.3  # sim time covered by the gesture script
+ATTACK, ATTACK_S = "attack_from_rest.yaml", 1.0
 EXAMPLE_TRACE = ROOT / "bowsim_core" / "data" / "example_trace_synthetic.csv"
 EXAMPLE_VIDEO = ROOT / "bowsim_core" / "data" / "example_video_synthetic.mp4"
+
+
+def run_graph(gesture: str, duration_s: float, mcap: Path) -> bool:
+    """The node graph in one process on ``gesture`` for ``duration_s``, recorded to ``mcap``."""
+    mcap.unlink(missing_ok=True)
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="OFF")  # one process: no discovery
+    cmd = [sys.executable, "-m", "bowsim_nodes.bringup", "--gesture", gesture, "--mode", "fast",
+           "--duration", str(duration_s), "--record", "on",
+           "--", "--ros-args", "-p", f"recorder:output:={mcap}"]
+    print("bowsim demo: " + " ".join(cmd[1:]), flush=True)
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, env=env, cwd=ROOT)
+    if proc.returncode != 0 or not mcap.exists():
+        print(f"bowsim demo: the graph run failed (exit {proc.returncode}); see its log above",
+              file=sys.stderr)
+        return False
+    print(f"bowsim demo: graph run took {time.monotonic() - t0:.1f} s wall", flush=True)
+    return True
 
 
 def main() -> int:
@@ -40,19 +62,8 @@ def main() -> int:
 
     RUNS.mkdir(exist_ok=True)
     mcap, rrd, full = RUNS / "demo.mcap", RUNS / "demo.rrd", RUNS / "demo_full.rrd"
-    mcap.unlink(missing_ok=True)
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="OFF")  # one process: no discovery
-    cmd = [sys.executable, "-m", "bowsim_nodes.bringup", "--gesture", GESTURE, "--mode", "fast",
-           "--duration", str(DURATION_S), "--record", "on",
-           "--", "--ros-args", "-p", f"recorder:output:={mcap}"]
-    print("bowsim demo: " + " ".join(cmd[1:]), flush=True)
-    t0 = time.monotonic()
-    proc = subprocess.run(cmd, env=env, cwd=ROOT)
-    if proc.returncode != 0 or not mcap.exists():
-        print(f"bowsim demo: the graph run failed (exit {proc.returncode}); see its log above",
-              file=sys.stderr)
+    if not run_graph(GESTURE, DURATION_S, mcap):
         return 1
-    print(f"bowsim demo: graph run took {time.monotonic() - t0:.1f} s wall", flush=True)
     ensure_analytics_disabled()
     # the video and its geometry sidecar into runs/: the trace is written beside the video
     video = RUNS / EXAMPLE_VIDEO.name
@@ -63,8 +74,13 @@ def main() -> int:
     rc = bowsim(["compare", str(mcap), str(EXAMPLE_TRACE)])
     print("\nbowsim demo: the shipped SYNTHETIC high-speed video, tracked and compared",
           flush=True)
-    return rc or bowsim(["compare", str(mcap), str(video), "--track",
-                         str(RUNS / "example_video_synthetic.track.yaml")])
+    rc = rc or bowsim(["compare", str(mcap), str(video), "--track",
+                       str(RUNS / "example_video_synthetic.track.yaml")])
+    print("\nbowsim demo: an attack from rest, on the Guettler plane", flush=True)
+    if not run_graph(ATTACK, ATTACK_S, RUNS / "attack.mcap"):
+        return 1
+    report_run(RUNS / "attack.mcap", RUNS / "attack.rrd")
+    return rc
 
 
 if __name__ == "__main__":
