@@ -29,8 +29,8 @@ REPEATS = 5  # best of REPEATS per beta (the machine is shared)
 _JIT_SNIPPET = """
 import dataclasses, sys, time
 t = time.perf_counter()
-from bowsim_core.params import ModelParams
-from bowsim_core.simulator import simulate
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import simulate
 import numpy as np
 p = ModelParams()
 if sys.argv[1] == "full":  # one core II feature: the full model's kernels too
@@ -51,8 +51,8 @@ def _jit_time(cache_dir: str, model: str = "base") -> float:
 def main() -> int:
     import numpy as np
 
-    from bowsim_core.params import ModelParams
-    from bowsim_core.simulator import Simulator
+    from bowsim_core.model.params import ModelParams
+    from bowsim_core.model.simulator import Simulator
 
     with tempfile.TemporaryDirectory() as cache:
         jit_cold = _jit_time(cache)  # empty cache: compile the base model's kernels

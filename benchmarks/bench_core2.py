@@ -47,8 +47,8 @@ COSTS = {  # feature: (configuration with it, configuration without it)
 
 
 def _sim(features: dict, beta: float):
-    from bowsim_core.params import ModelParams
-    from bowsim_core.simulator import Simulator
+    from bowsim_core.model.params import ModelParams
+    from bowsim_core.model.simulator import Simulator
 
     p = ModelParams()
     p = dataclasses.replace(p, features=dataclasses.replace(p.features, **features))

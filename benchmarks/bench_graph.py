@@ -49,8 +49,8 @@ class BareKernel:
     of ``block_size`` output samples, compiled on construction."""
 
     def __init__(self, block_size: int) -> None:
-        from bowsim_core.params import ModelParams
-        from bowsim_core.simulator import Decimator, Simulator
+        from bowsim_core.model.params import ModelParams
+        from bowsim_core.model.simulator import Decimator, Simulator
 
         params = ModelParams()
         self.fs = params.numerics.fs
@@ -70,9 +70,9 @@ class BareKernel:
 
 def classifier_ms_per_block(seconds: float) -> float:
     """CPU ms of ``StreamingClassifier.push`` per 441-sample block (one window per block)."""
-    from bowsim_core.classifier import StreamingClassifier
-    from bowsim_core.params import ModelParams
-    from bowsim_core.simulator import simulate
+    from bowsim_core.analysis.classifier import StreamingClassifier
+    from bowsim_core.model.params import ModelParams
+    from bowsim_core.model.simulator import simulate
 
     params = ModelParams()
     out = simulate(params, seconds, 0.05, FORCES[0], BETA).output

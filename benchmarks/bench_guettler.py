@@ -14,9 +14,9 @@ import time
 
 import numpy as np
 
+from bowsim_core.analysis.guettler_map import GuettlerConfig, run_cells, run_diagram
 from bowsim_core.gesture import attack_speed
-from bowsim_core.guettler_map import GuettlerConfig, run_cells, run_diagram
-from bowsim_core.simulator import Simulator
+from bowsim_core.model.simulator import Simulator
 
 
 def _single_core_rtf(cfg: GuettlerConfig) -> float:

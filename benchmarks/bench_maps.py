@@ -12,8 +12,8 @@ import os
 import sys
 import time
 
+from bowsim_core.analysis.schelleng import MapConfig, run_cells, run_map
 from bowsim_core.errors import ParameterError
-from bowsim_core.schelleng import MapConfig, run_cells, run_map
 
 
 def _warm(cfg: MapConfig) -> None:

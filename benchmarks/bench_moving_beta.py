@@ -1,4 +1,4 @@
-"""Speed of the moving-bow path (spec §4.5 recommended method, bowsim_core.moving).
+"""Speed of the moving-bow path (spec §4.5 recommended method, bowsim_core.model.moving).
 
 Base model (X string + torsion + stiffness + modal_1d), v_b = 0.05 m/s, F = 0.5 N, streamed
 in 441-sample blocks (10 ms at 44.1 kHz output, as the ROS node does). Prints one flat JSON
@@ -30,7 +30,7 @@ def _time(params, beta):
     """Best (wall, cpu) seconds of a SIM_S run streamed in BLOCK steps with beta per step."""
     import numpy as np
 
-    from bowsim_core.simulator import Simulator
+    from bowsim_core.model.simulator import Simulator
 
     best = best_cpu = np.inf
     for _ in range(REPEATS):
@@ -48,8 +48,8 @@ def _time(params, beta):
 def main() -> int:
     import numpy as np
 
-    from bowsim_core.moving import END_NAMES, end_filter
-    from bowsim_core.params import ModelParams
+    from bowsim_core.model.moving import END_NAMES, end_filter
+    from bowsim_core.model.params import ModelParams
 
     params = ModelParams()
     fs = params.numerics.fs
@@ -63,7 +63,7 @@ def main() -> int:
     figures["moving_beta_rtf_cpu"] = round(SIM_S / cpu, 2)
     wall, _ = _time(params, np.full(n, 0.1))
     figures["moving_beta_rtf_constant"] = round(SIM_S / wall, 2)
-    # triangle 0.02 -> 0.05 -> 0.02: the X bridge side lumped (bowsim_core.moving)
+    # triangle 0.02 -> 0.05 -> 0.02: the X bridge side lumped (bowsim_core.model.moving)
     wall, _ = _time(params, 0.02 + 0.03 * (1.0 - np.abs(1.0 - t)))
     figures["moving_beta_rtf_lumped"] = round(SIM_S / wall, 2)
     for slot, name in enumerate(END_NAMES):

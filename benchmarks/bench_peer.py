@@ -58,8 +58,8 @@ def step_ns(sim, n: int) -> float:
 
 
 def main() -> int:
-    from bowsim_core.params import ModelParams
-    from bowsim_core.simulator import Simulator
+    from bowsim_core.model.params import ModelParams
+    from bowsim_core.model.simulator import Simulator
 
     base = ModelParams()
     fs, f0 = float(base.numerics.fs), float(base.string.f0)

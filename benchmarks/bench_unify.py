@@ -4,7 +4,7 @@ Prints one flat JSON object as its last line (benchmarks/README.md):
 
 * ``base_unify_ratio``, ``full_unify_ratio``: speed of this tree's fixed-beta step loop over
   the speed of the three hand-kept loops of commit ``UNIFY_BASE`` (the last one before
-  `bowsim_core.kernel.step_loop`), same parameters, measured in interleaved rounds in one
+  `bowsim_core.model.kernel.step_loop`), same parameters, measured in interleaved rounds in one
   run. The old tree is checked out into a temporary `git worktree` and runs in a child
   process of its own, so no copy of the old kernels stays in this tree.
 * ``moving_fraction_base``, ``moving_fraction_full``: the moving-bow path's rate over the
@@ -12,11 +12,11 @@ Prints one flat JSON object as its last line (benchmarks/README.md):
 * ``moving_sweep_fraction_base``, ``moving_sweep_fraction_full``: the same for a triangle
   sweep 0.08 -> 0.12 -> 0.08 (the control-rate redesigns and cross-fades run inside the
   loop, interpolated from the design tables), and ``moving_design_share_*``: the share of the
-  sweep's time spent designing end filters (`bowsim_core.moving.end_filter`), with ``_cold``
+  sweep's time spent designing end filters (`bowsim_core.model.moving.end_filter`), with ``_cold``
   the first sweep of the process and the plain key the median of the later ones; the tables
   are built with the model, before the run, so both should be 0.
 * ``moving_table_build_s_*``: CPU seconds to build the design tables of one parameter set
-  (`bowsim_core.moving.EndTables`, every entry designed), the cost that moved off the run.
+  (`bowsim_core.model.moving.EndTables`, every entry designed), the cost that moved off the run.
 
 Each figure is the median over ``ROUNDS`` interleaved rounds; ``*_spread`` is max/min.
 Times are the child's CPU time (single-threaded), which a busy machine disturbs less than
@@ -46,8 +46,8 @@ BLOCK = 882
 CHILD = r'''
 import dataclasses, json, sys, time
 import numpy as np
-from bowsim_core.params import ModelParams
-from bowsim_core.simulator import Simulator
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import Simulator
 
 def params(kind):
     p = ModelParams()
@@ -74,7 +74,7 @@ def run(kind, path, sim_s, block):
     sim.reset()
     design = [0.0]
     if moving:  # time any end-filter design during the run (the tables are built before it)
-        import bowsim_core.moving as mv
+        import bowsim_core.model.moving as mv
         orig = mv.end_filter
         def timed(*a):
             t = time.process_time()
@@ -95,7 +95,7 @@ def run(kind, path, sim_s, block):
     return {"ns": cpu / n * 1e9, "design_share": design[0] / cpu}
 
 def build(kind):
-    from bowsim_core.moving import EndTables
+    from bowsim_core.model.moving import EndTables
     t = time.process_time()
     EndTables(params(kind))
     return {"s": time.process_time() - t}

@@ -32,8 +32,8 @@ def _key_numba_cache_on_sources() -> None:
     and `body`), so an edit there would leave stale machine code. The key is the source of every
     module here, plus what numba itself keys its cache files on: the sources' path, the Python
     and the numba version. So any source change starts a fresh cache, and the warm-up marker
-    (`bowsim_core.warmup`) in it speaks for exactly the kernels numba will load. Caches of other
-    keys older than a week are removed. An explicit NUMBA_CACHE_DIR is respected.
+    (`bowsim_core.model.warmup`) in it speaks for exactly the kernels numba will load. Caches
+    of other keys older than a week are removed. An explicit NUMBA_CACHE_DIR is respected.
     """
     if "NUMBA_CACHE_DIR" in os.environ:
         return
@@ -46,8 +46,8 @@ def _key_numba_cache_on_sources() -> None:
     except PackageNotFoundError:
         numba_version = "none"
     digest.update(f"{here}|{sys.version_info[:2]}|{numba_version}".encode())
-    for path in sorted(here.glob("*.py")):
-        digest.update(path.name.encode())
+    for path in sorted(here.rglob("*.py")):
+        digest.update(str(path.relative_to(here)).encode())
         digest.update(path.read_bytes())
     root = _numba_cache_root()
     cache = root / digest.hexdigest()[:16]

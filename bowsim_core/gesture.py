@@ -71,7 +71,7 @@ import scipy.signal
 import yaml
 
 from bowsim_core.errors import DataFileError, ParameterError, interval, plural, show
-from bowsim_core.initial import INITIAL_CONDITIONS
+from bowsim_core.model.initial import INITIAL_CONDITIONS
 
 CONTROL_RATE_DEFAULT = 1000.0
 """Default control rate r [Hz] (ros-integration.md §2.3: 10 control samples per 10 ms)."""

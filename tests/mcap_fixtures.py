@@ -22,8 +22,8 @@ from mcap.records import Chunk, Message, Metadata
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rclpy.serialization import serialize_message
 
-from bowsim_core.mcap_io import McapRunWriter, stamp_ns
-from bowsim_core.trace import helmholtz_velocity
+from bowsim_core.analysis.trace import helmholtz_velocity
+from bowsim_core.io.mcap_io import McapRunWriter, stamp_ns
 from bowsim_nodes import messages
 
 FS = 44100.0
@@ -106,7 +106,7 @@ def config_definition(change: str) -> str:
     """The installed ``RunConfig`` definition as another version of bowsim would have it:
     ``"older"`` without ``initial_condition``, ``"newer"`` with a ``float64 future_field`` after
     it."""
-    from bowsim_core.mcap_io import message_definition
+    from bowsim_core.io.mcap_io import message_definition
 
     text = message_definition(CONFIG_TYPE)
     root, sep, deps = text.partition("\n" + "=" * 80 + "\n")
@@ -140,7 +140,7 @@ def write_config_version(path, change: str, stamp_ns: int = 0) -> dict:
 
 
 def label_msg(end: int, code: int = 0):
-    from bowsim_core.states import REGIMES
+    from bowsim_core.model.states import REGIMES
 
     @dataclass
     class Lab:
@@ -212,7 +212,7 @@ def bridge_rrd(path, sent, video=None):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    from bowsim_core import viz
+    from bowsim_core.io import viz
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)

@@ -131,7 +131,7 @@ def body_response_naive(f_hz, Q, m_kg, theta_deg, fs, Z0, i_x, i_y):
 
 
 # ============================================================================================
-# Physics core I kernel (spec §10): per-sample reference of bowsim_core.kernel
+# Physics core I kernel (spec §10): per-sample reference of bowsim_core.model.kernel
 # ============================================================================================
 
 
@@ -145,18 +145,18 @@ def _sawtooth_naive(t, f0, v_b, beta):
 def kernel_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
     """Slow reference of the base model (X string, torsion, rigid or modal_1d body).
 
-    Same algorithm as ``bowsim_core.kernel`` written the plain way: every arrival is a direct
+    Same algorithm as ``bowsim_core.model.kernel`` written the plain way: every arrival is a direct
     sum over the dense reflection function (``ReflectionFilter.taps()``) and a full departure
     history; the §11 histories come from the sawtooth formula; the modal_1d bridge is the §6.2
     trapezoidal update mode by mode; the friction is the closed form of
-    ``bowsim_core.friction.solve_contact`` run as plain Python (it is checked against a
+    ``bowsim_core.model.friction.solve_contact`` run as plain Python (it is checked against a
     brute-force root finder in tests/test_friction.py).
 
     Returns a dict of arrays named like ``SignalBlock`` fields (X signals only) plus ``state``.
     """
-    from bowsim_core.data import load_body_table
-    from bowsim_core.friction import solve_contact
-    from bowsim_core.reflection import design_one_way, string_filters
+    from bowsim_core.io.data import load_body_table
+    from bowsim_core.model.friction import solve_contact
+    from bowsim_core.model.reflection import design_one_way, string_filters
 
     solve = solve_contact.py_func
     s, fr, num, feat = params.string, params.friction, params.numerics, params.features
@@ -256,7 +256,7 @@ def kernel_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0):
 
 
 # ============================================================================================
-# Physics core II (spec §7-10): per-sample reference of bowsim_core.kernel (every toggle)
+# Physics core II (spec §7-10): per-sample reference of bowsim_core.model.kernel (every toggle)
 # ============================================================================================
 
 
@@ -311,7 +311,7 @@ def _bridge_modes(params):
     """The §6.2 bridge as `_Modes` (None for a rigid one): modal_2d with the table's angles,
     modal_1d with the X-projected masses m / cos^2 theta at theta = 0 (the Y string then sees
     a rigid bridge: V_Y = 0, F_br,Y = 2 Z0 i_Y)."""
-    from bowsim_core.data import load_body_table
+    from bowsim_core.io.data import load_body_table
 
     feat = params.features
     if feat.body == "rigid":
@@ -333,9 +333,9 @@ class _Bow:
     fixed- and the moving-bow references; every method takes the step n."""
 
     def __init__(self, params, n_steps):
-        from bowsim_core import config
-        from bowsim_core.data import load_stick_table
-        from bowsim_core.reflection import hair_filters
+        from bowsim_core.io.data import load_stick_table
+        from bowsim_core.model import config
+        from bowsim_core.model.reflection import hair_filters
 
         feat, hp = params.features, params.hair
         self.dual, self.hair_l, self.stick = (feat.dual_polarization, feat.hair_longitudinal,
@@ -432,7 +432,7 @@ def _impedances(params):
 def kernel_full_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0, keep_state=False):
     """Slow reference of the full model (spec §10 with every toggle of §1.1).
 
-    Written independently of ``bowsim_core.kernel``: each segment is a `_Line` (dense taps,
+    Written independently of ``bowsim_core.model.kernel``: each segment is a `_Line` (dense taps,
     full history), the bridge and the stick-mode tip are `_Modes` (the §6.2 / §9.1 formulas
     mode by mode with a 2x2 solve), the friction is ``solve_contact`` run as plain Python.
     modal_1d uses the X-projected masses with theta = 0 (Y then sees a rigid bridge: V_Y = 0).
@@ -441,8 +441,8 @@ def kernel_full_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0, keep_
     ``keep_state`` also the state at the end (for ``moving_naive(..., fixed=...)``: the `_Bow`,
     the bridge `_Modes`, the carried scalars and every string and torsion departure).
     """
-    from bowsim_core.friction import solve_contact
-    from bowsim_core.reflection import design_one_way, string_filters
+    from bowsim_core.model.friction import solve_contact
+    from bowsim_core.model.reflection import design_one_way, string_filters
 
     solve = solve_contact.py_func
     s, fr, num, feat = params.string, params.friction, params.numerics, params.features
@@ -558,7 +558,7 @@ def kernel_full_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0, keep_
 
 
 # ============================================================================================
-# Moving bow (spec §4.5): per-sample reference of bowsim_core.kernel / bowsim_core.moving
+# Moving bow (spec §4.5): per-sample reference of bowsim_core.model.kernel and .moving
 # ============================================================================================
 
 
@@ -582,7 +582,7 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0, fixed=None
     departures before t = 0), the fractional positions are recomputed from the spec's
     geometry each step, the fractional-delay weights are the 8-tap table interpolated between
     phases, every end filter is a direct dot product with the dense design of
-    ``bowsim_core.moving.tables`` (shared, as ``kernel_naive`` shares the string
+    ``bowsim_core.model.moving.tables`` (shared, as ``kernel_naive`` shares the string
     filters), the control rate and the cross-fades are written out per step and end, the
     bridge is `_Modes` (`_bridge_modes`: modal_2d with the real angles, solved jointly for X
     and Y), and the friction is ``solve_contact`` run as plain Python. ``beta`` is the raw bow
@@ -606,9 +606,9 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0, fixed=None
     Returns a dict of arrays named like every ``SignalBlock`` float field plus ``state``
     (``beta`` the smoothed, delayed bow position used).
     """
-    from bowsim_core import config
-    from bowsim_core.friction import solve_contact
-    from bowsim_core.moving import beta_range, frac_delay_table, tables
+    from bowsim_core.model import config
+    from bowsim_core.model.friction import solve_contact
+    from bowsim_core.model.moving import beta_range, frac_delay_table, tables
 
     solve = solve_contact.py_func
     s, fr, num, feat = params.string, params.friction, params.numerics, params.features
@@ -630,7 +630,7 @@ def moving_naive(params, beta, v_b, F, f_drive=None, smoothing_s=0.0, fixed=None
 
     lump = [False]  # the string's bridge-side structure (a list: changed inside functions)
 
-    def delays(b):  # one-way line delays to the virtual ends; 2 D_TB (bowsim_core.lines)
+    def delays(b):  # one-way line delays to the virtual ends; 2 D_TB (bowsim_core.model.lines)
         hold_b = config.MOVING_HOLD_X_BRIDGE_MIN + (1 - config.MOVING_KAPPA_X_BRIDGE) * b * LX
         return (0.0 if lump[0] else b * LX - hold_b,
                 (1 - b) * LX - config.MOVING_HOLD_X_NUT * LX, 2 * b * LT,

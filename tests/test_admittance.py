@@ -13,12 +13,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bowsim_core import admittance as adm
-from bowsim_core.body import ModalBody, admittance
+from bowsim_core.analysis import admittance as adm
 from bowsim_core.cli import main as bowsim
-from bowsim_core.data import ModalTable, load_body_table
 from bowsim_core.errors import DataFileError, ParameterError
-from bowsim_core.params import ModelParams
+from bowsim_core.io.data import ModalTable, load_body_table
+from bowsim_core.model.body import ModalBody, admittance
+from bowsim_core.model.params import ModelParams
 
 F_GRID = np.arange(2.0, 8000.0, 0.5)
 FIXTURES = {"F1": (3.0, 8.0, 3.0, 30.0), "F2": (7.0, 12.0, 1.5, -60.0)}  # f, Q, m, theta
@@ -123,7 +123,7 @@ def test_written_table_loads_back_and_reproduces_eq1(fit, tmp_path):
     assert "dropped F1 (3 Hz): fixture mode" in text and "M50 |theta| <=" in text
     loaded = load_body_table(path)
     assert loaded.names == fit.table.names
-    # Eq. (1') of the loaded table (bowsim_core.body) equals the fit's own reconstruction.
+    # Eq. (1') of the loaded table (bowsim_core.model.body) equals the fit's own reconstruction.
     G = adm.modal_basis(F_GRID, fit.f_hz, fit.Q)[:, fit.kept]
     A, B, C = fit.A[fit.kept], fit.B[fit.kept], fit.C[fit.kept]
     own = (G @ A, G @ B, G @ (np.sign(C) * np.sqrt(A * B)))

@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bowsim_core.body import ModalBody, admittance, body_step, impulse_response
-from bowsim_core.data import load_body_table
 from bowsim_core.errors import ParameterError
+from bowsim_core.io.data import load_body_table
+from bowsim_core.model.body import ModalBody, admittance, body_step, impulse_response
 from tests.naive import body_response_naive
 
 FS = 88200.0
@@ -190,7 +190,7 @@ def test_invalid_inputs():
 
 def test_stick_tip_junction():
     """§9.1 trapezoidal tip: F = (I + Z Gamma_b)^-1 Z (2 u_in - U_pred), U = U_pred + Gamma_b F."""
-    from bowsim_core.data import load_stick_table
+    from bowsim_core.io.data import load_stick_table
 
     st = load_stick_table()
     tip = ModalBody.from_stick_table(st, FS, 4.0, 0.68, Q=30.0)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bowsim_core.classifier import (
+from bowsim_core.analysis.classifier import (
     Label,
     StreamingClassifier,
     _autocorrelation,
@@ -20,7 +20,7 @@ from bowsim_core.classifier import (
     classify_window,
 )
 from bowsim_core.errors import ParameterError
-from bowsim_core.states import FREE, REGIME_CODE, SLIP_BACKWARD, STICK
+from bowsim_core.model.states import FREE, REGIME_CODE, SLIP_BACKWARD, STICK
 
 FS = 88200.0
 F0 = 146.8
@@ -394,9 +394,9 @@ def test_simulated_runs():
     """Real runs (rigid body, 0.5 s): Helmholtz at 0.4 F_max,hyp (spec §16 items 8-14 set-up)
     and not Helmholtz far above F_max; the streaming front end labels the steady part of the
     same run Helmholtz too."""
-    from bowsim_core.params import ModelParams
-    from bowsim_core.schelleng_bounds import f_max_hyperbolic
-    from bowsim_core.simulator import simulate
+    from bowsim_core.analysis.schelleng_bounds import f_max_hyperbolic
+    from bowsim_core.model.params import ModelParams
+    from bowsim_core.model.simulator import simulate
 
     p = ModelParams.from_dict({"features": {"body": "rigid"}})
     beta = 0.1
@@ -432,10 +432,10 @@ def gesture_run(*segments: str):
     """A rigid-body run of a gesture script at β = 0.1, F_nom = 0.4 F_max,hyp, v_b = VB,
     played as the simulator node plays it (control samples through a ControlBuffer,
     interpolated to f_s); returns (params, SignalBlock at f_s)."""
+    from bowsim_core.analysis.schelleng_bounds import f_max_hyperbolic
     from bowsim_core.gesture import ControlBuffer, parse_gesture
-    from bowsim_core.params import ModelParams
-    from bowsim_core.schelleng_bounds import f_max_hyperbolic
-    from bowsim_core.simulator import Simulator
+    from bowsim_core.model.params import ModelParams
+    from bowsim_core.model.simulator import Simulator
 
     p = ModelParams.from_dict({"features": {"body": "rigid"}})
     beta, fr = 0.1, p.friction

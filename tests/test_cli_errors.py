@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 
 import bowsim_core
+from bowsim_core.analysis.schelleng import MapConfig, load_map, shortest_duration
 from bowsim_core.cli import main as bowsim
-from bowsim_core.schelleng import MapConfig, load_map, shortest_duration
 
 SWEEP = ["schelleng", "--preset", "M1", "--n-beta", "1", "--n-force", "3", "--duration",
          "0.15", "--workers", "1", "--no-progress"]
@@ -183,7 +183,7 @@ def test_ctrl_c_while_the_kernels_compile_is_an_interruption(tmp_path):
     # warm-up child is interrupted, instead of printing the child's traceback and compiling
     script = ("import signal, sys\n"
               "import bowsim_core\n"
-              "from bowsim_core.warmup import ensure_compiled\n"
+              "from bowsim_core.model.warmup import ensure_compiled\n"
               "signal.signal(signal.SIGINT, lambda *_: None)\n"
               "try:\n"
               "    ensure_compiled()\n"
@@ -200,7 +200,7 @@ def test_ctrl_c_while_the_kernels_compile_is_an_interruption(tmp_path):
     def child_runs():  # exec'd: a SIGINT between fork and exec would be lost with the fork
         for pid in children.read_text().split():
             try:
-                if b"bowsim_core.warmup" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                if b"bowsim_core.model.warmup" in Path(f"/proc/{pid}/cmdline").read_bytes():
                     return True
             except OSError:  # gone meanwhile
                 pass
@@ -233,7 +233,7 @@ def test_ctrl_c_while_the_warm_up_child_starts_is_an_interruption(tmp_path):
     cache = tmp_path / "cache"
     cache.mkdir()
     script = ("import sys\n"
-              "from bowsim_core.warmup import ensure_compiled\n"
+              "from bowsim_core.model.warmup import ensure_compiled\n"
               "try:\n"
               "    ensure_compiled()\n"
               "except KeyboardInterrupt as exc:\n"

@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bowsim_core import compare, trace
+from bowsim_core.analysis import compare, trace
 from bowsim_core.errors import DataFileError, ParameterError
 
 F0 = 146.8
@@ -154,7 +154,7 @@ def test_compare_cli_with_run_and_two_runs(tmp_path, capsys):
     from mcap_fixtures import write_run
 
     from bowsim_core.cli import main
-    from bowsim_core.viz import read_rrd
+    from bowsim_core.io.viz import read_rrd
 
     run = tmp_path / "run.mcap"
     write_run(run, n_blocks=40)

@@ -10,14 +10,14 @@ import itertools
 import numpy as np
 import pytest
 
-from bowsim_core import config
-from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.errors import ParameterError
-from bowsim_core.fftconv import _arrival, _block_updates, _min_block, _push, build_bank
-from bowsim_core.params import Features, ModelParams
-from bowsim_core.reflection import hair_filters
-from bowsim_core.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator, simulate
-from bowsim_core.states import SLIP_BACKWARD, STICK
+from bowsim_core.io.data import load_body_table, load_stick_table
+from bowsim_core.model import config
+from bowsim_core.model.fftconv import _arrival, _block_updates, _min_block, _push, build_bank
+from bowsim_core.model.params import Features, ModelParams
+from bowsim_core.model.reflection import hair_filters
+from bowsim_core.model.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator, simulate
+from bowsim_core.model.states import SLIP_BACKWARD, STICK
 from tests.naive import kernel_full_naive
 
 FS = 88200.0
@@ -288,8 +288,8 @@ def _expected_error(c):
 
 def _cached(monkeypatch):
     """Design each distinct set of filters once (they depend on a few toggles only)."""
-    import bowsim_core.model2 as model2
-    import bowsim_core.simulator as simulator
+    import bowsim_core.model.full as full
+    import bowsim_core.model.simulator as simulator
 
     cache = {}
 
@@ -301,12 +301,12 @@ def _cached(monkeypatch):
             return cache[k]
         return designed
 
-    string = wrap(model2.string_filters,
+    string = wrap(full.string_filters,
                   lambda f: (f.body == "rigid", f.torsion, f.bending_stiffness))
-    monkeypatch.setattr(model2, "string_filters", string)
+    monkeypatch.setattr(full, "string_filters", string)
     monkeypatch.setattr(simulator, "string_filters", string)
-    monkeypatch.setattr(model2, "hair_filters", wrap(
-        model2.hair_filters, lambda f: (f.hair_transverse_on, f.hair_longitudinal,
+    monkeypatch.setattr(full, "hair_filters", wrap(
+        full.hair_filters, lambda f: (f.hair_transverse_on, f.hair_longitudinal,
                                         f.stick_modes)))
 
 

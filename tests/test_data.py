@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.errors import DataFileError
+from bowsim_core.io.data import load_body_table, load_stick_table
 
 BODY_HEAD = "# SYNTHETIC test table\nk,name,f_hz,Q,m_kg,theta_deg\n"
 STICK_HEAD = "n,f_hz,Q,m_kg,theta_deg\n"

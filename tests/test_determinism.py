@@ -1,6 +1,6 @@
 """Same inputs give identical outputs in every process, including one that meets a cold cache.
 
-Without `bowsim_core.warmup` a process that compiled the kernels itself differed from later
+Without `bowsim_core.model.warmup` a process that compiled the kernels itself differed from later
 processes (which load them from numba's cache) by ~1e-15 N from the first samples on.
 """
 
@@ -14,8 +14,8 @@ import numpy as np
 
 RUN = """
 import sys, dataclasses, numpy as np
-from bowsim_core.params import ModelParams
-from bowsim_core.simulator import simulate
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import simulate
 p = ModelParams()
 p = dataclasses.replace(p, features=dataclasses.replace(p.features, body="rigid"))
 beta = 0.05 if sys.argv[2] == "fixed" else np.linspace(0.05, 0.06, 4410)  # 0.05 s at f_s

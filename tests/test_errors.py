@@ -7,7 +7,7 @@ import pytest
 
 from bowsim_core.errors import ParameterError, interval, plural, show
 from bowsim_core.gesture import BadInputPolicy
-from bowsim_core.params import ModelParams, validate_controls
+from bowsim_core.model.params import ModelParams, validate_controls
 
 
 def test_numpy_numbers_are_shown_as_numbers():

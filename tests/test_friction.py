@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bowsim_core.friction import load_line_impedance, mu, solve_contact
-from bowsim_core.states import FREE, SLIP_BACKWARD, SLIP_FORWARD, STICK
+from bowsim_core.model.friction import load_line_impedance, mu, solve_contact
+from bowsim_core.model.states import FREE, SLIP_BACKWARD, SLIP_FORWARD, STICK
 from tests.naive import solve_contact_naive
 
 MU_S, MU_D, V0 = 0.8, 0.3, 0.1

@@ -22,7 +22,7 @@ from bowsim_nodes.simulator_node import SimulatorNode  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from bowsim_core.mcap_io import RunReader  # noqa: E402
+from bowsim_core.io.mcap_io import RunReader  # noqa: E402
 from bowsim_nodes import bringup, messages, qos  # noqa: E402
 
 FS_OUT = 44100
@@ -173,7 +173,7 @@ def test_recorder_counts_a_missing_start_and_a_missing_end():
     import numpy as np
     from rclpy.serialization import serialize_message
 
-    from bowsim_core.mcap_io import McapRunWriter
+    from bowsim_core.io.mcap_io import McapRunWriter
     from bowsim_nodes import summary
 
     class Blk:

@@ -14,9 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from bowsim_core.errors import DataFileError, ParameterError
-from bowsim_core.gesture import attack_speed, parse_gesture
-from bowsim_core.guettler import (
+from bowsim_core.analysis.guettler import (
     ATTACK_TOL,
     KINDS,
     N_HELMHOLTZ,
@@ -24,10 +22,12 @@ from bowsim_core.guettler import (
     measure_attack,
     slip_episodes,
 )
-from bowsim_core.params import ModelParams
-from bowsim_core.schelleng import preset_params
-from bowsim_core.simulator import Simulator, simulate
-from bowsim_core.states import SLIP_BACKWARD, STICK
+from bowsim_core.analysis.schelleng import preset_params
+from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.gesture import attack_speed, parse_gesture
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import Simulator, simulate
+from bowsim_core.model.states import SLIP_BACKWARD, STICK
 
 FS, F0, FC, BETA = 88200.0, 146.8, 13230.0, 0.1
 N0 = FS / F0  # 600.8 samples
@@ -250,8 +250,8 @@ GRID = ["guettler", "--preset", "M1", "--n-a", "3", "--a-range", "2", "6", "--n-
 
 
 def test_guettler_cli_writes_table_figure_and_summary(tmp_path, capsys):
+    from bowsim_core.analysis.guettler_map import load_diagram
     from bowsim_core.cli import main as bowsim
-    from bowsim_core.guettler_map import load_diagram
 
     out = tmp_path / "d"
     assert bowsim(GRID + ["--out", str(out)]) == 0
@@ -285,7 +285,7 @@ def test_guettler_cli_bad_values_are_one_line(extra, line, tmp_path, capsys):
 
 def test_wedge_edges_of_a_constructed_diagram():
     """Perfect cells between F = 0.1 a and F = 0.3 a: the fitted edges are those lines."""
-    from bowsim_core.guettler_map import GuettlerDiagram, fit_edge
+    from bowsim_core.analysis.guettler_map import GuettlerDiagram, fit_edge
 
     accels, forces = np.geomspace(0.5, 5.0, 12), np.geomspace(0.02, 2.0, 60)
     rows = []

@@ -1,4 +1,4 @@
-"""An attack on the Guettler plane (bowsim_core.plane.GuettlerPlaneLogger, issue 18 item 4):
+"""An attack on the Guettler plane (bowsim_core.io.plane.GuettlerPlaneLogger, issue 18 item 4):
 a run from rest whose gesture plays an attack gets a point per classifier label at its
 measured (a, F), in the label's colour, over the closest shipped (or a given) Guettler
 diagram, the same in ``bowsim rrd`` and in the bridge path whatever order the configuration
@@ -15,10 +15,11 @@ pytest.importorskip("rclpy")
 import rerun as rr  # noqa: E402
 from mcap_fixtures import graph_messages, write_run  # noqa: E402
 
-from bowsim_core import guettler_map, plane, viz  # noqa: E402
+from bowsim_core.analysis import guettler_map  # noqa: E402
+from bowsim_core.analysis.schelleng import preset_params  # noqa: E402
 from bowsim_core.gesture import attack_speed  # noqa: E402
-from bowsim_core.mcap_io import RunReader  # noqa: E402
-from bowsim_core.schelleng import preset_params  # noqa: E402
+from bowsim_core.io import plane, viz  # noqa: E402
+from bowsim_core.io.mcap_io import RunReader  # noqa: E402
 
 N_BLOCKS, A, V_FINAL, FORCE, BETA = 30, 2.0, 0.05, 0.5, 0.1  # the fixture's F and β
 VELOCITY = attack_speed(np.arange(10 * N_BLOCKS) / 1000.0, A, V_FINAL)  # 1 kHz controls
@@ -92,7 +93,7 @@ def test_bridge_path_draws_the_same_points_in_either_order(attack_run, tmp_path,
     from bowsim_nodes.qos import TOPICS
     from rclpy.serialization import serialize_message
 
-    from bowsim_core.mcap_io import CdrDecoder
+    from bowsim_core.io.mcap_io import CdrDecoder
 
     sent = [(t, m) for t, m in graph_messages(N_BLOCKS, velocity=VELOCITY, initial="rest")
             if t in TOPICS and t != "/clock"]

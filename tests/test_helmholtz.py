@@ -9,11 +9,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bowsim_core.classifier import classify_run
-from bowsim_core.friction import mu
-from bowsim_core.params import ModelParams
-from bowsim_core.simulator import simulate
-from bowsim_core.states import SLIP_BACKWARD, SLIP_FORWARD, STICK
+from bowsim_core.analysis.classifier import classify_run
+from bowsim_core.model.friction import mu
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import simulate
+from bowsim_core.model.states import SLIP_BACKWARD, SLIP_FORWARD, STICK
 
 V_B = 0.05
 

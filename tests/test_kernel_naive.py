@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bowsim_core.params import ModelParams
-from bowsim_core.simulator import CONTROL_SMOOTHING_S, Simulator
-from bowsim_core.states import SLIP_BACKWARD, SLIP_FORWARD, STICK
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import CONTROL_SMOOTHING_S, Simulator
+from bowsim_core.model.states import SLIP_BACKWARD, SLIP_FORWARD, STICK
 from tests.naive import kernel_naive
 
 FIELDS = ("bow_point_velocity", "torsion_velocity", "probe_velocity_x", "probe_displacement_x",
@@ -81,9 +81,9 @@ def test_free_string_impulse_matches_naive():
 
 def test_split_modal_1d_junction_equals_body_step():
     """The kernel's split real/imaginary modal_1d update is body.body_step (cos 1, sin 0)."""
-    from bowsim_core.body import ModalBody, body_step
-    from bowsim_core.data import load_body_table
-    from bowsim_core.kernel import M_QI, M_QR, _body_1d, modal_arrays
+    from bowsim_core.io.data import load_body_table
+    from bowsim_core.model.body import ModalBody, body_step
+    from bowsim_core.model.kernel import M_QI, M_QR, _body_1d, modal_arrays
 
     body = ModalBody.from_table(load_body_table(), 88200.0, 0.55, "modal_1d")
     q = np.zeros(body.E.size, np.complex128)

@@ -11,8 +11,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bowsim_core.params import ModelParams
-from bowsim_core.simulator import simulate
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import simulate
 
 
 def pole_fit(x, fs, f_guess, n_fft):

@@ -31,8 +31,8 @@ from mcap_fixtures import (  # noqa: E402
 from mcap_ros2.decoder import DecoderFactory  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
-from bowsim_core import mcap_io  # noqa: E402
 from bowsim_core.errors import DataFileError  # noqa: E402
+from bowsim_core.io import mcap_io  # noqa: E402
 
 SEP = "\n" + "=" * 80 + "\nMSG: "
 

@@ -1,4 +1,4 @@
-"""Time-varying bow position (spec §4.5 recommended method, `bowsim_core.moving`).
+"""Time-varying bow position (spec §4.5 recommended method, `bowsim_core.model.moving`).
 
 The moving-bow path (delay lines, fractional bow junction, control-rate end filters) against
 the fixed-beta reflection-function path, a slow sweep, the linear string, the naive
@@ -12,13 +12,13 @@ import importlib.util
 import numpy as np
 import pytest
 
-from bowsim_core import config
-from bowsim_core.classifier import classify_run, classify_window
+from bowsim_core.analysis.classifier import classify_run, classify_window
 from bowsim_core.errors import ParameterError
-from bowsim_core.moving import beta_range, frac_delay_table, line_beta
-from bowsim_core.params import ModelParams
-from bowsim_core.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator, simulate
-from bowsim_core.states import FREE, STICK
+from bowsim_core.model import config
+from bowsim_core.model.moving import beta_range, frac_delay_table, line_beta
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator, simulate
+from bowsim_core.model.states import FREE, STICK
 from tests.naive import moving_naive
 from tests.test_linear_string import pole_fit
 
@@ -105,7 +105,7 @@ def test_slow_sweep_stays_helmholtz_and_duty_tracks_beta():
         assert abs(duties[-1] / d_ref - 1) < 0.1, (a, b_mid, duties[-1], d_ref)
     assert duties[-1] > 1.15 * duties[0]
     # the one-pole smoother lags a ramp of slope 0.04/s by its time constant, and the kernel
-    # uses the smoothed beta one control period late (bowsim_core.moving)
+    # uses the smoothed beta one control period late (bowsim_core.model.moving)
     lag = CONTROL_SMOOTHING_S + config.MOVING_CONTROL_PERIOD / FS
     assert blk.beta[-1] == pytest.approx(0.12 - 0.04 * lag, abs=1e-6)
 
@@ -352,7 +352,7 @@ def test_design_tables_are_built_before_the_run_and_refused_entries_raise(monkey
     """The end-filter design tables are built whole with the first moving model, so no
     design runs while the bow moves; an entry whose design fails is kept as refused, and
     only a block whose bow positions would use it raises, naming beta."""
-    import bowsim_core.moving as mv
+    import bowsim_core.model.moving as mv
 
     p0 = _params()
     p = dataclasses.replace(p0, numerics=dataclasses.replace(
@@ -392,7 +392,7 @@ def test_placement_rule(features):
     """One rule for every feature set: keep within tolerance, re-place at a run's start,
     slide during a run inside the moving range, re-place outside it; `step` slides or raises
     with the same range."""
-    from bowsim_core.simulator import KEEP, REPLACE, SLIDE
+    from bowsim_core.model.simulator import KEEP, REPLACE, SLIDE
 
     body = features.pop("body", "modal_1d")
     sim = Simulator(_params(body, **features), 0.1)

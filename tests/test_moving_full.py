@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bowsim_core.classifier import classify_window
-from bowsim_core.simulator import Simulator, simulate
-from bowsim_core.states import STICK
+from bowsim_core.analysis.classifier import classify_window
+from bowsim_core.model.simulator import Simulator, simulate
+from bowsim_core.model.states import STICK
 from tests.test_moving_beta import FS, V_B, _force, _metrics, _params
 
 GROUPS = {

@@ -14,9 +14,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bowsim_core.params import ModelParams
-from bowsim_core.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator
-from bowsim_core.states import STICK
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator
+from bowsim_core.model.states import STICK
 from tests.naive import FULL_NAMES, kernel_full_naive, moving_naive
 
 V_B = 0.05

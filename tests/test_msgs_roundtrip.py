@@ -65,8 +65,8 @@ def test_constants(msgdef):
 
 
 def test_constants_match_core_names():
-    """The wire constants equal bowsim_core.states (kernels and classifier use those)."""
-    from bowsim_core import states
+    """The wire constants equal bowsim_core.model.states (kernels and classifier use those)."""
+    from bowsim_core.model import states
 
     ContactBlock, RegimeLabel = msg_class("ContactBlock"), msg_class("RegimeLabel")
     for name in ("STICK", "SLIP_BACKWARD", "SLIP_FORWARD", "FREE"):

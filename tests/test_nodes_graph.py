@@ -136,9 +136,9 @@ def test_published_blocks_equal_the_streaming_core_and_the_naive_reference(
     """What the node publishes (default controls, 96-sample blocks) is, bit for bit, a
     streaming `Simulator` + `Decimator` of the same controls, and to 1e-12 the per-sample
     naive reference (tests/naive.py: direct sums, the probe filter inside the step) decimated:
-    the probe filter after the step loop (`bowsim_core.probe`) changes nothing published."""
-    from bowsim_core.simulator import CONTROL_SMOOTHING_S, OUT_FIELDS, Decimator, SignalBlock
-    from bowsim_core.simulator import Simulator as CoreSimulator
+    the probe filter after the step loop (`bowsim_core.model.probe`) changes nothing published."""
+    from bowsim_core.model.simulator import CONTROL_SMOOTHING_S, OUT_FIELDS, Decimator, SignalBlock
+    from bowsim_core.model.simulator import Simulator as CoreSimulator
     from tests.naive import kernel_naive
 
     n = graph(executor, ros_context, sim={"block_size": 96, "duration_s": 2 * 96 / FS_OUT},
@@ -241,7 +241,7 @@ def test_simulator_parameters_validated_with_reasons(executor, ros_context, spin
     assert sim.params.friction.v0 == 0.05 and sim.counters["restarts.parameters"] == 1
     assert sim.n < 0.05 * sim.fs
     # every model field (hair_transverse follows dual_polarization) is a ROS parameter
-    from bowsim_core.params import ModelParams
+    from bowsim_core.model.params import ModelParams
 
     fields = {f"{s}.{k}" for s, d in ModelParams().to_dict().items() for k in d}
     assert fields - set(MODEL_PARAMS) == {"features.hair_transverse"}

@@ -1,6 +1,6 @@
 """Commands never overwrite an input and never leave a partial file under the final name
 (issue 14 item 6): every ``bowsim`` subcommand that writes, through the one helper
-``bowsim_core.outputs``."""
+``bowsim_core.io.outputs``."""
 
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ import os
 import numpy as np
 import pytest
 
-from bowsim_core import admittance as adm
-from bowsim_core import outputs, trace
+from bowsim_core.analysis import admittance as adm
+from bowsim_core.analysis import trace
 from bowsim_core.cli import main as bowsim
-from bowsim_core.data import load_body_table
-from bowsim_core.params import ModelParams
+from bowsim_core.io import outputs
+from bowsim_core.io.data import load_body_table
+from bowsim_core.model.params import ModelParams
 
 P = 1.0 / 146.8
 

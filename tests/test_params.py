@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bowsim_core.errors import DataFileError, ParameterError
-from bowsim_core.params import (
+from bowsim_core.model.params import (
     Features,
     FrictionParams,
     HairParams,

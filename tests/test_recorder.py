@@ -30,8 +30,8 @@ from mcap_fixtures import (  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
-from bowsim_core import mcap_io  # noqa: E402
 from bowsim_core.errors import DataFileError  # noqa: E402
+from bowsim_core.io import mcap_io  # noqa: E402
 from bowsim_nodes import messages  # noqa: E402
 
 pytestmark = pytest.mark.ros

@@ -10,10 +10,10 @@ import sys
 import numpy as np
 import pytest
 
-from bowsim_core import config
 from bowsim_core.errors import ParameterError
-from bowsim_core.params import Features, ModelParams
-from bowsim_core.reflection import (
+from bowsim_core.model import config
+from bowsim_core.model.params import Features, ModelParams
+from bowsim_core.model.reflection import (
     ReflectionFilter,
     design_line,
     design_one_way,
@@ -213,9 +213,9 @@ def test_short_segment_rule_for_torsion_and_partner_identities(designs, beta):
 def test_short_segment_rule_is_a_debug_note(caplog):
     """The §4.3.4 rule goes to the module logger at debug level only (it fires in every run
     at beta <= 0.070): nothing at warning level or above."""
-    with caplog.at_level("DEBUG", logger="bowsim_core.reflection"):
+    with caplog.at_level("DEBUG", logger="bowsim_core.model.reflection"):
         string_filters(P, 0.05)
-    notes = [r for r in caplog.records if r.name == "bowsim_core.reflection"]
+    notes = [r for r in caplog.records if r.name == "bowsim_core.model.reflection"]
     assert any("torsion_bridge" in r.message and "short-segment" in r.message for r in notes)
     assert {r.levelname for r in notes} == {"DEBUG"}
 
@@ -223,9 +223,9 @@ def test_short_segment_rule_is_a_debug_note(caplog):
 def test_short_segment_rule_prints_nothing_by_default():
     """Without a logging configuration (a script, a ROS node) the design notes print nothing
     on stdout or stderr (Python's last-resort handler shows warnings and above)."""
-    code = ("from bowsim_core.params import ModelParams\n"
-            "from bowsim_core.reflection import string_filters\n"
-            "from bowsim_core.simulator import simulate\n"
+    code = ("from bowsim_core.model.params import ModelParams\n"
+            "from bowsim_core.model.reflection import string_filters\n"
+            "from bowsim_core.model.simulator import simulate\n"
             "f = string_filters(ModelParams(), 0.05)\n"
             "assert f['torsion_bridge'].diagnostics.short_segment\n"
             "simulate(ModelParams(), 0.01, 0.05, 0.5, 0.05)\n")

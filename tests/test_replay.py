@@ -28,7 +28,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from bowsim_core import mcap_io  # noqa: E402
+from bowsim_core.io import mcap_io  # noqa: E402
 
 pytestmark = pytest.mark.ros
 LABEL_FIELDS = ("window_start_sample", "window_end_sample", "regime", "regime_name",

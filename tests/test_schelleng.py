@@ -11,12 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from bowsim_core.classifier import classify_run
-from bowsim_core.cli import main as cli_main
-from bowsim_core.errors import DataFileError, ParameterError
-from bowsim_core.params import ModelParams
-from bowsim_core.schelleng import MapConfig, beta_grid, load_map, run_cells, run_map
-from bowsim_core.schelleng_bounds import (
+from bowsim_core.analysis.classifier import classify_run
+from bowsim_core.analysis.schelleng import MapConfig, beta_grid, load_map, run_cells, run_map
+from bowsim_core.analysis.schelleng_bounds import (
     analytic_bounds,
     body_harmonic_admittance,
     extract_bounds,
@@ -28,8 +25,11 @@ from bowsim_core.schelleng_bounds import (
     r_equivalent,
     woodhouse_sum,
 )
-from bowsim_core.simulator import simulate
-from bowsim_core.states import REGIME_CODE
+from bowsim_core.cli import main as cli_main
+from bowsim_core.errors import DataFileError, ParameterError
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import simulate
+from bowsim_core.model.states import REGIME_CODE
 
 H, MS, AP = REGIME_CODE["helmholtz"], REGIME_CODE["multiple_slip"], REGIME_CODE["aperiodic"]
 P = ModelParams()

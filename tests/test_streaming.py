@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.io import wavfile
 
-from bowsim_core import config
 from bowsim_core.errors import ParameterError
-from bowsim_core.params import ModelParams
-from bowsim_core.simulator import OUT_FIELDS, Decimator, SignalBlock, Simulator, simulate
+from bowsim_core.model import config
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import OUT_FIELDS, Decimator, SignalBlock, Simulator, simulate
 
 FS = 88200.0
 
@@ -108,7 +108,7 @@ def test_decimator_equals_direct_convolution():
     np.convolve with the full 55-tap filter, a random run with a zero row cut into odd
     blocks, to 1e-13; the even taps away from the centre are exactly zero. The controls are
     taken at step 2m - 27, like the state, and as their first value before t = 0."""
-    from bowsim_core.simulator import EXACT_FIELDS, HALFBAND_DELAY, OUT_FIELDS, halfband_taps
+    from bowsim_core.model.simulator import EXACT_FIELDS, HALFBAND_DELAY, OUT_FIELDS, halfband_taps
 
     taps = halfband_taps()
     j = np.arange(taps.size) - HALFBAND_DELAY
@@ -226,7 +226,7 @@ def test_simulator_rejects_bad_steps_and_switches_to_moving_beta():
     assert sim.moving and sim.beta == 0.12 and np.all(blk.beta == 0.1)
     blk = sim.step(300, 0.05, 0.5)  # no beta: the last one is kept
     assert sim.beta == 0.12
-    # the smoothed beta reaches the kernel one control period late (bowsim_core.moving)
+    # the smoothed beta reaches the kernel one control period late (bowsim_core.model.moving)
     k = config.MOVING_CONTROL_PERIOD - 1  # step 5 + 256, the first one moved
     assert np.all(blk.beta[:k] == 0.1) and blk.beta[k] > 0.1
     with pytest.raises(ParameterError) as exc:

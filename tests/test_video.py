@@ -7,9 +7,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bowsim_core import compare, trace, video
+from bowsim_core.analysis import compare, trace, video
+from bowsim_core.analysis.video_render import (
+    Scene,
+    render,
+    simulated_probe,
+    write_container,
+    write_sequence,
+)
 from bowsim_core.cli import main
-from bowsim_core.video_render import Scene, render, simulated_probe, write_container, write_sequence
 
 FR = 20_000.0
 T_START = 0.19  # s: steady Helmholtz motion of the base-model run (spec §16 case)

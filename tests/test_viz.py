@@ -13,9 +13,9 @@ import rerun as rr  # noqa: E402
 from mcap_fixtures import BLOCK, FS, helmholtz_block, write_run  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
-from bowsim_core import plane, viz  # noqa: E402
 from bowsim_core.errors import DataFileError  # noqa: E402
-from bowsim_core.mcap_io import RunReader  # noqa: E402
+from bowsim_core.io import plane, viz  # noqa: E402
+from bowsim_core.io.mcap_io import RunReader  # noqa: E402
 
 N_BLOCKS, SKIP = 40, (25,)
 SIGNAL_ENTITIES = {s.entity for s in viz.SERIES if not s.entity.startswith("/gesture")}

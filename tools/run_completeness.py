@@ -23,7 +23,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from bowsim_core.mcap_io import RunReader
+from bowsim_core.io.mcap_io import RunReader
 
 GESTURE, DURATION_S, FS, BLOCK, HOP, WINDOW = "crescendo_wedge.yaml", 6.3, 44100, 4410, 441, 4410
 SIGNALS = ("/sim/string", "/sim/bridge", "/sim/contact")

@@ -2,11 +2,11 @@
 
     python tools/video_error_table.py [--frames 2000]
 
-Renders SYNTHETIC 64 x 256 px videos (bowsim_core.video_render.Scene defaults: blur, background
-gradient, illumination drift, motion blur over half a frame) of the probe motion of a 0.3 s
-base-model run (beta 0.1, v_b 0.05 m/s, F 0.4 N) at 20 kHz, from 0.19 s, at each
+Renders SYNTHETIC 64 x 256 px videos (bowsim_core.analysis.video_render.Scene defaults: blur,
+background gradient, illumination drift, motion blur over half a frame) of the probe motion
+of a 0.3 s base-model run (beta 0.1, v_b 0.05 m/s, F 0.4 N) at 20 kHz, from 0.19 s, at each
 contrast-to-noise ratio; tracks them in memory and compares with the rendered exposure-mean
-centre (RMS, max) and with the simulated displacement (bowsim_core.compare: lag, Helmholtz
+centre (RMS, max) and with the simulated displacement (bowsim_core.analysis.compare: lag, Helmholtz
 corner offset). Prints a Markdown table, then the figures as one JSON line.
 """
 
@@ -19,8 +19,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from bowsim_core import compare, video
-from bowsim_core.video_render import Scene, render, simulated_probe
+from bowsim_core.analysis import compare, video
+from bowsim_core.analysis.video_render import Scene, render, simulated_probe
 
 FR, T_START = 20_000.0, 0.19
 CNRS = (2.5, 5.0, 10.0, 20.0, 40.0, math.inf)

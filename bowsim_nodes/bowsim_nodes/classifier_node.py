@@ -1,7 +1,7 @@
 """Classifier node: regime labels of the live signal stream (spec §14, sliding windows).
 
 It pairs ``/sim/bridge`` and ``/sim/contact`` blocks by ``first_sample``, feeds F_br,X, the
-contact state, β, v_b and F_nom to ``bowsim_core.classifier.StreamingClassifier`` (a lifted
+contact state, β, v_b and F_nom to ``bowsim_core.analysis.classifier.StreamingClassifier`` (a lifted
 or stopped bow is ``free``, spec §14 step 0) and publishes one ``RegimeLabel`` per window
 (``window_s`` long, every ``hop_s``) on ``/classifier/regime``, plus the label on
 ``/classifier/regime_change`` whenever the regime differs from the previous window's. f0, f_c
@@ -27,8 +27,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from bowsim_core import classifier
-from bowsim_core.classifier import StreamingClassifier
+from bowsim_core.analysis import classifier
+from bowsim_core.analysis.classifier import StreamingClassifier
 from bowsim_nodes import descriptors, handshake, messages, qos, spin
 
 PENDING_MAX = 64

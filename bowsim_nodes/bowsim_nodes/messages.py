@@ -39,7 +39,7 @@ def message_class(type_name: str):
 
 
 def message_from_dict(cls, values: Mapping):
-    """A ``cls`` message from a decoded one (:class:`~bowsim_core.mcap_io.CdrDecoder`'s dict,
+    """A ``cls`` message from a decoded one (:class:`~bowsim_core.io.mcap_io.CdrDecoder`'s dict,
     perhaps of another version of the type): each field of ``cls`` that ``values`` has is
     copied (nested messages recursively); the others keep their defaults."""
     msg = cls()
@@ -157,7 +157,7 @@ def bow_control(stamp_ns: int, first_sample: int, control_rate: float, force, ve
 
 
 def regime_label(label, sample_rate: float) -> RegimeLabel:
-    """RegimeLabel from a ``bowsim_core.classifier.Label``, stamped at the window end."""
+    """RegimeLabel from a ``bowsim_core.analysis.classifier.Label``, stamped at the window end."""
     msg = RegimeLabel()
     msg.header.stamp = time_msg(sample_time_ns(label.window_end, sample_rate))
     msg.header.frame_id = "classifier"

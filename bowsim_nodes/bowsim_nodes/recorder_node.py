@@ -7,7 +7,7 @@ before registration is lost. Topics of the bowsim contract are subscribed at sta
 any other requested topic as soon as discovery shows a publisher. As in rosbag2,
 ``log_time`` is the receive time on the recorder's clock (sim time with ``use_sim_time``, as
 in fast mode), ``publish_time`` the message's header stamp (§1.1, §1.6); the writer is
-:class:`bowsim_core.mcap_io.McapRunWriter`. The provenance goes into the file when it is
+:class:`bowsim_core.io.mcap_io.McapRunWriter`. The provenance goes into the file when it is
 opened (versions, git revision, recorder settings, the ``gesture`` file and its SHA-256) and
 again as soon as ``/sim/config`` brings the run's parameters and data-file hashes, or the
 controls name their source; the file is flushed every ``flush_period_s``. ``destroy_node``
@@ -41,7 +41,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from bowsim_core.errors import DataFileError
 from bowsim_core.gesture import gesture_files
-from bowsim_core.mcap_io import (
+from bowsim_core.io.mcap_io import (
     CdrDecoder,
     McapRunWriter,
     OfferedQos,

@@ -29,7 +29,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from bowsim_core.mcap_io import CdrDecoder, RunReader, message_definition
+from bowsim_core.io.mcap_io import CdrDecoder, RunReader, message_definition
 from bowsim_nodes import spin
 from bowsim_nodes.messages import clock_msg, message_class, message_from_dict
 from bowsim_nodes.qos import CLOCK_QOS, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, TOPICS

@@ -1,4 +1,4 @@
-"""Simulator node: a streaming ``bowsim_core.simulator.Simulator`` on the ROS graph.
+"""Simulator node: a streaming ``bowsim_core.model.simulator.Simulator`` on the ROS graph.
 
 It consumes ``/gesture/controls`` (BowControl blocks stamped in sim time, interpolated per
 sample; before the first block the ``default_*`` controls apply), steps the model one block
@@ -36,7 +36,7 @@ setting the parameter ``reset`` to true) also restarts from the sawtooth at samp
 restart begins a new run: a new ``run_id``, published in ``/sim/config``. With ``initial`` =
 ``rest`` (read-only) every start and restart is from a string at rest instead of the sawtooth.
 
-Bow position: `bowsim_core.simulator.Simulator.placement` decides per block. When the
+Bow position: `bowsim_core.model.simulator.Simulator.placement` decides per block. When the
 gesture's β moves by more than ``beta_tolerance`` (relative) during a run, the β of every
 sample goes to the model, which switches to its moving-bow path (spec §4.5: the bow slides
 along the string, the waves stay put; every feature set) until the next restart; blocks with
@@ -80,14 +80,21 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
-from bowsim_core.data import load_body_table, load_stick_table
 from bowsim_core.errors import DataFileError, ParameterError, plural
 from bowsim_core.gesture import ControlBuffer, ControlSanitizer
-from bowsim_core.initial import INITIAL_CONDITIONS, SAWTOOTH, check_initial
-from bowsim_core.moving import tables as moving_tables
-from bowsim_core.params import ModelParams
-from bowsim_core.simulator import KEEP, REPLACE, SLIDE, Decimator, Simulator, non_finite_fields
-from bowsim_core.warmup import ensure_compiled
+from bowsim_core.io.data import load_body_table, load_stick_table
+from bowsim_core.model.initial import INITIAL_CONDITIONS, SAWTOOTH, check_initial
+from bowsim_core.model.moving import tables as moving_tables
+from bowsim_core.model.params import ModelParams
+from bowsim_core.model.simulator import (
+    KEEP,
+    REPLACE,
+    SLIDE,
+    Decimator,
+    Simulator,
+    non_finite_fields,
+)
+from bowsim_core.model.warmup import ensure_compiled
 from bowsim_nodes import descriptors, handshake, messages, qos, spin, summary
 from bowsim_nodes.gesture_node import POLICY_PARAMS, declare_policy, policy_from
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from rclpy.node import Node
 
-from bowsim_core.mcap_io import TopicStats
+from bowsim_core.io.mcap_io import TopicStats
 from bowsim_nodes import descriptors, qos
 
 SIMULATOR_STATUS = "bowsim/simulator"

@@ -1,7 +1,7 @@
 # Bow-position sweep at constant force F = 0.5 N and v_b = 0.05 m/s: beta from 0.02 (below the
 # minimum force there) to 0.2 (near the maximum force, F_max,hyp = 0.59 N), log-spaced.
 # The bow slides along the string over the whole sweep (moving-bow path, spec §4.5; it takes
-# beta >= 0.0174, and below beta = 0.0865 the bridge side is lumped, see bowsim_core.moving);
+# beta >= 0.0174, and below beta = 0.0865 the bridge side is lumped, see bowsim_core.model.moving);
 # only the run's start re-places the bow (counted as beta_replaced in /diagnostics), with every
 # feature set. With every seed feature on (modal_2d, dual polarisation, both hair lines, stick
 # modes) the string stays in double slip up to beta = 0.076 (it enters the wedge, which starts

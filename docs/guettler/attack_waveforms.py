@@ -12,10 +12,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from bowsim_core.analysis.guettler import classify_transient, slip_episodes  # noqa: E402
+from bowsim_core.analysis.schelleng import preset_params  # noqa: E402
 from bowsim_core.gesture import attack_speed  # noqa: E402
-from bowsim_core.guettler import classify_transient, slip_episodes  # noqa: E402
-from bowsim_core.schelleng import preset_params  # noqa: E402
-from bowsim_core.simulator import simulate  # noqa: E402
+from bowsim_core.model.simulator import simulate  # noqa: E402
 
 CASES = ((2.0, 0.1), (2.0, 0.5), (0.5, 1.5))
 """(a [m/s²], F [N]) of the three panels."""

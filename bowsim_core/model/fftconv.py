@@ -1,0 +1,281 @@
+"""Exact streaming convolution of departure histories with reflection functions (spec §4.4).
+
+Every reflection function r (spec §4.3.2) is stored as an ``offset`` o >= 1 plus a compact
+kernel, ``r[o + i] = kernel[i]``. Its output at step n (the arrival at the bow) is
+
+    a[n] = sum_{j >= o} r[j] d[n - j],
+
+a sum over departures up to n - o only. Each such *convolver* is split into
+
+* a **head**: the lags o .. B-1 (if o < B), summed directly each step from the history ring;
+* a **tail**: the lags >= B, by uniformly partitioned FFT convolution (UPOLS) with block size
+  B (a power of 2). Partition p covers the lags pB .. pB+B-1; partition 0 is the head, so every
+  FFT partition has p >= 1 and the output block starting at step m0*B only needs the input
+  blocks m0-1, m0-2, ... which are complete when the block starts. There is no added latency
+  and the per-step junction is unchanged.
+
+The block boundaries are aligned to the global step index (n % B == 0), so the result does not
+depend on how a run is cut into calls (streaming == offline, bit for bit). B is chosen per
+filter by a small cost model (`choose_block`).
+
+Layout (all flat arrays, so that further waveguide lines — Y string, hair lines — are just more
+convolvers and channels):
+
+* ``hist``: per channel ch a double-written ring of its departures (flat, channel ch at
+  ``ch*2*NH``), sample n at ``n & (NH-1)`` and ``(n & (NH-1)) + NH``, so every window of
+  length <= NH is contiguous;
+* ``ci[c, :]``: integer table of convolver c (columns ``C_*`` below);
+* ``head``: reversed head taps; ``parts``: partition spectra (B+1 bins each, real and
+  imaginary parts in two rows so that the spectral multiply-accumulate vectorises);
+* state: ``fdl`` (frequency-domain delay line of segment spectra) and ``outbuf`` (the tail
+  output of the current block).
+
+`_arrival` and `_push` are inlined into the step loop of `bowsim_core.model.kernel`. numba's
+on-disk cache does not track that dependency by itself; `bowsim_core` keys the cache directory
+on the source of all its modules (see `bowsim_core._key_numba_cache_on_sources`), so an edit
+here recompiles the step loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from bowsim_core.model import config
+
+# columns of the convolver table ci
+C_CH = 0  # input channel (row of hist)
+C_OFFSET = 1  # first lag o of the kernel
+C_BLOCK = 2  # partition / block size B (power of 2)
+C_HEAD_START = 3  # start of the reversed head taps in `head`
+C_HEAD_LEN = 4  # number of head taps (lags o .. o+len-1)
+C_PART_START = 5  # start of the partition spectra in `parts`
+C_N_PART = 6  # number of FFT partitions
+C_P_FIRST = 7  # index p of the first FFT partition (>= 1)
+C_FDL_START = 8  # start of this convolver's FDL in `fdl`
+C_FDL_SIZE = 9  # number of segment spectra kept (= last partition index)
+C_OUT_START = 10  # start of this convolver's block output in `outbuf`
+N_COLS = 11
+
+# Cost model for `choose_block` (ns, measured with numba 0.68 / rocket-fft on the dev machine):
+# one direct tap, one complex multiply-add per FFT bin, and the fixed cost of one block update
+# (rfft + irfft of size 2B plus bookkeeping) for each block size B.
+_NS_PER_TAP = 0.085
+_NS_PER_CMAC = 0.48
+_NS_BLOCK = {16: 1180.0, 32: 1040.0, 64: 1540.0, 128: 2420.0, 256: 5140.0, 512: 10800.0}
+
+
+def _layout(offset: int, length: int, block: int) -> tuple[int, int, int]:
+    """Return (head_len, p_first, n_part) of a kernel at lags offset..offset+length-1."""
+    last = offset + length - 1
+    head_len = max(0, min(block, last + 1) - offset)
+    first_tail = max(offset, block)
+    if first_tail > last:
+        return head_len, 1, 0
+    p_first = first_tail // block
+    p_last = last // block
+    return head_len, p_first, p_last - p_first + 1
+
+
+def choose_block(offset: int, length: int) -> int:
+    """Block size B minimising the modelled cost per step; 0 means an all-direct sum.
+
+    Parameters
+    ----------
+    offset : int
+        First lag of the kernel (samples, >= 1).
+    length : int
+        Number of kernel taps.
+    """
+    best, best_cost = 0, _NS_PER_TAP * length
+    for block, ns_block in _NS_BLOCK.items():
+        head_len, _, n_part = _layout(offset, length, block)
+        cost = _NS_PER_TAP * head_len
+        if n_part:
+            cost += (_NS_PER_CMAC * n_part * (block + 1) + ns_block) / block
+        if cost < best_cost:
+            best, best_cost = block, cost
+    return best
+
+
+@dataclass
+class ConvBank:
+    """Static tables and mutable state of a set of convolvers (see the module docstring)."""
+
+    ci: np.ndarray  # int64 [n_conv, N_COLS]
+    head: np.ndarray  # float64
+    parts: np.ndarray  # float64 [2, ...]: real and imaginary rows of the partition spectra
+    fdl: np.ndarray  # float64 [2, ...] (state): segment spectra, real and imaginary rows
+    outbuf: np.ndarray  # float64 (state)
+    hist: np.ndarray  # float64 [n_ch * 2*NH] (state): channel ch at ch*2*NH .. (ch+1)*2*NH
+    nh: int  # ring length NH (samples, a power of 2) of every channel history
+
+    def channel(self, ch: int) -> np.ndarray:
+        """View of the double-written ring of channel ch (length 2*NH)."""
+        return self.hist[ch * 2 * self.nh:(ch + 1) * 2 * self.nh]
+
+
+def build_bank(specs: list[tuple[int, int, np.ndarray]], n_ch: int,
+               block_override: int | None = None) -> ConvBank:
+    """Build the convolver tables.
+
+    Parameters
+    ----------
+    specs : list of (channel, offset, kernel)
+        One entry per convolver: the input channel, the first lag o >= 1 (samples) and the
+        kernel taps (``kernel[i]`` is the tap at lag o + i).
+    n_ch : int
+        Number of departure channels.
+    block_override : int, optional
+        Force this block size for every convolver (0 = all direct); tests use it.
+    """
+    rows, heads, parts = [], [], []
+    head_pos = part_pos = fdl_pos = out_pos = 0
+    need = 16
+    for ch, offset, kernel in specs:
+        kernel = np.ascontiguousarray(kernel, dtype=np.float64)
+        offset = int(offset)
+        if offset < 1:
+            raise ValueError(f"convolver offset = {offset} must be >= 1 (no delay-free loop)")
+        block = choose_block(offset, kernel.size) if block_override is None else block_override
+        if block == 0:
+            block = 1 << int(np.ceil(np.log2(offset + kernel.size)))  # head covers everything
+        head_len, p_first, n_part = _layout(offset, kernel.size, block)
+        lmax = offset + head_len - 1
+        # reversed head: head[j] is the tap at lag lmax - j
+        heads.append(kernel[:head_len][::-1].copy())
+        spectra = []
+        for j in range(n_part):
+            p = p_first + j
+            seg = np.zeros(2 * block)
+            lo, hi = p * block, (p + 1) * block
+            k_lo, k_hi = max(lo, offset) - offset, min(hi, offset + kernel.size) - offset
+            seg[k_lo + offset - lo:k_hi + offset - lo] = kernel[k_lo:k_hi]
+            spectra.append(np.fft.rfft(seg))
+        fdl_size = p_first + n_part - 1 if n_part else 0
+        parts.extend(spectra)
+        rows.append([ch, offset, block, head_pos, head_len, part_pos, n_part, p_first,
+                     fdl_pos, fdl_size, out_pos])
+        head_pos += head_len
+        part_pos += n_part * (block + 1)
+        fdl_pos += fdl_size * (block + 1)
+        out_pos += block
+        need = max(need, lmax + 1, (fdl_size + 2) * block if n_part else 0)
+    nh = 1 << int(np.ceil(np.log2(need)))
+    allp = np.concatenate(parts) if parts else None
+    return ConvBank(
+        ci=np.array(rows, dtype=np.int64).reshape(-1, N_COLS),
+        head=np.concatenate(heads) if heads else np.zeros(0),
+        parts=np.stack([allp.real, allp.imag]) if parts else np.zeros((2, 0)),
+        fdl=np.zeros((2, fdl_pos)),
+        outbuf=np.zeros(out_pos),
+        hist=np.zeros(n_ch * 2 * nh),
+        nh=nh,
+    )
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _push(hist, nh, ch, n, value):
+    """Store departure ``value`` of channel ``ch`` at step n in the double-written ring."""
+    k = 2 * nh * ch + (n & (nh - 1))
+    hist[k] = value
+    hist[k + nh] = value
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _segment_spectrum(ci, fdl, hist, nh, c, m):
+    """FDL entry S_m = rfft(d[(m-1)B .. (m+1)B)) of convolver c (stored as re/im rows)."""
+    ch, block = ci[c, C_CH], ci[c, C_BLOCK]
+    start = 2 * nh * ch + (((m - 1) * block) & (nh - 1))
+    spec = np.fft.rfft(hist[start:start + 2 * block])
+    size = ci[c, C_FDL_SIZE]
+    base = ci[c, C_FDL_START] + (m % size) * (block + 1)
+    for k in range(block + 1):
+        fdl[0, base + k] = spec[k].real
+        fdl[1, base + k] = spec[k].imag
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _block_update(ci, parts, fdl, outbuf, hist, nh, c, n):
+    """At a block start n (n % B == 0): push S_{m0-1}, then the tail output of block m0."""
+    block = ci[c, C_BLOCK]
+    n_part = ci[c, C_N_PART]
+    m0 = n // block
+    _segment_spectrum(ci, fdl, hist, nh, c, m0 - 1)
+    size = ci[c, C_FDL_SIZE]
+    nb = block + 1
+    acc_re = np.zeros(nb)
+    acc_im = np.zeros(nb)
+    p_first, ps, fs = ci[c, C_P_FIRST], ci[c, C_PART_START], ci[c, C_FDL_START]
+    for j in range(n_part):
+        slot = (m0 - p_first - j) % size
+        # split real/imaginary rows: the multiply-accumulate vectorises
+        Sr = fdl[0, fs + slot * nb:fs + (slot + 1) * nb]
+        Si = fdl[1, fs + slot * nb:fs + (slot + 1) * nb]
+        Hr = parts[0, ps + j * nb:ps + (j + 1) * nb]
+        Hi = parts[1, ps + j * nb:ps + (j + 1) * nb]
+        for k in range(nb):
+            acc_re[k] += Sr[k] * Hr[k] - Si[k] * Hi[k]
+            acc_im[k] += Sr[k] * Hi[k] + Si[k] * Hr[k]
+    Y = np.empty(nb, np.complex128)
+    for k in range(nb):
+        Y[k] = complex(acc_re[k], acc_im[k])
+    y = np.fft.irfft(Y, 2 * block)
+    os_ = ci[c, C_OUT_START]
+    for k in range(block):  # a loop, not a slice copy: no shape-check message to compile
+        outbuf[os_ + k] = y[block + k]
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _prime(ci, fdl, hist, nh):
+    """Fill every FDL from the histories for t < 0 (after a reset), so step 0 is a block start."""
+    for c in range(ci.shape[0]):
+        if ci[c, C_N_PART] == 0:
+            continue
+        for p in range(2, ci[c, C_FDL_SIZE] + 1):
+            _segment_spectrum(ci, fdl, hist, nh, c, -p)
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _min_block(ci):
+    """Smallest block size among the convolvers with FFT partitions (0 if none)."""
+    b = 0
+    for c in range(ci.shape[0]):
+        if ci[c, C_N_PART] > 0 and (b == 0 or ci[c, C_BLOCK] < b):
+            b = ci[c, C_BLOCK]
+    return b
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _block_updates(ci, parts, fdl, outbuf, hist, nh, n):
+    """Run the block update of every convolver whose block starts at step n.
+
+    Call it at the top of step n (before any `_arrival`) whenever n is a multiple of
+    `_min_block`. It is kept out of line on purpose: a call into the FFT code inside the
+    per-step loop body would stop LLVM from vectorising the direct sums.
+    """
+    for c in range(ci.shape[0]):
+        if ci[c, C_N_PART] > 0 and (n & (ci[c, C_BLOCK] - 1)) == 0:
+            _block_update(ci, parts, fdl, outbuf, hist, nh, c, n)
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _arrival(ci, head, outbuf, hist, nh, c, n):
+    """Output of convolver c at step n (after `_block_updates` ran for this step).
+
+    Straight-line code on purpose: no array slices (reference-count traffic) and no branches
+    around the head loop (either made this 10-20x slower once inlined into the step loop).
+    A convolver without FFT partitions reads its all-zero block output.
+    """
+    y = outbuf[ci[c, C_OUT_START] + (n & (ci[c, C_BLOCK] - 1))]
+    hl = ci[c, C_HEAD_LEN]
+    lmax = ci[c, C_OFFSET] + hl - 1
+    # unsigned indices: the loop vectorises without negative-index wraparound code
+    xs = np.uintp(2 * nh * ci[c, C_CH] + ((n - lmax) & (nh - 1)))
+    hs = np.uintp(ci[c, C_HEAD_START])
+    acc = 0.0
+    for j in range(np.uintp(hl)):
+        acc += head[hs + j] * hist[xs + j]
+    return y + acc

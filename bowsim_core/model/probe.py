@@ -1,0 +1,113 @@
+"""The fixed-beta probe output, computed per block after the step loop (spec §12).
+
+The probe velocity is feed-forward and output only (`bowsim_core.model.simulator` module
+docstring): v_p[n] = a[n] + sum_k P[k] d[n - o - k], the arrival from the probe's side plus
+the departure toward x_p through the one-way filter P over 2|x_p - x_b| (offset o, taps P),
+and the displacement its running integral y += h v_p from t = 0. The step loop records a and
+d in the probe rows (`bowsim_core.model.kernel.F_PROBE_FIR`) and, at the end of the same call, turns
+them into v_p and y in place (`_probe_fir` on the `ProbeStage` bundle), carrying the last
+o + len(P) - 1 departures across blocks. Each output is summed
+in the same order whatever the block, so streaming equals offline bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numba
+import numpy as np
+
+from bowsim_core.model import config
+
+Probe = namedtuple("Probe", "rev tails rows")
+"""A fixed-path probe filter as the step loop takes it (`bowsim_core.model.kernel`): its taps
+reversed, the departures each probe carries across blocks (float64 [k, history]) and per
+probe the (velocity row, displacement row, carried slot) (int64 [k, 3]); k = 0: none."""
+
+LANES = 8
+"""Outputs summed side by side by `_probe_fir` (each in its own register, taps in order)."""
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
+def _fir_lanes(rev, x, acc):
+    """acc[i] = sum_j rev[j] x[i + j], `LANES` outputs at a time (acc.size a multiple of
+    it): each output in its own register, its taps summed in order."""
+    i = 0
+    while i + LANES <= acc.size:
+        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+        for j in range(rev.size):
+            r = rev[j]
+            a0 += r * x[i + j]
+            a1 += r * x[i + 1 + j]
+            a2 += r * x[i + 2 + j]
+            a3 += r * x[i + 3 + j]
+            a4 += r * x[i + 4 + j]
+            a5 += r * x[i + 5 + j]
+            a6 += r * x[i + 6 + j]
+            a7 += r * x[i + 7 + j]
+        acc[i] = a0
+        acc[i + 1] = a1
+        acc[i + 2] = a2
+        acc[i + 3] = a3
+        acc[i + 4] = a4
+        acc[i + 5] = a5
+        acc[i + 6] = a6
+        acc[i + 7] = a7
+        i += LANES
+
+
+# nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
+@numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
+def _probe_fir(rev, tail, v, d, h, y0):
+    """One block of one probe, in place: ``v`` (arrivals a, m/s) becomes v_p and ``d``
+    (departures toward x_p, m/s) the displacement y (m) from ``y0``.
+
+    ``rev`` is P reversed and ``tail`` the last o + len(P) - 1 departures before the block
+    (updated in place): over the departures x extended in front by the tail,
+    v_p[i] = a[i] + sum_j rev[j] x[i + j]. Every output goes through the same code
+    (`_fir_lanes`, the block padded to a multiple of `LANES`), so its sum does not depend on
+    where the block starts. Returns the last y.
+    """
+    t_len = tail.size
+    n = v.size
+    n_pad = -(-n // LANES) * LANES
+    x = np.zeros(t_len + n_pad)
+    for j in range(t_len):  # loops, not slice copies: no shape-check message to compile
+        x[j] = tail[j]
+    for j in range(n):
+        x[t_len + j] = d[j]
+    for j in range(t_len):
+        tail[j] = x[n + j]
+    acc = np.empty(n_pad)
+    _fir_lanes(rev, x, acc)
+    y = y0
+    for i in range(n):
+        v[i] += acc[i]
+        y += h * v[i]
+        d[i] = y
+    return y
+
+
+class ProbeStage:
+    """The per-block probe filter of one fixed-beta model (module docstring).
+
+    :param offset: first lag o of the one-way filter (samples, >= 1).
+    :param kernel: its taps P (``kernel[k]`` at lag o + k).
+    :param rows: triples (velocity row ``O_*``, displacement row ``O_*``, carried
+        displacement slot ``S_*``) of the probes to process: X, and Y with dual polarisation.
+    """
+
+    def __init__(self, offset: int, kernel: np.ndarray, rows) -> None:
+        self.rows = tuple(rows)
+        self.history = int(offset) + kernel.size - 1
+        """Departures before a block that its outputs read (o + len(P) - 1)."""
+        self.bundle = Probe(rev=np.ascontiguousarray(np.asarray(kernel, np.float64)[::-1]),
+                            tails=np.zeros((len(self.rows), self.history)),
+                            rows=np.array(self.rows, np.int64).reshape(-1, 3))
+        """The `Probe` the step loop runs."""
+
+    def reset(self, histories) -> None:
+        """Back to t = 0: ``histories[r]`` holds the departures of row pair r at steps
+        -history .. -1 (m/s; the §11 start)."""
+        for r, hist in enumerate(histories):
+            self.bundle.tails[r] = hist

@@ -1,0 +1,119 @@
+"""Compile the numba kernels (simulator, classifier) in a child process, so every run uses
+cached code.
+
+Why: with ``fastmath`` contraction and reassociation on (``config.FASTMATH``), the machine code
+numba runs right after compiling a kernel and the code it later loads from its on-disk cache
+differ in the last bit of some results (measured: 8e-16 N in the bridge force from sample 1;
+with both flags off the two agree, but the kernels are 1.5-2x slower). A process that compiled
+the kernels itself would then not reproduce, bit for bit, a run of a process that loaded them.
+So the first use of a group of kernels (`GROUPS`: the base model at a fixed bow position, its
+moving bow, or the core II model) in a cache (``NUMBA_CACHE_DIR``, keyed by
+`bowsim_core.__init__`) runs ``python -m bowsim_core.model.warmup GROUP``, which compiles and caches
+them with progress on stderr, and then loads them from the cache like every later process: a
+run compiles only what it uses. A marker per group records a finished warm-up; a lock file
+makes concurrent first users wait for one.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+MARKER = ".bowsim-compiled"
+_CHILD = "BOWSIM_WARMUP_CHILD"
+
+GROUPS = {"base": ("base model", ("fixed bow position", "regime classifier")),
+          "moving": ("base model's moving bow", ("moving bow",)),
+          "full": ("core II model", ("fixed bow position", "moving bow"))}
+"""Per group, its title and warm-up stages in order; "moving" and "full" need "base" first (the
+shared decimator and classifier)."""
+ESTIMATE_S = {"base": 15, "moving": 15, "full": 25}
+"""Cold compile time of each group on the idle 2-core development VM (s; `benchmarks/bench_core.py`
+measures ``jit_cold_s``, the first fixed-beta run, ``jit_cold_moving_s`` and
+``jit_cold_full_s``), for the first-run message."""
+
+
+def ensure_compiled(*groups: str) -> None:
+    """Run the warm-up child of each of ``groups`` (default and first: "base") once per kernel
+    cache; a no-op when the cache is warm."""
+    cache = os.environ.get("NUMBA_CACHE_DIR")
+    if not cache or os.environ.get(_CHILD) or os.environ.get("NUMBA_DISABLE_JIT", "0") != "0":
+        return
+    for g in dict.fromkeys(("base", *groups)):  # "base" first, once
+        marker = Path(cache) / f"{MARKER}-{g}"
+        if marker.exists():
+            continue
+        with open(Path(cache) / ".bowsim-warmup.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # concurrent first users wait for one warm-up
+            if not marker.exists():
+                _run_child(g)
+
+
+def _run_child(group: str) -> None:
+    """Compile ``group`` in a child, relaying its progress to stderr."""
+    title, stages = GROUPS[group]
+    print(f"bowsim: compiling the simulation kernels, {title} (first run of this "
+          f"checkout and Python, about {ESTIMATE_S[group]} s on 2 cores; later runs load them)",
+          file=sys.stderr, flush=True)
+    t0 = time.monotonic()
+    proc = subprocess.Popen([sys.executable, "-m", "bowsim_core.model.warmup", group],
+                            env=dict(os.environ, **{_CHILD: "1"}), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    for k, line in enumerate(proc.stdout, 1):  # one line per finished stage
+        print(f"bowsim:   [{k}/{len(stages)}] {line.strip()}, {time.monotonic() - t0:.0f} s",
+              file=sys.stderr, flush=True)
+    err = proc.stderr.read()
+    code = proc.wait()
+    # Ctrl-C (the next first user compiles): a child interrupted while its interpreter starts
+    # exits 1 with a fatal start-up error that ends in KeyboardInterrupt, not by SIGINT
+    if code == -signal.SIGINT or (code != 0 and err.rstrip().endswith("KeyboardInterrupt")):
+        raise KeyboardInterrupt("interrupted while compiling the numba kernels")
+    if code != 0:  # compile in-process instead; only bit-reproducibility is lost
+        print(f"bowsim: kernel warm-up failed:\n{err}", file=sys.stderr)
+
+
+def main(group: str) -> int:
+    """Compile and cache the kernels of ``group`` by short runs, then write its marker."""
+    import dataclasses
+
+    import numpy as np
+
+    from bowsim_core.model.params import ModelParams
+    from bowsim_core.model.simulator import Decimator, non_finite_fields, simulate
+
+    def decimated(run):  # the streaming decimator of every field (the ROS node's)
+        return Decimator(run.internal.sample_rate)(run.internal)
+
+    base = ModelParams()
+    n = int(0.01 * base.numerics.fs)
+    stages = iter(GROUPS[group][1])
+    if group == "base":
+        rigid = dataclasses.replace(base, features=dataclasses.replace(base.features,
+                                                                       body="rigid"))
+        for params in (base, rigid):
+            non_finite_fields(decimated(simulate(params, 0.01, 0.05, 0.4, 0.1)))
+        print(next(stages), flush=True)
+        from bowsim_core.analysis import classifier
+
+        classifier.warm_up()
+    elif group == "moving":
+        simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
+    else:
+        full = dataclasses.replace(base, features=dataclasses.replace(
+            base.features, body="modal_2d", dual_polarization=True, hair_longitudinal=True,
+            stick_modes=True))
+        non_finite_fields(decimated(simulate(full, 0.01, 0.05, 0.4, 0.1)))
+        print(next(stages), flush=True)
+        simulate(full, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))
+    print(next(stages), flush=True)
+    (Path(os.environ["NUMBA_CACHE_DIR"]) / f"{MARKER}-{group}").write_text("kernels compiled\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1] if len(sys.argv) > 1 else "base"))
