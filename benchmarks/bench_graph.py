@@ -49,8 +49,9 @@ class BareKernel:
     of ``block_size`` output samples, compiled on construction."""
 
     def __init__(self, block_size: int) -> None:
+        from bowsim_core.model.decimate import Decimator
         from bowsim_core.model.params import ModelParams
-        from bowsim_core.model.simulator import Decimator, Simulator
+        from bowsim_core.model.simulator import Simulator
 
         params = ModelParams()
         self.fs = params.numerics.fs
@@ -108,12 +109,12 @@ def fast_graph_rate(seconds: float, whole_graph: bool = True) -> dict[str, float
     """
     import rclpy
 
-    from bowsim_nodes import bringup
+    from bowsim_nodes import bringup, spin
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    ex = bringup.make_executor("fast", context=ctx)
+    ex = spin.make_executor("fast", context=ctx)
     args = bringup.build_parser().parse_args(["--gesture", "", "--mode", "fast"])
     made = bringup.factories(args, {
         "simulator": {"default_force": FORCES[0], "default_beta": BETA, "gesture_timeout_s": 0.0},
@@ -121,6 +122,7 @@ def fast_graph_rate(seconds: float, whole_graph: bool = True) -> dict[str, float
     nodes = [make(context=ctx) for make in made
              if whole_graph or make.func.__name__ == "SimulatorNode"]
     sim = next(node for node in nodes if node.get_name() == "simulator")
+    sim.apply_process_settings()
     for node in nodes:
         ex.add_node(node)
     bare = BareKernel(sim.block_size)

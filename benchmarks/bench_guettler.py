@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from bowsim_core.analysis.guettler_map import GuettlerConfig, run_cells, run_diagram
-from bowsim_core.gesture import attack_speed
+from bowsim_core.gesture.script import attack_speed
 from bowsim_core.model.simulator import Simulator
 
 

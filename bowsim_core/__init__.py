@@ -1,70 +1,39 @@
 """bowsim_core: ROS-free numerics of the bowsim bowed-string simulator.
 
 The McIntyre-Schumacher-Woodhouse waveguide model of the seed paper (Mansour, Woodhouse &
-Scavone 2013) as specified in shared/design/physics-model.md ("the spec"). This package never
-imports rclpy; the ROS 2 nodes in bowsim_nodes are thin adapters around it.
+Scavone 2013) as specified in shared/design/physics-model.md ("the spec"), in four wings:
+`model` (the physics), `analysis` (classifier, maps, diagrams, fits, comparisons), `io` (MCAP,
+data tables, Rerun) and `cli` (the ``bowsim`` command); docs/architecture.md draws them. This
+package never imports rclpy. The names below are importable from ``bowsim_core`` itself and
+are loaded on first use, so ``import bowsim_core`` is cheap and has no side effects.
 """
 
-import hashlib
-import os
-import sys
-import time
-from pathlib import Path
+import importlib
 
 __version__ = "0.1.0"
 
-
-def _numba_cache_root() -> Path:
-    """Where the kernel caches live: ``.cache/numba`` inside the source checkout that holds this
-    package (with the venv and the colcon build, so a checkout keeps all it makes), or, for an
-    installed package, ``$XDG_CACHE_HOME/bowsim/numba``."""
-    checkout = Path(__file__).resolve().parent.parent
-    if (checkout / "pyproject.toml").is_file() and os.access(checkout, os.W_OK):
-        return checkout / ".cache" / "numba"
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "bowsim" / "numba"
-
-
-def _key_numba_cache_on_sources() -> None:
-    """Point numba's on-disk cache at a directory keyed on what its machine code depends on.
-
-    numba checks only the file of each jitted function when it loads a cached kernel, not the
-    functions compiled into it from other modules (the step loops inline `fftconv`, `friction`
-    and `body`), so an edit there would leave stale machine code. The key is the source of every
-    module here, plus what numba itself keys its cache files on: the sources' path, the Python
-    and the numba version. So any source change starts a fresh cache, and the warm-up marker
-    (`bowsim_core.model.warmup`) in it speaks for exactly the kernels numba will load. Caches
-    of other keys older than a week are removed. An explicit NUMBA_CACHE_DIR is respected.
-    """
-    if "NUMBA_CACHE_DIR" in os.environ:
-        return
-    from importlib.metadata import PackageNotFoundError, version
-
-    digest = hashlib.sha256()
-    here = Path(__file__).resolve().parent
-    try:
-        numba_version = version("numba")
-    except PackageNotFoundError:
-        numba_version = "none"
-    digest.update(f"{here}|{sys.version_info[:2]}|{numba_version}".encode())
-    for path in sorted(here.rglob("*.py")):
-        digest.update(str(path.relative_to(here)).encode())
-        digest.update(path.read_bytes())
-    root = _numba_cache_root()
-    cache = root / digest.hexdigest()[:16]
-    if not cache.is_dir():
-        try:
-            cache.mkdir(parents=True, exist_ok=True)
-        except OSError:
-            return  # read-only home: numba falls back to its default locations
-        week_ago = time.time() - 7 * 86400
-        for old in root.iterdir():
-            if old != cache and old.stat().st_mtime < week_ago:
-                for f in old.iterdir():
-                    f.unlink(missing_ok=True)
-                old.rmdir()
-    os.environ["NUMBA_CACHE_DIR"] = str(cache)
-    if "numba" in sys.modules:  # imported before us: make it read the variable again
-        sys.modules["numba"].core.config.reload_config()
+_PUBLIC = {
+    "ModelParams": "bowsim_core.model.params", "Features": "bowsim_core.model.params",
+    "simulate": "bowsim_core.model.simulator", "Simulator": "bowsim_core.model.simulator",
+    "Run": "bowsim_core.model.simulator", "SignalBlock": "bowsim_core.model.base",
+    "Decimator": "bowsim_core.model.decimate",
+    "classify_run": "bowsim_core.analysis.classifier",
+    "classify_window": "bowsim_core.analysis.classifier",
+    "StreamingClassifier": "bowsim_core.analysis.classifier",
+    "Label": "bowsim_core.analysis.classifier",
+    "ParameterError": "bowsim_core.errors", "DataFileError": "bowsim_core.errors",
+}
+__all__ = ["__version__", *_PUBLIC]
 
 
-_key_numba_cache_on_sources()
+def __getattr__(name: str):
+    """The public names of ``_PUBLIC``, imported from their modules on first use."""
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'bowsim_core' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_PUBLIC[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -17,9 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from bowsim_core.analysis.classifier import classify_run  # noqa: E402
-from bowsim_core.model.params import ModelParams  # noqa: E402
-from bowsim_core.model.simulator import simulate  # noqa: E402
+from bowsim_core import ModelParams, classify_run, simulate  # noqa: E402
 
 
 def main() -> None:

@@ -433,7 +433,8 @@ def gesture_run(*segments: str):
     played as the simulator node plays it (control samples through a ControlBuffer,
     interpolated to f_s); returns (params, SignalBlock at f_s)."""
     from bowsim_core.analysis.schelleng_bounds import f_max_hyperbolic
-    from bowsim_core.gesture import ControlBuffer, parse_gesture
+    from bowsim_core.gesture.controls import ControlBuffer
+    from bowsim_core.gesture.script import parse_gesture
     from bowsim_core.model.params import ModelParams
     from bowsim_core.model.simulator import Simulator
 

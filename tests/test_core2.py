@@ -13,10 +13,11 @@ import pytest
 from bowsim_core.errors import ParameterError
 from bowsim_core.io.data import load_body_table, load_stick_table
 from bowsim_core.model import config
+from bowsim_core.model.base import CONTROL_SMOOTHING_S, SignalBlock
 from bowsim_core.model.fftconv import _arrival, _block_updates, _min_block, _push, build_bank
 from bowsim_core.model.params import Features, ModelParams
 from bowsim_core.model.reflection import hair_filters
-from bowsim_core.model.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator, simulate
+from bowsim_core.model.simulator import Simulator, simulate
 from bowsim_core.model.states import SLIP_BACKWARD, STICK
 from tests.naive import kernel_full_naive
 

@@ -59,7 +59,8 @@ def test_cold_and_warm_cache_processes_agree_bit_for_bit(tmp_path):
 def test_kernel_cache_lives_in_the_checkout():
     """Without NUMBA_CACHE_DIR the kernel cache is inside this checkout (README: everything a
     checkout makes stays in it), so a second clone warms up its own."""
-    probe = "import os, bowsim_core; print(os.environ['NUMBA_CACHE_DIR'])"
+    probe = ("import os, bowsim_core.model.kernel; "  # the first kernel module keys it
+             "print(os.environ['NUMBA_CACHE_DIR'])")
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     cache = subprocess.run([sys.executable, "-c", probe], env=env, check=True, text=True,

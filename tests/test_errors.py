@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bowsim_core.errors import ParameterError, interval, plural, show
-from bowsim_core.gesture import BadInputPolicy
+from bowsim_core.gesture.controls import BadInputPolicy
 from bowsim_core.model.params import ModelParams, validate_controls
 
 

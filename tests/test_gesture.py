@@ -10,16 +10,13 @@ import numpy as np
 import pytest
 
 from bowsim_core.errors import DataFileError
-from bowsim_core.gesture import (
+from bowsim_core.gesture.controls import (
     BadInputPolicy,
     ControlBuffer,
     ControlSanitizer,
-    CsvMapping,
     constant_track,
-    load_gesture,
-    parse_gesture,
-    parse_player_csv,
 )
+from bowsim_core.gesture.script import CsvMapping, load_gesture, parse_gesture, parse_player_csv
 
 CONFIG = Path(__file__).resolve().parents[1] / "bowsim_nodes" / "config"
 R = 1000.0

@@ -24,7 +24,7 @@ from bowsim_core.analysis.guettler import (
 )
 from bowsim_core.analysis.schelleng import preset_params
 from bowsim_core.errors import DataFileError, ParameterError
-from bowsim_core.gesture import attack_speed, parse_gesture
+from bowsim_core.gesture.script import attack_speed, parse_gesture
 from bowsim_core.model.params import ModelParams
 from bowsim_core.model.simulator import Simulator, simulate
 from bowsim_core.model.states import SLIP_BACKWARD, STICK

@@ -17,7 +17,7 @@ from mcap_fixtures import graph_messages, write_run  # noqa: E402
 
 from bowsim_core.analysis import guettler_map  # noqa: E402
 from bowsim_core.analysis.schelleng import preset_params  # noqa: E402
-from bowsim_core.gesture import attack_speed  # noqa: E402
+from bowsim_core.gesture.script import attack_speed  # noqa: E402
 from bowsim_core.io import plane, viz  # noqa: E402
 from bowsim_core.io.mcap_io import RunReader  # noqa: E402
 

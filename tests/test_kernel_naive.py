@@ -7,8 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from bowsim_core.model.base import CONTROL_SMOOTHING_S
 from bowsim_core.model.params import ModelParams
-from bowsim_core.model.simulator import CONTROL_SMOOTHING_S, Simulator
+from bowsim_core.model.simulator import Simulator
 from bowsim_core.model.states import SLIP_BACKWARD, SLIP_FORWARD, STICK
 from tests.naive import kernel_naive
 

@@ -15,9 +15,10 @@ import pytest
 from bowsim_core.analysis.classifier import classify_run, classify_window
 from bowsim_core.errors import ParameterError
 from bowsim_core.model import config
+from bowsim_core.model.base import CONTROL_SMOOTHING_S, SignalBlock
 from bowsim_core.model.moving import beta_range, frac_delay_table, line_beta
 from bowsim_core.model.params import ModelParams
-from bowsim_core.model.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator, simulate
+from bowsim_core.model.simulator import Simulator, simulate
 from bowsim_core.model.states import FREE, STICK
 from tests.naive import moving_naive
 from tests.test_linear_string import pole_fit

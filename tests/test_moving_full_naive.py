@@ -14,8 +14,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from bowsim_core.model.base import CONTROL_SMOOTHING_S, SignalBlock
 from bowsim_core.model.params import ModelParams
-from bowsim_core.model.simulator import CONTROL_SMOOTHING_S, SignalBlock, Simulator
+from bowsim_core.model.simulator import Simulator
 from bowsim_core.model.states import STICK
 from tests.naive import FULL_NAMES, kernel_full_naive, moving_naive
 

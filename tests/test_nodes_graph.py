@@ -42,6 +42,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from bowsim_nodes import bringup, messages, qos  # noqa: E402
+from bowsim_nodes import spin as spin_module  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 FS_OUT = 44100.0
@@ -137,7 +138,8 @@ def test_published_blocks_equal_the_streaming_core_and_the_naive_reference(
     streaming `Simulator` + `Decimator` of the same controls, and to 1e-12 the per-sample
     naive reference (tests/naive.py: direct sums, the probe filter inside the step) decimated:
     the probe filter after the step loop (`bowsim_core.model.probe`) changes nothing published."""
-    from bowsim_core.model.simulator import CONTROL_SMOOTHING_S, OUT_FIELDS, Decimator, SignalBlock
+    from bowsim_core.model.base import CONTROL_SMOOTHING_S, OUT_FIELDS, SignalBlock
+    from bowsim_core.model.decimate import Decimator
     from bowsim_core.model.simulator import Simulator as CoreSimulator
     from tests.naive import kernel_naive
 
@@ -580,22 +582,24 @@ def test_bringup_fast_mode_delivers_every_label_in_process(ros_context, spin):
 
     args = bringup.build_parser().parse_args(["--mode", "fast", "--gesture", "",
                                               "--duration", "1.0"])
-    ex = bringup.make_executor("fast", context=ros_context)
+    ex = spin_module.make_executor("fast", context=ros_context)
     assert not isinstance(ex, SingleThreadedExecutor)  # rclpy here has the EventsExecutor
     made = bringup.factories(args, {"simulator": {"features.body": "rigid"},
                                     "gesture": {"force": 0.4, "beta": 0.1}})
     sys.setswitchinterval(0.005)  # Python's default, which the fast-mode simulator changes
     nodes = [Probe(context=ros_context)] + [make(context=ros_context) for make in made]
     probe, sim = nodes[0], next(n for n in nodes if n.get_name() == "simulator")
+    # the fast-mode node shortens the process's thread switch interval (its worker takes the
+    # GIL back after every kernel call), when main() asks it to, not in its constructor
+    assert sys.getswitchinterval() == 0.005
+    sim.apply_process_settings()
+    assert sys.getswitchinterval() == pytest.approx(FAST_SWITCH_INTERVAL_S)
     try:
         for node in nodes:
             ex.add_node(node)
         assert spin(ex, lambda: probe.labels
                     and probe.labels[-1].window_end_sample >= 1.0 * FS_OUT, 20.0)
         assert sim.block_size == 4410 and sim.mode == "fast"
-        # the fast-mode node shortens the process's thread switch interval (its worker takes
-        # the GIL back after every kernel call)
-        assert sys.getswitchinterval() == pytest.approx(FAST_SWITCH_INTERVAL_S)
         ends = [m.window_end_sample for m in probe.labels]
         assert ends == list(range(4410, 44101, 441))  # every window, in order
         assert [m.first_sample for m in probe.contact] == list(range(0, 44100, 4410))
@@ -612,12 +616,12 @@ def test_bringup_falls_back_to_10ms_blocks_without_events_executor(ros_context, 
     fast = {f.func.__name__: dict((q.name, q.value) for q in f.keywords["parameter_overrides"])
             for f in bringup.factories(args)}
     assert "block_size" not in fast["SimulatorNode"]  # the node's fast default, 4410
-    monkeypatch.setattr(bringup, "events_executor", lambda: None)
+    monkeypatch.setattr(spin_module, "events_executor", lambda: None)
     fallback = {f.func.__name__: dict((q.name, q.value) for q in f.keywords["parameter_overrides"])
                 for f in bringup.factories(args)}
     assert fallback["SimulatorNode"]["block_size"] == 441
     for mode in ("fast", "realtime"):
-        ex = bringup.make_executor(mode, context=ros_context)
+        ex = spin_module.make_executor(mode, context=ros_context)
         assert isinstance(ex, SingleThreadedExecutor)
         ex.shutdown()
 

@@ -10,8 +10,10 @@ from scipy.io import wavfile
 
 from bowsim_core.errors import ParameterError
 from bowsim_core.model import config
+from bowsim_core.model.base import OUT_FIELDS, SignalBlock
+from bowsim_core.model.decimate import Decimator
 from bowsim_core.model.params import ModelParams
-from bowsim_core.model.simulator import OUT_FIELDS, Decimator, SignalBlock, Simulator, simulate
+from bowsim_core.model.simulator import Simulator, simulate
 
 FS = 88200.0
 
@@ -108,7 +110,8 @@ def test_decimator_equals_direct_convolution():
     np.convolve with the full 55-tap filter, a random run with a zero row cut into odd
     blocks, to 1e-13; the even taps away from the centre are exactly zero. The controls are
     taken at step 2m - 27, like the state, and as their first value before t = 0."""
-    from bowsim_core.model.simulator import EXACT_FIELDS, HALFBAND_DELAY, OUT_FIELDS, halfband_taps
+    from bowsim_core.model.base import EXACT_FIELDS, OUT_FIELDS
+    from bowsim_core.model.decimate import HALFBAND_DELAY, halfband_taps
 
     taps = halfband_taps()
     j = np.arange(taps.size) - HALFBAND_DELAY

@@ -59,8 +59,11 @@ import numba
 import numpy as np
 import scipy.fft
 
+from bowsim_core import jit_cache
 from bowsim_core.errors import ParameterError
 from bowsim_core.model.states import FREE, REGIME_CODE, REGIMES, STICK
+
+jit_cache.configure()  # before the first cached kernel
 
 __all__ = [
     "Label",

@@ -32,23 +32,19 @@ is reported (``position_mismatch_m``), not hidden.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
-import json
 import math
 import os
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 from scipy import signal as sps
 
-from bowsim_core.analysis.trace import VideoTrace, load_trace, resample
+from bowsim_core.analysis.trace import VideoTrace, resample
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.io.mcap_io import MessageLog, RunReader
-from bowsim_core.io.outputs import InputPath, OutputPath, atomic_output
+from bowsim_core.io.topics import CONTACT_TOPIC, REGIME_TOPIC, STRING_TOPIC
 
-STRING, CONTACT = "/sim/string", "/sim/contact"
 #: Frequency search range of the period estimate [Hz].
 PERIOD_FMIN, PERIOD_FMAX = 30.0, 2000.0
 #: A velocity jump counts as a corner passage above this fraction of the largest jump.
@@ -106,10 +102,10 @@ def motion_from_run(run: Run, quantity: str = "displacement",
     if quantity not in ("displacement", "velocity"):
         raise ParameterError("quantity", quantity, "{displacement, velocity}")
     with _reading(run) as r:
-        s = r.signals(STRING)
+        s = r.signals(STRING_TOPIC)
         beta = None
-        if CONTACT in r.topics and r.message_count(CONTACT):
-            c = r.signals(CONTACT)
+        if CONTACT_TOPIC in r.topics and r.message_count(CONTACT_TOPIC):
+            c = r.signals(CONTACT_TOPIC)
             beta = np.interp(s.time, c.time, c.signals["beta"], left=np.nan, right=np.nan)
     kind = "displacement" if quantity == "displacement" else "velocity"
     pos = s.block_values.get("probe_position")
@@ -155,14 +151,12 @@ def helmholtz_start(run: Run, duration: float, margin: float,
     With ``beta`` only windows whose ``/sim/contact`` bow position stays at ``beta``
     (:func:`same_beta`) count. A span reaches from its first to its last window end time.
     """
-    from bowsim_core.io.viz import REGIME
-
     with _reading(run) as r:
-        if REGIME not in r.topics or not r.message_count(REGIME):
+        if REGIME_TOPIC not in r.topics or not r.message_count(REGIME_TOPIC):
             return None
-        tab = r.table(REGIME)
-        contact = (r.signals(CONTACT) if beta is not None and CONTACT in r.topics
-                   and r.message_count(CONTACT) else None)
+        tab = r.table(REGIME_TOPIC)
+        contact = (r.signals(CONTACT_TOPIC) if beta is not None and CONTACT_TOPIC in r.topics
+                   and r.message_count(CONTACT_TOPIC) else None)
     ok = tab["regime_name"] == "helmholtz"
     if contact is not None:
         b = contact.signals["beta"]
@@ -476,88 +470,6 @@ def format_metrics(metrics: dict, labels: tuple[str, str]) -> str:
     return "\n".join(out)
 
 
-def log_comparison(result: Comparison, rrd_path: str | os.PathLike, recording_id: str,
-                   overlay: tuple | None = None) -> None:
-    """Write the overlaid and side-by-side Rerun views of ``result`` to ``rrd_path`` (which
-    appears only once complete); with ``overlay`` = (video path, geometry path, frame rate
-    [Hz], line tracks) the video beside them (:func:`bowsim_core.io.video_viz.log_video`)."""
-    with atomic_output(rrd_path) as tmp:
-        _log_comparison(result, tmp, recording_id, overlay)
-
-
-def _log_comparison(result: Comparison, rrd_path: Path, recording_id: str,
-                    overlay: tuple | None) -> None:
-    import rerun as rr
-
-    from bowsim_core.io import viz
-
-    comps = sorted(result.reference)
-    rec = rr.RecordingStream(viz.APPLICATION_ID, recording_id=recording_id)
-    rec.save(rrd_path, default_blueprint=viz.comparison_blueprint(
-        comps, result.labels, video=overlay is not None))
-    if overlay is not None:
-        from bowsim_core.io.video_viz import log_video
-
-        log_video(rec, *overlay, result)
-    frames = np.arange(result.t.size)
-    idx = [rr.TimeColumn("frame", sequence=frames),
-           rr.TimeColumn(viz.SIM_TIME, duration=result.t)]
-    # displacements about their means, as the metrics compare them (a tracking origin is
-    # arbitrary, so the raw video trace would sit apart from the simulated one)
-    centred = result.quantity == "displacement"
-    unit = "m, about its mean" if centred else "m/s"
-    for side, data, color in (("sim", result.reference, [31, 119, 180]),
-                              ("video", result.other, [214, 39, 40])):
-        label = result.labels[0] if side == "sim" else result.labels[1]
-        shown = {c: np.asarray(data[c]) - (np.mean(data[c]) if centred else 0.0) for c in comps}
-        for c in comps:
-            ent = f"/compare/{side}/{c}"
-            rec.log(ent, rr.SeriesLines(names=[f"{label} {c} [{unit}]"], colors=[color]),
-                    static=True)
-            rec.send_columns(ent, indexes=idx, columns=rr.Scalars.columns(scalars=shown[c]))
-        if len(comps) == 2:
-            rec.log(f"/compare/orbit/{side}", rr.LineStrips2D(
-                [np.column_stack([shown["x"], shown["y"]]) * 1e3], colors=[color]), static=True)
-    rec.log("/compare/metrics", rr.TextDocument(
-        "```\n" + format_metrics(result.metrics, result.labels) + "\n```",
-        media_type="text/markdown"), static=True)
-    rec.flush()
-    rec.disconnect()
-
-
-# ---------------------------------------------------------------------------------------------
-# CLI
-
-
-def build_parser(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``bowsim compare``."""
-    parser.add_argument("run", type=InputPath, help="simulated run (.mcap): the reference")
-    parser.add_argument("other", type=InputPath,
-                        help="video trace (.csv, see bowsim_core.analysis.trace), a second "
-                             "run (.mcap), or with --track a video")
-    parser.add_argument("--component", choices=("x", "y"), default="x",
-                        help="component used for the alignment (default x)")
-    parser.add_argument("--quantity", choices=("displacement", "velocity"), default=None,
-                        help="compare displacement or velocity (default: the trace's quantity; "
-                             "displacement for two runs)")
-    parser.add_argument("--start", type=float, default=None,
-                        help="run time [s] where the other's first frame goes before the lag "
-                             "search (default for a trace: centred in the run's longest "
-                             "Helmholtz span at the trace's beta, else in the run)")
-    parser.add_argument("--max-lag", type=float, default=0.01,
-                        help="lag window +- [s] with --no-period-lock")
-    parser.add_argument("--period-lock", action=argparse.BooleanOptionalAction, default=True,
-                        help="search the lag within +-P/2 only (P from the run; default), "
-                             "or within +-max-lag")
-    parser.add_argument("--track", type=InputPath, default=None, metavar="GEOMETRY.yaml",
-                        help="the second argument is a video: track it with this geometry "
-                             "sidecar (bowsim track) to <video>.trace.csv, then compare and "
-                             "write the Rerun view with the video (default <video>.trace.rrd)")
-    parser.add_argument("--rrd", type=OutputPath, default=None,
-                        help="also write the Rerun comparison view")
-    parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
-
-
 def _place_trace(run: Run, duration: float, margin: float,
                  beta: float | None) -> tuple[str, float | None]:
     """Where a trace goes without ``--start``: the placement note and the start [s] (None:
@@ -591,66 +503,3 @@ def compare_trace(run: Run, tr: VideoTrace, *, quantity: str | None = None,
                   period_lock=period_lock)
     res.metrics["placement"] = placement
     return res
-
-
-def _track(args: argparse.Namespace):
-    """``--track``: the video tracked to ``<video>.trace.csv`` (and its confidence CSV)."""
-    from bowsim_core.analysis import video
-
-    out = video.default_paths(args.other)[1]
-    tr, tracks = video.track_file(args.other, args.track, out)
-    print(video.summary(tr, tracks) + f"\ntrace: {out}")
-    return tr, tracks
-
-
-def run(args: argparse.Namespace) -> int:
-    """``bowsim compare RUN.mcap TRACE.csv|OTHER.mcap|VIDEO --track GEOMETRY.yaml``."""
-    overlay = None
-    if Path(args.other).suffix.lower() == ".mcap":
-        if args.track is not None:
-            raise ParameterError("track", args.track, "a video as the second argument",
-                                 message=f"--track {args.track!r} needs a video as the second "
-                                         f"argument, not the run {args.other!r}")
-        q = args.quantity or "displacement"
-        other = motion_from_run(args.other, q, label=Path(args.other).stem)
-        ref = motion_from_run(args.run, q, label=Path(args.run).stem)
-        margin = max(args.max_lag, 0.5 / PERIOD_FMIN) + 1.0 / other.fs
-        other = trim(other, other.t0 + margin, other.t0 + other.duration - margin)
-        placement, start = "--start", args.start
-        if start is None:  # same sim-time placement: a lag is a real time shift
-            placement, start = "the same sim time", other.t0
-        res = compare(ref, other, component=args.component, start=start,
-                      max_lag=args.max_lag, period_lock=args.period_lock)
-        res.metrics["placement"] = placement
-    else:
-        if args.track is None:
-            tr = load_trace(args.other)
-        else:
-            tr, tracks = _track(args)
-            overlay = (args.other, args.track, tr.frame_rate, tracks)
-        res = compare_trace(args.run, tr, quantity=args.quantity, component=args.component,
-                            start=args.start, max_lag=args.max_lag,
-                            period_lock=args.period_lock)
-    rrd = args.rrd
-    if rrd is None and overlay is not None:
-        from bowsim_core.analysis.video import default_paths
-
-        rrd = default_paths(args.other)[1].with_suffix(".rrd")
-    if rrd:
-        from bowsim_core.io import viz
-
-        viz.ensure_analytics_disabled()
-        with RunReader(args.run) as r:
-            rid = r.metadata().get("bowsim", {}).get("run_id") or Path(args.run).stem
-        log_comparison(res, rrd, rid, overlay)
-    if args.json:
-        print(json.dumps(res.metrics, indent=1, sort_keys=True))
-    else:
-        print(f"{res.labels[1]} vs {res.labels[0]}: {res.quantity} {res.component}, "
-              f"{res.metrics['frames']} frames at {res.fs:g} Hz")
-        print(format_metrics(res.metrics, res.labels))
-        if rrd:
-            from bowsim_core.io import viz
-
-            viz.print_open_command(rrd)
-    return 0

@@ -194,7 +194,7 @@ def measure_attack(t, velocity, force, beta) -> tuple[Attack | None, str]:
 
     The bow must be at rest at the first sample, then speed up at a constant acceleration
     (within `ATTACK_TOL` of a·t) at a constant F and β (within `ATTACK_TOL`) to a speed
-    it holds: an ``attack`` segment (`bowsim_core.gesture.attack_speed`), or any recorded
+    it holds: an ``attack`` segment (`bowsim_core.gesture.script.attack_speed`), or any recorded
     gesture that does the same.
 
     :param t: sample times [s], increasing; :param velocity: v_b [m/s];

@@ -1,7 +1,7 @@
 """Guettler diagrams (issue 18): (a, F) grids of attacks from rest at a fixed β.
 
 Each cell starts the string at rest and the bow at speed a·t up to ``v_final`` (then held),
-at constant F and β (`bowsim_core.gesture.attack_speed`), and classifies the transient
+at constant F and β (`bowsim_core.gesture.script.attack_speed`), and classifies the transient
 (`bowsim_core.analysis.guettler.classify_transient`) and, by §14, the last 0.4 of the run
 after the slowest attack has reached ``v_final``. Execution and storage are
 `bowsim_core.analysis.sweep`'s; the complete table is ``diagram.csv``. Wedge edges: per
@@ -126,7 +126,7 @@ class GuettlerConfig:
 def run_cells(cfg: GuettlerConfig, cells: Sequence[tuple[int, int]]) -> list[dict]:
     """Simulate and classify a batch of cells (the unit of work of every engine); one
     ``Simulator`` (one β) serves them all, reset to rest for each."""
-    from bowsim_core.gesture import attack_speed
+    from bowsim_core.gesture.script import attack_speed
     from bowsim_core.model.simulator import Simulator
 
     p = cfg.params

@@ -30,12 +30,12 @@ from bowsim_core.io.outputs import OutputError, check_outputs
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "admittance": ("bowsim_core.cli.admittance", "fit body tables to FRFs (6.3), plot |Y|"),
-    "compare": ("bowsim_core.analysis.compare",
+    "compare": ("bowsim_core.cli.compare",
                 "compare a run with a high-speed-video trace or a run"),
     "guettler": ("bowsim_core.cli.guettler", "Guettler diagrams: attacks from rest, (a, F) grid"),
     "recover": ("bowsim_core.io.mcap_io",
                 "rewrite a damaged .mcap run keeping every complete chunk"),
-    "rrd": ("bowsim_core.io.viz", "convert a recorded .mcap run to a Rerun .rrd (bowsim layout)"),
+    "rrd": ("bowsim_core.cli.rrd", "convert a recorded .mcap run to a Rerun .rrd (bowsim layout)"),
     "schelleng": ("bowsim_core.cli.schelleng", "Schelleng-map sweeps, figures, seed maps M1-M5"),
     "seed-case": ("bowsim_core.analysis.seed_cases",
                   "the seed's reference cases: dual polarisation, hair"),

@@ -1,6 +1,8 @@
-"""The high-speed video beside the simulation in Rerun (``bowsim rrd --video``, ``bowsim
-compare VIDEO --track``, the live bridge's ``--video``: :class:`LiveVideo`; layout in
-:mod:`bowsim_core.io.viz`).
+"""The high-speed video beside the simulation in Rerun, and the comparison views.
+
+The video: ``bowsim rrd --video``, ``bowsim compare VIDEO --track``, the live bridge's
+``--video`` (:class:`LiveVideo`); layout in :mod:`bowsim_core.io.viz`. The comparison of a
+run with a trace or a second run: :func:`log_comparison` (``bowsim compare --rrd``).
 
 Frame i goes on the run's ``sim_time`` at start - lag + i / frame rate, the alignment that
 :func:`bowsim_core.analysis.compare.compare` finds. An MP4 is logged as a Rerun video asset
@@ -24,7 +26,16 @@ from bowsim_core.analysis.compare import Comparison
 from bowsim_core.analysis.video import LineTrack, load_geometry, open_video, track_video
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.io.mcap_io import MessageLog
-from bowsim_core.io.viz import CONTACT, REGIME, SIM_TIME, STRING, VIDEO
+from bowsim_core.io.outputs import atomic_output
+from bowsim_core.io.viz import (
+    APPLICATION_ID,
+    CONTACT,
+    REGIME,
+    SIM_TIME,
+    STRING,
+    VIDEO,
+    comparison_blueprint,
+)
 
 TRACKED, SIMULATED = [214, 39, 40], [31, 119, 180]
 STATUS = f"{VIDEO}/status"
@@ -197,3 +208,46 @@ class LiveVideo:
                   res)
         self.status = f"video {placement_line(self.video_path, res)}"
         return self.status
+
+
+def log_comparison(result: Comparison, rrd_path: str | os.PathLike, recording_id: str,
+                   overlay: tuple | None = None) -> None:
+    """Write the overlaid and side-by-side Rerun views of ``result`` to ``rrd_path`` (which
+    appears only once complete); with ``overlay`` = (video path, geometry path, frame rate
+    [Hz], line tracks) the video beside them (:func:`log_video`)."""
+    with atomic_output(rrd_path) as tmp:
+        _log_comparison(result, tmp, recording_id, overlay)
+
+
+def _log_comparison(result: Comparison, rrd_path: Path, recording_id: str,
+                    overlay: tuple | None) -> None:
+    comps = sorted(result.reference)
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    rec.save(rrd_path, default_blueprint=comparison_blueprint(
+        comps, result.labels, video=overlay is not None))
+    if overlay is not None:
+        log_video(rec, *overlay, result)
+    frames = np.arange(result.t.size)
+    idx = [rr.TimeColumn("frame", sequence=frames),
+           rr.TimeColumn(SIM_TIME, duration=result.t)]
+    # displacements about their means, as the metrics compare them (a tracking origin is
+    # arbitrary, so the raw video trace would sit apart from the simulated one)
+    centred = result.quantity == "displacement"
+    unit = "m, about its mean" if centred else "m/s"
+    for side, data, color in (("sim", result.reference, [31, 119, 180]),
+                              ("video", result.other, [214, 39, 40])):
+        label = result.labels[0] if side == "sim" else result.labels[1]
+        shown = {c: np.asarray(data[c]) - (np.mean(data[c]) if centred else 0.0) for c in comps}
+        for c in comps:
+            ent = f"/compare/{side}/{c}"
+            rec.log(ent, rr.SeriesLines(names=[f"{label} {c} [{unit}]"], colors=[color]),
+                    static=True)
+            rec.send_columns(ent, indexes=idx, columns=rr.Scalars.columns(scalars=shown[c]))
+        if len(comps) == 2:
+            rec.log(f"/compare/orbit/{side}", rr.LineStrips2D(
+                [np.column_stack([shown["x"], shown["y"]]) * 1e3], colors=[color]), static=True)
+    rec.log("/compare/metrics", rr.TextDocument(
+        "```\n" + compare.format_metrics(result.metrics, result.labels) + "\n```",
+        media_type="text/markdown"), static=True)
+    rec.flush()
+    rec.disconnect()

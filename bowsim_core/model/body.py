@@ -21,9 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from bowsim_core import jit_cache
 from bowsim_core.errors import ParameterError
 from bowsim_core.io.data import ModalTable
 from bowsim_core.model import config
+
+jit_cache.configure()  # before the first cached kernel
 
 __all__ = ["admittance", "ModalBody", "body_step", "body_drive", "impulse_response"]
 

@@ -32,7 +32,7 @@ convolvers and channels):
 
 `_arrival` and `_push` are inlined into the step loop of `bowsim_core.model.kernel`. numba's
 on-disk cache does not track that dependency by itself; `bowsim_core` keys the cache directory
-on the source of all its modules (see `bowsim_core._key_numba_cache_on_sources`), so an edit
+on the source of all its modules (see `bowsim_core.jit_cache.configure`), so an edit
 here recompiles the step loop.
 """
 
@@ -43,7 +43,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from bowsim_core import jit_cache
 from bowsim_core.model import config
+
+jit_cache.configure()  # before the first cached kernel
 
 # columns of the convolver table ci
 C_CH = 0  # input channel (row of hist)

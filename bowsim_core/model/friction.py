@@ -12,8 +12,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from bowsim_core import jit_cache
 from bowsim_core.model import config
 from bowsim_core.model.states import FREE, SLIP_BACKWARD, SLIP_FORWARD, STICK
+
+jit_cache.configure()  # before the first cached kernel
 
 
 def mu(u, mu_s: float, mu_d: float, v0: float):

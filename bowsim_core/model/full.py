@@ -31,6 +31,7 @@ import numpy as np
 
 from bowsim_core.io.data import load_body_table, load_stick_table
 from bowsim_core.model import config
+from bowsim_core.model.base import model_diagnostics, probe_filter, run_fixed, shared_scalars, start
 from bowsim_core.model.body import ModalBody
 from bowsim_core.model.fftconv import build_bank
 from bowsim_core.model.friction import load_line_impedance
@@ -104,8 +105,6 @@ class FullModel:
     """
 
     def __init__(self, params, beta: float, block_override: int | None = None) -> None:
-        from bowsim_core.model.simulator import _Model, _shared_scalars
-
         validate_controls(beta=beta)
         self.params, self.beta = params, float(beta)
         s, num, feat, hp = params.string, params.numerics, params.features, params.hair
@@ -152,10 +151,10 @@ class FullModel:
                                block_override)
         Z0, Zt = float(s.Z0), float(s.Z_t)
         # the probe filter of the base model (same rule, same delay), on X and Y
-        self.probe = _Model._probe_filter(self)
+        self.probe = probe_filter(self)
         self.probe_finger = float(num.probe_position) > self.beta * s.L
         probes = ((O_PVX, O_PDX, S_PROBE_X), (O_PVY, O_PDY, S_PROBE_Y))
-        _shared_scalars(self, probes[:1 + int(dual)])
+        shared_scalars(self, probes[:1 + int(dual)])
         self.pv[P_ZEFF] = load_line_impedance(Z0, Zt if feat.torsion else None)  # (T1)
         self.pv[P_ZC] = load_line_impedance(Z0, Zt if feat.torsion else None,
                                             hp.Z_bL0 if hair_l else None)  # (L1)
@@ -177,10 +176,8 @@ class FullModel:
 
     def diagnostics(self) -> dict:
         """Per-filter design diagnostics plus the convolver layout (spec §12)."""
-        from bowsim_core.model.simulator import _diagnostics
-
         feat = self.params.features
-        return _diagnostics(self, [filt for _, filt in self._convs],
+        return model_diagnostics(self, [filt for _, filt in self._convs],
                             features={"dual_polarization": feat.dual_polarization,
                                       "hair_longitudinal": feat.hair_longitudinal,
                                       "stick_modes": feat.stick_modes})
@@ -188,12 +185,8 @@ class FullModel:
     def reset(self, v_b0: float, F0: float, initial: str = SAWTOOTH) -> None:
         """§11 start: X histories of ``initial`` (sawtooth or rest), everything else (Y, hair,
         modes) zero, stick."""
-        from bowsim_core.model.simulator import _start
-
-        _start(self, v_b0, F0, initial)
+        start(self, v_b0, F0, initial)
 
     def run(self, n0: int, v_b, F, f_drive):
         """Advance by len(v_b) steps from global step n0; returns a SignalBlock."""
-        from bowsim_core.model.simulator import run_fixed
-
         return run_fixed(self, n0, v_b, F, f_drive)

@@ -30,6 +30,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
+from bowsim_core import jit_cache
 from bowsim_core.model import config
 from bowsim_core.model.fftconv import _arrival, _block_updates, _min_block, _push
 from bowsim_core.model.friction import solve_contact
@@ -58,6 +59,8 @@ from bowsim_core.model.lines import (
 )
 from bowsim_core.model.probe import Probe, _probe_fir
 from bowsim_core.model.states import FREE
+
+jit_cache.configure()  # before the first cached kernel
 
 # --- bundles --------------------------------------------------------------------------------
 Controls = namedtuple("Controls", "v_b F_nom f_drive beta")

@@ -38,8 +38,11 @@ import math
 import numba
 import numpy as np
 
+from bowsim_core import jit_cache
 from bowsim_core.model import config
 from bowsim_core.model.probe import LANES, _fir_lanes
+
+jit_cache.configure()  # before the first cached kernel
 
 # --- geometry parameters gp (samples) --------------------------------------------------------
 G_LX = 0  # one-way X delay of the whole string, L f_s / c0

@@ -35,8 +35,11 @@ import numba
 import numpy as np
 import yaml
 
+from bowsim_core import jit_cache
 from bowsim_core.errors import DataFileError, ParameterError, interval
 from bowsim_core.model import config
+
+jit_cache.configure()  # before the first cached kernel
 
 __all__ = [
     "StringParams",

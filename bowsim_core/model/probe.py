@@ -17,7 +17,10 @@ from collections import namedtuple
 import numba
 import numpy as np
 
+from bowsim_core import jit_cache
 from bowsim_core.model import config
+
+jit_cache.configure()  # before the first cached kernel
 
 Probe = namedtuple("Probe", "rev tails rows")
 """A fixed-path probe filter as the step loop takes it (`bowsim_core.model.kernel`): its taps

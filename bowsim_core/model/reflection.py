@@ -28,7 +28,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from bowsim_core import jit_cache
 from bowsim_core.model import config
+
+jit_cache.configure()  # before the first cached kernel
 
 __all__ = [
     "FilterDiagnostics",

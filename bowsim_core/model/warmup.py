@@ -8,9 +8,10 @@ with both flags off the two agree, but the kernels are 1.5-2x slower). A process
 the kernels itself would then not reproduce, bit for bit, a run of a process that loaded them.
 So the first use of a group of kernels (`GROUPS`: the base model at a fixed bow position, its
 moving bow, or the core II model) in a cache (``NUMBA_CACHE_DIR``, keyed by
-`bowsim_core.__init__`) runs ``python -m bowsim_core.model.warmup GROUP``, which compiles and caches
-them with progress on stderr, and then loads them from the cache like every later process: a
-run compiles only what it uses. A marker per group records a finished warm-up; a lock file
+`bowsim_core.jit_cache`) runs ``python -m bowsim_core.model.warmup_child GROUP``, which
+compiles and caches them with progress on stderr, and then loads them from the cache like
+every later process: a run compiles only what it uses. A marker per group records a finished
+warm-up; a lock file
 makes concurrent first users wait for one.
 """
 
@@ -61,7 +62,7 @@ def _run_child(group: str) -> None:
           f"checkout and Python, about {ESTIMATE_S[group]} s on 2 cores; later runs load them)",
           file=sys.stderr, flush=True)
     t0 = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "bowsim_core.model.warmup", group],
+    proc = subprocess.Popen([sys.executable, "-m", "bowsim_core.model.warmup_child", group],
                             env=dict(os.environ, **{_CHILD: "1"}), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     for k, line in enumerate(proc.stdout, 1):  # one line per finished stage
@@ -75,45 +76,3 @@ def _run_child(group: str) -> None:
         raise KeyboardInterrupt("interrupted while compiling the numba kernels")
     if code != 0:  # compile in-process instead; only bit-reproducibility is lost
         print(f"bowsim: kernel warm-up failed:\n{err}", file=sys.stderr)
-
-
-def main(group: str) -> int:
-    """Compile and cache the kernels of ``group`` by short runs, then write its marker."""
-    import dataclasses
-
-    import numpy as np
-
-    from bowsim_core.model.params import ModelParams
-    from bowsim_core.model.simulator import Decimator, non_finite_fields, simulate
-
-    def decimated(run):  # the streaming decimator of every field (the ROS node's)
-        return Decimator(run.internal.sample_rate)(run.internal)
-
-    base = ModelParams()
-    n = int(0.01 * base.numerics.fs)
-    stages = iter(GROUPS[group][1])
-    if group == "base":
-        rigid = dataclasses.replace(base, features=dataclasses.replace(base.features,
-                                                                       body="rigid"))
-        for params in (base, rigid):
-            non_finite_fields(decimated(simulate(params, 0.01, 0.05, 0.4, 0.1)))
-        print(next(stages), flush=True)
-        from bowsim_core.analysis import classifier
-
-        classifier.warm_up()
-    elif group == "moving":
-        simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
-    else:
-        full = dataclasses.replace(base, features=dataclasses.replace(
-            base.features, body="modal_2d", dual_polarization=True, hair_longitudinal=True,
-            stick_modes=True))
-        non_finite_fields(decimated(simulate(full, 0.01, 0.05, 0.4, 0.1)))
-        print(next(stages), flush=True)
-        simulate(full, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))
-    print(next(stages), flush=True)
-    (Path(os.environ["NUMBA_CACHE_DIR"]) / f"{MARKER}-{group}").write_text("kernels compiled\n")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1] if len(sys.argv) > 1 else "base"))

@@ -40,12 +40,8 @@ import argparse
 import functools
 import sys
 import time
-from typing import TYPE_CHECKING
 
 from bowsim_nodes import entry
-
-if TYPE_CHECKING:
-    from rclpy.executors import Executor
 
 FEATURE_NAMES = ("body", "dual_polarization", "hair_longitudinal", "stick_modes", "torsion",
                  "bending_stiffness", "forward_slip")
@@ -114,7 +110,7 @@ def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
     take their topics (``wait_for``, bowsim_nodes.handshake); the controls' history is sized
     from the gesture's lead.
     """
-    from bowsim_core.gesture import CONTROL_RATE_DEFAULT
+    from bowsim_core.gesture.controls import CONTROL_RATE_DEFAULT
     from bowsim_nodes import qos
 
     fast = args.mode == "fast"
@@ -125,7 +121,7 @@ def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
            "controls_depth": qos.controls_depth(qos.LEAD_S_DEFAULT, CONTROL_RATE_DEFAULT,
                                                 per_message)}
     initial = gesture_initial(args.gesture)
-    if initial is not None:  # the script's ``initial`` (bowsim_core.gesture)
+    if initial is not None:  # the script's ``initial`` (bowsim_core.gesture.script)
         sim["initial"] = initial
     gesture = {"script": args.gesture, "use_sim_time": fast,
                "wait_for": ",".join(["simulator", *recorder])}
@@ -159,28 +155,11 @@ def gesture_initial(script: str) -> str | None:
 
     :raises DataFileError: naming the file (and the folders searched) or its bad line.
     """
-    from bowsim_core.gesture import CONTROL_RATE_DEFAULT, load_gesture
-    from bowsim_nodes.gesture_node import find_config
+    from bowsim_core.gesture.controls import CONTROL_RATE_DEFAULT
+    from bowsim_core.gesture.script import load_gesture
+    from bowsim_nodes.common import find_config
 
     return load_gesture(find_config(script), CONTROL_RATE_DEFAULT).initial if script else None
-
-
-def events_executor():
-    """rclpy's ``EventsExecutor`` class (Jazzy rclpy >= 7.1.4), or None."""
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:
-        return None
-    return EventsExecutor
-
-
-def make_executor(mode: str, context=None) -> Executor:
-    """The bringup's executor for ``mode``: in fast mode an ``EventsExecutor`` where rclpy has
-    one, else (and in realtime mode) a ``SingleThreadedExecutor``."""
-    from rclpy.executors import SingleThreadedExecutor
-
-    events = events_executor() if mode == "fast" else None
-    return events(context=context) if events else SingleThreadedExecutor(context=context)
 
 
 def factories(args: argparse.Namespace,
@@ -193,12 +172,13 @@ def factories(args: argparse.Namespace,
     """
     from rclpy.parameter import Parameter
 
+    from bowsim_nodes import spin
     from bowsim_nodes.classifier_node import ClassifierNode
     from bowsim_nodes.gesture_node import GestureNode
     from bowsim_nodes.simulator_node import BLOCK_SIZE, SimulatorNode
 
     params = node_parameters(args) if params is None else params
-    if args.mode == "fast" and events_executor() is None:  # one block per turn, see above
+    if args.mode == "fast" and spin.events_executor() is None:  # one block per turn, see above
         params["simulator"]["block_size"] = BLOCK_SIZE["realtime"]
     for name, extra in (overrides or {}).items():
         params[name].update(extra)
@@ -288,11 +268,13 @@ def main(argv: list[str] | None = None) -> int:
         def make():
             node = factory()
             nodes[node.get_name()] = node
+            if node.get_name() == "simulator":
+                node.apply_process_settings()
             return node
         return make
 
     code = spin.run([track(f) for f in made], [sys.argv[0], *ros_args], until=done,
-                    executor_for=lambda nodes: make_executor(args.mode))
+                    executor_for=lambda nodes: spin.make_executor(args.mode))
     if code or "simulator" not in nodes:
         return code
     recorder = nodes.get("recorder")

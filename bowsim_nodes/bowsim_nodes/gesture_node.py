@@ -30,7 +30,6 @@ reports the counts at 1 Hz.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 from bowsim_msgs.msg import BowControl
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -40,64 +39,18 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from bowsim_core.errors import DataFileError
-from bowsim_core.gesture import (
+from bowsim_core.gesture.controls import (
     CONTROL_RATE_DEFAULT,
-    POLICY_MODES,
-    SLEW_DEFAULTS,
     BadInputPolicy,
     ControlSanitizer,
     ControlTrack,
     constant_track,
-    load_gesture,
 )
+from bowsim_core.gesture.script import load_gesture
 from bowsim_nodes import descriptors, handshake, messages, qos, spin
+from bowsim_nodes.common import POLICY_PARAMS, declare_policy, find_config, policy_from
 
-POLICY_PARAMS = ("bad_input", "max_force_slew", "max_velocity_slew", "max_beta_slew")
 KNOBS = ("force", "velocity", "beta")
-
-
-def declare_policy(node: Node) -> None:
-    """Declare the bad-input policy parameters (shared with the simulator node)."""
-    descriptors.declare(node, "bad_input", "clamp", "what to do with bad control input",
-                        choices=POLICY_MODES)
-    for q, unit in (("force", "N/s"), ("velocity", "m/s^2"), ("beta", "1/s")):
-        descriptors.declare(node, f"max_{q}_slew", SLEW_DEFAULTS[q],
-                            f"largest accepted |d{q}/dt| between control samples", unit,
-                            1e-6, 1e9)
-
-
-def policy_from(values: dict) -> BadInputPolicy:
-    """BadInputPolicy from parameter values (raises ValueError with the reason)."""
-    return BadInputPolicy(values["bad_input"], values["max_force_slew"],
-                          values["max_velocity_slew"], values["max_beta_slew"])
-
-
-def find_config(path: str) -> Path:
-    """Resolve a config file: as given (a relative path from the working directory), else in
-    the installed, then the source ``config/`` (where they exist).
-
-    :raises DataFileError: if there is no such file, naming the folders searched.
-    """
-    p = Path(path).expanduser()
-    if p.is_file():
-        return p
-    folders = []
-    if not p.is_absolute():
-        try:
-            from ament_index_python.packages import get_package_share_directory
-
-            folders.append(Path(get_package_share_directory("bowsim_nodes")) / "config")
-        except (ImportError, LookupError, ValueError):  # no ament index: source tree only
-            pass
-        folders.append(Path(__file__).resolve().parents[1] / "config")
-        folders = [f for f in dict.fromkeys(folders) if f.is_dir()]
-    found = next((f / p for f in folders if (f / p).is_file()), None)
-    if found is None:
-        searched = [p.parent if p.is_absolute() else Path.cwd(), *folders]
-        raise DataFileError(str(path), None, "no such file; looked in "
-                            + ", ".join(str(f) for f in searched))
-    return found
 
 
 class GestureNode(Node):

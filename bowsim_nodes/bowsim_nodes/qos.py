@@ -1,6 +1,7 @@
-"""Topic names, message types and QoS profiles of the bowsim graph (docs/architecture.md).
+"""QoS profiles of the bowsim graph's topics (docs/architecture.md), over the topic table.
 
-One table for every node, the recorder and the tests, so the contract lives in one place.
+Names and types come from `bowsim_core.io.topics`; ``TOPICS`` adds each topic's QoS, for
+every node, the recorder and the tests.
 QoS choices follow shared/design/ros-integration.md section 2.4: reliable, keep-last with a
 sized depth (no KEEP_ALL), continuity checked with ``first_sample``; ``/sim/config`` is latched
 (TRANSIENT_LOCAL), and its subscribers must ask for TRANSIENT_LOCAL too.
@@ -12,7 +13,21 @@ import math
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from bowsim_core.gesture import CONTROL_RATE_DEFAULT
+from bowsim_core.gesture.controls import CONTROL_RATE_DEFAULT
+from bowsim_core.io.topics import (  # noqa: F401 (the contract's names, for the nodes)
+    BRIDGE_TOPIC,
+    CLOCK_TOPIC,
+    CONFIG_TOPIC,
+    CONTACT_TOPIC,
+    CONTROLS_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    REGIME_CHANGE_TOPIC,
+    REGIME_TOPIC,
+    RESET_SERVICE,
+    SIGNAL_TOPICS,
+    STRING_TOPIC,
+    TYPES,
+)
 
 
 def _reliable(depth: int, durability: DurabilityPolicy = DurabilityPolicy.VOLATILE) -> QoSProfile:
@@ -51,32 +66,13 @@ REGIME_CHANGE_QOS = _reliable(10)
 CLOCK_QOS = _reliable(10)
 DIAGNOSTICS_QOS = _reliable(10)
 
-CONTROLS_TOPIC = "/gesture/controls"
-STRING_TOPIC = "/sim/string"
-BRIDGE_TOPIC = "/sim/bridge"
-CONTACT_TOPIC = "/sim/contact"
-CONFIG_TOPIC = "/sim/config"
-REGIME_TOPIC = "/classifier/regime"
-REGIME_CHANGE_TOPIC = "/classifier/regime_change"
-CLOCK_TOPIC = "/clock"
-DIAGNOSTICS_TOPIC = "/diagnostics"
-RESET_SERVICE = "/simulator/reset"
-
 # topic -> (type string "pkg/msg/Type", QoS profile)
 TOPICS: dict[str, tuple[str, QoSProfile]] = {
-    CONTROLS_TOPIC: ("bowsim_msgs/msg/BowControl", CONTROLS_QOS),
-    STRING_TOPIC: ("bowsim_msgs/msg/StringBlock", SIGNAL_QOS),
-    BRIDGE_TOPIC: ("bowsim_msgs/msg/BridgeBlock", SIGNAL_QOS),
-    CONTACT_TOPIC: ("bowsim_msgs/msg/ContactBlock", SIGNAL_QOS),
-    CONFIG_TOPIC: ("bowsim_msgs/msg/RunConfig", CONFIG_QOS),
-    REGIME_TOPIC: ("bowsim_msgs/msg/RegimeLabel", REGIME_QOS),
-    REGIME_CHANGE_TOPIC: ("bowsim_msgs/msg/RegimeLabel", REGIME_CHANGE_QOS),
-    CLOCK_TOPIC: ("rosgraph_msgs/msg/Clock", CLOCK_QOS),
-    DIAGNOSTICS_TOPIC: ("diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS),
-}
-
-SIGNAL_TOPICS = (STRING_TOPIC, BRIDGE_TOPIC, CONTACT_TOPIC)
-"""The simulator's block topics (``first_sample`` streams)."""
+    topic: (TYPES[topic], qos) for topic, qos in (
+        (CONTROLS_TOPIC, CONTROLS_QOS), (STRING_TOPIC, SIGNAL_QOS), (BRIDGE_TOPIC, SIGNAL_QOS),
+        (CONTACT_TOPIC, SIGNAL_QOS), (CONFIG_TOPIC, CONFIG_QOS), (REGIME_TOPIC, REGIME_QOS),
+        (REGIME_CHANGE_TOPIC, REGIME_CHANGE_QOS), (CLOCK_TOPIC, CLOCK_QOS),
+        (DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS))}
 SUBSCRIBES: dict[str, tuple[str, ...]] = {
     "simulator": (CONTROLS_TOPIC,),
     "gesture": (CLOCK_TOPIC,),

@@ -40,7 +40,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from bowsim_core.errors import DataFileError
-from bowsim_core.gesture import gesture_files
+from bowsim_core.gesture.script import gesture_files
 from bowsim_core.io.mcap_io import (
     CdrDecoder,
     McapRunWriter,
@@ -49,7 +49,7 @@ from bowsim_core.io.mcap_io import (
     provenance_from_run_config,
 )
 from bowsim_nodes import spin, summary
-from bowsim_nodes.gesture_node import find_config
+from bowsim_nodes.common import find_config
 from bowsim_nodes.messages import diagnostic_status, message_class, time_msg
 from bowsim_nodes.qos import (
     CONFIG_TOPIC,

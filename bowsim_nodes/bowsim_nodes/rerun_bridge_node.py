@@ -22,7 +22,7 @@ import sys
 import rerun as rr
 from rclpy.node import Node
 
-from bowsim_core.cli import ArgumentParser, one_line
+from bowsim_core.cli import ArgumentParser, one_line, rrd
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.io import viz
 from bowsim_core.io.mcap_io import CdrDecoder
@@ -93,8 +93,8 @@ def main(args=None) -> int:
     parser.add_argument("--full-rate", action="store_true",
                         help="log every sample of the audio-rate series (default: min/max "
                              f"envelopes per {viz.ENVELOPE_S * 1e3:g} ms)")
-    viz.add_plane_arguments(parser)
-    viz.add_video_arguments(parser, "beside the run once it has a Helmholtz span for it")
+    rrd.add_plane_arguments(parser)
+    rrd.add_video_arguments(parser, "beside the run once it has a Helmholtz span for it")
     rr.script_add_args(parser)
     opts = parser.parse_args(argv)
     if opts.track is not None and opts.video is None:

@@ -23,9 +23,9 @@ Modes (``mode``, read-only):
   thread publishes block k and serves the other callbacks (in the bringup, the classifier's);
   the step timer sleeps meanwhile, a finished block wakes it, and blocks are published in
   order. A block is queued only once the controls cover it, so the output is the same as
-  unpipelined. The node sets the process's Python thread switch interval to
-  ``gil_switch_interval_s`` (0.1 ms), so that the worker gets the GIL back promptly after
-  each GIL-free kernel call.
+  unpipelined. ``main()`` (and the bringup's) sets the process's Python thread switch
+  interval to ``gil_switch_interval_s`` (0.1 ms, :meth:`SimulatorNode.apply_process_settings`),
+  so that the worker gets the GIL back promptly after each GIL-free kernel call.
 
 The model parameters are ROS parameters named as in the ModelParams YAML (``string.T``,
 ``friction.mu_s``, ``features.body``, ``numerics.probe_position``, ...). A change is validated
@@ -81,22 +81,17 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import Trigger
 
 from bowsim_core.errors import DataFileError, ParameterError, plural
-from bowsim_core.gesture import ControlBuffer, ControlSanitizer
+from bowsim_core.gesture.controls import ControlBuffer, ControlSanitizer
 from bowsim_core.io.data import load_body_table, load_stick_table
+from bowsim_core.model.base import non_finite_fields
+from bowsim_core.model.decimate import Decimator
 from bowsim_core.model.initial import INITIAL_CONDITIONS, SAWTOOTH, check_initial
 from bowsim_core.model.moving import tables as moving_tables
 from bowsim_core.model.params import ModelParams
-from bowsim_core.model.simulator import (
-    KEEP,
-    REPLACE,
-    SLIDE,
-    Decimator,
-    Simulator,
-    non_finite_fields,
-)
+from bowsim_core.model.simulator import KEEP, REPLACE, SLIDE, Simulator
 from bowsim_core.model.warmup import ensure_compiled
 from bowsim_nodes import descriptors, handshake, messages, qos, spin, summary
-from bowsim_nodes.gesture_node import POLICY_PARAMS, declare_policy, policy_from
+from bowsim_nodes.common import POLICY_PARAMS, declare_policy, policy_from
 
 # ModelParams field -> (unit, description, low, high). Ranges are the node's accepted ranges
 # (closed); ModelParams validation (open ends, cross-field rules) runs on top in on-set.
@@ -252,8 +247,7 @@ class SimulatorNode(Node):
         self.n_step = self.block_size * self.decimation  # internal samples per block
         self._sims: collections.OrderedDict[float, Simulator] = collections.OrderedDict()
         self._pending: tuple[ModelParams, Simulator] | None = None
-        if self.mode == "fast" and switch_s > 0:  # process-wide, see FAST_SWITCH_INTERVAL_S
-            sys.setswitchinterval(switch_s)
+        self.switch_interval_s = switch_s if self.mode == "fast" else 0.0
         # fast mode: the blocks queued or being computed on the worker thread, oldest first
         # (module docstring)
         self._worker = (concurrent.futures.ThreadPoolExecutor(1, "bowsim-model")
@@ -300,9 +294,14 @@ class SimulatorNode(Node):
         self._ready_at: float | None = None  # when the handshake was done
         self.get_logger().info(
             f"{self.mode} mode, {self.block_size} samples per block at "
-            f"{self.params.numerics.output_rate:g} Hz (f_s = {self.fs:g} Hz), run {self.run_id}"
-            + (f", thread switch interval {sys.getswitchinterval() * 1e3:g} ms"
-               if self.mode == "fast" else ""))
+            f"{self.params.numerics.output_rate:g} Hz (f_s = {self.fs:g} Hz), run {self.run_id}")
+
+    def apply_process_settings(self) -> None:
+        """Set what the node needs of its process, from ``main()``: in fast mode Python's
+        thread switch interval (``gil_switch_interval_s``, see FAST_SWITCH_INTERVAL_S)."""
+        if self.switch_interval_s > 0:
+            sys.setswitchinterval(self.switch_interval_s)
+            self.get_logger().info(f"thread switch interval {self.switch_interval_s * 1e3:g} ms")
 
     # -- models ------------------------------------------------------------------------------
 
@@ -806,17 +805,16 @@ class SimulatorNode(Node):
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run bowsim_nodes simulator``."""
-    from bowsim_nodes import bringup
-
     made: list[SimulatorNode] = []
 
     def make() -> SimulatorNode:
         made.append(SimulatorNode())
+        made[0].apply_process_settings()
         return made[0]
 
     # with duration_s > 0 the process exits once the run is over (the launch file's lifecycle)
     return spin.run([make], args, until=lambda: bool(made) and made[0].run_finished,
-                    executor_for=lambda nodes: bringup.make_executor(nodes[0].mode))
+                    executor_for=lambda nodes: spin.make_executor(nodes[0].mode))
 
 
 if __name__ == "__main__":

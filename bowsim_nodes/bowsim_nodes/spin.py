@@ -126,3 +126,19 @@ def unknown_parameter(args: Sequence[str], nodes: Sequence[Node]) -> str:
             return (f"-p {rule}: no node has a parameter {name!r}; parameters: "
                     + ", ".join(sorted(set().union(*known.values()))))
     return ""
+
+
+def events_executor():
+    """rclpy's ``EventsExecutor`` class (Jazzy rclpy >= 7.1.4), or None."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return None
+    return EventsExecutor
+
+
+def make_executor(mode: str, context=None) -> Executor:
+    """The bringup's executor for ``mode``: in fast mode an ``EventsExecutor`` where rclpy has
+    one, else (and in realtime mode) a ``SingleThreadedExecutor``."""
+    events = events_executor() if mode == "fast" else None
+    return events(context=context) if events else SingleThreadedExecutor(context=context)

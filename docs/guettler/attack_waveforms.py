@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 
 from bowsim_core.analysis.guettler import classify_transient, slip_episodes  # noqa: E402
 from bowsim_core.analysis.schelleng import preset_params  # noqa: E402
-from bowsim_core.gesture import attack_speed  # noqa: E402
+from bowsim_core.gesture.script import attack_speed  # noqa: E402
 from bowsim_core.model.simulator import simulate  # noqa: E402
 
 CASES = ((2.0, 0.1), (2.0, 0.5), (0.5, 1.5))

@@ -1,0 +1,1 @@
+"""Bow gestures: gesture files (`script`) and run-time control handling (`controls`)."""
