@@ -7,7 +7,7 @@
    publishers (cross-process discovery at start-up) are counted separately.
 2. The raw messages of that recording are written again with ``McapRunWriter`` (zstd) into
    memory: messages and CDR megabytes per second of the writer.
-3. The recording is converted to ``.rrd`` (``bowsim_core.io.viz.mcap_to_rrd``): scalar samples
+3. The recording is converted to ``.rrd`` (``bowsim_core.views.viz.mcap_to_rrd``): scalar samples
    per second.
 
 Prints one JSON object as its last line (keys in benchmarks/README.md).
@@ -29,7 +29,7 @@ import numpy as np
 from domain_coordinator import domain_id
 
 from bowsim_core.io.mcap_io import McapRunWriter, OfferedQos, RunReader
-from bowsim_core.io.viz import mcap_to_rrd
+from bowsim_core.views.viz import mcap_to_rrd
 
 SIM_SECONDS = 5.0
 BLOCK_TOPICS = ("/sim/string", "/sim/bridge", "/sim/contact", "/gesture/controls")

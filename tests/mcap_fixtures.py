@@ -212,7 +212,7 @@ def bridge_rrd(path, sent, video=None):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
-    from bowsim_core.io import viz
+    from bowsim_core.views import viz
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)

@@ -102,6 +102,25 @@ def test_no_import_cycle(package):
     assert found == [], "import cycles: " + "; ".join(" <-> ".join(c) for c in found)
 
 
+WINGS = ("top", "io", "model", "gesture", "analysis", "views", "cli")
+"""bowsim_core's wings, lowest first (docs/architecture.md): each imports only from below.
+"top" is ``errors`` and ``jit_cache`` (the package ``__init__`` loads its public names
+lazily, by name, and is left out)."""
+
+
+def wing(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[1] in WINGS else "top"
+
+
+def test_each_wing_imports_only_from_the_wings_below():
+    found = sorted(f"{a} -> {b}" for a, deps in GRAPH.items() for b in deps
+                   if a.startswith("bowsim_core.") and b.startswith("bowsim_core.")
+                   and WINGS.index(wing(b)) > WINGS.index(wing(a)))
+    assert {wing(m) for m in ALL if m.startswith("bowsim_core.")} == set(WINGS)
+    assert found == [], "imports from a higher wing: " + "; ".join(found)
+
+
 def test_no_node_module_imports_another():
     nodes = {m for m in ALL if m.startswith("bowsim_nodes.") and m.endswith("_node")}
     assert len(nodes) == 6

@@ -200,7 +200,7 @@ def test_ctrl_c_while_the_kernels_compile_is_an_interruption(tmp_path):
     def child_runs():  # exec'd: a SIGINT between fork and exec would be lost with the fork
         for pid in children.read_text().split():
             try:
-                if b"bowsim_core.model.warmup" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                if b"bowsim_core.cli.warmup_child" in Path(f"/proc/{pid}/cmdline").read_bytes():
                     return True
             except OSError:  # gone meanwhile
                 pass

@@ -154,7 +154,7 @@ def test_compare_cli_with_run_and_two_runs(tmp_path, capsys):
     from mcap_fixtures import write_run
 
     from bowsim_core.cli import main
-    from bowsim_core.io.viz import read_rrd
+    from bowsim_core.views.viz import read_rrd
 
     run = tmp_path / "run.mcap"
     write_run(run, n_blocks=40)

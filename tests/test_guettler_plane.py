@@ -1,4 +1,4 @@
-"""An attack on the Guettler plane (bowsim_core.io.plane.GuettlerPlaneLogger, issue 18 item 4):
+"""An attack on the Guettler plane (bowsim_core.views.plane.GuettlerPlaneLogger, issue 18 item 4):
 a run from rest whose gesture plays an attack gets a point per classifier label at its
 measured (a, F), in the label's colour, over the closest shipped (or a given) Guettler
 diagram, the same in ``bowsim rrd`` and in the bridge path whatever order the configuration
@@ -18,8 +18,8 @@ from mcap_fixtures import graph_messages, write_run  # noqa: E402
 from bowsim_core.analysis import guettler_map  # noqa: E402
 from bowsim_core.analysis.schelleng import preset_params  # noqa: E402
 from bowsim_core.gesture.script import attack_speed  # noqa: E402
-from bowsim_core.io import plane, viz  # noqa: E402
 from bowsim_core.io.mcap_io import RunReader  # noqa: E402
+from bowsim_core.views import plane, viz  # noqa: E402
 
 N_BLOCKS, A, V_FINAL, FORCE, BETA = 30, 2.0, 0.05, 0.5, 0.1  # the fixture's F and β
 VELOCITY = attack_speed(np.arange(10 * N_BLOCKS) / 1000.0, A, V_FINAL)  # 1 kHz controls

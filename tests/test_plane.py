@@ -1,4 +1,4 @@
-"""The gesture on the Schelleng plane (bowsim_core.io.plane): read back from the .rrd, each label
+"""The gesture on the Schelleng plane (bowsim_core.views.plane): read back from the .rrd, each label
 is a point at the (β, F_nom) of the window it classifies, in the label's colour, the same in
 the conversion and in the bridge path; the background cells sit on the map's grid in their
 labels' colours (discs), from a given ``bowsim schelleng`` directory or the closest shipped map."""
@@ -16,10 +16,10 @@ import rerun as rr  # noqa: E402
 from mcap_fixtures import BLOCK, write_run  # noqa: E402
 
 from bowsim_core.analysis.schelleng import SchellengMap, load_map, preset_params  # noqa: E402
-from bowsim_core.io import plane, viz  # noqa: E402
 from bowsim_core.io.mcap_io import RunReader  # noqa: E402
 from bowsim_core.model.params import ModelParams  # noqa: E402
 from bowsim_core.model.states import REGIMES  # noqa: E402
+from bowsim_core.views import plane, viz  # noqa: E402
 
 N_BLOCKS = 30
 BETAS = np.where(np.arange(N_BLOCKS) < 18, 0.1, 0.05)  # the bow moves at block 18

@@ -13,7 +13,7 @@ import pytest
 from bowsim_core.analysis import compare, trace, video
 from bowsim_core.analysis.video_render import EXAMPLE_VIDEO, Scene, render, write_container
 from bowsim_core.cli import main
-from bowsim_core.io.viz import read_rrd, read_rrd_static
+from bowsim_core.views.viz import read_rrd, read_rrd_static
 
 FR = 20_000.0
 T_VIDEO = 0.1237  # s: sim time of the rendered first frame (inside the Helmholtz labels)
@@ -94,8 +94,8 @@ def _live(run, clip, gpath, rrd, *, drop=()):
     import rerun as rr
 
     from bowsim_core.io.mcap_io import CdrDecoder, RunReader
-    from bowsim_core.io.video_viz import LiveVideo
-    from bowsim_core.io.viz import APPLICATION_ID
+    from bowsim_core.views.video_viz import LiveVideo
+    from bowsim_core.views.viz import APPLICATION_ID
 
     rec = rr.RecordingStream(APPLICATION_ID, recording_id="live")
     rec.save(rrd)
@@ -166,7 +166,7 @@ def test_bridge_node_shows_the_video_once_the_run_has_a_span_for_it(chain, tmp_p
     from bowsim_nodes.qos import TOPICS
     from mcap_fixtures import bridge_rrd, graph_messages
 
-    from bowsim_core.io.video_viz import LiveVideo
+    from bowsim_core.views.video_viz import LiveVideo
 
     run, clip, gpath, f0 = chain
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")

@@ -14,8 +14,8 @@ from mcap_fixtures import BLOCK, FS, helmholtz_block, write_run  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
 from bowsim_core.errors import DataFileError  # noqa: E402
-from bowsim_core.io import plane, viz  # noqa: E402
 from bowsim_core.io.mcap_io import RunReader  # noqa: E402
+from bowsim_core.views import plane, viz  # noqa: E402
 
 N_BLOCKS, SKIP = 40, (25,)
 SIGNAL_ENTITIES = {s.entity for s in viz.SERIES if not s.entity.startswith("/gesture")}

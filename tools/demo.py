@@ -59,7 +59,7 @@ def run_graph(gesture: str, duration_s: float, mcap: Path) -> bool:
 def main() -> int:
     from bowsim_core.cli import main as bowsim
     from bowsim_core.cli.rrd import report_run
-    from bowsim_core.io.viz import ensure_analytics_disabled
+    from bowsim_core.views.viz import ensure_analytics_disabled
 
     RUNS.mkdir(exist_ok=True)
     mcap, rrd, full = RUNS / "demo.mcap", RUNS / "demo.rrd", RUNS / "demo_full.rrd"

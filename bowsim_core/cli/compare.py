@@ -1,7 +1,7 @@
 """``bowsim compare``: a run against a high-speed-video trace, a second run, or a video.
 
 The comparison itself is `bowsim_core.analysis.compare`; its Rerun views are written by
-`bowsim_core.io.video_viz.log_comparison` (docs/video.md).
+`bowsim_core.views.video_viz.log_comparison` (docs/video.md).
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from bowsim_core.analysis.compare import (
 )
 from bowsim_core.analysis.trace import load_trace
 from bowsim_core.errors import ParameterError
-from bowsim_core.io import viz
 from bowsim_core.io.mcap_io import RunReader
 from bowsim_core.io.outputs import InputPath, OutputPath
-from bowsim_core.io.video_viz import log_comparison
+from bowsim_core.views import viz
+from bowsim_core.views.video_viz import log_comparison
 
 
 def build_parser(parser: argparse.ArgumentParser) -> None:

@@ -1,8 +1,8 @@
 """``bowsim rrd``: a recorded run to Rerun, with the regime timeline and the open command.
 
-The conversion is `bowsim_core.io.viz.mcap_to_rrd`; with ``--video`` the video is tracked
+The conversion is `bowsim_core.views.viz.mcap_to_rrd`; with ``--video`` the video is tracked
 and aligned (`bowsim_core.analysis.compare`) and shown beside the run
-(`bowsim_core.io.video_viz`). The bridge node shares the plane and video options.
+(`bowsim_core.views.video_viz`). The bridge node shares the plane and video options.
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import os
 from pathlib import Path
 
 from bowsim_core.errors import ParameterError, plural
-from bowsim_core.io import plane
 from bowsim_core.io.mcap_io import RunReader
 from bowsim_core.io.outputs import InputPath, OutputError, OutputPath, same_file
-from bowsim_core.io.viz import (
+from bowsim_core.views import plane
+from bowsim_core.views.viz import (
     ENVELOPE_S,
     FULL_RATE_SUFFIX,
     ConversionReport,
@@ -75,7 +75,7 @@ def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
     if video is not None:
         from bowsim_core.analysis import compare
         from bowsim_core.analysis.video import track_video
-        from bowsim_core.io import video_viz
+        from bowsim_core.views import video_viz
 
         gpath, tr, tracks = track_video(video, geometry)
         res = compare.compare_trace(mcap_path, tr)

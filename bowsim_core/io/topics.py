@@ -1,7 +1,7 @@
 """The bowsim graph's topics: names and message types, ROS-free (msgs_docs/topics/).
 
 One table for the nodes (`bowsim_nodes.qos` adds the QoS profiles), the Rerun views
-(`bowsim_core.io.viz`) and the comparison (`bowsim_core.analysis.compare`).
+(`bowsim_core.views.viz`) and the comparison (`bowsim_core.analysis.compare`).
 """
 
 from __future__ import annotations

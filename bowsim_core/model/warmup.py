@@ -8,7 +8,7 @@ with both flags off the two agree, but the kernels are 1.5-2x slower). A process
 the kernels itself would then not reproduce, bit for bit, a run of a process that loaded them.
 So the first use of a group of kernels (`GROUPS`: the base model at a fixed bow position, its
 moving bow, or the core II model) in a cache (``NUMBA_CACHE_DIR``, keyed by
-`bowsim_core.jit_cache`) runs ``python -m bowsim_core.model.warmup_child GROUP``, which
+`bowsim_core.jit_cache`) runs ``python -m bowsim_core.cli.warmup_child GROUP``, which
 compiles and caches them with progress on stderr, and then loads them from the cache like
 every later process: a run compiles only what it uses. A marker per group records a finished
 warm-up; a lock file
@@ -62,7 +62,7 @@ def _run_child(group: str) -> None:
           f"checkout and Python, about {ESTIMATE_S[group]} s on 2 cores; later runs load them)",
           file=sys.stderr, flush=True)
     t0 = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "bowsim_core.model.warmup_child", group],
+    proc = subprocess.Popen([sys.executable, "-m", "bowsim_core.cli.warmup_child", group],
                             env=dict(os.environ, **{_CHILD: "1"}), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     for k, line in enumerate(proc.stdout, 1):  # one line per finished stage

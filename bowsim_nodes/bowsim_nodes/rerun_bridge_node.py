@@ -12,7 +12,7 @@ by default, ``--serve``, ``--connect [--url]``, ``--save FILE.rrd``, ``--headles
 The audio-rate series are min/max envelopes per ``viz.ENVELOPE_S`` (the last bin is sent in
 ``destroy_node``) unless ``--full-rate``; the X-Y orbit panel comes with the first Y signal;
 a ``--video`` goes beside the run once it has a Helmholtz span for it
-(:class:`bowsim_core.io.video_viz.LiveVideo`). Rerun analytics are off before a viewer starts.
+(:class:`bowsim_core.views.video_viz.LiveVideo`). Rerun analytics are off before a viewer starts.
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ from rclpy.node import Node
 
 from bowsim_core.cli import ArgumentParser, one_line, rrd
 from bowsim_core.errors import DataFileError, ParameterError
-from bowsim_core.io import viz
 from bowsim_core.io.mcap_io import CdrDecoder
-from bowsim_core.io.video_viz import LiveVideo
+from bowsim_core.views import viz
+from bowsim_core.views.video_viz import LiveVideo
 from bowsim_nodes import spin
 from bowsim_nodes.messages import message_class
 from bowsim_nodes.qos import TOPICS

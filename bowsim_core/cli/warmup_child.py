@@ -1,6 +1,6 @@
 """The warm-up child (`bowsim_core.model.warmup`): compile and cache one group's kernels.
 
-``python -m bowsim_core.model.warmup_child GROUP`` runs short simulations that compile every
+``python -m bowsim_core.cli.warmup_child GROUP`` runs short simulations that compile every
 kernel of ``GROUP`` (`bowsim_core.model.warmup.GROUPS`) into numba's cache, prints one line
 per finished stage, and writes the group's marker.
 """

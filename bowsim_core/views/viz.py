@@ -30,7 +30,6 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from bowsim_core.errors import DataFileError, plural
-from bowsim_core.io import plane
 from bowsim_core.io.mcap_io import BlockSeries, RunReader
 from bowsim_core.io.outputs import atomic_output
 from bowsim_core.io.topics import BRIDGE_TOPIC as BRIDGE
@@ -41,6 +40,7 @@ from bowsim_core.io.topics import REGIME_CHANGE_TOPIC as REGIME_CHANGE
 from bowsim_core.io.topics import REGIME_TOPIC as REGIME
 from bowsim_core.io.topics import STRING_TOPIC as STRING
 from bowsim_core.model.params import ModelParams
+from bowsim_core.views import plane
 
 APPLICATION_ID = "bowsim"
 SAMPLE, SIM_TIME = "sample", "sim_time"
@@ -143,7 +143,7 @@ def blueprint(orbit: bool = False, video: tuple[str, ...] = ()) -> rrb.Blueprint
 
 def video_views(components: list[str]) -> list:
     """The high-speed video with its tracking lines and points, and per component the
-    tracked and simulated displacement (:mod:`bowsim_core.io.video_viz`)."""
+    tracked and simulated displacement (:mod:`bowsim_core.views.video_viz`)."""
     return [rrb.Spatial2DView(name="High-speed video: tracked (red), simulated (blue)",
                               origin=VIDEO),
             *(rrb.TimeSeriesView(name=f"{c} at the tracked point [mm]", origin=f"{VIDEO}/{c}",
@@ -214,9 +214,9 @@ class RunLogger:
     :param announce_orbit: send the blueprint with the orbit panel when the first block with
         a Y signal arrives (live: the layout is sent before any data).
     :param schelleng: background of the Schelleng plane
-        (:class:`~bowsim_core.io.plane.PlaneLogger`).
+        (:class:`~bowsim_core.views.plane.PlaneLogger`).
     :param guettler: background of the Guettler plane
-        (:class:`~bowsim_core.io.plane.GuettlerPlaneLogger`).
+        (:class:`~bowsim_core.views.plane.GuettlerPlaneLogger`).
     :param video: the tracked components of a video in the layout (:func:`blueprint`).
     """
 

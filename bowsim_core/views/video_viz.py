@@ -1,7 +1,7 @@
 """The high-speed video beside the simulation in Rerun, and the comparison views.
 
 The video: ``bowsim rrd --video``, ``bowsim compare VIDEO --track``, the live bridge's
-``--video`` (:class:`LiveVideo`); layout in :mod:`bowsim_core.io.viz`. The comparison of a
+``--video`` (:class:`LiveVideo`); layout in :mod:`bowsim_core.views.viz`. The comparison of a
 run with a trace or a second run: :func:`log_comparison` (``bowsim compare --rrd``).
 
 Frame i goes on the run's ``sim_time`` at start - lag + i / frame rate, the alignment that
@@ -27,7 +27,7 @@ from bowsim_core.analysis.video import LineTrack, load_geometry, open_video, tra
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.io.mcap_io import MessageLog
 from bowsim_core.io.outputs import atomic_output
-from bowsim_core.io.viz import (
+from bowsim_core.views.viz import (
     APPLICATION_ID,
     CONTACT,
     REGIME,

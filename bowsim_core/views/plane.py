@@ -9,7 +9,7 @@ label is a point in its colour on the ``sample``/``sim_time`` timelines: on the 
 plane at the gesture's (β, F_nom) at the end of its window (every point up to the cursor);
 on the Guettler plane at the attack's measured (a, F)
 (`bowsim_core.analysis.guettler.measure_attack`) for a run from rest. Used by
-:class:`bowsim_core.io.viz.RunLogger` (the bridge node and ``bowsim rrd`` alike);
+:class:`bowsim_core.views.viz.RunLogger` (the bridge node and ``bowsim rrd`` alike);
 docs/schelleng.md and docs/guettler.md describe the views.
 """
 
