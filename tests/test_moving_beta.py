@@ -428,7 +428,7 @@ def test_simulator_node_slides_the_bow(executor, ros_context, spin, tmp_path):
     spin(executor, lambda: len(n["probe"].labels) >= 50, 5.0)
     beta = np.concatenate([messages.view(m.beta) for m in n["probe"].contact])
     assert beta[0] == 0.1 and abs(beta[-1] - 0.12) < 1e-4 and np.all(np.diff(beta) >= 0)
-    assert sim.sim.moving and sim.counters["beta_changes"] > 0
+    assert sim.live.sim.moving and sim.counters["beta_changes"] > 0
     assert sim.counters["beta_replaced"] == sim.counters["beta_refused"] == 0
     assert sim.counters["non_finite_resets"] == 0
     assert [k for k in sim.counters if k.startswith("restarts.")] == ["restarts.start"]
@@ -458,7 +458,7 @@ def test_simulator_node_re_places_the_bow_where_it_cannot_slide(executor, ros_co
     beta = np.concatenate([messages.view(m.beta) for m in n["probe"].contact])
     assert beta[0] == 0.015 and beta[int(0.15 * FS_OUT)] == 0.017 and abs(beta[-1] - 0.04) < 1e-9
     assert sim.counters["beta_replaced"] >= 2 and sim.counters["beta_refused"] == 0
-    assert sim.sim.moving and sim.counters["non_finite_resets"] == 0
+    assert sim.live.sim.moving and sim.counters["non_finite_resets"] == 0
 
 
 @pytest.mark.ros
@@ -484,7 +484,7 @@ def test_beta_sweep_with_every_feature_slides_the_bow(executor, ros_context, spi
     last = int(4.5 * FS_OUT)  # the start of the run's last 0.1 s window
     assert spin(executor, lambda: labels and labels[-1].window_start_sample >= last, 20.0)
     assert len(labels) == int((4.6 - 0.1) * 100) + 1  # every window at the 10 ms hop
-    assert sim.sim.moving and sim.counters["beta_changes"] > 40
+    assert sim.live.sim.moving and sim.counters["beta_changes"] > 40
     assert sim.counters["beta_replaced"] == 1 and sim.counters["beta_refused"] == 0
     assert [k for k in sim.counters if k.startswith("restarts.")] == ["restarts.start"]
     assert sim.counters["non_finite_resets"] == 0

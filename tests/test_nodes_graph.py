@@ -279,10 +279,10 @@ def test_initial_rest_from_the_parameter_and_a_gesture_script(ros_context, tmp_p
     script's ``initial:`` reaches the simulator through the bringup; a bad value is refused."""
     sim = SimulatorNode(context=ros_context, parameter_overrides=p(initial="rest"))
     try:
-        assert sim.sim.initial == "rest"
+        assert sim.live.sim.initial == "rest"
         assert sim._run_config().initial_condition == "rest"  # in /sim/config and recordings
-        sim.sim.reset()
-        assert not np.any(sim.sim.step(200, v_b=0.0, F=0.5).bridge_force_x)
+        sim.live.sim.reset()
+        assert not np.any(sim.live.sim.step(200, v_b=0.0, F=0.5).bridge_force_x)
     finally:
         sim.destroy_node()
     with pytest.raises(ValueError, match="^initial = 'still' is not one of sawtooth, rest$"):
@@ -344,15 +344,15 @@ def test_non_finite_state_is_reported_and_reset(executor, ros_context, spin, mon
     n = graph(executor, ros_context, classifier=False, sim={"gesture_timeout_s": 0.1})
     sim, probe = n["simulator"], n["probe"]
     assert spin(executor, lambda: len(probe.contact) >= 3, 10.0)
-    real_step = sim.sim.step
+    real_step = sim.live.sim.step
 
     def poisoned(*args, **kwargs):
         blk = real_step(*args, **kwargs)
         blk.bridge_force_x[100] = math.nan
-        monkeypatch.setattr(sim.sim, "step", real_step)
+        monkeypatch.setattr(sim.live.sim, "step", real_step)
         return blk
 
-    monkeypatch.setattr(sim.sim, "step", poisoned)
+    monkeypatch.setattr(sim.live.sim, "step", poisoned)
     block = sim.block_size
 
     def restarted_twice() -> bool:

@@ -36,7 +36,9 @@ setting the parameter ``reset`` to true) also restarts from the sawtooth at samp
 restart begins a new run: a new ``run_id``, published in ``/sim/config``. With ``initial`` =
 ``rest`` (read-only) every start and restart is from a string at rest instead of the sawtooth.
 
-Bow position: `bowsim_core.model.simulator.Simulator.placement` decides per block. When the
+Bow position: the model is a `bowsim_core.model.live.LiveModel` (the placement rule of
+`bowsim_core.model.simulator.Simulator.placement`, a per-β cache, decimation, the finite
+check); the node keeps only pacing, the worker pipeline and publishing. When the
 gesture's β moves by more than ``beta_tolerance`` (relative) during a run, the β of every
 sample goes to the model, which switches to its moving-bow path (spec §4.5: the bow slides
 along the string, the waves stay put; every feature set) until the next restart; blocks with
@@ -62,7 +64,6 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
-import dataclasses
 import subprocess
 import sys
 import time
@@ -83,13 +84,10 @@ from std_srvs.srv import Trigger
 from bowsim_core.errors import DataFileError, ParameterError, plural
 from bowsim_core.gesture.controls import ControlBuffer, ControlSanitizer
 from bowsim_core.io.data import load_body_table, load_stick_table
-from bowsim_core.model.base import non_finite_fields
-from bowsim_core.model.decimate import Decimator
 from bowsim_core.model.initial import INITIAL_CONDITIONS, SAWTOOTH, check_initial
-from bowsim_core.model.moving import tables as moving_tables
+from bowsim_core.model.live import LiveModel
 from bowsim_core.model.params import ModelParams
-from bowsim_core.model.simulator import KEEP, REPLACE, SLIDE, Simulator
-from bowsim_core.model.warmup import ensure_compiled
+from bowsim_core.model.simulator import KEEP
 from bowsim_nodes import descriptors, handshake, messages, qos, spin, summary
 from bowsim_nodes.common import POLICY_PARAMS, declare_policy, policy_from
 
@@ -155,8 +153,6 @@ worker starts the next block the moment one is done, without waiting for the exe
 (busy with the subscribers' callbacks of the block before)."""
 WATCHDOG_S = 0.02
 """Period of the timer that wakes a sleeping step timer (timeouts, new duration_s) [s]."""
-SIM_CACHE = 8
-"""Models kept per bow position (rebuilding costs the reflection-function design)."""
 ACK_WAIT_S = 1.0
 """At shutdown: longest wait per publisher for its subscribers to acknowledge [s]."""
 
@@ -245,18 +241,14 @@ class SimulatorNode(Node):
         self.fs = self.params.numerics.fs
         self.decimation = self.params.numerics.decimation
         self.n_step = self.block_size * self.decimation  # internal samples per block
-        self._sims: collections.OrderedDict[float, Simulator] = collections.OrderedDict()
-        self._pending: tuple[ModelParams, Simulator] | None = None
+        self._pending: LiveModel | None = None
         self.switch_interval_s = switch_s if self.mode == "fast" else 0.0
         # fast mode: the blocks queued or being computed on the worker thread, oldest first
         # (module docstring)
         self._worker = (concurrent.futures.ThreadPoolExecutor(1, "bowsim-model")
                         if self.mode == "fast" else None)
         self._inflight: collections.deque[concurrent.futures.Future] = collections.deque()
-        ensure_compiled("moving")  # now, not at the gesture's first bow slide (a stall),
-        moving_tables(self.params)  # and its end-filter design tables (about 0.2 s)
-        self.sim = self._simulator(self.defaults[2])
-        self.sim.step(1, v_b=self.defaults[1], F=self.defaults[0])  # compile the kernel now
+        self.live = self._live_model(self.params)  # kernels compiled and tables built now
         self.git = _git_revision()
         try:
             self.version = metadata.version("bowsim")
@@ -305,21 +297,11 @@ class SimulatorNode(Node):
 
     # -- models ------------------------------------------------------------------------------
 
-    def _simulator(self, beta: float, params: ModelParams | None = None) -> Simulator:
-        """A model for bow position ``beta`` (cached per beta for the current parameters)."""
-        if params is not None:
-            return Simulator(params, beta=beta, initial=self.initial)
-        key = round(float(beta), 12)
-        if key in self._sims:
-            self._sims.move_to_end(key)
-            sim = self._sims[key]
-            sim.reset()
-            return sim
-        sim = Simulator(self.params, beta=key, initial=self.initial)
-        self._sims[key] = sim
-        while len(self._sims) > SIM_CACHE:
-            self._sims.popitem(last=False)
-        return sim
+    def _live_model(self, params: ModelParams) -> LiveModel:
+        """The model of a run with ``params``, at the current (or default) bow position."""
+        beta = self.live.beta if hasattr(self, "live") else self.defaults[2]
+        return LiveModel(params, beta, initial=self.initial, beta_tolerance=self.beta_tolerance,
+                         warm=(self.defaults[0], self.defaults[1]))
 
     def _join(self) -> None:
         """Wait for the blocks on the worker thread and drop them (a restart follows)."""
@@ -352,8 +334,7 @@ class SimulatorNode(Node):
         the configuration."""
         self._join()
         self.run_id = uuid.uuid4().hex
-        self.sim.reset()
-        self.decimator = Decimator(self.fs, self.params.numerics.output_rate)
+        self.live.reset()
         self.n = 0  # internal samples since the start
         self.buffer.clear()
         self.sanitizer.reset()
@@ -591,36 +572,21 @@ class SimulatorNode(Node):
 
         Returns (output block or None, the reason it failed, compute time in ms).
         """
-        t0 = time.perf_counter()
-        how = self.sim.placement(*beta_range, self.beta_tolerance)  # the one rule, §4.5
-        if how != KEEP:
+        res = self.live.step(n0, force, velocity, beta, beta_range)
+        if res.placement != KEEP:
             self.counters["beta_changes"] += 1
-        if how == REPLACE:  # a run's start, or outside the moving path's range
-            try:
-                self.sim = self._simulator(float(beta[0]))
-                self.counters["beta_replaced"] += 1
-                if n0 > 0:
-                    self.get_logger().warning(
-                        f"cannot slide the bow to beta = {beta_range[0]:.4g} .. "
-                        f"{beta_range[1]:.4g} (the moving path takes "
-                        f"[{self.sim.moving_range[0]:.4g}, {self.sim.moving_range[1]:.4g})); "
-                        f"re-placing it at {beta[0]:.4g}",
-                        throttle_duration_sec=1.0)
-            except (ValueError, ArithmeticError) as exc:  # the old bow position stays
-                self.counters["beta_refused"] += 1
-                self.get_logger().error(f"cannot re-place the bow at beta = "
-                                        f"{beta[0]:.6g}: {exc}", throttle_duration_sec=1.0)
-        try:  # slide the bow (spec §4.5), or step at the (new) model's beta
-            blk = self.sim.step(self.n_step, v_b=velocity, F=force,
-                                beta=beta if how == SLIDE else None)
-            blk = dataclasses.replace(blk, first_sample=n0)
-            out = self.decimator(blk)  # the controls at their physical times, unfiltered
-        except Exception as exc:  # the node must survive a failing model step
-            return None, f"model step failed ({type(exc).__name__}: {exc})", 0.0
-        bad = non_finite_fields(out)
-        if bad:
-            return None, f"non-finite {', '.join(bad)} at sample {out.first_sample}", 0.0
-        return out, "", (time.perf_counter() - t0) * 1e3
+        if res.replaced:
+            self.counters["beta_replaced"] += 1
+            if n0 > 0:
+                lo, hi = self.live.moving_range
+                self.get_logger().warning(
+                    f"cannot slide the bow to beta = {beta_range[0]:.4g} .. "
+                    f"{beta_range[1]:.4g} (the moving path takes [{lo:.4g}, {hi:.4g})); "
+                    f"re-placing it at {beta[0]:.4g}", throttle_duration_sec=1.0)
+        if res.refused:
+            self.counters["beta_refused"] += 1
+            self.get_logger().error(res.refused, throttle_duration_sec=1.0)
+        return res.out, res.error, res.ms
 
     def _publish_block(self, result) -> None:
         """Publish a computed block and advance, or report its failure and restart."""
@@ -689,9 +655,7 @@ class SimulatorNode(Node):
                                    ("stick.table", load_stick_table)):
                     if model.get(name):  # a data file is checked even while unused
                         load(model[name])
-                self._pending = (new, self._simulator(self.sim.beta, new))
-                self._pending[1].step(1, v_b=self.defaults[1], F=self.defaults[0])
-                moving_tables(new)
+                self._pending = self._live_model(new)
             except (ParameterError, DataFileError, ValueError, OSError) as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -709,7 +673,7 @@ class SimulatorNode(Node):
                 self.duration_s = p.value
                 self._final_sent = self._final_sent and self._finished()
             elif p.name == "beta_tolerance":
-                self.beta_tolerance = p.value
+                self.beta_tolerance = self.live.beta_tolerance = p.value
             elif p.name == "gesture_timeout_s":
                 self.gesture_timeout_s = p.value
             elif p.name.startswith("default_"):
@@ -720,10 +684,8 @@ class SimulatorNode(Node):
             self.sanitizer.policy = policy_from(
                 {n: self.get_parameter(n).value for n in POLICY_PARAMS})
         if self._pending is not None:
-            self.params, self.sim = self._pending
-            self._pending = None
-            self._sims.clear()
-            self._sims[round(self.sim.beta, 12)] = self.sim
+            self.live, self._pending = self._pending, None
+            self.params = self.live.params
             self._restart("parameters")
         elif any(p.name == "reset" and p.value for p in params):
             self._restart("parameter")
@@ -751,7 +713,7 @@ class SimulatorNode(Node):
                   "wait_for_missing": ", ".join(self.handshake.missing_at_start) or "none",
                   "rejected_blocks": self.sanitizer.rejected_blocks,
                   "clamped_blocks": self.sanitizer.clamped_blocks,
-                  "beta": f"{self.sim.beta:.6g}", "beta_changes": c["beta_changes"],
+                  "beta": f"{self.live.beta:.6g}", "beta_changes": c["beta_changes"],
                   "beta_replaced": c["beta_replaced"], "beta_refused": c["beta_refused"],
                   "non_finite_resets": c["non_finite_resets"],
                   "step_ms_mean": f"{steps.mean():.3f}", "step_ms_max": f"{steps.max():.3f}",
