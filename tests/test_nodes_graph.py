@@ -848,9 +848,9 @@ def test_realtime_paces_and_applies_live_controls_in_the_next_block(executor, ro
         received_at.append(sim.n)
         take(msg)
 
-    def on_compute(n0, force, *rest):
-        computed.append((n0, float(force.max())))
-        return compute(n0, force, *rest)
+    def on_compute(n0, controls, *rest):
+        computed.append((n0, float(controls.F.max())))
+        return compute(n0, controls, *rest)
 
     monkeypatch.setattr(sim, "_on_controls", on_controls)
     monkeypatch.setattr(sim, "_compute", on_compute)

@@ -61,6 +61,7 @@ import scipy.fft
 
 from bowsim_core import jit_cache
 from bowsim_core.errors import ParameterError
+from bowsim_core.model.params import BETA_ALLOWED, BETA_RANGE
 from bowsim_core.model.states import FREE, REGIME_CODE, REGIMES, STICK
 
 jit_cache.configure()  # before the first cached kernel
@@ -308,7 +309,7 @@ def _check_signals(bridge_force_x, state) -> tuple[np.ndarray, np.ndarray]:
 def _check_rates(fs, f0, beta, f_c, Z0):
     fs = _check_scalar("fs", fs, 0.0, math.inf, "(0, inf) Hz")
     f0 = _check_scalar("f0", f0, 0.0, fs / 2, f"(0, fs/2 = {fs / 2:g}) Hz")
-    beta = _check_scalar("beta", beta, 0.0, 0.5, "(0, 0.5)")
+    beta = _check_scalar("beta", beta, *BETA_RANGE, BETA_ALLOWED)
     f_c = _check_scalar("f_c", f_c, 0.0, math.inf, "(0, inf) Hz")
     Z0 = _check_scalar("Z0", Z0, 0.0, math.inf, "(0, inf) N s/m")
     return fs, f0, beta, f_c, Z0

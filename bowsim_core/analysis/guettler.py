@@ -16,6 +16,7 @@ import numpy as np
 
 from bowsim_core.analysis import classifier
 from bowsim_core.errors import ParameterError
+from bowsim_core.model.params import BETA_ALLOWED, beta_ok
 from bowsim_core.model.states import STICK
 
 N_HELMHOLTZ = 5
@@ -134,7 +135,7 @@ def classify_transient(state, fs: float, f0: float, beta: float, f_c: float, *,
     """
     for name, value, ok, allowed in (
             ("fs", fs, fs > 0, "(0, inf) Hz"), ("f0", f0, 0 < f0 < fs / 2, "(0, fs/2) Hz"),
-            ("beta", beta, 0 < beta < 0.5, "(0, 0.5)"), ("f_c", f_c, f_c > 0, "(0, inf) Hz"),
+            ("beta", beta, beta_ok(beta), BETA_ALLOWED), ("f_c", f_c, f_c > 0, "(0, inf) Hz"),
             ("bow_start", bow_start, bow_start >= 0, "[0, inf) s")):
         if not (math.isfinite(value) and ok):
             raise ParameterError(name, value, allowed)

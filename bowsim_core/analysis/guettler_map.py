@@ -21,7 +21,7 @@ import numpy as np
 from bowsim_core.analysis import classifier, guettler, sweep
 from bowsim_core.analysis.schelleng import log_grid, preset_params
 from bowsim_core.errors import ParameterError
-from bowsim_core.model.params import ModelParams
+from bowsim_core.model.params import ModelParams, check_beta
 from bowsim_core.model.states import REGIME_CODE
 
 FORMAT = "bowsim-guettler-1"
@@ -80,8 +80,7 @@ class GuettlerConfig:
             if np.any(np.diff(vals) <= 0) or vals[0] <= lo:
                 raise ParameterError(name, tuple(vals), "strictly increasing values > 0")
             object.__setattr__(self, name, tuple(float(v) for v in vals))
-        if not (math.isfinite(self.beta) and 0 < self.beta < 0.5):
-            raise ParameterError("beta", self.beta, "(0, 0.5)")
+        check_beta(self.beta)
         if not (math.isfinite(self.v_final) and self.v_final > 0):
             raise ParameterError("v_final", self.v_final, "(0, inf) m/s")
         if self.duration == 0.0:

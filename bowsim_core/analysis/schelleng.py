@@ -24,7 +24,7 @@ import numpy as np
 from bowsim_core.analysis import classifier, sweep
 from bowsim_core.analysis.schelleng_bounds import GridBounds, extract_bounds
 from bowsim_core.errors import ParameterError
-from bowsim_core.model.params import ModelParams
+from bowsim_core.model.params import BETA_ALLOWED, ModelParams, beta_ok
 from bowsim_core.model.states import REGIME_CODE
 
 __all__ = [
@@ -145,8 +145,8 @@ class MapConfig:
             if np.any(np.diff(vals) <= 0):
                 raise ParameterError(name, tuple(vals), "strictly increasing values")
             object.__setattr__(self, name, tuple(float(v) for v in vals))
-        if not all(0 < b < 0.5 for b in self.betas):
-            raise ParameterError("betas", self.betas, "values in (0, 0.5)")
+        if not all(beta_ok(b) for b in self.betas):
+            raise ParameterError("betas", self.betas, f"values in {BETA_ALLOWED}")
         if not all(f >= 0 for f in self.forces):
             raise ParameterError("forces", self.forces, "values >= 0 N")
         if not (math.isfinite(self.v_b) and self.v_b > 0):

@@ -45,6 +45,7 @@ from scipy import signal as sps
 from bowsim_core.errors import DataFileError, ParameterError, show
 from bowsim_core.io import outputs
 from bowsim_core.io.data import data_file, parse_number
+from bowsim_core.model.params import BETA_RANGE
 
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6}
 VELOCITY_UNITS = {"m/s": 1.0, "mm/s": 1e-3}
@@ -199,7 +200,7 @@ def load_trace(path: str | os.PathLike) -> VideoTrace:
         raise DataFileError(path, line_of.get("position_unit"),
                             f"position_unit = {pos_unit!r} is not one of m, mm")
     position *= LENGTH_UNITS[pos_unit]
-    beta = _number(meta, "beta", path, line_of, hi=0.5) if "beta" in meta else None
+    beta = _number(meta, "beta", path, line_of, hi=BETA_RANGE[1]) if "beta" in meta else None
     unit = str(meta["unit"]).strip()
     if unit in LENGTH_UNITS:
         quantity, scale = "displacement", LENGTH_UNITS[unit]
@@ -326,7 +327,7 @@ def synthetic_trace(*, duration: float = 0.05, frame_rate: float = 20_000.0,
         raise ParameterError("quantity", quantity, "{displacement, velocity}")
     for name, v, lo, hi in (("duration", duration, 0, math.inf),
                             ("frame_rate", frame_rate, 0, math.inf), ("f0", f0, 0, math.inf),
-                            ("position", position, 0, length), ("beta", beta, 0, 0.5),
+                            ("position", position, 0, length), ("beta", beta, *BETA_RANGE),
                             ("rounding", rounding, -1e-300, math.inf)):
         if not (lo < v < hi):
             raise ParameterError(name, v, f"({lo}, {hi})")

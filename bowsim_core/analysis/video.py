@@ -33,6 +33,7 @@ from bowsim_core.analysis.trace import VideoTrace, write_trace
 from bowsim_core.errors import DataFileError, ParameterError, show
 from bowsim_core.io import outputs
 from bowsim_core.io.outputs import InputPath, OutputPath
+from bowsim_core.model.params import BETA_RANGE
 
 IMAGE_SUFFIXES = (".tif", ".tiff", ".png")
 CONTAINER_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv")
@@ -305,7 +306,7 @@ def geometry_from_dict(d: dict, where: str = "<geometry>") -> Geometry:
         band_px=_positive(where, "band_px", d.get("band_px", BAND_PX)),
         frame_rate=(None if d.get("frame_rate") is None
                     else _positive(where, "frame_rate", d["frame_rate"])),
-        beta=None if d.get("beta") is None else _positive(where, "beta", d["beta"], 0.5),
+        beta=None if d.get("beta") is None else _positive(where, "beta", d["beta"], BETA_RANGE[1]),
         synthetic=syn, description=str(d.get("description", "")))
 
 

@@ -17,13 +17,12 @@ from collections.abc import Callable
 import numpy as np
 
 from bowsim_core.errors import DataFileError, ParameterError, interval, plural, show
+from bowsim_core.model.params import BETA_ALLOWED, BETA_RANGE, Controls, beta_ok, force_ok
 
 CONTROL_RATE_DEFAULT = 1000.0
 """Default control rate r [Hz] (ros-integration.md §2.3: 10 control samples per 10 ms)."""
-BETA_OPEN_RANGE = (0.0, 0.5)
-"""β must lie strictly inside this interval [1] (architecture.md, ParameterError example)."""
 BETA_CLAMP = (0.005, 0.495)
-"""Clamp targets for a β outside BETA_OPEN_RANGE (clamp policy) [1]."""
+"""Clamp targets for a β outside `bowsim_core.model.params.BETA_RANGE` (clamp policy) [1]."""
 FALLBACK_CONTROLS = (0.0, 0.0, 0.1)
 """(F [N], v_b [m/s], β) used by the clamp policy for a non-finite sample with no good sample
 before it: the bow at rest on the string."""
@@ -157,16 +156,16 @@ def constant_track(force: float, velocity: float, beta: float,
 
 def allowed(quantity: str) -> str:
     return {"force": "[0, inf) N", "velocity": "finite m/s",
-            "beta": f"({BETA_OPEN_RANGE[0]:g}, {BETA_OPEN_RANGE[1]:g})"}[quantity]
+            "beta": BETA_ALLOWED}[quantity]
 
 
 def _valid(quantity: str, value: float) -> bool:
     if not math.isfinite(value):
         return False
     if quantity == "force":
-        return value >= 0.0
+        return force_ok(value)
     if quantity == "beta":
-        return BETA_OPEN_RANGE[0] < value < BETA_OPEN_RANGE[1]
+        return beta_ok(value)
     return True
 
 
@@ -259,7 +258,7 @@ class ControlSanitizer:
                                         allowed("force")))
         np.maximum(f, 0.0, out=f)
         b = values["beta"]
-        for i in np.flatnonzero((b <= BETA_OPEN_RANGE[0]) | (b >= BETA_OPEN_RANGE[1])):
+        for i in np.flatnonzero((b <= BETA_RANGE[0]) | (b >= BETA_RANGE[1])):
             violations.append(Violation("beta_range", "beta", int(i), float(b[i]),
                                         allowed("beta")))
         np.clip(b, *BETA_CLAMP, out=b)
@@ -278,8 +277,8 @@ class ControlSanitizer:
     def _clean(self, values: dict, control_rate: float) -> bool:
         """Whether a block breaks no rule at all."""
         x = np.vstack([values[q] for q in QUANTITIES])
-        if not np.isfinite(x).all() or (x[0] < 0).any() or (x[2] <= BETA_OPEN_RANGE[0]).any() \
-                or (x[2] >= BETA_OPEN_RANGE[1]).any():
+        if not np.isfinite(x).all() or (x[0] < 0).any() or (x[2] <= BETA_RANGE[0]).any() \
+                or (x[2] >= BETA_RANGE[1]).any():
             return False
         ref = x[:, :1] if self._last is None else np.array(self._last)[:, None]
         limit = np.array([self.policy.slew(q) for q in QUANTITIES]) / control_rate
@@ -391,11 +390,11 @@ class ControlBuffer:
         self._x = np.concatenate((self._x[:, keep], np.vstack((force, velocity, beta))),
                                  axis=1)[:, -MAX_BUFFERED:]
 
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(F, v_b, β) at times ``t`` [s]."""
+    def sample(self, t: np.ndarray) -> Controls:
+        """The controls at times ``t`` [s]."""
         if not self._t.size:
-            return tuple(np.full(np.asarray(t).size, d) for d in self.default)
-        return tuple(np.interp(t, self._t, x) for x in self._x)
+            return Controls(*(np.full(np.asarray(t).size, d) for d in self.default))
+        return Controls(*(np.interp(t, self._t, x) for x in self._x))
 
     def prune(self, t_now: float) -> None:
         """Drop samples no longer needed once every time < ``t_now`` has been read."""

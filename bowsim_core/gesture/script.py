@@ -22,7 +22,6 @@ import yaml
 from bowsim_core.errors import DataFileError, show
 from bowsim_core.gesture.controls import (
     BETA_CLAMP,
-    BETA_OPEN_RANGE,
     CONTROL_RATE_DEFAULT,
     QUANTITIES,
     SMOOTHING_DEFAULT_S,
@@ -34,6 +33,7 @@ from bowsim_core.gesture.controls import (
     check_value,
 )
 from bowsim_core.model.initial import INITIAL_CONDITIONS
+from bowsim_core.model.params import BETA_RANGE
 
 # --- YAML with line numbers ----------------------------------------------------------------
 
@@ -554,7 +554,7 @@ def parse_player_csv(text: str, mapping: CsvMapping, source: str = "<text>",
     for rule, role, x, bad, repaired in (
             ("negative_force", "force", force, force < 0, np.maximum(force, 0.0)),
             ("beta_range", "beta", beta,
-             (beta <= BETA_OPEN_RANGE[0]) | (beta >= BETA_OPEN_RANGE[1]),
+             (beta <= BETA_RANGE[0]) | (beta >= BETA_RANGE[1]),
              np.clip(beta, *BETA_CLAMP))):
         if bad.any():
             i = int(np.flatnonzero(bad)[0])

@@ -54,7 +54,7 @@ from bowsim_core.model.kernel import (
     S_F,
     S_VB,
     Bank,
-    Controls,
+    LoopInputs,
     step_loop,
 )
 from bowsim_core.model.probe import ProbeStage
@@ -277,7 +277,7 @@ def run_fixed(model, n0: int, v_b, F, f_drive) -> SignalBlock:
     out = np.empty((len(FULL_FIELDS) if model.core2 else len(BASE_FIELDS), n))
     st = np.empty(n, np.uint8)
     beta = np.full(n, model.beta)
-    ok = step_loop(model.core2, False)(n0, Controls(v_b, F, f_drive, beta), model.bank_b,
+    ok = step_loop(model.core2, False)(n0, LoopInputs(v_b, F, f_drive, beta), model.bank_b,
                                        NO_LINES, model.junc, model.scal, model.probe_b, out,
                                        st, 0)
     return signal_block(ok, model.core2, n0, model.fs, out, st, v_b, F, beta,

@@ -11,7 +11,7 @@ compile-time constants of a closure, so each kind compiles only its own branches
   with end filters, `bowsim_core.model.lines`). The hair lines and the stick tip lie along the bow,
   so they stay in the bank on both paths.
 
-State comes in a few bundles (namedtuples of arrays): `Controls`, `Bank`, `Lines` (empty on
+State comes in a few bundles (namedtuples of arrays): `LoopInputs`, `Bank`, `Lines` (empty on
 the fixed path), `Junctions` (bridge body and stick tip, `modal_arrays`), `Scalars` (roles
 ``R_*``, parameters ``P_*``, flags ``F_*``, carried state ``S_*`` / ``I_*``) and `Probe` (the
 fixed path's probe filter, run on the block after the loop; empty on the moving path).
@@ -63,7 +63,7 @@ from bowsim_core.model.states import FREE
 jit_cache.configure()  # before the first cached kernel
 
 # --- bundles --------------------------------------------------------------------------------
-Controls = namedtuple("Controls", "v_b F_nom f_drive beta")
+LoopInputs = namedtuple("LoopInputs", "v_b F_nom f_drive beta")
 """Per-step controls (float64 [N]): bow speed (m/s), nominal force (N) before smoothing, the
 X force at the bow while the contact is free (N; impulse responses of linear tests) and the
 bow position beta (smoothed and delayed on the moving path; recorded only on the fixed one)."""

@@ -18,6 +18,7 @@ from bowsim_core.model.base import SignalBlock, non_finite_fields
 from bowsim_core.model.decimate import Decimator
 from bowsim_core.model.initial import SAWTOOTH
 from bowsim_core.model.moving import tables as moving_tables
+from bowsim_core.model.params import Controls
 from bowsim_core.model.simulator import REPLACE, SLIDE, Simulator
 from bowsim_core.model.warmup import ensure_compiled
 
@@ -104,12 +105,13 @@ class LiveModel:
             self._sims.popitem(last=False)
         return sim
 
-    def step(self, n0: int, force, velocity, beta, beta_range: tuple[float, float]) -> LiveBlock:
+    def step(self, n0: int, controls: Controls, beta_range: tuple[float, float]) -> LiveBlock:
         """Step one block starting at internal sample ``n0``.
 
-        :param force: F_nom [N] per internal sample; :param velocity: v_b [m/s];
-        :param beta: β per internal sample; :param beta_range: its (min, max).
+        :param controls: the controls per internal sample; :param beta_range: the (min, max)
+            of their β.
         """
+        beta = controls.beta
         t0 = time.perf_counter()
         how = self.sim.placement(*beta_range, self.beta_tolerance)
         replaced, refused = False, ""
@@ -120,7 +122,7 @@ class LiveModel:
             except (ValueError, ArithmeticError) as exc:  # the old bow position stays
                 refused = f"cannot re-place the bow at beta = {beta[0]:.6g}: {exc}"
         try:  # slide the bow (spec §4.5), or step at the (new) model's beta
-            blk = self.sim.step(len(force), v_b=velocity, F=force,
+            blk = self.sim.step(len(beta), v_b=controls.v_b, F=controls.F,
                                 beta=beta if how == SLIDE else None)
             out = self.decimator(dataclasses.replace(blk, first_sample=n0))
         except Exception as exc:  # a live run must survive a failing step

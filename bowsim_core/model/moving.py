@@ -41,9 +41,9 @@ from bowsim_core.model.kernel import (
     S_F,
     S_VB,
     Bank,
-    Controls,
     Junctions,
     Lines,
+    LoopInputs,
     Scalars,
     step_loop,
 )
@@ -423,7 +423,7 @@ class MovingModel:
                     _block_updates(bank.ci, bank.parts, bank.fdl, bank.outbuf, bank.hist,
                                    bank.nh, m)
                 b = min(n, a + b_min - (m & (b_min - 1)))
-            ok &= loop(m, Controls(v_b[a:b], F[a:b], f_drive[a:b], bs[a:b + period]), bank,
+            ok &= loop(m, LoopInputs(v_b[a:b], F[a:b], f_drive[a:b], bs[a:b + period]), bank,
                        self.lines, self.junc, self.scal, NO_PROBE, out, st, a)
             a = b
         return ok, out, st, bs[:n]

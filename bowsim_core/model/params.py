@@ -29,7 +29,7 @@ import os
 import re
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -100,6 +100,14 @@ def _positive(obj: Any, section: str, *names: str) -> None:
         _set(obj, n, _check(f"{section}.{n}", getattr(obj, n), 0.0))
 
 
+def param(default: Any, unit: str, text: str, lo: float | None = None,
+          hi: float | None = None):
+    """A parameter field with its ``default``, ``unit`` (SI, "1" if none), a one-line ``text``
+    and the range [lo, hi] a live change may take (`parameter_table`); the dataclass's
+    ``__post_init__`` checks the physics (open ends, cross-field rules) on top."""
+    return field(default=default, metadata={"unit": unit, "text": text, "range": (lo, hi)})
+
+
 @dataclass(frozen=True)
 class StringParams:
     """String (Dominant cello D3), spec §3.1.
@@ -109,15 +117,15 @@ class StringParams:
     surface impedance (N s/m); c_t torsional wave speed (m/s); Q_t torsional quality factor.
     """
 
-    f0: float = 146.8
-    L: float = 0.69
-    T: float = 111.0
-    Z0: float = 0.55
-    Q: float = 500.0
-    B: float = 3e-4
-    Z_t: float = 1.8
-    c_t: float = 1060.0
-    Q_t: float = 45.0
+    f0: float = param(146.8, "Hz", "open-string fundamental f0", 10.0, 5000.0)
+    L: float = param(0.69, "m", "vibrating string length L", 0.05, 3.0)
+    T: float = param(111.0, "N", "string tension T", 0.1, 5000.0)
+    Z0: float = param(0.55, "N s/m", "transverse string impedance Z0", 0.001, 100.0)
+    Q: float = param(500.0, "1", "transverse quality factor Q", 1.0, 1000000.0)
+    B: float = param(3e-4, "N m^2", "bending stiffness B", 0.0, 1.0)
+    Z_t: float = param(1.8, "N s/m", "torsional surface impedance Z_t", 0.001, 1000.0)
+    c_t: float = param(1060.0, "m/s", "torsional wave speed c_t", 1.0, 100000.0)
+    Q_t: float = param(45.0, "1", "torsional quality factor Q_t", 1.0, 1000000.0)
 
     def __post_init__(self) -> None:
         _positive(self, "string", "f0", "L", "T", "Z0", "Q", "Z_t", "c_t", "Q_t")
@@ -154,9 +162,9 @@ class FrictionParams:
     """Hyperbolic friction law (§3.2, §5.1): mu_s static, mu_d limiting, v0 velocity scale (m/s).
     """
 
-    mu_s: float = 0.8
-    mu_d: float = 0.3
-    v0: float = 0.1
+    mu_s: float = param(0.8, "1", "static friction coefficient mu_s", 0.0, 10.0)
+    mu_d: float = param(0.3, "1", "limiting dynamic friction coefficient mu_d (<= mu_s)", 0.0, 10.0)
+    v0: float = param(0.1, "m/s", "velocity scale v0 of the hyperbolic friction law", 1e-06, 10.0)
 
     def __post_init__(self) -> None:
         _set(self, "mu_s", _check("friction.mu_s", self.mu_s, 0.0))
@@ -172,14 +180,14 @@ class HairParams:
     (N s/m), c_L longitudinal speed (m/s), Q_L longitudinal Q.
     """
 
-    mu_h: float = 0.0077
-    L_h: float = 0.65
-    T_h: float = 60.0
-    Q_t: float = 20.0
-    bow_beta: float = 0.31
-    Z_bL0: float = 4.0
-    c_L: float = 2300.0
-    Q_L: float = 10.0
+    mu_h: float = param(0.0077, "kg/m", "bow-hair mass per length mu_h", 1e-06, 1.0)
+    L_h: float = param(0.65, "m", "bow-hair ribbon length L_h", 0.01, 2.0)
+    T_h: float = param(60.0, "N", "bow-hair tension T_h", 0.1, 1000.0)
+    Q_t: float = param(20.0, "1", "transverse hair quality factor", 1.0, 100000.0)
+    bow_beta: float = param(0.31, "1", "contact-to-frog distance / L_h", 0.0, 1.0)
+    Z_bL0: float = param(4.0, "N s/m", "longitudinal hair impedance Z_bL0", 0.001, 1000.0)
+    c_L: float = param(2300.0, "m/s", "longitudinal hair wave speed c_L", 1.0, 100000.0)
+    Q_L: float = param(10.0, "1", "longitudinal hair quality factor Q_L", 1.0, 100000.0)
 
     def __post_init__(self) -> None:
         _positive(self, "hair", "mu_h", "L_h", "T_h", "Q_t", "Z_bL0", "c_L", "Q_L")
@@ -211,8 +219,10 @@ class StickParams:
     table's Q column) and the mode table path (None = the shipped SYNTHETIC table).
     """
 
-    Q: float | None = 10.0
-    table: str | None = None
+    Q: float | None = param(
+        10.0, "1", "Q of every bow-stick mode (0 = the table's Q column)", 0.0, 100000.0)
+    table: str | None = param(
+        None, "", "bow-stick mode table CSV (empty = shipped SYNTHETIC table)")
 
     def __post_init__(self) -> None:
         if self.Q is not None:
@@ -224,7 +234,7 @@ class StickParams:
 class BodyParams:
     """Body modes (§6.5): table path (None = the shipped SYNTHETIC 51-mode table)."""
 
-    table: str | None = None
+    table: str | None = param(None, "", "body mode table CSV (empty = shipped SYNTHETIC table)")
 
     def __post_init__(self) -> None:
         _set(self, "table", _table_path("body.table", self.table))
@@ -237,10 +247,12 @@ class NumericsParams:
     where probe displacement/velocity are output; [E] default 0.2 L).
     """
 
-    fs: float = config.FS_DEFAULT
-    lowpass_cutoff_hz: float | None = None
-    output_rate: float = config.OUTPUT_RATE_DEFAULT
-    probe_position: float = 0.138
+    fs: float = param(config.FS_DEFAULT, "Hz", "internal sample rate f_s", 44100.0, 705600.0)
+    lowpass_cutoff_hz: float | None = param(
+        None, "Hz", "reflection-function low-pass cut-off f_c (0 = 0.3 f_s/2)", 0.0, 1000000.0)
+    output_rate: float = param(
+        config.OUTPUT_RATE_DEFAULT, "Hz", "sample rate of the published blocks", 1000.0, 705600.0)
+    probe_position: float = param(0.138, "m", "probe point, distance from the bridge", 0.0, 3.0)
 
     def __post_init__(self) -> None:
         fs = _check("numerics.fs", self.fs, config.FS_MIN, lo_open=False)
@@ -274,14 +286,14 @@ class NumericsParams:
 class Features:
     """Feature toggles (§1.1). ``hair_transverse`` None follows ``dual_polarization``."""
 
-    body: str = "modal_1d"
-    dual_polarization: bool = False
+    body: str = param("modal_1d", "", "body model")
+    dual_polarization: bool = param(False, "", "Y polarisation and transverse hair on")
     hair_transverse: bool | None = None
-    hair_longitudinal: bool = False
-    stick_modes: bool = False
-    torsion: bool = True
-    bending_stiffness: bool = True
-    forward_slip: bool = True
+    hair_longitudinal: bool = param(False, "", "longitudinal bow-hair waveguide on")
+    stick_modes: bool = param(False, "", "bow-stick modes at the tip on")
+    torsion: bool = param(True, "", "torsional string waves on")
+    bending_stiffness: bool = param(True, "", "string bending stiffness (dispersion) on")
+    forward_slip: bool = param(True, "", "forward slip (string ahead of the bow) allowed")
 
     def __post_init__(self) -> None:
         if self.body not in BODY_MODES:
@@ -425,6 +437,18 @@ def _read_text(path_or_text: str | os.PathLike) -> tuple[str, str]:
     return path_or_text, "<text>"
 
 
+
+def parameter_table() -> dict[str, tuple[str, str, float | None, float | None]]:
+    """Every described field of `ModelParams` as ``section.key`` -> (unit, text, lo, hi), in
+    declaration order: what the ROS simulator node declares as its parameters."""
+    out = {}
+    for section in fields(ModelParams):
+        for f in fields(section.default_factory):
+            if "unit" in f.metadata:
+                m = f.metadata
+                out[f"{section.name}.{f.name}"] = (m["unit"], m["text"], *m["range"])
+    return out
+
 def _check_array(name: str, value: Any, lo: float | None, hi: float | None,
                  lo_open: bool, hi_open: bool, allowed: str) -> None:
     bounds = (-math.inf if lo is None else float(lo), math.inf if hi is None else float(hi),
@@ -464,6 +488,55 @@ def _first_outside(a, lo, hi, lo_open, hi_open):
     return -1
 
 
+BETA_RANGE = (0.0, 0.5)
+"""The bow position β = x_b/L lies in this open interval [1] (spec §2): the one statement of
+the rule, for every β bowsim takes (controls, maps, diagrams, traces)."""
+BETA_ALLOWED = "(0, 0.5)"
+"""`BETA_RANGE` as an error message states it."""
+FORCE_ALLOWED = "[0, inf)"
+"""The bow force rule: F_nom finite and >= 0 [N]."""
+
+
+def beta_ok(value: float) -> bool:
+    """Whether ``value`` is a legal bow position (`BETA_RANGE`)."""
+    return BETA_RANGE[0] < value < BETA_RANGE[1]
+
+
+def check_beta(value: Any, name: str = "beta") -> float:
+    """``value`` as a float if it is a legal bow position, else a ParameterError naming
+    ``name`` and the allowed range."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, BETA_ALLOWED) from None
+    if not beta_ok(v):
+        raise ParameterError(name, value, BETA_ALLOWED)
+    return v
+
+
+def force_ok(value: float) -> bool:
+    """Whether ``value`` is a legal bow force (`FORCE_ALLOWED`)."""
+    return math.isfinite(value) and value >= 0.0
+
+
+class Controls(NamedTuple):
+    """The bow's three controls, in this order everywhere (gesture, buffer, live model).
+
+    Attributes
+    ----------
+    F : numpy.ndarray
+        Nominal bow force F_nom [N], >= 0 (`FORCE_ALLOWED`).
+    v_b : numpy.ndarray
+        Bow speed [m/s], along +X (a bow change flips its sign).
+    beta : numpy.ndarray
+        Bow position x_b/L [1], in `BETA_RANGE`.
+    """
+
+    F: np.ndarray
+    v_b: np.ndarray
+    beta: np.ndarray
+
+
 def validate_controls(v_b: Any = None, F: Any = None, beta: Any = None) -> None:
     """Validate control values (scalars or arrays); ``None`` skips a control.
 
@@ -475,6 +548,6 @@ def validate_controls(v_b: Any = None, F: Any = None, beta: Any = None) -> None:
     if v_b is not None:
         _check_array("v_b", v_b, None, None, True, True, "finite values")
     if F is not None:
-        _check_array("F", F, 0.0, None, False, True, "[0, inf)")
+        _check_array("F", F, 0.0, None, False, True, FORCE_ALLOWED)
     if beta is not None:
-        _check_array("beta", beta, 0.0, 0.5, True, True, "(0, 0.5)")
+        _check_array("beta", beta, *BETA_RANGE, True, True, BETA_ALLOWED)

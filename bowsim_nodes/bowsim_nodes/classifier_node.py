@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import collections
 
-import yaml
 from bowsim_msgs.msg import BridgeBlock, ContactBlock, RegimeLabel, RunConfig
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
@@ -29,6 +28,7 @@ from rclpy.node import Node
 
 from bowsim_core.analysis import classifier
 from bowsim_core.analysis.classifier import StreamingClassifier
+from bowsim_core.model.params import ModelParams
 from bowsim_nodes import descriptors, handshake, messages, qos, spin
 
 PENDING_MAX = 64
@@ -74,13 +74,12 @@ class ClassifierNode(Node):
 
     def _on_config(self, msg: RunConfig) -> None:
         self.config = msg
-        try:
-            params = yaml.safe_load(msg.parameters_yaml) or {}
-            string = params.get("string", {})
-            self.sc = StreamingClassifier(msg.output_sample_rate, string.get("f0", 146.8),
+        try:  # the run's string (the model's defaults where the YAML is silent)
+            string = ModelParams.from_yaml(msg.parameters_yaml or "{}").string
+            self.sc = StreamingClassifier(msg.output_sample_rate, string.f0,
                                           msg.lowpass_cutoff_hz, self.window_s, self.hop_s,
-                                          Z0=string.get("Z0", 0.55))
-        except (yaml.YAMLError, AttributeError, TypeError, ValueError) as exc:
+                                          Z0=string.Z0)
+        except (TypeError, ValueError) as exc:  # ParameterError, DataFileError
             self.sc = None
             self.counters["bad_configs"] += 1
             self.get_logger().error(f"cannot classify run {msg.run_id!r}: {exc}")

@@ -86,50 +86,15 @@ from bowsim_core.gesture.controls import ControlBuffer, ControlSanitizer
 from bowsim_core.io.data import load_body_table, load_stick_table
 from bowsim_core.model.initial import INITIAL_CONDITIONS, SAWTOOTH, check_initial
 from bowsim_core.model.live import LiveModel
-from bowsim_core.model.params import ModelParams
+from bowsim_core.model.params import ModelParams, parameter_table
 from bowsim_core.model.simulator import KEEP
 from bowsim_nodes import descriptors, handshake, messages, qos, spin, summary
 from bowsim_nodes.common import POLICY_PARAMS, declare_policy, policy_from
 
-# ModelParams field -> (unit, description, low, high). Ranges are the node's accepted ranges
-# (closed); ModelParams validation (open ends, cross-field rules) runs on top in on-set.
-MODEL_PARAMS: dict[str, tuple[str, str, float | None, float | None]] = {
-    "string.f0": ("Hz", "open-string fundamental f0", 10.0, 5000.0),
-    "string.L": ("m", "vibrating string length L", 0.05, 3.0),
-    "string.T": ("N", "string tension T", 0.1, 5000.0),
-    "string.Z0": ("N s/m", "transverse string impedance Z0", 1e-3, 100.0),
-    "string.Q": ("1", "transverse quality factor Q", 1.0, 1e6),
-    "string.B": ("N m^2", "bending stiffness B", 0.0, 1.0),
-    "string.Z_t": ("N s/m", "torsional surface impedance Z_t", 1e-3, 1000.0),
-    "string.c_t": ("m/s", "torsional wave speed c_t", 1.0, 1e5),
-    "string.Q_t": ("1", "torsional quality factor Q_t", 1.0, 1e6),
-    "friction.mu_s": ("1", "static friction coefficient mu_s", 0.0, 10.0),
-    "friction.mu_d": ("1", "limiting dynamic friction coefficient mu_d (<= mu_s)", 0.0, 10.0),
-    "friction.v0": ("m/s", "velocity scale v0 of the hyperbolic friction law", 1e-6, 10.0),
-    "hair.mu_h": ("kg/m", "bow-hair mass per length mu_h", 1e-6, 1.0),
-    "hair.L_h": ("m", "bow-hair ribbon length L_h", 0.01, 2.0),
-    "hair.T_h": ("N", "bow-hair tension T_h", 0.1, 1000.0),
-    "hair.Q_t": ("1", "transverse hair quality factor", 1.0, 1e5),
-    "hair.bow_beta": ("1", "contact-to-frog distance / L_h", 0.0, 1.0),
-    "hair.Z_bL0": ("N s/m", "longitudinal hair impedance Z_bL0", 1e-3, 1000.0),
-    "hair.c_L": ("m/s", "longitudinal hair wave speed c_L", 1.0, 1e5),
-    "hair.Q_L": ("1", "longitudinal hair quality factor Q_L", 1.0, 1e5),
-    "stick.Q": ("1", "Q of every bow-stick mode (0 = the table's Q column)", 0.0, 1e5),
-    "stick.table": ("", "bow-stick mode table CSV (empty = shipped SYNTHETIC table)", None, None),
-    "body.table": ("", "body mode table CSV (empty = shipped SYNTHETIC table)", None, None),
-    "numerics.fs": ("Hz", "internal sample rate f_s", 44100.0, 705600.0),
-    "numerics.lowpass_cutoff_hz": ("Hz", "reflection-function low-pass cut-off f_c "
-                                   "(0 = 0.3 f_s/2)", 0.0, 1e6),
-    "numerics.output_rate": ("Hz", "sample rate of the published blocks", 1000.0, 705600.0),
-    "numerics.probe_position": ("m", "probe point, distance from the bridge", 0.0, 3.0),
-    "features.body": ("", "body model", None, None),
-    "features.dual_polarization": ("", "Y polarisation and transverse hair on", None, None),
-    "features.hair_longitudinal": ("", "longitudinal bow-hair waveguide on", None, None),
-    "features.stick_modes": ("", "bow-stick modes at the tip on", None, None),
-    "features.torsion": ("", "torsional string waves on", None, None),
-    "features.bending_stiffness": ("", "string bending stiffness (dispersion) on", None, None),
-    "features.forward_slip": ("", "forward slip (string ahead of the bow) allowed", None, None),
-}
+# ModelParams field -> (unit, description, low, high), from the fields' metadata. Ranges are
+# the node's accepted ranges (closed); ModelParams validation (open ends, cross-field rules)
+# runs on top in on-set.
+MODEL_PARAMS = parameter_table()
 READ_ONLY = ("numerics.fs", "numerics.output_rate")
 # ROS parameters cannot be null: these ModelParams fields map None <-> the given value.
 NULLS = {"stick.Q": 0.0, "stick.table": "", "body.table": "", "numerics.lowpass_cutoff_hz": 0.0}
@@ -562,17 +527,16 @@ class SimulatorNode(Node):
     def _next_controls(self, n0: int) -> tuple:
         """The block at sample ``n0``: n0, its controls per internal sample and the range of
         its β (taken here, on the executor thread, to spare the worker two GIL round trips)."""
-        t = (n0 + np.arange(self.n_step)) / self.fs
-        force, velocity, beta = self.buffer.sample(t)
-        return n0, force, velocity, beta, (float(beta.min()), float(beta.max()))
+        c = self.buffer.sample((n0 + np.arange(self.n_step)) / self.fs)
+        return n0, c, (float(c.beta.min()), float(c.beta.max()))
 
-    def _compute(self, n0, force, velocity, beta, beta_range):
+    def _compute(self, n0: int, controls, beta_range):
         """Step the model by one block (on the worker thread in fast mode: it touches only
         the model, the decimator and the counters).
 
         Returns (output block or None, the reason it failed, compute time in ms).
         """
-        res = self.live.step(n0, force, velocity, beta, beta_range)
+        res = self.live.step(n0, controls, beta_range)
         if res.placement != KEEP:
             self.counters["beta_changes"] += 1
         if res.replaced:
@@ -582,7 +546,7 @@ class SimulatorNode(Node):
                 self.get_logger().warning(
                     f"cannot slide the bow to beta = {beta_range[0]:.4g} .. "
                     f"{beta_range[1]:.4g} (the moving path takes [{lo:.4g}, {hi:.4g})); "
-                    f"re-placing it at {beta[0]:.4g}", throttle_duration_sec=1.0)
+                    f"re-placing it at {controls.beta[0]:.4g}", throttle_duration_sec=1.0)
         if res.refused:
             self.counters["beta_refused"] += 1
             self.get_logger().error(res.refused, throttle_duration_sec=1.0)
