@@ -11,43 +11,7 @@ One implementation, :func:`classify_window`, with two front ends:
 
 The thresholds are the spec's [E] choices (§14); they are named module constants below.
 
-Bow lifted or stopped
----------------------
-§14 step 0 (revision 3) comes before every other rule: a window in which the bow is lifted
-(F_nom < ``FREE_F_NOM`` = 1 mN at every sample) or stopped (|v_b| < ``FREE_V_B`` = 1 mm/s at
-every sample) is ``free``. The string then rings on its own (the end of a note), and the §14
-rules, which assume a bow in contact and moving, do not apply: with v_b = 0 the ``decayed``
-threshold is 0, and the one-pole smoothing of a released force (§4.5) leaves F_nom small but
-positive, so the contact keeps slipping and the window would read as ``multiple_slip`` or
-``continuous_slip``. A window that holds any sample of the note is labelled by the §14 rules.
-Without F_nom (the fixed force of a Schelleng map) only v_b is checked.
-
-Confidence
-----------
-``Label.confidence`` in [0, 1] is the *decision margin*: how far the window's features lie
-inside the region of the feature space that gave the label, in units of that region's
-tolerance, capped at 1 and multiplied by the strength of the periodicity where a period was
-used. A label with confidence near 0 would change under a small perturbation of q, k, d or ρ;
-confidence 1 means every condition holds with at least its full tolerance to spare.
-
-* periodic labels: ``min_i margin_i * clip((ρ - ρ_thr) / (1 - ρ_thr), 0, 1)``, where
-  ``ρ_thr`` = max(0.8, r_max − 0.05) is the peak-acceptance threshold and ``margin_i`` is, for
-  each condition of the rule that fired, the distance of q, k or d to the nearer bound of that
-  condition divided by the distance from the ideal value to the same bound (q = 1 and k = 1
-  with bounds ±0.1; d = β inside [0.5β, 1.6β + 3f0/f_c]; m·q = 1 with bounds ±0.08), or for a
-  one-sided condition (k ≥ 1.1, q ≥ 1.2, k < 1.5, d outside the Helmholtz interval) the
-  distance past its bound over that condition's tolerance (0.1 for q and k, the Helmholtz
-  interval's distance from β for d), each clipped to [0, 1];
-* ``free``: how far below its threshold the control stayed, 1 − max F_nom / FREE_F_NOM or
-  1 − max |v_b| / FREE_V_B, the larger of the two;
-* ``stuck``: 1 (no slip sample is an exact statement);
-* ``decayed`` because the contact is free (F_eff = 0 in > 98 % of the samples):
-  (free − 0.98) / 0.02;
-* ``continuous_slip``: (d − 0.98) / 0.02; ``decayed``: 1 − RMS / RMS_threshold;
-* ``aperiodic`` without an accepted period: 1 − max(r_max, 0) (the best correlation peak);
-  with a period that fits no rule: the smallest distance of (q, k) to any rule's region over
-  its tolerance; from the halves check: the smaller of the two halves' confidences;
-* ``unknown`` (a reported gap): 0.
+Design notes: docs/modules.md (`bowsim_core/analysis/classifier.py`).
 """
 
 from __future__ import annotations

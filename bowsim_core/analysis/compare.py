@@ -1,33 +1,6 @@
 """Compare a simulated run with a high-speed-video trace, or with another simulated run.
 
-``bowsim compare RUN.mcap TRACE.csv`` (or ``RUN.mcap OTHER.mcap``, e.g. dual polarisation on
-against off): the string motion at the probe point of the run (``/sim/string``) is the
-reference; the other motion is resampled onto a common uniform grid (the lower of the two
-rates, the faster one low-passed first, :func:`bowsim_core.analysis.trace.resample`), aligned by
-normalised cross-correlation over a lag window (by default locked to +-half a period: the
-phase within one period, never a whole-period shift), and compared:
-
-* ``period_*`` [s]: fundamental period of each (autocorrelation peak);
-* ``correlation``: Pearson r at the best lag; ``lag_s``: the other motion is late by this;
-* ``rms_error`` (in the unit of the quantity, each signal about its mean over the window:
-  a video tracking origin is arbitrary) and ``nrmse`` (relative to the other's RMS);
-* ``amplitude_ratio``: RMS(other)/RMS(reference) of the aligned component, ``gain``: the
-  least-squares factor other ~ gain x reference;
-* ``yx_ratio_*``: RMS(Y)/RMS(X) of each, when both components exist;
-* ``corner_fraction_*``: the Helmholtz corner's two passages split the period; the fraction
-  between the large velocity drop and the following rise (x/L or 1 - x/L for ideal
-  Helmholtz motion at x); ``corner_offset_s``: median time of the other's drops minus the
-  reference's after alignment (wrapped to +-P/2);
-* ``beta_*_min``/``beta_*_max``: the bow position over each compared window (a run's
-  ``/sim/contact`` beta, a trace's ``beta`` metadata; NaN if unknown), and ``reading``: the
-  one-line verdict (:func:`reading`). Ideal Helmholtz motion scales with 1/beta (spec §16), so
-  amplitudes of motions at different beta are not comparable.
-
-Without ``--start`` a trace is placed in the middle of the run's longest Helmholtz span at
-the trace's own beta (:func:`helmholtz_start`).
-
-The tracked point should be the run's probe point (``numerics.probe_position``); a mismatch
-is reported (``position_mismatch_m``), not hidden.
+Design notes: docs/modules.md (`bowsim_core/analysis/compare.py`).
 """
 
 from __future__ import annotations

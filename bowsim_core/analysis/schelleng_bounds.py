@@ -8,14 +8,7 @@ Analytic forms, SI units throughout (forces in N, impedances in N s/m, speeds in
 * F_min (Woodhouse 1993)  [2 v_b Z0² / (π² β² Δμ)] · S,
   S = max_t Σ_n Re{[1 − (−1)ⁿ e^{i n ω0 t}] Y_xx(n ω0)} / n²
 
-with Δμ = μ_s − μ_d. The Woodhouse sum runs over the harmonics up to the low-pass cut-off and
-reduces to Schelleng's form for Y = 1/R, which defines the equivalent resistance
-R_equiv = π² / (4 S).
-
-From a labelled grid (§15.2 [E]), per β column the largest contiguous run j_lo…j_hi of
-``helmholtz`` cells (ties go to the lower run) gives F_min = √(F[j_lo−1] F[j_lo]) and
-F_max = √(F[j_hi] F[j_hi+1]) where resolved; slopes are least-squares fits of ln F against
-ln β (F_max only over β ≤ 0.125).
+Design notes: docs/modules.md (`bowsim_core/analysis/schelleng_bounds.py`).
 """
 
 from __future__ import annotations

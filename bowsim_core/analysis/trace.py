@@ -1,31 +1,6 @@
 """High-speed-video traces of one point of a real string: import, resample, synthesise.
 
-A trace is a CSV file: one header row naming the columns ``time`` and ``x`` and/or ``y``,
-then one row per video frame. Its metadata come from ``# key: value`` comment lines at the top
-of the CSV or from a sidecar YAML file next to it (``TRACE.yaml``, same keys; a key given in
-both places must agree):
-
-=================  =========================================================================
-key                meaning
-=================  =========================================================================
-``frame_rate``     video frames per second [Hz], > 0 (must match the time column to 1 %)
-``position``       distance of the tracked point from the bridge, > 0 (unit: ``position_unit``)
-``position_unit``  ``m`` (default) or ``mm``
-``unit``           unit of x/y: displacement ``m``, ``mm``, ``um``; velocity ``m/s``, ``mm/s``
-``time_unit``      ``s`` (default), ``ms`` or ``us``
-``beta``           bow position of the bowing filmed, beta = x_B/L (spec §2), in (0, 0.5);
-                   optional. ``bowsim compare`` then places the trace in the part of the run
-                   at this beta and reports both
-``synthetic``      ``true`` for generated traces (the example trace); default ``false``
-``description``    free text
-=================  =========================================================================
-
-X is the bowing direction and Y the direction from the bow into the string (spec §2). Values
-are converted to SI (s, m, m/s) on load. Comment lines that are not ``# key: value`` with a
-lower-case key are free notes; an unknown lower-case key is an error (catches typos).
-:func:`synthetic_trace` generates the ideal Helmholtz motion seen at a point (with Y motion,
-corner rounding, noise and a known lag) for tests and for the shipped example
-``bowsim_core/data/example_trace_synthetic.csv``.
+Design notes: docs/modules.md (`bowsim_core/analysis/trace.py`).
 """
 
 from __future__ import annotations

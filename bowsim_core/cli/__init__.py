@@ -6,13 +6,7 @@ subcommand runs, so ``bowsim --help`` stays fast. Path arguments are declared wi
 ``type=InputPath`` / ``type=OutputPath`` (:mod:`bowsim_core.io.outputs`); an output that is one
 of the inputs is refused here, for every subcommand, with one line and exit code 2.
 
-A user's mistake ends every subcommand the same way, here: one line on stderr naming the
-argument, its value and what is allowed, no traceback. Exit code 2 for usage errors (argparse,
-:class:`~bowsim_core.errors.ParameterError`, an output that is an input), 1 for runtime errors
-(:class:`~bowsim_core.errors.DataFileError`, ``OSError``) and for Ctrl-C (its message, if any,
-says what was kept and how to continue). A message about a core field that is one of the
-subcommand's options (``n_beta = 0 ...``) names the option (``--n-beta = 0 ...``).
-``args.command_line`` holds the command as typed, for messages that say how to rerun it.
+Design notes: docs/modules.md (`bowsim_core/cli/__init__.py`).
 """
 
 from __future__ import annotations

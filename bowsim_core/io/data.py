@@ -11,14 +11,7 @@ UTF-8 text, one mode per line, comma-separated, no quoting:
   - body table: ``k,name,f_hz,Q,m_kg,theta_deg``
   - stick table: ``n,f_hz,Q,m_kg,theta_deg``
 
-* Each following line is one mode: ``k``/``n`` a positive integer, unique within the file;
-  ``name`` a non-empty label (body only); ``f_hz`` the modal frequency (Hz, > 0); ``Q`` the
-  quality factor (> 0); ``m_kg`` the effective modal mass along the mode direction (kg, > 0);
-  ``theta_deg`` the mode angle (degrees, finite), measured from +X toward +Y at the bridge
-  (body) or from the hair's longitudinal direction toward +Y at the tip (stick).
-
-A malformed line raises :class:`bowsim_core.errors.DataFileError` with the file, the 1-based
-line number and what was wrong. Rows are kept in file order.
+Design notes: docs/modules.md (`bowsim_core/io/data.py`).
 """
 
 from __future__ import annotations

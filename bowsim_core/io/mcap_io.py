@@ -4,24 +4,7 @@ ROS-free: message definitions, type hashes and the CDR layout come from the amen
 directory (``<prefix>/share/<pkg>/msg/<Type>.{msg,json}``, found through ``AMENT_PREFIX_PATH``),
 never from rclpy.
 
-* :func:`message_definition` builds the ``ros2msg`` schema text exactly as rosbag2 does (§1.2).
-* :func:`topic_type_hash` reads the RIHS01 hash (§1.4).
-* :class:`OfferedQos` and :func:`offered_qos_yaml` give the ``offered_qos_profiles`` channel
-  metadata as a YAML list in the Jazzy (v9) string form (§1.3).
-* :class:`McapRunWriter` writes raw CDR bytes as rosbag2 does: profile ``ros2``, zstd chunks,
-  statistics and indexes, ``log_time`` = receive time (non-decreasing in file order),
-  ``publish_time`` = the source's stamp (the header stamp in the raw bytes), and the
-  ``rosbag2`` record (§1.1, §1.5) at open and again at close. The run's provenance (the
-  ``bowsim`` record) is written at open and whenever it grows, so a file cut short by
-  ``kill -9`` still says what produced it; the end-of-run counters follow at close
-  (``bowsim_run_end``).
-* :class:`RunReader` reads a run back: contiguous numpy arrays per signal, with gaps reported.
-  Decoding uses :class:`CdrDecoder` (``np.frombuffer`` on the CDR layout, no rclpy).
-* :func:`recover` rewrites a truncated or corrupt file (e.g. after ``kill -9``) keeping every
-  complete chunk; it is the ``bowsim recover`` subcommand.
-
-Times are integer nanoseconds; sim time starts at 0 (shown as 1970 by tools, see §2.6). Readers
-that need sim time use ``publish_time`` or the message stamp, never ``log_time``.
+Design notes: docs/modules.md (`bowsim_core/io/mcap_io.py`).
 """
 
 from __future__ import annotations

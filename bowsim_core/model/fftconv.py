@@ -3,37 +3,11 @@
 Every reflection function r (spec §4.3.2) is stored as an ``offset`` o >= 1 plus a compact
 kernel, ``r[o + i] = kernel[i]``. Its output at step n (the arrival at the bow) is
 
-    a[n] = sum_{j >= o} r[j] d[n - j],
+    a[n] = sum_{j >= o} r[j] d[n - j]  (departures up to n - o only),
 
-a sum over departures up to n - o only. Each such *convolver* is split into
+split into directly summed heads and FFT-partitioned tails.
 
-* a **head**: the lags o .. B-1 (if o < B), summed directly each step from the history ring;
-* a **tail**: the lags >= B, by uniformly partitioned FFT convolution (UPOLS) with block size
-  B (a power of 2). Partition p covers the lags pB .. pB+B-1; partition 0 is the head, so every
-  FFT partition has p >= 1 and the output block starting at step m0*B only needs the input
-  blocks m0-1, m0-2, ... which are complete when the block starts. There is no added latency
-  and the per-step junction is unchanged.
-
-The block boundaries are aligned to the global step index (n % B == 0), so the result does not
-depend on how a run is cut into calls (streaming == offline, bit for bit). B is chosen per
-filter by a small cost model (`choose_block`).
-
-Layout (all flat arrays, so that further waveguide lines — Y string, hair lines — are just more
-convolvers and channels):
-
-* ``hist``: per channel ch a double-written ring of its departures (flat, channel ch at
-  ``ch*2*NH``), sample n at ``n & (NH-1)`` and ``(n & (NH-1)) + NH``, so every window of
-  length <= NH is contiguous;
-* ``ci[c, :]``: integer table of convolver c (columns ``C_*`` below);
-* ``head``: reversed head taps; ``parts``: partition spectra (B+1 bins each, real and
-  imaginary parts in two rows so that the spectral multiply-accumulate vectorises);
-* state: ``fdl`` (frequency-domain delay line of segment spectra) and ``outbuf`` (the tail
-  output of the current block).
-
-`_arrival` and `_push` are inlined into the step loop of `bowsim_core.model.kernel`. numba's
-on-disk cache does not track that dependency by itself; `bowsim_core` keys the cache directory
-on the source of all its modules (see `bowsim_core.jit_cache.configure`), so an edit
-here recompiles the step loop.
+Design notes: docs/modules.md (`bowsim_core/model/fftconv.py`).
 """
 
 from __future__ import annotations

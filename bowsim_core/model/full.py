@@ -5,24 +5,7 @@
 otherwise; both present the same interface (``reset``, ``run``, ``diagnostics``) and give
 SignalBlocks with every field filled.
 
-Convolvers of the full model (channel -> role, spec §4.3.5, §7.2, §8, §9.1):
-
-* X string: string_bridge on e_X (modal) or d_B (rigid), string_finger on d_F; torsion;
-* Y string (dual): the same two filters on e_Y / d_B^Y and d_F^Y;
-* hair transverse (dual): hair_t_frog on c_fr^out; hair_t_tip on c_tip^out (rigid tip), or
-  with stick modes hair_t_tip_out (contact -> tip, on c_tip^out) and hair_t_tip_back (tip ->
-  contact, on the tip departures u_T^out);
-* hair longitudinal: hair_l_* likewise;
-* probes: the probe filter on the X and the Y departures toward the probe.
-
-With ``modal_1d`` and dual polarisation the body acts along X only (X-projected masses), so the
-Y string sees a rigid bridge (V_Y = 0, F_br,Y = 2 Z0 d_B^Y). Without dual polarisation the Y
-outputs, F_fluc and V_match are zero and F_eff = max(0, F_nom); without the longitudinal hair
-V_bEff = v_b.
-
-The low-Q hair kernels are cut by the energy window ``config.HAIR_ENERGY_WINDOW`` (§4.3.2 step 2;
-the transverse ones from 3,600-8,700 to 1,000-2,200 taps) and go through the partitioned FFT
-convolver like every other kernel (`bowsim_core.model.fftconv.choose_block` picks their block size).
+Design notes: docs/modules.md (`bowsim_core/model/full.py`).
 """
 
 from __future__ import annotations

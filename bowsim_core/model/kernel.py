@@ -11,15 +11,7 @@ compile-time constants of a closure, so each kind compiles only its own branches
   with end filters, `bowsim_core.model.lines`). The hair lines and the stick tip lie along the bow,
   so they stay in the bank on both paths.
 
-State comes in a few bundles (namedtuples of arrays): `LoopInputs`, `Bank`, `Lines` (empty on
-the fixed path), `Junctions` (bridge body and stick tip, `modal_arrays`), `Scalars` (roles
-``R_*``, parameters ``P_*``, flags ``F_*``, carried state ``S_*`` / ``I_*``) and `Probe` (the
-fixed path's probe filter, run on the block after the loop; empty on the moving path).
-Departure histories are bank channels ``CH_*``; a role maps to a convolver, -1 if absent.
-
-Lumping (§4.3.5): on the fixed path the bridge-side round trip sits on the return leg, so the
-bridge signals lead physical time by tau_B/2; on the moving path they lead it by the delay kept
-in the bridge-end filter (`bowsim_core.model.moving`).
+Design notes: docs/modules.md (`bowsim_core/model/kernel.py`).
 """
 
 from __future__ import annotations
@@ -277,7 +269,7 @@ def _make_step_loop(core2: bool, moving: bool):
     # The moving path runs its bank's block updates between calls (`bowsim_core.model.moving`) and
     # has no probe filter, so nothing in its loop allocates: it compiles without numba's
     # reference counting (_nrt=False), whose atomic increments for the arrays handed to the
-    # inlined line stages took 15-23 % of its step (measured with perf).
+    # inlined line stages cost much of its step (docs/modules.md, measured figures).
     fixed = not moving
 
     # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node

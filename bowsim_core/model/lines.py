@@ -1,34 +1,6 @@
 """The moving bow's delay lines (spec §4.5 recommended method): per-step stages of the loop.
 
-Each wave type (X string, torsion, and with dual polarisation the Y string, which uses the
-same reflection functions as X, §7.1) has one bidirectional line from bridge to nut, stored as
-flat time rings of ``N_LROWS`` rows (row r at ``r * ring_length``), indexed by step:
-
-* ``rail``: waves travelling toward an end, indexed by the step at which they arrive there
-  (rows ``L_XB`` / ``L_YB`` toward the bridge, ``L_XN`` / ``L_YN`` / ``L_TN`` toward the nut).
-  The bow *writes* its departures at the fractional arrival time n + D (D = the line delay to
-  that end, samples) with the band-limited kernel (`_splat`, the transpose of `_read`); a
-  slot is consumed and cleared when its step comes.
-* ``uh``: the end-filter inputs (double-written rings of ``nu`` steps): the wave leaving the
-  bridge junction (bridge rows: e for the modal bridge, the arriving wave for the rigid one)
-  and the waves arriving at the nut (copied off ``rail`` a block ahead, `_nut_outputs`).
-* ``fo``: the end-filter outputs, the waves leaving each end toward the bow; the bow *reads*
-  its arrivals at n - D with `_read`.
-* ``thist``: the bow's departures toward the bridge (rows ``TH_T`` torsion, ``TH_XB``,
-  ``TH_YB``): the torsional bridge side is a §4.3.4 pure fractional delay read directly, and
-  the string rows serve the switch back from the lumped form (`bowsim_core.model.moving`).
-
-End filters: design slot ``E_XB`` serves rows X and Y at the bridge, ``E_XN`` both nut rows,
-``E_TN`` torsion; ``fk`` (flat [N_ENDS, 2, kmax], reversed taps, old and new), ``fi``
-([N_ENDS, 2, 2]: offset, length) and ``fade`` ([N_ENDS, 3]: fading, start step, length).
-
-Control rate (`_control`, run by the loop at every period start, §4.5): the string's
-bridge-side structure (line or lumped) and, per end, a new design when the bow position
-quantised for that end moved, cross-faded over the period. Designs are interpolated linearly
-(taps) between neighbouring entries of a design table over beta (``tk``: taps in lag order
-from each entry's offset; ``ti``: offset, length; ``tgrid``: first beta, step, entries; one
-table per ``T_*``), built before the run by `bowsim_core.model.moving.EndTables`; ``dbeta``
-holds each slot's design beta (NaN: none).
+Design notes: docs/modules.md (`bowsim_core/model/lines.py`).
 """
 
 from __future__ import annotations

@@ -251,8 +251,8 @@ class EndTables:
 
 @functools.lru_cache(maxsize=4)
 def tables(params) -> EndTables:
-    """The shared `EndTables` of a parameter set (up to 14 MB and about 480 designs, 0.2-0.5 s
-    on one core, at 88.2 kHz)."""
+    """The shared `EndTables` of a parameter set (about 480 designs at 88.2 kHz; its build time
+    is ``moving_table_build_s_*`` in benchmarks/results.json)."""
     return EndTables(params)
 
 

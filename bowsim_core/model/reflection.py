@@ -4,17 +4,9 @@ A segment of length l, wave speed c and quality factor Q, with end factor sigma 
 +1 a junction that computes its own reflection), has the round-trip transfer function
 (§4.3.1, e^{+i omega t} convention)
 
-    R(omega) = sigma exp(-i 2 k(omega) l) exp(-|omega| tau / (2 Q)) H_LP(f),  tau = 2 l / c,
+    R(omega) = sigma exp(-i 2 k(omega) l) exp(-|omega| tau / (2 Q)) H_LP(f),  tau = 2 l / c.
 
-evaluated on the one-sided grid f_m = m f_s/N (m = 0..N/2) and inverted with irfft, which
-makes the impulse response real (k odd in omega). The FIR is then checked for causality,
-truncated, renormalised at the line fundamental f_ref and made passive (§4.3.2). A segment
-that is too short, non-causal or rejected is replaced by a pure delay and the other segment
-of the same line absorbs the lost delay and loss (§4.3.4).
-
-A designed filter is stored as ``ReflectionFilter(offset, kernel)``: ``kernel[i]`` is the
-tap at delay ``offset + i`` samples, ``offset >= 1`` (so r[0] = 0 and the bow junction has no
-delay-free loop, §4.1).
+Design notes: docs/modules.md (`bowsim_core/model/reflection.py`).
 """
 
 from __future__ import annotations

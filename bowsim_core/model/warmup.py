@@ -1,18 +1,7 @@
 """Compile the numba kernels (simulator, classifier) in a child process, so every run uses
 cached code.
 
-Why: with ``fastmath`` contraction and reassociation on (``config.FASTMATH``), the machine code
-numba runs right after compiling a kernel and the code it later loads from its on-disk cache
-differ in the last bit of some results (measured: 8e-16 N in the bridge force from sample 1;
-with both flags off the two agree, but the kernels are 1.5-2x slower). A process that compiled
-the kernels itself would then not reproduce, bit for bit, a run of a process that loaded them.
-So the first use of a group of kernels (`GROUPS`: the base model at a fixed bow position, its
-moving bow, or the core II model) in a cache (``NUMBA_CACHE_DIR``, keyed by
-`bowsim_core.jit_cache`) runs ``python -m bowsim_core.cli.warmup_child GROUP``, which
-compiles and caches them with progress on stderr, and then loads them from the cache like
-every later process: a run compiles only what it uses. A marker per group records a finished
-warm-up; a lock file
-makes concurrent first users wait for one.
+Design notes: docs/modules.md (`bowsim_core/model/warmup.py`).
 """
 
 from __future__ import annotations

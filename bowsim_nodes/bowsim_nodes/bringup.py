@@ -4,34 +4,13 @@ For environments without ``ros2 launch`` (this one): the same nodes, parameters 
 ``launch/experiment.launch.py``, in one process (ros-integration.md §2.8)::
 
     python -m bowsim_nodes.bringup --gesture seed_beta0037_F0544.yaml --mode realtime
-    python -m bowsim_nodes.bringup --gesture crescendo_wedge.yaml --mode fast --duration 6.3 \\
+    python -m bowsim_nodes.bringup --gesture crescendo_wedge.yaml --mode fast --duration 6.3 \
         --features body=rigid,torsion=false --record on -- --ros-args -p recorder:output:=x.mcap
 
 At exit it prints one line: blocks simulated, published, recorded and lost, overruns and
 control messages lost (``bowsim_nodes.summary``); ``--strict`` makes any loss exit 1.
 
-The gesture file is loaded (and a missing or malformed one refused, exit 2) before any node
-starts. Arguments after ``--`` go to rclpy (``--ros-args --params-file f.yaml`` etc.). A
-parameter is set with ``-p NODE:NAME:=VALUE`` for one node (``-p recorder:output:=x.mcap``)
-or ``-p NAME:=VALUE`` for every node that has it; the dotted ``recorder.output`` is a
-parameter name of its own, which no node has. A ``-p`` that no node has, or one that the
-bringup sets itself from its arguments (``node_parameters``), is refused with exit code 2.
-
-In fast mode the other nodes run with ``use_sim_time`` (the simulator publishes ``/clock``),
-the simulator publishes 100 ms blocks (its fast-mode ``block_size`` default) and the gesture
-node sends ``FAST_CONTROL_SAMPLES`` control samples per message, so that the graph's
-per-message work stays small beside the model's.
-
-The executor is a ``SingleThreadedExecutor`` in realtime mode and rclpy's ``EventsExecutor`` in
-fast mode (ros-integration.md §2.1): it runs one callback per message, so an in-process
-subscriber keeps up with the ten labels the classifier publishes per 100 ms block (a
-``SingleThreadedExecutor`` takes one message per subscription per turn, and the simulator
-steps one block per turn). Without it (rclpy older than 7.1.4) fast mode falls back to a
-``SingleThreadedExecutor`` and 10 ms blocks.
-
-rclpy and bowsim_core are imported by the functions that use them, so that the module itself
-loads at once and ``main`` runs under the Ctrl-C guard of :mod:`bowsim_nodes.entry` from the
-start (the imports take seconds).
+Design notes: docs/modules.md (`bowsim_nodes/bowsim_nodes/bringup.py`).
 """
 
 from __future__ import annotations

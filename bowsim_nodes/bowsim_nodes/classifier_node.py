@@ -7,14 +7,7 @@ or stopped bow is ``free``, spec §14 step 0) and publishes one ``RegimeLabel`` 
 ``/classifier/regime_change`` whenever the regime differs from the previous window's. f0, f_c
 and Z0 come from the latched ``/sim/config``.
 
-Data loss is reported, never labelled across: a jump in ``first_sample`` (a lost block) drops
-the buffered samples and is published as one ``unknown`` label spanning the missing samples
-(``window_start`` = the expected sample, ``window_end`` = the one received) and counted; a
-restart of the simulation (``first_sample`` back to a smaller value, or a new run config)
-starts the classifier afresh. Blocks that lose their partner on the other topic are counted.
-
-Labels are held, in order, until the nodes named in ``wait_for`` are matched on the label
-topics (:mod:`bowsim_nodes.handshake`; the bringup and the launch file name the recorder).
+Design notes: docs/modules.md (`bowsim_nodes/bowsim_nodes/classifier_node.py`).
 """
 
 from __future__ import annotations

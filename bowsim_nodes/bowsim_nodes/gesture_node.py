@@ -1,30 +1,6 @@
 """Gesture node: publishes the bow controls (F_nom, v_b, β) on ``/gesture/controls``.
 
-Sources (``bowsim_core.gesture``):
-
-* ``script`` = path of a gesture YAML file (a script, or a ``player_data`` reference to a
-  recorded CSV). Relative paths are looked up in the working directory, then in the
-  package's ``config/`` directory. Setting ``script`` while running loads the new file (a file
-  with an error is refused with the line-numbered reason) and starts it at once.
-* ``script`` = "" (the default): live knobs. The parameters ``force``, ``velocity`` and
-  ``beta`` are held; a change is published immediately, stamped at the simulator's current
-  sim time, and replaces what was already sent ahead.
-* Live input from elsewhere: any node publishing ``bowsim_msgs/BowControl`` on the same topic
-  (a bowing machine, a sensor driver) replaces this node; run it instead.
-
-Timing: the node follows the simulator's sim time from ``/clock`` (whatever its own
-``use_sim_time``) and publishes blocks of ``samples_per_message`` control samples up to
-``lead_s`` ahead of it, on every ``/clock`` tick and from a wall timer, so it keeps up both
-in real time and when the simulator runs as fast as possible. When ``/clock`` jumps back (a
-simulator reset) the gesture starts again from its beginning. Nothing is published before
-the first ``/clock``: the gesture starts at the sim time it first hears, so one that joins a
-running simulator starts there, and none of its blocks go out before the simulator can have
-matched it (a fast-mode simulator repeats ``/clock`` while it waits for its first controls;
-with ``publish_clock`` off the gesture waits, and says so once), nor before the nodes named in
-``wait_for`` are matched (:mod:`bowsim_nodes.handshake`). Every message carries ``sequence``
-(messages sent before it), so a subscriber counts what it lost. Outgoing blocks
-pass the bad-input policy (clamp or reject, counted, logged once per burst); ``/diagnostics``
-reports the counts at 1 Hz.
+Design notes: docs/modules.md (`bowsim_nodes/bowsim_nodes/gesture_node.py`).
 """
 
 from __future__ import annotations

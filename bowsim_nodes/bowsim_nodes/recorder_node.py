@@ -1,30 +1,6 @@
 """The ``recorder`` node: raw CDR from the graph into one flat rosbag2-compatible ``.mcap``.
 
-Subscriptions are ``raw=True`` (no deserialisation; ros-integration.md §1.10). A topic's
-channel is registered when its first message arrives, with ``offered_qos_profiles`` and
-``topic_type_hash`` from discovery (``get_publishers_info_by_topic``, §1.3); so nothing sent
-before registration is lost. Topics of the bowsim contract are subscribed at start-up;
-any other requested topic as soon as discovery shows a publisher. As in rosbag2,
-``log_time`` is the receive time on the recorder's clock (sim time with ``use_sim_time``, as
-in fast mode), ``publish_time`` the message's header stamp (§1.1, §1.6); the writer is
-:class:`bowsim_core.io.mcap_io.McapRunWriter`. The provenance goes into the file when it is
-opened (versions, git revision, recorder settings, the ``gesture`` file and its SHA-256) and
-again as soon as ``/sim/config`` brings the run's parameters and data-file hashes, or the
-controls name their source; the file is flushed every ``flush_period_s``. ``destroy_node``
-finalises the file, and ``main`` turns SIGINT and SIGTERM into an orderly shutdown
-(:func:`bowsim_nodes.spin.run`), so both leave a valid file; after ``kill -9``,
-``bowsim recover`` keeps the provenance and every flushed chunk.
-
-Block counts per topic (gaps, missing samples) include a missing start (the first block
-after sample 0) and a missing end: the simulator's last ``/diagnostics`` says where its last
-published block ended, and its counts go into the metadata. With ``summary`` the node prints
-the run's summary line at exit (:mod:`bowsim_nodes.summary`; ``strict``: exit 1 on a loss).
-
-Parameters: ``output`` (path; default ``bowsim_run_<UTC time>.mcap``), ``topics`` (default
-every bowsim topic with ``/clock`` and ``/diagnostics``), ``compression`` (zstd|lz4|none),
-``chunk_size`` [bytes], ``flush_period_s`` (wall clock; 0 = only full chunks),
-``gesture`` (the gesture file of the run, for the provenance), ``events_executor`` (spin
-``main`` on the experimental EventsExecutor, §2.1).
+Design notes: docs/modules.md (`bowsim_nodes/bowsim_nodes/recorder_node.py`).
 """
 
 from __future__ import annotations

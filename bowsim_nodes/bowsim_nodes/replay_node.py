@@ -1,22 +1,6 @@
 """The ``replay`` node: republish a recorded run's topics, raw CDR bytes, with ``/clock``.
 
-Messages go out in the recorded order (``log_time``, the recorder's receive time,
-ros-integration.md §1.1), paced by their sim time at ``rate`` x real time (``rate: 0`` = as
-fast as possible, one message per executor turn), optionally looping. A message's sim time is
-its stamp (``publish_time``) on the contract topics stamped with sim time, else the sim time
-reached so far; it never goes backwards within a pass (controls recorded ahead of the blocks
-move it forward early). Before the messages of each new sim time it publishes ``/clock`` with
-that time (the recorded ``/clock`` is not replayed), so consumers with ``use_sim_time`` follow
-the recording. Publishers use the
-recorded QoS (reliability and durability of the recorded publishers when they agree, so the
-latched ``/sim/config`` stays latched), ``publisher.publish(bytes)`` sends the bytes unchanged
-(§1.10). A topic recorded with another definition of its type (an older ``RunConfig``) is
-decoded by its own schema and re-encoded as the installed type, with a warning naming the
-fields that get defaults or are dropped.
-
-Parameters: ``input`` (the ``.mcap``), ``rate`` (>= 0, default 1), ``loop`` (bool),
-``topics`` (only these; default all), ``exclude_topics`` (e.g. ``/classifier/regime`` when
-replaying into a live classifier), ``clock`` (publish ``/clock``, default true).
+Design notes: docs/modules.md (`bowsim_nodes/bowsim_nodes/replay_node.py`).
 """
 
 from __future__ import annotations

@@ -9,10 +9,7 @@ by default, ``--serve``, ``--connect [--url]``, ``--save FILE.rrd``, ``--headles
     python -m bowsim_nodes.rerun_bridge_node --serve --full-rate --ros-args -p use_sim_time:=true
     ros2 run bowsim_nodes rerun_bridge --video clip.mp4 [--track clip.track.yaml]
 
-The audio-rate series are min/max envelopes per ``viz.ENVELOPE_S`` (the last bin is sent in
-``destroy_node``) unless ``--full-rate``; the X-Y orbit panel comes with the first Y signal;
-a ``--video`` goes beside the run once it has a Helmholtz span for it
-(:class:`bowsim_core.views.video_viz.LiveVideo`). Rerun analytics are off before a viewer starts.
+Design notes: docs/modules.md (`bowsim_nodes/bowsim_nodes/rerun_bridge_node.py`).
 """
 
 from __future__ import annotations

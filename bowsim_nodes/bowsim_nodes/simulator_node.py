@@ -7,57 +7,7 @@ mode and 4410 = 100 ms in fast mode, ``BLOCK_SIZE``) and publishes ``/sim/string
 ``/sim/bridge`` and ``/sim/contact`` at the output rate, ``/clock`` (the sim time at the end of
 each block), the latched ``/sim/config`` and ``/diagnostics`` (1 Hz).
 
-Modes (``mode``, read-only):
-
-* ``realtime``: a wall timer paces the blocks. Block k belongs to the wall-clock slot
-  [k T, (k+1) T) (T = one block) and is computed ``realtime_lead_blocks`` slots early (one
-  more when a live control change arrives for the next block, which is then computed at
-  once). A block
-  whose computation takes longer than T is an *overrun*; a block out after the end of its slot
-  is *late* (both counted). A simulator more than ``MAX_CATCHUP`` blocks behind skips ahead in
-  wall time (counted), never in sim time, so the sample stream has no gaps.
-* ``fast``: as fast as possible. While a gesture publisher exists the simulator waits (up to
-  ``gesture_timeout_s`` of wall time per block) until the controls cover the next block, so a
-  run is deterministic whatever the machine's speed. The blocks are pipelined: blocks k+1 and
-  k+2 are queued on a worker thread (the numba kernels release the GIL) while the executor
-  thread publishes block k and serves the other callbacks (in the bringup, the classifier's);
-  the step timer sleeps meanwhile, a finished block wakes it, and blocks are published in
-  order. A block is queued only once the controls cover it, so the output is the same as
-  unpipelined. ``main()`` (and the bringup's) sets the process's Python thread switch
-  interval to ``gil_switch_interval_s`` (0.1 ms, :meth:`SimulatorNode.apply_process_settings`),
-  so that the worker gets the GIL back promptly after each GIL-free kernel call.
-
-The model parameters are ROS parameters named as in the ModelParams YAML (``string.T``,
-``friction.mu_s``, ``features.body``, ``numerics.probe_position``, ...). A change is validated
-in the on-set callback by building the new model (the rejection reason names the field, the
-value and the allowed range), then applied in post-set: it restarts the simulation from the
-§11 sawtooth (a new configuration is a new run). A reset (service ``/simulator/reset`` or
-setting the parameter ``reset`` to true) also restarts from the sawtooth at sample 0. Every
-restart begins a new run: a new ``run_id``, published in ``/sim/config``. With ``initial`` =
-``rest`` (read-only) every start and restart is from a string at rest instead of the sawtooth.
-
-Bow position: the model is a `bowsim_core.model.live.LiveModel` (the placement rule of
-`bowsim_core.model.simulator.Simulator.placement`, a per-β cache, decimation, the finite
-check); the node keeps only pacing, the worker pipeline and publishing. When the
-gesture's β moves by more than ``beta_tolerance`` (relative) during a run, the β of every
-sample goes to the model, which switches to its moving-bow path (spec §4.5: the bow slides
-along the string, the waves stay put; every feature set) until the next restart; blocks with
-such a move count as ``beta_changes``. At a run's start, and where a β leaves the moving
-path's range (below its β_min = 0.0174), the node re-places the bow instead: a model built
-for the block's first β, starting from the §11 sawtooth while the sample count runs on
-(``beta_replaced``; ``beta_refused`` if even that fails).
-
-Start and end: the first block waits for the start-up handshake (``wait_for``,
-:mod:`bowsim_nodes.handshake`) and, in both modes, for the gesture's first controls while a
-gesture publisher exists. Control messages are counted: ``controls_lost`` from ``sequence``
-jumps, ``controls_late`` when stamped inside a block already computed; the subscription's depth
-is ``controls_depth`` (sized from the gesture's lead). At the end of the run (``duration_s``)
-and at shutdown the node publishes its counts (``run_finished``, ``published_end_sample``), and
-the executable exits once the run is over.
-
-Robustness: incoming controls pass the bad-input policy (clamp or reject, counted, logged once
-per burst); a block with a non-finite value is never published: the error is reported and the
-simulation reset.
+Design notes: docs/modules.md (`bowsim_nodes/bowsim_nodes/simulator_node.py`).
 """
 
 from __future__ import annotations
@@ -109,9 +59,8 @@ MAX_CATCHUP = 5
 FAST_SWITCH_INTERVAL_S = 1e-4
 """Fast mode: Python's thread switch interval for the process (``gil_switch_interval_s``).
 The worker takes the GIL back after each GIL-free kernel call (about 12 times per block);
-with Python's default 5 ms it waits until the executor thread's Python work lets go of it.
-Measured in the bringup, interleaved: graph_fast_fraction 0.74-0.78 at 5 ms, 0.84-0.93 at
-0.1 ms."""
+with Python's default 5 ms it waits until the executor thread's Python work lets go of it
+(docs/modules.md, measured figures)."""
 FAST_PIPELINE_DEPTH = 2
 """Fast mode: blocks queued or being computed on the worker thread at most. With two, the
 worker starts the next block the moment one is done, without waiting for the executor thread
@@ -347,8 +296,8 @@ class SimulatorNode(Node):
         """Handle every control message waiting in the subscription.
 
         rclpy's SingleThreadedExecutor takes one message per subscription per turn, and in
-        realtime mode under load the step timer takes the turns: a 30 s run beside a busy loop
-        per core lost 380 of 3034 messages from a 330-deep history. So the callback and every
+        realtime mode under load the step timer takes the turns and a deep history overflows
+        (docs/modules.md, measured figures). So the callback and every
         realtime tick take all that is there (as the executor takes one: ``take_message``).
         """
         sub = self._controls_sub

@@ -10,10 +10,7 @@ rclpy's own signal handler shuts the context down from its signal thread while
 (``SignalHandlerOptions.NO``) and a Python handler only sets a flag that the spin loop checks
 every 0.1 s; the context stays valid until the nodes are destroyed.
 
-A parameter given on the command line (``--ros-args -p NODE:NAME:=VALUE`` for one node,
-``-p NAME:=VALUE`` for every node that has it) that no node declares is refused, with the
-known names, before anything spins: rclpy would ignore it silently. ``kill -USR1 PID`` prints
-every thread's Python stack to stderr (``faulthandler``): where a node that does not stop is.
+Design notes: docs/modules.md (`bowsim_nodes/bowsim_nodes/spin.py`).
 """
 
 from __future__ import annotations
