@@ -27,7 +27,7 @@ __all__ = ["__version__", *_PUBLIC]
 
 
 def __getattr__(name: str):
-    """The public names of ``_PUBLIC``, imported from their modules on first use."""
+    """Import the public names of ``_PUBLIC`` from their modules on first use."""
     if name not in _PUBLIC:
         raise AttributeError(f"module 'bowsim_core' has no attribute {name!r}")
     value = getattr(importlib.import_module(_PUBLIC[name]), name)

@@ -50,7 +50,7 @@ def show(value: object, avoid: str = "") -> str:
 
 def interval(lo: float | None, hi: float | None, lo_open: bool = True,
              hi_open: bool = True, unit: str = "") -> str:
-    """An interval as messages write it, e.g. ``"[0.0174, 0.5)"`` or ``"(0, inf) s"``.
+    """Return an interval as messages write it, e.g. ``"[0.0174, 0.5)"`` or ``"(0, inf) s"``.
 
     :param lo: lower end, or None for -inf (always open); :param hi: upper end, or None for
         inf (always open); :param unit: appended after a space.

@@ -15,9 +15,12 @@ _configured = False
 
 
 def cache_root() -> Path:
-    """Where the kernel caches live: ``.cache/numba`` inside the source checkout that holds this
-    package (with the venv and the colcon build, so a checkout keeps all it makes), or, for an
-    installed package, ``$XDG_CACHE_HOME/bowsim/numba``."""
+    """Return the directory where the kernel caches live.
+
+    That is ``.cache/numba`` inside the source checkout that holds this package (with the venv
+    and the colcon build, so a checkout keeps all it makes), or, for an installed package,
+    ``$XDG_CACHE_HOME/bowsim/numba``.
+    """
     checkout = Path(__file__).resolve().parents[1]
     if (checkout / "pyproject.toml").is_file() and os.access(checkout, os.W_OK):
         return checkout / ".cache" / "numba"

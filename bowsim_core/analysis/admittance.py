@@ -67,11 +67,11 @@ class FRF:
     synthetic: bool = False
 
     def component(self, name: str) -> np.ndarray:
-        """The admittance ``"xx"``, ``"yy"`` or ``"xy"`` [s/kg]."""
+        """Return the admittance ``"xx"``, ``"yy"`` or ``"xy"`` [s/kg]."""
         return {"xx": self.Y_xx, "yy": self.Y_yy, "xy": self.Y_xy}[name]
 
     def band(self, f_lo: float, f_hi: float) -> FRF:
-        """The points with ``f_lo <= f_hz <= f_hi``."""
+        """Return the points with ``f_lo <= f_hz <= f_hi``."""
         sel = (self.f_hz >= f_lo) & (self.f_hz <= f_hi)
         return FRF(self.f_hz[sel], self.Y_xx[sel], self.Y_yy[sel], self.Y_xy[sel],
                    f"{self.source} [{f_lo:g}, {f_hi:g}] Hz", self.synthetic)
@@ -261,7 +261,7 @@ def modal_basis(f_hz: np.ndarray, f_k: np.ndarray, Q_k: np.ndarray) -> np.ndarra
 
 def table_frf(table: ModalTable, f_hz: np.ndarray, noise: float = 0.0, seed: int = 0,
               source: str = "<table>") -> FRF:
-    """The Eq. (1') admittances of a modal table, optionally with relative complex noise.
+    """Return the Eq. (1') admittances of a modal table, optionally with relative complex noise.
 
     :param table: modal table (f_hz, Q, m_kg, theta_deg).
     :param f_hz: frequencies [Hz].
@@ -324,8 +324,11 @@ def identify_poles(frf: FRF, band: tuple[float, float] | None = None,
 
 
 def _half_width(f: np.ndarray, g: np.ndarray, i: int, end: int) -> float | None:
-    """|f_half − f[i]| where g first falls to g[i]/2 between peak i and the lowest point of g
-    on the way to index ``end`` (the next peak or the band end); None if it does not."""
+    """Return |f_half − f[i]| where g first falls to g[i]/2, or None if it does not.
+
+    g is searched between peak i and the lowest point of g on the way to index ``end`` (the
+    next peak or the band end).
+    """
     seg = np.arange(i, end + 1) if end > i else np.arange(i, end - 1, -1)
     seg = seg[:int(np.argmin(g[seg])) + 1]
     below = np.nonzero(g[seg] <= 0.5 * g[i])[0]

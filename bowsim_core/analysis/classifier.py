@@ -130,7 +130,7 @@ class Label:
     confidence: float
 
     def to_dict(self) -> dict:
-        """The label as a plain dict (JSON/CSV friendly)."""
+        """Return the label as a plain dict (JSON/CSV friendly)."""
         return dataclasses.asdict(self)
 
 
@@ -145,8 +145,10 @@ def _label(regime: str, start: int, end: int, q=0.0, k=0.0, d=0.0, rho=0.0, m=0,
 # process with the fast-mode simulator's worker thread.
 @numba.njit(cache=True, nogil=True)
 def _window_stats(F, s, starts, n):
-    """Per window F[a:a+n], a in ``starts`` (§14 steps 1-2): the non-stick and free sample
-    counts, the mean of F, the energy Σ (F - mean)² and the number of slip episodes.
+    """Compute per-window statistics of F[a:a+n], a in ``starts`` (§14 steps 1-2).
+
+    Per window: the non-stick and free sample counts, the mean of F, the energy Σ (F - mean)² and
+    the number of slip episodes.
 
     Slip episodes are maximal runs of non-stick samples; runs separated by stick gaps shorter
     than MERGE_GAP samples are merged, then runs shorter than MIN_SLIP samples are dropped.
@@ -192,8 +194,10 @@ def _window_stats(F, s, starts, n):
 
 @numba.njit(cache=True, nogil=True)
 def _normalise(x, acf):
-    """r(τ) = acf(τ) / √(Σ_{n<N-τ} x² · Σ_{n≥τ} x²) per row, energies over the overlap (§14
-    step 3); 0 where an energy is 0."""
+    """Return the autocorrelation normalised per row by the energies over the overlap (§14 step 3).
+
+    r(τ) = acf(τ) / √(Σ_{n<N-τ} x² · Σ_{n≥τ} x²) per row; 0 where an energy is 0.
+    """
     rows, n = x.shape
     lags = acf.shape[1]
     r = np.zeros((rows, lags))
@@ -280,8 +284,10 @@ def _check_rates(fs, f0, beta, f_c, Z0):
 
 
 def _control(name: str, value, n: int, lo: float, hi: float, unit: str):
-    """A control that is a number or one value per sample (shape (n,)), each in (lo, hi):
-    returned as a float or a float64 array."""
+    """Return a control as a float or a float64 array, after checking it.
+
+    The control is a number or one value per sample (shape (n,)), each in (lo, hi).
+    """
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim and arr.shape != (n,):
         raise ParameterError(name, arr.shape, f"({n},)", message=f"{name} has shape "
@@ -312,8 +318,11 @@ def _per_window(x, starts, n: int, reduce) -> np.ndarray:
 
 
 def _window_controls(starts, n: int, beta, v_b, F_nom) -> tuple[np.ndarray, ...]:
-    """Per window (numbers or per-sample arrays in): mean β and |mean v_b| for the §14 rules,
-    max |v_b| [m/s] and max F_nom [N] for step 0 (+inf where F_nom is None or inf)."""
+    """Return the per-window controls: mean β, |mean v_b|, max |v_b| [m/s] and max F_nom [N].
+
+    Numbers or per-sample arrays in: mean β and |mean v_b| for the §14 rules, max |v_b| [m/s] and
+    max F_nom [N] for step 0 (+inf where F_nom is None or inf).
+    """
     return (_per_window(beta, starts, n, np.mean), np.abs(_per_window(v_b, starts, n, np.mean)),
             _per_window(np.abs(v_b), starts, n, np.max),
             _per_window(math.inf if F_nom is None else F_nom, starts, n, np.max))
@@ -368,8 +377,11 @@ def classify_window(bridge_force_x, state, fs: float, f0: float, beta: float, v_
 
 
 def warm_up() -> None:
-    """Load the classifier's numba code (from the cache, or compile it) now, not in the middle
-    of a stream: a synthetic Helmholtz sawtooth, 0.1 s at 44.1 kHz, goes through every step."""
+    """Load the classifier's numba code (from the cache, or compile it) now.
+
+    Loading it now keeps it out of the middle of a stream: a synthetic Helmholtz sawtooth, 0.1 s
+    at 44.1 kHz, goes through every step.
+    """
     fs, f0 = 44100.0, 146.8
     n = int(0.1 * fs)
     phase = np.arange(n) * f0 / fs % 1.0
@@ -380,8 +392,11 @@ def warm_up() -> None:
 
 
 def min_window(fs: float, f0: float) -> int:
-    """Shortest window [samples] the classifier accepts: the largest lag 4.5 N0 plus one
-    nominal period N0 = fs/f0 of overlap (and the two neighbours of the peak)."""
+    """Return the shortest window [samples] the classifier accepts.
+
+    That is the largest lag 4.5 N0 plus one nominal period N0 = fs/f0 of overlap (and the two
+    neighbours of the peak).
+    """
     N0 = fs / f0
     return int(math.floor(LAG_MAX * N0)) + 2 + int(N0)
 
@@ -421,9 +436,11 @@ _RAMAN_ORDERS = np.array(RAMAN_ORDERS, dtype=np.float64)
 
 @numba.njit(cache=True, nogil=True)
 def _trivial(n, nonstick, free, energy, betas, v_bs, v_b_max, F_nom_max, Z0, out):
-    """§14 steps 0-1 per window: ``free`` (F_nom or |v_b| below its threshold throughout),
-    then ``decayed`` (contact free, or RMS below the threshold), ``stuck`` or
-    ``continuous_slip`` into ``out``; returns which windows go on to steps 2-4."""
+    """Apply §14 steps 0-1 per window; return which windows go on to steps 2-4.
+
+    Writes ``free`` (F_nom or |v_b| below its threshold throughout), then ``decayed`` (contact free,
+    or RMS below the threshold), ``stuck`` or ``continuous_slip`` into ``out``.
+    """
     go_on = np.zeros(nonstick.size, np.bool_)
     for w in range(nonstick.size):
         d = nonstick[w] / n
@@ -456,16 +473,22 @@ def _put(out, w, code, conf, q=0.0, k=0.0, rho=0.0, m=0):
 
 @numba.njit(cache=True)
 def _margin(x, lo, ideal, hi):
-    """Distance of x inside [lo, hi] to the nearer bound, in units of the distance from the
-    ideal value to that bound, clipped to [0, 1] (1 at the ideal value)."""
+    """Return the distance of x inside [lo, hi] to the nearer bound, clipped to [0, 1].
+
+    The distance is in units of the distance from the ideal value to that bound (1 at the ideal
+    value).
+    """
     m = (x - lo) / (ideal - lo) if x < ideal else (hi - x) / (hi - ideal)
     return min(1.0, max(0.0, m))
 
 
 @numba.njit(cache=True, nogil=True)
 def _decide(r, rows, lag_lo, lag_hi, n, nonstick, n_slip, betas, N0, f0_over_fc, out):
-    """§14 steps 3-4 for the windows ``rows`` (``r[i]`` the autocorrelation of window
-    rows[i]): the period, then the label and its confidence into ``out``."""
+    """Apply §14 steps 3-4 to the windows ``rows``: the period, then the label and confidence.
+
+    ``r[i]`` is the autocorrelation of window rows[i]; the period, then the label and its confidence
+    go into ``out``.
+    """
     for i in range(rows.size):
         w = rows[i]
         d, beta = nonstick[w] / n, betas[w]

@@ -32,8 +32,11 @@ AGREE_CORRELATION, AGREE_NRMSE = 0.95, 0.2
 
 @dataclass(frozen=True)
 class Motion:
-    """Uniformly sampled motion of one point: ``x``/``y`` at ``t0 + i/fs`` [s], and the bow
-    position ``beta`` [1] on the same grid (None if unknown)."""
+    """Uniformly sampled motion of one point, with the bow position on the same grid.
+
+    ``x``/``y`` at ``t0 + i/fs`` [s], and the bow position ``beta`` [1] on the same grid (None if
+    unknown).
+    """
 
     label: str
     t0: float
@@ -70,8 +73,10 @@ def _reading(run: Run) -> contextlib.AbstractContextManager:
 
 def motion_from_run(run: Run, quantity: str = "displacement",
                     label: str = "simulation") -> Motion:
-    """Probe-point motion of a run (``/sim/string``) with the bow position of
-    ``/sim/contact``, gaps as NaN."""
+    """Return the probe-point motion of a run (``/sim/string``) with its bow position.
+
+    The bow position is that of ``/sim/contact``; gaps are NaN.
+    """
     if quantity not in ("displacement", "velocity"):
         raise ParameterError("quantity", quantity, "{displacement, velocity}")
     with _reading(run) as r:
@@ -89,7 +94,7 @@ def motion_from_run(run: Run, quantity: str = "displacement",
 
 
 def motion_from_trace(tr: VideoTrace, label: str = "video") -> Motion:
-    """A video trace on its own uniform frame grid (times from the first frame)."""
+    """Return a video trace's motion on its own uniform frame grid (times from the first frame)."""
     n = tr.time.size
     grid = tr.time[0] + np.arange(n) / tr.frame_rate
     comp = {c: (np.interp(grid, tr.time, getattr(tr, c)) if getattr(tr, c) is not None
@@ -100,7 +105,7 @@ def motion_from_trace(tr: VideoTrace, label: str = "video") -> Motion:
 
 
 def trim(m: Motion, t_from: float, t_to: float) -> Motion:
-    """The part of ``m`` in ``[t_from, t_to)`` [s]."""
+    """Return the part of ``m`` in ``[t_from, t_to)`` [s]."""
     i0 = max(0, int(math.ceil((t_from - m.t0) * m.fs - 1e-9)))
     i1 = max(i0, int(math.floor((t_to - m.t0) * m.fs + 1e-9)))
     if i1 - i0 < 16:
@@ -117,9 +122,10 @@ def same_beta(a: float, b: float) -> bool:
 
 def helmholtz_start(run: Run, duration: float, margin: float,
                     beta: float | None = None) -> float | None:
-    """Start time [s] that centres ``duration`` (plus ``margin`` [s] either side) in the
-    longest run of consecutive Helmholtz labels (where a video of steady bowing belongs);
-    None if no run is long enough.
+    """Return the start time [s] that centres ``duration`` in the longest Helmholtz run.
+
+    ``duration`` (plus ``margin`` [s] either side) is centred in the longest run of consecutive
+    Helmholtz labels (where a video of steady bowing belongs); None if no run is long enough.
 
     With ``beta`` only windows whose ``/sim/contact`` bow position stays at ``beta``
     (:func:`same_beta`) count. A span reaches from its first to its last window end time.
@@ -158,8 +164,10 @@ def helmholtz_start(run: Run, duration: float, margin: float,
 
 def estimate_period(v: np.ndarray, fs: float, fmin: float = PERIOD_FMIN,
                     fmax: float = PERIOD_FMAX) -> float:
-    """Fundamental period [s] from the highest normalised-autocorrelation peak in
-    ``[1/fmax, 1/fmin]``, refined by parabolic interpolation; NaN if none."""
+    """Return the fundamental period [s] from the highest normalised-autocorrelation peak.
+
+    The peak is sought in ``[1/fmax, 1/fmin]`` and refined by parabolic interpolation; NaN if none.
+    """
     v = np.asarray(v, dtype=np.float64)
     v = v[np.isfinite(v)] - np.nanmean(v)
     lo, hi = max(1, int(fs / fmax)), min(v.size // 2, int(math.ceil(fs / fmin)))
@@ -194,7 +202,10 @@ def _parabolic(y: np.ndarray, k: int) -> float:
 
 def corner_passages(v: np.ndarray, fs: float, period: float
                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Times [s from sample 0] of the velocity drops and rises (Helmholtz corner passages)."""
+    """Return the times [s from sample 0] of the velocity drops and rises.
+
+    These are the Helmholtz corner passages.
+    """
     d = np.diff(np.nan_to_num(np.asarray(v, dtype=np.float64)))
     if not d.any() or not math.isfinite(period):
         return np.zeros(0), np.zeros(0)
@@ -334,10 +345,12 @@ def _beta_text(lo: float, hi: float) -> str:
 
 
 def reading(metrics: dict, labels: tuple[str, str]) -> str:
-    """One line: the bow position of each compared window and what the figures say, e.g.
-    ``simulation at beta = 0.100 (t 1.10-1.15 s) vs video beta = 0.100: shapes agree
+    """Return one line: the bow position of each compared window and what the figures say.
+
+    For example ``simulation at beta = 0.100 (t 1.10-1.15 s) vs video beta = 0.100: shapes agree
     (corr 0.998, NRMSE 0.06, amplitude ratio 0.99)``. Bow positions that differ beyond
-    :data:`BETA_TOLERANCE` make amplitudes incomparable whatever the correlation."""
+    :data:`BETA_TOLERANCE` make amplitudes incomparable whatever the correlation.
+    """
     ref, oth = labels
     r_lo, r_hi = metrics["beta_reference_min"], metrics["beta_reference_max"]
     o_lo, o_hi = metrics["beta_other_min"], metrics["beta_other_max"]
@@ -410,7 +423,7 @@ def _metrics(ref: dict, oth: dict, comp: str, fs: float, lag: float, rho: float,
 
 
 def format_metrics(metrics: dict, labels: tuple[str, str]) -> str:
-    """The metrics as an aligned two-column text block, then the one-line reading."""
+    """Return the metrics as an aligned two-column text block, then the one-line reading."""
     ref, oth = labels
     rows = [
         ("lag (other late)", f"{metrics['lag_s'] * 1e3:+.4f} ms "
@@ -445,8 +458,10 @@ def format_metrics(metrics: dict, labels: tuple[str, str]) -> str:
 
 def _place_trace(run: Run, duration: float, margin: float,
                  beta: float | None) -> tuple[str, float | None]:
-    """Where a trace goes without ``--start``: the placement note and the start [s] (None:
-    centred in the run)."""
+    """Return where a trace goes without ``--start``: the placement note and the start [s].
+
+    The start is None when the trace is centred in the run.
+    """
     if beta is not None:
         start = helmholtz_start(run, duration, margin, beta)
         if start is not None:
@@ -461,9 +476,11 @@ def _place_trace(run: Run, duration: float, margin: float,
 def compare_trace(run: Run, tr: VideoTrace, *, quantity: str | None = None,
                   component: str = "x", start: float | None = None, max_lag: float = 0.01,
                   period_lock: bool = True) -> Comparison:
-    """Compare a video trace with a run (see :func:`compare`); without ``start`` the trace
-    goes into the run's Helmholtz span at its beta (:func:`_place_trace`), which
-    ``metrics["placement"]`` notes."""
+    """Compare a video trace with a run (see :func:`compare`).
+
+    Without ``start`` the trace goes into the run's Helmholtz span at its beta
+    (:func:`_place_trace`), which ``metrics["placement"]`` notes.
+    """
     q = quantity or tr.quantity
     other = motion_from_trace(tr.as_velocity() if q == "velocity" else tr.as_displacement(),
                               label="video (SYNTHETIC)" if tr.synthetic else "video")

@@ -67,10 +67,12 @@ class Transient:
 
 
 def slip_episodes(state, min_slip: int = classifier.MIN_SLIP) -> tuple[np.ndarray, np.ndarray]:
-    """Slip episodes of a contact-state array (§14 step 2): maximal runs of non-stick samples,
-    merged across stick gaps shorter than ``classifier.MERGE_GAP`` samples, then runs shorter
-    than ``min_slip`` samples (§14: ``classifier.MIN_SLIP``) dropped. Returns (first sample,
-    end sample (exclusive))."""
+    """Return the slip episodes of a contact-state array (§14 step 2).
+
+    They are maximal runs of non-stick samples, merged across stick gaps shorter than
+    ``classifier.MERGE_GAP`` samples, then runs shorter than ``min_slip`` samples (§14:
+    ``classifier.MIN_SLIP``) dropped. Returns (first sample, end sample (exclusive)).
+    """
     slip = np.asarray(state) != STICK
     edges = np.diff(np.concatenate(([0], slip.astype(np.int8), [0])))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
@@ -82,8 +84,10 @@ def slip_episodes(state, min_slip: int = classifier.MIN_SLIP) -> tuple[np.ndarra
 
 
 def period_marks(starts, ends, n: int, N0: float, beta: float, f0_over_fc: float) -> str:
-    """One mark per period between slip onsets (and for the open period after the last onset
-    when it is already longer than (1 + PERIOD_TOL) N0); ``n`` samples in the run, N0 = f_s/f0.
+    """Return one mark per period between slip onsets.
+
+    Also one for the open period after the last onset when it is already longer than
+    (1 + PERIOD_TOL) N0; ``n`` samples in the run, N0 = f_s/f0.
 
     * H: |T/N0 - 1| <= PERIOD_TOL and the slip's share d of the period within the §14
       Helmholtz duty bounds [0.5 β, 1.6 β + 3 f0/f_c];
@@ -164,14 +168,14 @@ ramp (relative to the final speed), and the change of F and β over it."""
 
 @dataclasses.dataclass(frozen=True)
 class Attack:
-    """A Guettler attack measured from a gesture's control samples (:func:`measure_attack`).
+    r"""A Guettler attack measured from a gesture's control samples (:func:`measure_attack`).
 
     Attributes
     ----------
     start_s : float
         Bow start: the last zero-speed sample before the bow moves [s].
     a : float
-        Acceleration [m/s²], the least-squares slope of \\|v_b\\| from the bow start.
+        Acceleration [m/s²], the least-squares slope of \|v_b\| from the bow start.
     v_final : float
         Bow speed after the ramp [m/s] (signed).
     F : float
@@ -191,7 +195,7 @@ class Attack:
 
 
 def measure_attack(t, velocity, force, beta) -> tuple[Attack | None, str]:
-    """The attack a gesture plays, from its control samples since the run's start.
+    """Measure the attack a gesture plays, from its control samples since the run's start.
 
     The bow must be at rest at the first sample, then speed up at a constant acceleration
     (within `ATTACK_TOL` of a·t) at a constant F and β (within `ATTACK_TOL`) to a speed

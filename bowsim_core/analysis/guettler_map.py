@@ -73,6 +73,7 @@ class GuettlerConfig:
     FORMAT = FORMAT
 
     def __post_init__(self) -> None:
+        """Check the grids, β, v_final and duration (default: slowest ramp plus ``SETTLE_S``)."""
         for name, lo in (("accels", 0.0), ("forces", 0.0)):
             vals = np.asarray(getattr(self, name), float)
             if vals.ndim != 1 or vals.size == 0 or not np.all(np.isfinite(vals)):
@@ -99,8 +100,10 @@ class GuettlerConfig:
                     n_force: int = 20, force: tuple = (0.05, 2.0), v_final: float = 0.1,
                     duration: float = 0.0, forward_slip: bool = True,
                     base: ModelParams | None = None) -> GuettlerConfig:
-        """The diagram for seed map ``name``'s features on log-spaced grids (issue 18 defaults:
-        a 0.2–6 m/s², F 0.05–2 N, 20 × 20)."""
+        """Return the diagram for seed map ``name``'s features on log-spaced grids.
+
+        Issue 18 defaults: a 0.2–6 m/s², F 0.05–2 N, 20 × 20.
+        """
         return cls(preset_params(name, forward_slip, base), beta,
                    tuple(log_grid("n_a", n_a, *a)), tuple(log_grid("n_force", n_force, *force)),
                    v_final, duration, name)
@@ -123,8 +126,10 @@ class GuettlerConfig:
 
 
 def run_cells(cfg: GuettlerConfig, cells: Sequence[tuple[int, int]]) -> list[dict]:
-    """Simulate and classify a batch of cells (the unit of work of every engine); one
-    ``Simulator`` (one β) serves them all, reset to rest for each."""
+    """Simulate and classify a batch of cells (the unit of work of every engine).
+
+    One ``Simulator`` (one β) serves them all, reset to rest for each.
+    """
     from bowsim_core.gesture.script import attack_speed
     from bowsim_core.model.simulator import Simulator
 
@@ -151,9 +156,12 @@ def run_cells(cfg: GuettlerConfig, cells: Sequence[tuple[int, int]]) -> list[dic
 
 @dataclasses.dataclass(frozen=True)
 class EdgeFit:
-    """An edge F_edge(a): ``k`` [N s²/m] of F = k·a through the origin and its RMS residual
-    [N]; ``k_free`` and ``c`` [N] of the free line F = k_free·a + c; ``power`` p of the
-    power law F = C·a^p (1 for a line through the origin); ``n`` points."""
+    """An edge F_edge(a) fitted by a line through the origin, a free line and a power law.
+
+    ``k`` [N s²/m] of F = k·a through the origin and its RMS residual [N]; ``k_free`` and ``c`` [N]
+    of the free line F = k_free·a + c; ``power`` p of the power law F = C·a^p (1 for a line through
+    the origin); ``n`` points.
+    """
 
     k: float
     rms: float
@@ -188,6 +196,7 @@ class GuettlerDiagram:
 
     @property
     def complete(self) -> bool:
+        """Whether every cell of the grid has a row."""
         return len(self.rows) == self.accels.size * self.forces.size
 
     def grid(self, column: str) -> np.ndarray:
@@ -203,8 +212,10 @@ class GuettlerDiagram:
         return self.grid("perfect") == 1
 
     def _extremes(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per acceleration, the smallest and the largest force of ``cells`` (n_a, n_F) [N],
-        NaN in a column without one."""
+        """Return the smallest and the largest force of ``cells`` (n_a, n_F) [N] per acceleration.
+
+        NaN in a column without one.
+        """
         F = np.where(cells, self.forces[None, :], np.nan)
         lo = np.array([np.nanmin(r) if np.any(np.isfinite(r)) else np.nan for r in F])
         hi = np.array([np.nanmax(r) if np.any(np.isfinite(r)) else np.nan for r in F])
@@ -220,21 +231,27 @@ class GuettlerDiagram:
         return {"lower": self._fit(lo), "upper": self._fit(hi)}
 
     def prolonged_edge(self) -> EdgeFit:
-        """Fit of the smallest force per acceleration whose transient has prolonged periods
-        (kind prolonged or both): Guettler's upper edge where no wedge of perfect attacks
-        appears."""
+        """Fit the smallest force per acceleration whose transient has prolonged periods.
+
+        Those are transients of kind prolonged or both; the fit is Guettler's upper edge where no
+        wedge of perfect attacks appears.
+        """
         kind = self.grid("kind_code")
         cells = np.isin(kind, [guettler.KIND_CODE["prolonged"], guettler.KIND_CODE["both"]])
         return self._fit(self._extremes(cells)[0])
 
     def write_csv(self, path: str | os.PathLike) -> None:
+        """Write the rows to ``path`` as the diagram's CSV table."""
         TABLE.write(path, self.rows)
 
 
 def run_diagram(cfg: GuettlerConfig, out_dir: str | os.PathLike | None = None, *,
                 resume: bool = False, **engine) -> GuettlerDiagram:
-    """Run (or resume) a diagram (`bowsim_core.analysis.sweep.run_sweep` with its ``engine``
-    keywords: workers, scheduler, dask_local, batch, max_cells, progress, on_row)."""
+    """Run (or resume) a diagram.
+
+    It runs `bowsim_core.analysis.sweep.run_sweep` with its ``engine`` keywords: workers, scheduler,
+    dask_local, batch, max_cells, progress, on_row.
+    """
     warm = dataclasses.replace(cfg, accels=(cfg.accels[-1],), duration=0.0)
     done, meta = sweep.run_sweep(
         cfg, run_cells, TABLE, out_dir, warm=lambda: run_cells(warm, [(0, 0)]),

@@ -73,7 +73,10 @@ TABLE = sweep.Table(COLUMNS, frozenset({"i", "j", "code", "m"}), _STR_COLUMNS,
 
 def preset_params(name: str, forward_slip: bool = True,
                   base: ModelParams | None = None) -> ModelParams:
-    """The model of seed map ``name`` (M1…M5, spec §15.1) on ``base`` (default parameters)."""
+    """Return the model of seed map ``name`` (M1…M5, spec §15.1) on ``base``.
+
+    ``base`` is the default parameters when None.
+    """
     if name not in PRESETS:
         raise ParameterError("preset", name, "one of " + ", ".join(PRESETS))
     base = ModelParams() if base is None else base
@@ -94,7 +97,10 @@ def force_grid(n: int = 20, lo: float = 0.1, hi: float = 2.5) -> np.ndarray:
 
 
 def log_grid(name: str, n: int, lo: float, hi: float) -> np.ndarray:
-    """n log-spaced values lo·(hi/lo)^{k/(n−1)} (ParameterError naming ``name`` if n < 1)."""
+    """Return n log-spaced values lo·(hi/lo)^{k/(n−1)}.
+
+    Raises ParameterError naming ``name`` if n < 1.
+    """
     if int(n) != n or n < 1:
         raise ParameterError(name, n, "integers >= 1")
     if n == 1:
@@ -138,6 +144,7 @@ class MapConfig:
     FORMAT = FORMAT
 
     def __post_init__(self) -> None:
+        """Check the grids (increasing, β allowed, forces >= 0 N), v_b and the duration."""
         for name in ("betas", "forces"):
             vals = np.asarray(getattr(self, name), float)
             if vals.ndim != 1 or vals.size == 0 or not np.all(np.isfinite(vals)):
@@ -159,7 +166,7 @@ class MapConfig:
     def from_preset(cls, name: str, *, forward_slip: bool = True, n_beta: int = 20,
                n_force: int = 20, duration: float = 1.0, v_b: float = 0.05,
                check_halves: bool = False, base: ModelParams | None = None) -> MapConfig:
-        """A seed map M1…M5 (spec §15.1) on the log grid of §15.1 (or a coarser one)."""
+        """Return a seed map M1…M5 (spec §15.1) on the log grid of §15.1 (or a coarser one)."""
         return cls(preset_params(name, forward_slip, base), tuple(beta_grid(n_beta)),
                    tuple(force_grid(n_force)), v_b, duration, check_halves, name)
 
@@ -239,8 +246,9 @@ def run_map(cfg: MapConfig, out_dir: str | os.PathLike | None = None, *,
             dask_local: bool = False, resume: bool = False, batch: int | None = None,
             max_cells: int | None = None, progress: bool = True,
             on_row: Callable[[dict], None] | None = None) -> SchellengMap:
-    """Run (or resume) a Schelleng map on a local pool or Dask
-    (`bowsim_core.analysis.sweep.run_sweep`, whose keywords these are); ``map.csv`` is
+    """Run (or resume) a Schelleng map on a local pool or Dask.
+
+    It runs `bowsim_core.analysis.sweep.run_sweep`, whose keywords these are; ``map.csv`` is
     written once the map is complete.
 
     :returns: the map; incomplete (``complete`` False) if ``max_cells`` stopped it early.
@@ -280,6 +288,7 @@ class SchellengMap:
 
     @classmethod
     def from_rows(cls, betas, forces, rows, metadata) -> SchellengMap:
+        """Build a map from its grids, its rows (sorted by (i, j)) and its metadata."""
         return cls(np.asarray(betas, float), np.asarray(forces, float),
                    sorted(rows, key=lambda r: (r["i"], r["j"])), metadata)
 
@@ -302,7 +311,7 @@ class SchellengMap:
         return self.grid("code", REGIME_CODE["unknown"]).astype(int)
 
     def count(self, regime: str) -> int:
-        """Number of cells labelled ``regime``."""
+        """Return the number of cells labelled ``regime``."""
         return sum(1 for r in self.rows if r["regime"] == regime)
 
     def bounds(self) -> GridBounds:

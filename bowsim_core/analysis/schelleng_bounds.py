@@ -91,7 +91,7 @@ def harmonic_admittance(admittance, f0: float, f_c: float) -> np.ndarray:
 
 
 def woodhouse_sum(Y_n) -> float:
-    """max over t of Σ_n Re{[1 − (−1)ⁿ e^{i n ω0 t}] Y_n} / n² [s/kg] (Woodhouse 1993).
+    """Return the max over t of Σ_n Re{[1 − (−1)ⁿ e^{i n ω0 t}] Y_n} / n² [s/kg] (Woodhouse 1993).
 
     Parameters
     ----------
@@ -248,7 +248,7 @@ def body_harmonic_admittance(params) -> np.ndarray:
 
 
 def analytic_bounds(params, betas, v_b: float) -> dict[str, np.ndarray]:
-    """The §15.2 comparison curves of a model at the given β values [N].
+    """Return the §15.2 comparison curves of a model at the given β values [N].
 
     Keys: ``F_max_schelleng`` (Z0), ``F_max_hyperbolic`` (Z_c of the load line, §5.2) and,
     for a modal body, ``F_min_schelleng`` (R = 1/Re Y_xx(f0), the body's resistance at the

@@ -95,8 +95,10 @@ def _overlays(ax, smap: SchellengMap) -> None:
 
 
 def save_figure(fig, stem: str | os.PathLike) -> list[Path]:
-    """Write ``fig`` as ``stem``.png and ``stem``.svg (atomically; SVG without a date) and close
-    it; returns the paths."""
+    """Write ``fig`` as ``stem``.png and ``stem``.svg, close it and return the paths.
+
+    Both are written atomically; the SVG without a date.
+    """
     stem = Path(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_name(stem.name + ".png"), stem.with_name(stem.name + ".svg")]

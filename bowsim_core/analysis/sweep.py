@@ -1,5 +1,6 @@
-"""Grid sweeps of simulated cells on a local pool or Dask: the one path of ``bowsim schelleng``
-and ``bowsim guettler``.
+"""Grid sweeps of simulated cells on a local pool or Dask.
+
+This is the one path of ``bowsim schelleng`` and ``bowsim guettler``.
 
 A sweep is a configuration (``cells``: (i, j) grid indices; ``identity()``: everything that
 determines the table; ``FORMAT``), a module-level ``work(cfg, batch) -> rows`` function (run
@@ -38,8 +39,11 @@ from bowsim_core.io.outputs import write_text
 
 @dataclasses.dataclass(frozen=True)
 class Table:
-    """The per-cell CSV of a sweep: ``columns``, of which ``ints`` are integers and ``strs``
-    strings (the rest floats); ``check(row)`` returns why a parsed row is invalid, or ""."""
+    """The per-cell CSV of a sweep.
+
+    ``columns``, of which ``ints`` are integers and ``strs`` strings (the rest floats);
+    ``check(row)`` returns why a parsed row is invalid, or "".
+    """
 
     columns: tuple[str, ...]
     ints: frozenset[str]
@@ -47,6 +51,7 @@ class Table:
     check: Callable[[dict], str] = lambda row: ""
 
     def format_row(self, row: dict) -> str:
+        """Format ``row`` as one CSV line (floats with ``repr``)."""
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerow(
             [row[c] if c in self.strs | self.ints else repr(float(row[c]))
@@ -59,8 +64,11 @@ class Table:
                    + "".join(self.format_row(r) for r in rows))
 
     def parse(self, path: Path, *, repair: bool = False) -> list[dict]:
-        """Read a cells/table CSV. With ``repair``, an unterminated last line (a write cut short
-        by an interruption) is dropped from the file; any other malformed line is an error."""
+        """Read a cells/table CSV.
+
+        With ``repair``, an unterminated last line (a write cut short by an interruption) is
+        dropped from the file; any other malformed line is an error.
+        """
         text = path.read_text()
         if repair and text and not text.endswith("\n"):
             text = text[: text.rfind("\n") + 1]
@@ -118,8 +126,10 @@ def versions() -> dict:
 
 def start_store(cfg, table: Table, out: Path, resume: bool, extra: dict
                 ) -> dict[tuple[int, int], dict]:
-    """Create or reopen ``out`` (``extra`` goes into a new metadata.json); returns the rows
-    already done."""
+    """Create or reopen ``out`` and return the rows already done.
+
+    ``extra`` goes into a new metadata.json.
+    """
     meta_path, cells_path = out / "metadata.json", out / "cells.csv"
     out.mkdir(parents=True, exist_ok=True)
     if meta_path.exists():
@@ -168,8 +178,11 @@ def batches(cells: list, batch: int) -> list[list]:
 
 # --- engines ------------------------------------------------------------------------------
 def _start_method() -> str:
-    """forkserver (else spawn) when the children can re-import ``__main__`` (a module, a script
-    file, or an interactive session), else fork (e.g. a script piped into ``python -``)."""
+    """Choose the multiprocessing start method.
+
+    forkserver (else spawn) when the children can re-import ``__main__`` (a module, a script
+    file, or an interactive session), else fork (e.g. a script piped into ``python -``).
+    """
     main = sys.modules.get("__main__")
     path = getattr(main, "__file__", None)
     methods = multiprocessing.get_all_start_methods()
@@ -210,20 +223,27 @@ def _local_engine(work, cfg, tasks: list, workers: int, warm: Callable[[], objec
 
 
 def _quit_on_ctrl_c() -> None:
-    """Pool worker initializer: Ctrl-C (SIGINT to the terminal's process group) ends a worker at
-    once and quietly (the default action) instead of with a KeyboardInterrupt traceback; the
-    parent reports the interruption."""
+    """Pool worker initializer: make Ctrl-C end a worker at once and quietly.
+
+    Ctrl-C (SIGINT to the terminal's process group) ends a worker at once and quietly (the
+    default action) instead of with a KeyboardInterrupt traceback; the parent reports the
+    interruption.
+    """
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 DASK_CONNECT_TIMEOUT_S = 2.0
-"""How long a Dask scheduler has to answer the first connection [s] (distributed's default
-is 30 s)."""
+"""How long a Dask scheduler has to answer the first connection [s].
+
+distributed's default is 30 s.
+"""
 
 
 def check_scheduler(scheduler: str) -> None:
-    """Connect to the Dask scheduler once (comm handshake), so that a wrong address fails within
-    ``DASK_CONNECT_TIMEOUT_S`` and before anything is written.
+    """Connect to the Dask scheduler once (comm handshake).
+
+    A wrong address thus fails within ``DASK_CONNECT_TIMEOUT_S`` and before anything is
+    written.
 
     :raises ParameterError: a malformed address.
     :raises ConnectionError: nothing answered, or not like a Dask scheduler.
@@ -255,9 +275,12 @@ def check_scheduler(scheduler: str) -> None:
 
 
 class _EarlyCancelRecord(logging.Filter):
-    """Drop the one traceback that ``distributed.utils.sync`` logs (through tornado) when a
-    Ctrl-C comes before it has its future: its ``cancel`` callback then reads an unbound
-    variable (distributed 2026.11); the interruption itself is reported in one line."""
+    """Drop the one traceback that ``distributed.utils.sync`` logs on an early Ctrl-C.
+
+    ``distributed.utils.sync`` logs it (through tornado) when a Ctrl-C comes before it has its
+    future: its ``cancel`` callback then reads an unbound variable (distributed 2026.11); the
+    interruption itself is reported in one line.
+    """
 
     def filter(self, record: logging.LogRecord) -> bool:
         return "sync.<locals>.cancel" not in record.getMessage()
@@ -381,9 +404,10 @@ def run_sweep(cfg, work, table: Table, out_dir: str | os.PathLike | None, *,
 
 def load_stored(out_dir: str | os.PathLike, table: Table, final: str, what: str,
                 axes: tuple[str, str]) -> tuple[list[dict], dict, list, list]:
-    """Rows (``final`` if complete, else the ``cells.csv`` written so far), metadata and the
-    two grid axes (``config[axes[0]]``, ``config[axes[1]]``) of a stored sweep; ``what``
-    names the kind of directory in errors.
+    """Return the rows, metadata and the two grid axes of a stored sweep.
+
+    Rows: ``final`` if complete, else the ``cells.csv`` written so far; grid axes:
+    ``config[axes[0]]``, ``config[axes[1]]``. ``what`` names the kind of directory in errors.
 
     :raises DataFileError: missing or malformed files.
     """
@@ -403,7 +427,7 @@ def load_stored(out_dir: str | os.PathLike, table: Table, final: str, what: str,
 
 # --- command line -------------------------------------------------------------------------
 def add_model_arguments(parser: argparse.ArgumentParser) -> None:
-    """The model options shared by the sweep subcommands (a preset sets the feature toggles)."""
+    """Add the model options shared by the sweep subcommands (a preset sets the feature toggles)."""
     from bowsim_core.io.outputs import InputPath
 
     parser.add_argument("--forward-slip", choices=("on", "off"), default="on",
@@ -413,7 +437,7 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
-    """The engine, resume and progress options shared by the sweep subcommands."""
+    """Add the engine, resume and progress options shared by the sweep subcommands."""
     parser.add_argument("--workers", type=int,
                         help="local processes or LocalCluster workers (default: every core; "
                              "an external --scheduler has its own workers)")
@@ -431,15 +455,18 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def engine_options(args: argparse.Namespace) -> dict:
-    """The `run_sweep` keywords of `add_engine_arguments`' options (resume excepted)."""
+    """Return the `run_sweep` keywords of `add_engine_arguments`' options (resume excepted)."""
     return {"workers": args.workers, "scheduler": args.scheduler,
             "dask_local": args.dask_local, "batch": args.batch, "max_cells": args.max_cells,
             "progress": not args.no_progress}
 
 
 def run_from_cli(out: Path, resume: bool, run: Callable[[], object], resume_command: str):
-    """``run()`` (a sweep into ``out``) for a subcommand: refuse an ``out`` that holds a sweep
-    without ``resume``, and say how to continue after Ctrl-C. Returns (result, wall s)."""
+    """Call ``run()`` (a sweep into ``out``) for a subcommand; return (result, wall s).
+
+    Refuse an ``out`` that holds a sweep without ``resume``, and say how to continue after
+    Ctrl-C.
+    """
     if not resume and (out / "metadata.json").exists():
         raise ParameterError("out", str(out), "a folder without a sweep, or --resume",
                              message=f"out = {str(out)!r} already holds a sweep; continue it "

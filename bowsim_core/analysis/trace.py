@@ -73,14 +73,14 @@ class VideoTrace:
         return v
 
     def as_velocity(self) -> VideoTrace:
-        """The trace as velocity (displacement differentiated, central differences)."""
+        """Return the trace as velocity (displacement differentiated, central differences)."""
         if self.quantity == "velocity":
             return self
         d = {c: np.gradient(getattr(self, c), self.time) for c in self.components}
         return replace(self, quantity="velocity", **d)
 
     def as_displacement(self) -> VideoTrace:
-        """The trace as displacement (velocity integrated, trapezoidal, mean removed)."""
+        """Return the trace as displacement (velocity integrated, trapezoidal, mean removed)."""
         if self.quantity == "displacement":
             return self
         d = {}

@@ -78,7 +78,7 @@ class Video:
         return cls(label, len(frames), tuple(frames.shape[1:]), frame_rate, array=frames)
 
     def frames(self) -> Iterator[np.ndarray]:
-        """The frames as float64 grey images (colour: mean of the channels)."""
+        """Yield the frames as float64 grey images (colour: mean of the channels)."""
         if self.array is not None:
             yield from (f.astype(np.float64) for f in self.array)
             return
@@ -119,7 +119,7 @@ def _grey(img: np.ndarray, path: str) -> np.ndarray:
 
 
 def open_video(path: str | os.PathLike) -> Video:
-    """A folder or glob of TIFF/PNG frames, or an AVI/MP4 (MOV, MKV) file.
+    """Open a folder or glob of TIFF/PNG frames, or an AVI/MP4 (MOV, MKV) file.
 
     :raises DataFileError: no such file, no frames, unreadable or unequal frames.
     """
@@ -160,8 +160,11 @@ def open_video(path: str | os.PathLike) -> Video:
 
 
 def _container_rate(path: str) -> float | None:
-    """The frame rate [Hz] the container stores (ffmpeg writes 20000 as ``20k fps``), or
-    None. High-speed cameras often store a playback rate in AVI: give the recording rate."""
+    """Return the frame rate [Hz] the container stores, or None.
+
+    ffmpeg writes 20000 as ``20k fps``. High-speed cameras often store a playback rate in AVI:
+    give the recording rate.
+    """
     import imageio_ffmpeg
 
     err = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", path],
@@ -201,13 +204,16 @@ class Geometry:
     description: str = ""
 
     def angle(self, name: str) -> float:
-        """The direction line ``name`` measures [deg]."""
+        """Return the direction line ``name`` measures [deg]."""
         return self.angles_deg.get(name, AXIS_ANGLES.get(name, math.nan))
 
     def solve(self, u: dict[str, np.ndarray]) -> dict[str, np.ndarray | None]:
-        """``x`` and ``y`` (None where no line gives it) from each line's displacement ``u``
-        [any unit; frames]: the axis lines as they are, views in other directions by least
-        squares of u_k = X cos(theta_k) + Y sin(theta_k) over every line."""
+        """Solve for ``x`` and ``y`` (None where no line gives it) from each line's ``u``.
+
+        ``u`` is each line's displacement [any unit; frames]: the axis lines as they are, views
+        in other directions by least squares of u_k = X cos(theta_k) + Y sin(theta_k) over
+        every line.
+        """
         if set(self.lines) <= set(AXIS_ANGLES):
             return {c: u.get(c) for c in ("x", "y")}
         names = sorted(self.lines)
@@ -217,7 +223,7 @@ class Geometry:
         return {"x": xy[0], "y": xy[1]}
 
     def to_yaml(self) -> str:
-        """The sidecar text (:func:`load_geometry` reads it back)."""
+        """Return the sidecar text (:func:`load_geometry` reads it back)."""
         d = {"lines": {c: [list(map(float, p)) for p in ln] for c, ln in self.lines.items()}}
         if self.angles_deg:
             d["angles_deg"] = {c: float(a) for c, a in self.angles_deg.items()}
@@ -311,9 +317,11 @@ def geometry_from_dict(d: dict, where: str = "<geometry>") -> Geometry:
 
 
 def _angles(where: str, given, lines: dict) -> dict[str, float]:
-    """``angles_deg``, checked: one per line not named x or y, none that contradicts an axis
-    name, and a single line measuring an axis or two directions at least
-    :data:`MIN_VIEW_SEPARATION_DEG` apart."""
+    """Return ``angles_deg``, checked.
+
+    One per line not named x or y, none that contradicts an axis name, and a single line
+    measuring an axis or two directions at least :data:`MIN_VIEW_SEPARATION_DEG` apart.
+    """
     if not isinstance(given, dict) or set(given) - set(lines):
         raise DataFileError(where, None, f"angles_deg = {given!r}: a mapping of line names "
                             f"({', '.join(lines)}) to degrees")
@@ -363,8 +371,11 @@ def load_geometry(path: str | os.PathLike) -> Geometry:
 
 
 def sample_grid(p0, p1, band_px: float) -> np.ndarray:
-    """Sampling points [px] (2, n_s, n_band) as (row, column): every 1 px along the line from
-    ``p0`` to ``p1`` (column, row), across a band ``band_px`` wide perpendicular to it."""
+    """Return the sampling points [px] (2, n_s, n_band) as (row, column).
+
+    Every 1 px along the line from ``p0`` to ``p1`` (column, row), across a band ``band_px``
+    wide perpendicular to it.
+    """
     p0, p1 = np.asarray(p0, dtype=np.float64), np.asarray(p1, dtype=np.float64)
     length = float(np.hypot(*(p1 - p0)))
     u = (p1 - p0) / length
@@ -376,9 +387,11 @@ def sample_grid(p0, p1, band_px: float) -> np.ndarray:
 
 
 def profile_operator(grid: np.ndarray, shape: tuple[int, int]) -> sparse.csr_matrix:
-    """Sparse (n_s, rows*columns) matrix: times a flattened frame it is the profile along
-    the line, bilinear interpolation at the points of ``grid`` (:func:`sample_grid`)
-    averaged over the band."""
+    """Build the sparse (n_s, rows*columns) matrix that samples the profile along the line.
+
+    Times a flattened frame it is the profile along the line, bilinear interpolation at the
+    points of ``grid`` (:func:`sample_grid`) averaged over the band.
+    """
     h, w = shape
     r, c = grid[0].ravel(), grid[1].ravel()
     r0 = np.clip(np.floor(r).astype(np.int64), 0, h - 2)
@@ -396,8 +409,10 @@ def profile_operator(grid: np.ndarray, shape: tuple[int, int]) -> sparse.csr_mat
 
 
 def check_inside(geom: Geometry, shape: tuple[int, int], where: str) -> None:
-    """Every sampling point of every line (band included) inside the frame, else one line
-    naming the line, its value and the frame."""
+    """Check every sampling point of every line (band included) is inside the frame.
+
+    Else raise an error of one line naming the line, its value and the frame.
+    """
     h, w = shape
     for c, (p0, p1) in geom.lines.items():
         g = sample_grid(p0, p1, geom.band_px)
@@ -415,8 +430,11 @@ def check_inside(geom: Geometry, shape: tuple[int, int], where: str) -> None:
 
 @dataclass
 class LineTrack:
-    """The string along one line: ``position`` [px from the line start], ``confidence`` (R^2
-    of the fit, 0 where it failed), ``cnr`` (fitted amplitude / residual s.d.) per frame."""
+    """The string along one line, per frame.
+
+    ``position`` [px from the line start], ``confidence`` (R^2 of the fit, 0 where it failed),
+    ``cnr`` (fitted amplitude / residual s.d.) per frame.
+    """
 
     position: np.ndarray
     confidence: np.ndarray
@@ -425,8 +443,11 @@ class LineTrack:
 
 
 def remove_background(profiles: np.ndarray) -> np.ndarray:
-    """Profiles (frames x samples) minus the static background (temporal median per sample)
-    scaled by each frame's illumination gain (median profile / median background)."""
+    """Subtract the static background from profiles (frames x samples).
+
+    The result is the profiles minus the static background (temporal median per sample)
+    scaled by each frame's illumination gain (median profile / median background).
+    """
     bg = np.median(profiles, axis=0)
     ref = float(np.median(bg))
     gain = np.median(profiles, axis=1) / ref if ref > 0 else np.ones(len(profiles))
@@ -434,9 +455,12 @@ def remove_background(profiles: np.ndarray) -> np.ndarray:
 
 
 def fit_string(r: np.ndarray, source: str = "<profiles>") -> LineTrack:
-    """Sub-pixel centre of the string in background-free profiles ``r`` (frames x samples):
-    centroid about each frame's peak, then a Gauss-Newton fit of b + A exp(-(s-mu)^2/2w^2)
-    in a window of +-FIT_HALF_WINDOW w (w: the median width of the first pass)."""
+    """Fit the sub-pixel centre of the string in background-free profiles ``r``.
+
+    ``r`` is frames x samples: centroid about each frame's peak, then a Gauss-Newton fit of
+    b + A exp(-(s-mu)^2/2w^2) in a window of +-FIT_HALF_WINDOW w (w: the median width of the
+    first pass).
+    """
     n_f, n_s = r.shape
     s = np.arange(n_s, dtype=np.float64)
     rows = np.arange(n_f)
@@ -547,8 +571,11 @@ def confidence_path(trace_path: str | os.PathLike) -> Path:
 
 
 def default_paths(video: str) -> tuple[Path, Path]:
-    """The geometry sidecar and the trace of ``video``: ``<stem>.track.yaml``,
-    ``<stem>.trace.csv`` beside it (a folder: inside its parent, named after it)."""
+    """Return the geometry sidecar and the trace paths of ``video``.
+
+    ``<stem>.track.yaml``, ``<stem>.trace.csv`` beside it (a folder: inside its parent, named
+    after it).
+    """
     p = Path(video.rstrip("/"))
     if glob.has_magic(str(p)):
         p = p.parent
@@ -559,9 +586,11 @@ def default_paths(video: str) -> tuple[Path, Path]:
 def track_video(video_path: str, geometry_path: str | os.PathLike | None = None, *,
                 frame_rate: float | None = None, progress: bool = True
                 ) -> tuple[Path, VideoTrace, dict[str, LineTrack]]:
-    """Track ``video_path`` with its sidecar (default ``<video>.track.yaml``, returned) with a
-    progress bar: what ``bowsim track``, ``compare --track``, ``rrd --video`` and the bridge's
-    ``--video`` run."""
+    """Track ``video_path`` with its sidecar (default ``<video>.track.yaml``, returned).
+
+    With a progress bar: what ``bowsim track``, ``compare --track``, ``rrd --video`` and the
+    bridge's ``--video`` run.
+    """
     gpath = Path(geometry_path or default_paths(video_path)[0])
     tr, tracks = track(open_video(video_path), load_geometry(gpath), frame_rate=frame_rate,
                        progress=progress)
@@ -571,8 +600,10 @@ def track_video(video_path: str, geometry_path: str | os.PathLike | None = None,
 def track_file(video_path: str, geometry_path: str | os.PathLike, out: str | os.PathLike, *,
                frame_rate: float | None = None, progress: bool = True
                ) -> tuple[VideoTrace, dict[str, LineTrack]]:
-    """:func:`track_video`, then write the trace CSV ``out`` (unit mm) and its confidence
-    CSV."""
+    """Run :func:`track_video`, then write the trace CSV ``out`` and its confidence CSV.
+
+    The trace CSV is written in unit mm.
+    """
     _, tr, tracks = track_video(video_path, geometry_path, frame_rate=frame_rate,
                                 progress=progress)
     write_trace(out, tr, unit="mm")

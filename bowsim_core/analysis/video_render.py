@@ -60,8 +60,11 @@ class Scene:
 
     def geometry(self, position: float, frame_rate: float, margin: float = 20.0,
                  beta: float | None = None, description: str = "") -> Geometry:
-        """A horizontal tracking line across the string at :attr:`row` (``margin`` px from
-        the frame's sides), the scale and the SYNTHETIC label."""
+        """Return a horizontal tracking line across the string, the scale and the label.
+
+        The line is at :attr:`row` (``margin`` px from the frame's sides); the label is
+        SYNTHETIC.
+        """
         w = self.shape[1]
         return Geometry(lines={"x": ((margin, self.row), (w - 1 - margin, self.row))},
                         mm_per_px=self.mm_per_px, position=position, frame_rate=frame_rate,
@@ -71,8 +74,11 @@ class Scene:
 
 @dataclass(frozen=True)
 class Rendered:
-    """``frames`` (n, rows, columns) uint16; ``time`` [s] (mid-exposure); ``truth_px``
-    (exposure-mean centre at the tracking row, columns)."""
+    """Rendered frames with their times and true string positions.
+
+    ``frames`` (n, rows, columns) uint16; ``time`` [s] (mid-exposure); ``truth_px``
+    (exposure-mean centre at the tracking row, columns).
+    """
 
     frames: np.ndarray
     time: np.ndarray
@@ -81,8 +87,10 @@ class Rendered:
 
 def render(t: np.ndarray, u: np.ndarray, frame_rate: float, n_frames: int, scene: Scene,
            t_start: float = 0.0) -> Rendered:
-    """Render ``n_frames`` at ``frame_rate`` [Hz] from ``t_start`` [s] of the displacement
-    ``u`` [m] sampled at times ``t`` [s] (linear interpolation between samples)."""
+    """Render ``n_frames`` at ``frame_rate`` [Hz] from ``t_start`` [s] of the displacement ``u``.
+
+    ``u`` [m] is sampled at times ``t`` [s] (linear interpolation between samples).
+    """
     h, w = scene.shape
     ft = t_start + np.arange(n_frames) / frame_rate
     k = (np.arange(scene.sub) + 0.5) / scene.sub - 0.5
@@ -131,8 +139,11 @@ def write_sequence(folder: str | os.PathLike, frames: np.ndarray, suffix: str = 
 
 def write_container(path: str | os.PathLike, frames: np.ndarray, frame_rate: float,
                     crf: int = 10) -> Path:
-    """An MP4 (H.264, 8-bit yuv420p, constant quality ``crf``: what browsers and Rerun
-    play) or an AVI (FFV1, lossless 16-bit grey) of ``frames``, tagged SYNTHETIC."""
+    """Write ``frames`` as an MP4 or an AVI, tagged SYNTHETIC.
+
+    An MP4 (H.264, 8-bit yuv420p, constant quality ``crf``: what browsers and Rerun play) or
+    an AVI (FFV1, lossless 16-bit grey) of ``frames``, tagged SYNTHETIC.
+    """
     import imageio_ffmpeg
 
     path = Path(path)
@@ -161,8 +172,11 @@ def write_container(path: str | os.PathLike, frames: np.ndarray, frame_rate: flo
 
 def simulated_probe(duration: float = 0.4, v_b: float = 0.05, F: float = 0.4,
                     beta: float = 0.1) -> tuple[np.ndarray, np.ndarray, float]:
-    """A run of the base model (spec §3 defaults, §11 start): times [s], X displacement at
-    the probe [m] at the output rate, and the probe's distance from the bridge [m]."""
+    """Run the base model (spec §3 defaults, §11 start) and return the probe's motion.
+
+    Returns times [s], X displacement at the probe [m] at the output rate, and the probe's
+    distance from the bridge [m].
+    """
     from bowsim_core.model.params import ModelParams
     from bowsim_core.model.simulator import simulate
 
@@ -174,8 +188,10 @@ def simulated_probe(duration: float = 0.4, v_b: float = 0.05, F: float = 0.4,
 
 def write_example_video(path: str | os.PathLike = EXAMPLE_VIDEO, n_frames: int = 1000,
                         frame_rate: float = 20_000.0) -> Geometry:
-    """Regenerate the shipped SYNTHETIC MP4 and its geometry sidecar (deterministic): the
-    last ``n_frames`` of a 0.4 s base-model Helmholtz run at beta = 0.1, CNR 20."""
+    """Regenerate the shipped SYNTHETIC MP4 and its geometry sidecar (deterministic).
+
+    The last ``n_frames`` of a 0.4 s base-model Helmholtz run at beta = 0.1, CNR 20.
+    """
     from bowsim_core.analysis.video import default_paths
 
     t, u, probe = simulated_probe()

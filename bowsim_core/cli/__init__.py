@@ -41,12 +41,15 @@ class ArgumentParser(argparse.ArgumentParser):
     """``argparse.ArgumentParser`` whose usage errors are one line (no usage block), exit 2."""
 
     def error(self, message: str) -> NoReturn:
+        """Exit with code 2 after a one-line usage error naming ``--help``."""
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def option_names(parser: argparse.ArgumentParser) -> dict[str, str]:
-    """Destination -> longest option string of every option of ``parser`` and its
-    subparsers (``{"n_beta": "--n-beta", ...}``)."""
+    """Return destination -> longest option string of every option of ``parser`` and its subparsers.
+
+    For example ``{"n_beta": "--n-beta", ...}``.
+    """
     out: dict[str, str] = {}
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
@@ -58,8 +61,11 @@ def option_names(parser: argparse.ArgumentParser) -> dict[str, str]:
 
 
 def one_line(message: str, options: dict[str, str]) -> str:
-    """``message`` on one line, its leading core field (``"n_beta = 0 ..."``) named by the
-    option (``"--n-beta = 0 ..."``) when ``options`` has it."""
+    """Return ``message`` on one line, its leading core field named by the option.
+
+    The leading core field (``"n_beta = 0 ..."``) is named by the option (``"--n-beta = 0 ..."``)
+    when ``options`` has it.
+    """
     message = " ".join(part.strip() for part in str(message).splitlines() if part.strip())
     field, sep, rest = message.partition(" = ")
     return options[field] + sep + rest if sep and field in options else message

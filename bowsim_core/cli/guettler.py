@@ -73,7 +73,7 @@ def _num(x: float) -> float | None:
 
 
 def summarize(d) -> dict:
-    """Counts, wedge fits and transient statistics of a diagram."""
+    """Return the counts, wedge fits and transient statistics of a diagram."""
     import numpy as np
 
     from bowsim_core.analysis.guettler import KINDS

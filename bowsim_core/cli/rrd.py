@@ -41,8 +41,10 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def add_video_arguments(parser: argparse.ArgumentParser, where: str) -> None:
-    """``--video VIDEO [--track GEOMETRY.yaml]`` of ``bowsim rrd`` and the bridge node (the
-    video shown ``where``)."""
+    """Add ``--video VIDEO [--track GEOMETRY.yaml]`` of ``bowsim rrd`` and the bridge node.
+
+    The video is shown ``where``.
+    """
     parser.add_argument("--video", type=InputPath, default=None,
                         help="a high-speed video (MP4, AVI, folder or glob of frames) to show "
                              f"{where}, tracked and aligned as bowsim compare --track")
@@ -66,11 +68,13 @@ def report_run(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
                video: str | None = None, geometry: str | os.PathLike | None = None,
                schelleng: str | os.PathLike | None = None,
                guettler: str | os.PathLike | None = None) -> ConversionReport:
-    """Convert a run to ``.rrd`` (and the full-rate ``.rrd``) and print its regime timeline,
-    the file paths and the command that opens it in Rerun (what ``bowsim rrd`` and ``make
-    demo`` show); with ``video`` (tracked with ``geometry``, default
-    ``<video>.track.yaml``) the video beside the run, aligned by the compare lag;
-    ``schelleng`` and ``guettler`` as `mcap_to_rrd`."""
+    """Convert a run to ``.rrd`` (and the full-rate ``.rrd``) and print what to open.
+
+    Prints its regime timeline, the file paths and the command that opens it in Rerun (what
+    ``bowsim rrd`` and ``make demo`` show); with ``video`` (tracked with ``geometry``, default
+    ``<video>.track.yaml``) the video beside the run, aligned by the compare lag; ``schelleng``
+    and ``guettler`` as `mcap_to_rrd`.
+    """
     shown = None
     if video is not None:
         from bowsim_core.analysis import compare

@@ -83,8 +83,10 @@ def _map_dir(root: Path, preset: str, args) -> Path:
 
 
 def _resume_command(args) -> str:
-    """The command that continues the sweep(s) of ``args``: the same one, plus ``--resume`` for
-    a single map (a reproduction resumes by itself)."""
+    """Return the command that continues the sweep(s) of ``args``.
+
+    That is the same one, plus ``--resume`` for a single map (a reproduction resumes by itself).
+    """
     return args.command_line + (" --resume" if args.preset and not args.resume else "")
 
 
@@ -104,7 +106,7 @@ def _run_one(args, preset: str, out: Path, resume: bool | None):
 
 
 def summarize(smap, rigid=None) -> dict:
-    """Counts, slopes and per-column bounds of a map (and F_max against the rigid map)."""
+    """Return counts, slopes and per-column bounds of a map (and F_max against the rigid map)."""
     from bowsim_core.analysis.schelleng_bounds import F_MAX_SLOPE_BETA_MAX, analytic_bounds
     from bowsim_core.model.params import ModelParams
     from bowsim_core.model.states import REGIMES
@@ -150,7 +152,7 @@ def _fmt(x, spec=".3g") -> str:
 
 
 def summary_markdown(s: dict, wall_s: float | None = None) -> str:
-    """The summary of one map as markdown."""
+    """Return the summary of one map as markdown."""
     lines = [f"## {s['preset']}: {SEED_STATEMENTS.get(s['preset'], '')}", "",
              f"* cells: {s['n_cells']}; " + ", ".join(f"{k} {v}" for k, v in s["counts"].items()),
              f"* Helmholtz cells: {s['helmholtz']}; ALF cells: {s['alf']}",

@@ -1,8 +1,8 @@
-"""Run-time control handling: the control track, the bad-input policy and its sanitizer,
-and the sim-time control buffer (spec §4.5, §10 step 1).
+"""Run-time control handling (spec §4.5, §10 step 1).
 
-A gesture is three control signals at the control rate r (default 1 kHz): F_nom [N], v_b
-[m/s] and β [1] (`ControlTrack`). Bad input (`BadInputPolicy`: a non-finite value, a
+The control track, the bad-input policy and its sanitizer, and the sim-time control buffer. A
+gesture is three control signals at the control rate r (default 1 kHz): F_nom [N], v_b [m/s]
+and β [1] (`ControlTrack`). Bad input (`BadInputPolicy`: a non-finite value, a
 negative force, β outside (0, 0.5), a step beyond the slew limit) is rejected or clamped and
 counted per rule; live blocks go through `ControlSanitizer`, which reports each burst once.
 `ControlBuffer` holds timestamped samples and reads them back at any sample times. The file
@@ -66,6 +66,7 @@ class BadInputPolicy:
     max_beta_slew: float = SLEW_DEFAULTS["beta"]
 
     def __post_init__(self) -> None:
+        """Check the mode and the slew limits (each > 0)."""
         if self.mode not in POLICY_MODES:
             allowed = ", ".join(POLICY_MODES)
             raise ParameterError("bad_input", self.mode, allowed,
@@ -127,6 +128,7 @@ class ControlTrack:
     initial: str | None = None
 
     def __len__(self) -> int:
+        """Return the number of control samples."""
         return int(self.force.size)
 
     @property
@@ -144,7 +146,7 @@ class ControlTrack:
 def constant_track(force: float, velocity: float, beta: float,
                    control_rate: float = CONTROL_RATE_DEFAULT,
                    source: str = "constant") -> ControlTrack:
-    """A one-sample track held forever (validated like a script's ``start``)."""
+    """Return a one-sample track held forever (validated like a script's ``start``)."""
     values = {"force": force, "velocity": velocity, "beta": beta}
     for name, value in values.items():
         check_value(name, value, lambda msg: DataFileError(source, None, msg))
@@ -155,6 +157,7 @@ def constant_track(force: float, velocity: float, beta: float,
 # --- checks shared by every source ---------------------------------------------------------
 
 def allowed(quantity: str) -> str:
+    """Return the allowed range of ``quantity`` as messages show it."""
     return {"force": "[0, inf) N", "velocity": "finite m/s",
             "beta": BETA_ALLOWED}[quantity]
 
@@ -170,6 +173,7 @@ def _valid(quantity: str, value: float) -> bool:
 
 
 def check_value(field: str, value, error: Callable[[str], Exception]) -> float:
+    """Return ``value`` as a float, or raise ``error(message)`` if it is not an allowed number."""
     quantity = field.rsplit(".", 1)[-1]
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise error(f"{field} = {value!r} is not a number")
@@ -370,6 +374,7 @@ class ControlBuffer:
         self._x = np.empty((3, 0))
 
     def __len__(self) -> int:
+        """Return the number of buffered samples."""
         return int(self._t.size)
 
     @property
@@ -391,7 +396,7 @@ class ControlBuffer:
                                  axis=1)[:, -MAX_BUFFERED:]
 
     def sample(self, t: np.ndarray) -> Controls:
-        """The controls at times ``t`` [s]."""
+        """Return the controls at times ``t`` [s]."""
         if not self._t.size:
             return Controls(*(np.full(np.asarray(t).size, d) for d in self.default))
         return Controls(*(np.interp(t, self._t, x) for x in self._x))

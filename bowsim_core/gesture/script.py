@@ -152,7 +152,7 @@ class _Script:
 
     def ramp_values(self, node: _Y, field: str, quantity: str, n: int, shape: str,
                     ) -> np.ndarray:
-        """Samples of one ramped quantity: ``end`` or ``[start, end]``."""
+        """Return the samples of one ramped quantity: ``end`` or ``[start, end]``."""
         if isinstance(node.value, list):
             if len(node.value) != 2:
                 raise self.error(node.line, f"{field} must be an end value or [start, end], "
@@ -201,7 +201,7 @@ class _Script:
 
     def choice(self, m: dict, key: str, field: str, allowed: tuple[str, ...],
                default: str | None) -> str | None:
-        """The optional word ``m[key]`` (one of ``allowed``), or ``default`` when absent."""
+        """Return the optional word ``m[key]`` (one of ``allowed``), or ``default`` when absent."""
         if key not in m:
             return default
         value = m[key].value
@@ -325,8 +325,10 @@ MAX_SAMPLES = 100_000_000
 
 
 def attack_speed(t, a: float, v_final: float) -> np.ndarray:
-    """Bow speed of a Guettler attack: sign(v_final)·min(a·t, |v_final|) [m/s] at times t >= 0
-    [s] after the bow starts, acceleration a > 0 [m/s²] (issue 18)."""
+    """Return the bow speed of a Guettler attack: sign(v_final)·min(a·t, |v_final|) [m/s].
+
+    At times t >= 0 [s] after the bow starts, acceleration a > 0 [m/s²] (issue 18).
+    """
     return np.sign(v_final) * np.minimum(a * np.asarray(t, dtype=np.float64), abs(v_final))
 
 
@@ -418,6 +420,7 @@ class CsvMapping:
     string_length: float = 0.69
 
     def __post_init__(self) -> None:
+        """Check the column choices (exactly one of each pair), the units and the string length."""
         if (self.bow_speed is None) == (self.bow_position is None):
             raise ValueError("give exactly one of bow_speed, bow_position")
         if (self.beta is None) == (self.bow_bridge_distance is None):
@@ -434,7 +437,7 @@ class CsvMapping:
                              "range (0, inf) m")
 
     def columns(self) -> dict[str, str]:
-        """role -> column name, for the roles in use."""
+        """Return role -> column name, for the roles in use."""
         return {role: getattr(self, role) for role in ROLES if getattr(self, role) is not None}
 
     def factor(self, role: str) -> float:
@@ -475,9 +478,11 @@ def _player_file(name: str, base_dir) -> Path:
 
 
 def gesture_files(path: str | Path) -> list[Path]:
-    """The files a gesture reads: ``path``, plus the CSV of a ``player_data`` reference
-    (resolved as :func:`load_gesture` does). For provenance hashes; a file that does not
-    parse is listed alone (loading it reports the error)."""
+    """Return the files a gesture reads: ``path``, plus the CSV of a ``player_data`` reference.
+
+    The reference is resolved as :func:`load_gesture` does. For provenance hashes; a file that
+    does not parse is listed alone (loading it reports the error).
+    """
     path = Path(path)
     try:
         doc = yaml.safe_load(path.read_text(encoding="utf-8"))

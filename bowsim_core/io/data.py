@@ -66,6 +66,7 @@ class ModalTable:
     synthetic: bool
 
     def __len__(self) -> int:
+        """Return the number of modes."""
         return int(self.f_hz.size)
 
     @property
@@ -94,7 +95,7 @@ def parse_number(path, lineno: int, name: str, cell: str) -> float:
     return v
 
 def data_file(name: str) -> Path:
-    """The path of a file shipped in ``bowsim_core/data/``."""
+    """Return the path of a file shipped in ``bowsim_core/data/``."""
     return Path(str(resources.files("bowsim_core") / "data" / name))
 
 

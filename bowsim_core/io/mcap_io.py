@@ -115,10 +115,10 @@ def _msg_dependencies(text: str, package: str) -> list[str]:
 
 
 def message_definition(type_name: str) -> str:
-    """Concatenated ``ros2msg`` definition of ``type_name``, as rosbag2 Jazzy writes it.
+    r"""Concatenated ``ros2msg`` definition of ``type_name``, as rosbag2 Jazzy writes it.
 
     The root ``.msg`` file comes first, unchanged; then each dependency once (depth first,
-    sorted within a level) as ``"\\n" + 80 '=' + "\\nMSG: pkg/Type\\n" + its text``
+    sorted within a level) as ``"\n" + 80 '=' + "\nMSG: pkg/Type\n" + its text``
     (ros-integration.md §1.2).
 
     :param type_name: ``pkg/msg/Type`` or ``pkg/Type``.
@@ -183,6 +183,7 @@ class OfferedQos:
     avoid_ros_namespace_conventions: bool = False
 
     def __post_init__(self) -> None:
+        """Validate the policy names and the depth."""
         for name, allowed in (("history", _HISTORY), ("reliability", _RELIABILITY),
                               ("durability", _DURABILITY), ("liveliness", _LIVELINESS)):
             value = getattr(self, name)
@@ -252,8 +253,10 @@ class _Field:
 
 
 def split_definition(type_name: str, definition: str) -> dict[str, str]:
-    """The ``.msg`` texts of a concatenated ``ros2msg`` definition (an MCAP schema's data, in
-    :func:`message_definition`'s format): full type name -> text, ``type_name`` first.
+    """Return the ``.msg`` texts of a concatenated ``ros2msg`` definition.
+
+    The definition is an MCAP schema's data, in :func:`message_definition`'s format; the result
+    maps full type name -> text, ``type_name`` first.
 
     :raises DataFileError: a section header is not ``MSG: pkg/Type``.
     """
@@ -297,8 +300,11 @@ def _parse_fields(type_name: str, text: str) -> list[_Field]:
 
 
 def _layouts(type_name: str, texts: dict[str, str] | None) -> dict[str, list[_Field]]:
-    """Fields of ``type_name`` and of every message type it contains, from ``texts``
-    (:func:`split_definition`) or, without them, the installed definitions."""
+    """Return the fields of ``type_name`` and of every message type it contains.
+
+    They come from ``texts`` (:func:`split_definition`) or, without them, the installed
+    definitions.
+    """
     out: dict[str, list[_Field]] = {}
 
     def add(t: str) -> None:
@@ -422,7 +428,7 @@ def stamp_ns(data: bytes | memoryview) -> int:
 
 
 def _stamp_first(type_name: str) -> bool:
-    """True if the type's first field is a std_msgs/Header or a builtin_interfaces/Time."""
+    """Return True if the type's first field is a std_msgs/Header or a builtin_interfaces/Time."""
     fields = CdrDecoder(type_name).layout
     return bool(fields) and fields[0].kind == "scalar" and fields[0].base in (
         "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
@@ -473,7 +479,7 @@ def file_sha256(path: str | os.PathLike) -> str:
 
 
 def provenance_from_run_config(cfg: dict[str, Any]) -> dict[str, str]:
-    """The ``bowsim`` record entries carried by a decoded ``bowsim_msgs/RunConfig``."""
+    """Return the ``bowsim`` record entries carried by a decoded ``bowsim_msgs/RunConfig``."""
     return {
         "run_id": cfg["run_id"],
         "software_version": cfg["software_version"],
@@ -506,7 +512,7 @@ class BagTopic:
 
 def rosbag2_record(file_name: str, topics: Sequence[BagTopic], start_ns: int, end_ns: int,
                    custom_data: dict[str, str]) -> dict[str, str]:
-    """The ``rosbag2`` metadata record: ``serialized_metadata`` = bag metadata version 9.
+    """Build the ``rosbag2`` metadata record: ``serialized_metadata`` = bag metadata version 9.
 
     ``offered_qos_profiles`` is a YAML sequence inside it (v9), while the channel metadata
     keeps the string form; ``custom_data`` carries string values only.
@@ -562,8 +568,11 @@ class TopicStats:
         self.dropped_blocks += -(-missing // max(block_length, 1))
 
     def count_missing_end(self, end_sample: int, block_length: int) -> None:
-        """The source published up to ``end_sample`` (exclusive) in its current run: count what
-        never arrived after the last recorded block (the whole run if none did) as a gap."""
+        """Count the samples missing at the end of the source's current run as a gap.
+
+        The source published up to ``end_sample`` (exclusive) in its current run: what never arrived
+        after the last recorded block (the whole run if none did) counts as a gap.
+        """
         last = self.next_sample or 0
         if end_sample > last:
             self.count_gap(end_sample - last, self.block_length or block_length)
@@ -686,8 +695,11 @@ class McapRunWriter:
         return log_time
 
     def _log_time(self, st: TopicStats, receive_time: int) -> int:
-        """Receive time, strictly increasing in file order (mcap doctor
-        --strict-message-order; players reorder equal times, rosbag2 #2173)."""
+        """Return the receive time, made strictly increasing in file order.
+
+        The order is what mcap doctor --strict-message-order checks; players reorder equal times
+        (rosbag2 #2173).
+        """
         if self._first_log_time is None:
             self._first_log_time = receive_time
         elif receive_time < self._last_receive_time:
@@ -711,8 +723,10 @@ class McapRunWriter:
         st.block_length = n
 
     def update_provenance(self, entries: dict[str, str]) -> None:
-        """Add entries to the provenance; if that changes it, write the ``bowsim`` record
-        again at once (readers take the last one)."""
+        """Add entries to the provenance and, if that changes it, rewrite the ``bowsim`` record.
+
+        The record is written again at once (readers take the last one).
+        """
         new = {str(k): str(v) for k, v in entries.items()}
         if self._finished or all(self.provenance.get(k) == v for k, v in new.items()):
             return
@@ -720,8 +734,10 @@ class McapRunWriter:
         self._write_provenance()
 
     def flush(self) -> None:
-        """End the open chunk and flush the file: a crash (``kill -9``) then loses nothing
-        written so far."""
+        """End the open chunk and flush the file.
+
+        A crash (``kill -9``) then loses nothing written so far.
+        """
         if not self._finished:
             self._writer.flush()
 
@@ -731,7 +747,7 @@ class McapRunWriter:
         return sum(st.dropped_blocks for st in self.topics.values())
 
     def _run_end_record(self) -> dict[str, str]:
-        """The ``bowsim_run_end`` record: what the writer counted over the run."""
+        """Return the ``bowsim_run_end`` record: what the writer counted over the run."""
         return {
             "wall_clock_end_ns": str(time.time_ns()),
             "messages": str(sum(s.messages for s in self.topics.values())),
@@ -748,8 +764,10 @@ class McapRunWriter:
                 for t, s in self.topics.items()]
 
     def finish(self) -> None:
-        """Write the run-end counters, the final ``rosbag2`` record, summary, statistics and
-        footer; close a file opened here."""
+        """Write the run-end counters, the final ``rosbag2`` record, summary, statistics and footer.
+
+        Close a file opened here.
+        """
         if self._finished:
             return
         self._finished = True
@@ -764,9 +782,11 @@ class McapRunWriter:
             self._file.close()
 
     def __enter__(self) -> McapRunWriter:
+        """Return the writer itself for the ``with`` block."""
         return self
 
     def __exit__(self, *exc) -> None:
+        """Call :meth:`finish` on leaving the ``with`` block."""
         self.finish()
 
 
@@ -852,9 +872,11 @@ class RunReader:
             self._file.close()
 
     def __enter__(self) -> RunReader:
+        """Return the reader itself for the ``with`` block."""
         return self
 
     def __exit__(self, *exc) -> None:
+        """Call :meth:`close` on leaving the ``with`` block."""
         self.close()
 
     @property
@@ -864,14 +886,14 @@ class RunReader:
                 for c in self.summary.channels.values()}
 
     def channel(self, topic: str) -> Channel:
-        """The MCAP channel record of ``topic``."""
+        """Return the MCAP channel record of ``topic``."""
         if topic not in self._channel_by_topic:
             raise DataFileError(self.path, None,
                                 f"no topic {topic!r}; topics: {sorted(self.topics)}")
         return self._channel_by_topic[topic]
 
     def definition(self, topic: str) -> str:
-        """The ``ros2msg`` definition ``topic`` was recorded with (its schema's data)."""
+        """Return the ``ros2msg`` definition ``topic`` was recorded with (its schema's data)."""
         try:
             return self.summary.schemas[self.channel(topic).schema_id].data.decode("utf-8")
         except UnicodeDecodeError as exc:
@@ -879,8 +901,10 @@ class RunReader:
                                 f"({exc})") from None
 
     def decoder(self, topic: str) -> CdrDecoder:
-        """A decoder for ``topic`` by the file's own schema (which may differ from the
-        installed definition of its type)."""
+        """Return a decoder for ``topic`` by the file's own schema.
+
+        The file's schema may differ from the installed definition of its type.
+        """
         return CdrDecoder(self.topics[topic], self.definition(topic))
 
     def message_count(self, topic: str) -> int:
@@ -905,8 +929,10 @@ class RunReader:
             raise _incomplete(self.path, exc) from exc
 
     def messages(self, topic: str) -> list[dict[str, Any]]:
-        """Decoded messages of ``topic`` (arrays as numpy views), with ``_log_time`` and
-        ``_publish_time`` [ns] added."""
+        """Return the decoded messages of ``topic`` (arrays as numpy views).
+
+        ``_log_time`` and ``_publish_time`` [ns] are added to each.
+        """
         dec = self.decoder(topic)
         out = []
         for _, m in self.iter_raw([topic]):
@@ -916,25 +942,31 @@ class RunReader:
         return out
 
     def table(self, topic: str) -> dict[str, np.ndarray]:
-        """Scalar fields of every message of ``topic`` as columns (``header`` flattened to
-        ``stamp_ns`` and ``frame_id``), plus ``log_time`` and ``publish_time`` [ns]."""
+        """Return the scalar fields of every message of ``topic`` as columns.
+
+        ``header`` is flattened to ``stamp_ns`` and ``frame_id``; ``log_time`` and ``publish_time``
+        [ns] are added as columns.
+        """
         return _table(self.messages(topic))
 
     def segments(self, topic: str) -> list[BlockSeries]:
-        """A block topic as contiguous series; a new segment starts where ``first_sample``
-        goes backwards (simulator reset, replay loop)."""
+        """Return a block topic as contiguous series.
+
+        A new segment starts where ``first_sample`` goes backwards (simulator reset, replay loop).
+        """
         type_name = self.topics[self.channel(topic).topic]
         dec = self.decoder(topic)
         return _segments(topic, type_name, (dec.decode(m.data) for _, m in self.iter_raw([topic])))
 
     def signals(self, topic: str) -> BlockSeries:
-        """The one segment of a block topic (:meth:`segments` if the run was reset)."""
+        """Return the one segment of a block topic (:meth:`segments` if the run was reset)."""
         return _one_segment(self.path, topic, self.segments(topic))
 
 
 class MessageLog:
-    """Decoded messages as they arrive (the live Rerun bridge), read like a :class:`RunReader`
-    (``topics``, ``message_count``, ``table``, ``segments``, ``signals``).
+    """Decoded messages as they arrive (the live Rerun bridge), read like a :class:`RunReader`.
+
+    It offers ``topics``, ``message_count``, ``table``, ``segments`` and ``signals``.
 
     :param types: topic -> type name of the topics kept.
     :param fields: per topic, the array fields kept (copied out of the message); the scalars
@@ -949,8 +981,7 @@ class MessageLog:
         self._messages: dict[str, list[dict[str, Any]]] = {t: [] for t in types}
 
     def add(self, topic: str, msg: dict[str, Any]) -> None:
-        """Keep ``msg`` (decoded by :class:`CdrDecoder`) of ``topic``; other topics are
-        ignored."""
+        """Keep ``msg`` (decoded by :class:`CdrDecoder`) of ``topic``; other topics are ignored."""
         if topic not in self._messages:
             return
         keep = self._fields.get(topic)
@@ -969,11 +1000,11 @@ class MessageLog:
         return _table(self._messages[topic])
 
     def segments(self, topic: str) -> list[BlockSeries]:
-        """A block topic as contiguous series, as :meth:`RunReader.segments`."""
+        """Return a block topic as contiguous series, as :meth:`RunReader.segments`."""
         return _segments(topic, self.topics[topic], self._messages[topic])
 
     def signals(self, topic: str) -> BlockSeries:
-        """The one segment of a block topic."""
+        """Return the one segment of a block topic."""
         return _one_segment(self.path, topic, self.segments(topic))
 
 

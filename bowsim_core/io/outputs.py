@@ -31,7 +31,7 @@ class OutputError(ValueError):
 
 
 def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
-    """True if ``a`` and ``b`` are the same file (after symlinks; hard links too)."""
+    """Return True if ``a`` and ``b`` are the same file (after symlinks; hard links too)."""
     try:
         return os.path.samefile(a, b)
     except OSError:  # one of them does not exist (yet)
@@ -48,8 +48,10 @@ def _marked(args: argparse.Namespace, kind: type) -> list[tuple[str, str]]:
 
 
 def check_outputs(args: argparse.Namespace) -> None:
-    """Raise :class:`OutputError` if an :class:`OutputPath` argument is one of the
-    :class:`InputPath` arguments."""
+    """Raise :class:`OutputError` if an :class:`OutputPath` argument is an :class:`InputPath` one.
+
+    That is, if it is the same file as one of the :class:`InputPath` arguments.
+    """
     inputs = _marked(args, InputPath)
     for out_name, out in _marked(args, OutputPath):
         for in_name, inp in inputs:

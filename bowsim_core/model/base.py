@@ -109,6 +109,7 @@ class SignalBlock:
     state: np.ndarray  # contact state (uint8)
 
     def __len__(self) -> int:
+        """Return the number of samples in the block."""
         return int(self.state.size)
 
     @classmethod
@@ -140,8 +141,11 @@ def non_finite_fields(block: SignalBlock) -> list[str]:
 
 @numba.njit(cache=True, nogil=True)
 def stack_rows(rows, x):
-    """x[r] = rows[r]: np.stack in one GIL-free call (numpy releases and re-takes the GIL
-    for each row, which a busy executor thread makes slow for the fast-mode worker)."""
+    """Set x[r] = rows[r] for every r: np.stack in one GIL-free call.
+
+    numpy releases and re-takes the GIL for each row, which a busy executor thread makes slow
+    for the fast-mode worker.
+    """
     r = 0
     for row in literal_unroll(rows):  # 1-D arrays, read-only ones too
         for j in range(row.size):  # not a slice copy: no shape-check message to compile
@@ -162,8 +166,11 @@ def _all_finite(rows):
 
 
 def probe_filter(model):
-    """The probe's one-way filter over 2|x_p - x_b| of a fixed-beta model (docs/architecture.md),
-    or None within N_MIN of the bow; sets ``model.probe_delay_s``."""
+    """Return the probe's one-way filter over 2|x_p - x_b| of a fixed-beta model, or None.
+
+    The filter is that of docs/architecture.md, or None within N_MIN of the bow; sets
+    ``model.probe_delay_s``.
+    """
     s, num, feat = model.params.string, model.params.numerics, model.params.features
     dist = abs(float(num.probe_position) - model.beta * s.L)
     model.probe_delay_s = dist / s.c0
@@ -183,18 +190,20 @@ def _control_alpha(fs: float) -> float:
 
 
 def bank_arrays(bank) -> Bank:
-    """The `Bank` bundle of a `bowsim_core.model.fftconv.ConvBank` (the same arrays)."""
+    """Return the `Bank` bundle of a `bowsim_core.model.fftconv.ConvBank` (the same arrays)."""
     return Bank(bank.ci, bank.head, bank.parts, bank.fdl, bank.outbuf, bank.hist, bank.nh)
 
 
 def shared_scalars(model, probe_rows) -> None:
-    """Create ``model.pv``, ``model.flags``, ``model.probe_stage`` and the step loop's bundles
-    of the bank and the probe (``bank_b``, ``probe_b``), and fill the slots every model
-    shares: Z0, Z_t, the friction law, h, the smoothing alpha; torsion, modal bridge, forward
-    slip, probe side and filter. ``probe_rows`` are the (velocity row, displacement row,
-    carried slot) of the probes (`bowsim_core.model.probe.ProbeStage`) of ``model.probe`` (None:
-    at the bow, no filter). The load-line impedances and the core II slots are the
-    model's."""
+    """Create the scalar slots and bundles of ``model`` and fill the slots every model shares.
+
+    Creates ``model.pv``, ``model.flags``, ``model.probe_stage`` and the step loop's bundles of
+    the bank and the probe (``bank_b``, ``probe_b``), and fills the slots every model shares:
+    Z0, Z_t, the friction law, h, the smoothing alpha; torsion, modal bridge, forward slip, probe
+    side and filter. ``probe_rows`` are the (velocity row, displacement row, carried slot) of the
+    probes (`bowsim_core.model.probe.ProbeStage`) of ``model.probe`` (None: at the bow, no
+    filter). The load-line impedances and the core II slots are the model's.
+    """
     s, fr, feat = model.params.string, model.params.friction, model.params.features
     model.pv = np.zeros(N_PV)
     model.pv[P_Z0], model.pv[P_ZT] = float(s.Z0), float(s.Z_t)
@@ -214,11 +223,12 @@ def shared_scalars(model, probe_rows) -> None:
 
 
 def model_diagnostics(model, filts, **extra) -> dict:
-    """Per-filter design diagnostics plus the convolver layout (spec §12) of a model whose
-    convolver c runs ``filts[c]``; a filter run by several convolvers is listed once (the
-    first), and the probe filter last (`bowsim_core.model.probe`: all direct, after the step loop,
-    so block 0).
-    ``extra`` items follow the filters."""
+    """Return the per-filter design diagnostics plus the convolver layout (spec §12) of a model.
+
+    The model's convolver c runs ``filts[c]``; a filter run by several convolvers is listed once
+    (the first), and the probe filter last (`bowsim_core.model.probe`: all direct, after the step
+    loop, so block 0). ``extra`` items follow the filters.
+    """
     from bowsim_core.model.fftconv import C_BLOCK, C_HEAD_LEN, C_N_PART
 
     out = {"fs": model.fs, "f_c": float(model.params.numerics.f_c), "beta": model.beta,
@@ -241,10 +251,12 @@ def model_diagnostics(model, filts, **extra) -> dict:
 
 
 def start(model, v_b0: float, F0: float, initial: str) -> None:
-    """§11 start of a model's convolver bank and carried state for bow speed v_b0: X
-    histories of ``initial`` (d_B, d_F and e = -d_B: the sawtooth, or zero at rest), every
+    """Start a model's convolver bank and carried state (§11) for bow speed v_b0.
+
+    X histories of ``initial`` (d_B, d_F and e = -d_B: the sawtooth, or zero at rest), every
     other channel zero, smoothed controls at their first values, the contact sticking, every
-    mode at rest."""
+    mode at rest.
+    """
     b = model.bank
     b.hist[:] = 0.0
     b.fdl[:] = 0.0
@@ -271,8 +283,10 @@ def start(model, v_b0: float, F0: float, initial: str) -> None:
 
 
 def run_fixed(model, n0: int, v_b, F, f_drive) -> SignalBlock:
-    """Advance a fixed-beta model (`_Model` or `bowsim_core.model.full.FullModel`) by len(v_b)
-    steps from global step n0."""
+    """Advance a fixed-beta model by len(v_b) steps from global step n0.
+
+    The model is a `_Model` or a `bowsim_core.model.full.FullModel`.
+    """
     n = v_b.size
     out = np.empty((len(FULL_FIELDS) if model.core2 else len(BASE_FIELDS), n))
     st = np.empty(n, np.uint8)
@@ -286,9 +300,12 @@ def run_fixed(model, n0: int, v_b, F, f_drive) -> SignalBlock:
 
 def signal_block(ok: bool, core2: bool, n0: int, fs: float, out, st, v_b, F, beta,
                  note: str) -> SignalBlock:
-    """Wrap a step-loop block as a SignalBlock: ``ok`` as the loop returned it
-    (`check_finite`); rows ``FULL_FIELDS`` (core II) or, for the base model, the first
-    ``BASE_FIELDS`` with the other fields derived, ``beta`` the bow position used."""
+    """Wrap a step-loop block as a SignalBlock.
+
+    ``ok`` is as the loop returned it (`check_finite`); rows ``FULL_FIELDS`` (core II) or, for the
+    base model, the first ``BASE_FIELDS`` with the other fields derived; ``beta`` is the bow
+    position used.
+    """
     check_finite(ok, n0, fs, out[:len(FULL_FIELDS if core2 else BASE_FIELDS)], v_b, F, note)
     if core2:
         return SignalBlock(first_sample=n0, sample_rate=fs, state=st,
@@ -306,16 +323,18 @@ def signal_block(ok: bool, core2: bool, n0: int, fs: float, out, st, v_b, F, bet
 
 @functools.lru_cache(maxsize=4)
 def _zeros(n: int) -> np.ndarray:
-    """A shared read-only array of n zeros: the base model's absent Y signals."""
+    """Return a shared read-only array of n zeros: the base model's absent Y signals."""
     zeros = np.zeros(n)
     zeros.setflags(write=False)
     return zeros
 
 
 def check_finite(ok: bool, n0: int, fs: float, out, v_b, F, note: str) -> None:
-    """Unless ``ok`` (the step loop found the block finite), raise FloatingPointError naming
-    the first step of the block from ``n0`` with a non-finite output, its time and controls;
-    ``note`` describes the bow position."""
+    """Raise FloatingPointError unless ``ok`` (the step loop found the block finite).
+
+    The error names the first step of the block from ``n0`` with a non-finite output, its time
+    and controls; ``note`` describes the bow position.
+    """
     if ok:
         return
     bad = int(np.argmin(np.isfinite(out).all(axis=0)))

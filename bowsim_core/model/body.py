@@ -1,5 +1,6 @@
-"""Body (bridge) model: modal admittance (spec §6.1) and the trapezoidal, jointly solved
-time-domain junction (§6.2).
+"""Body (bridge) model: modal admittance and the time-domain junction.
+
+Modal admittance (spec §6.1) and the trapezoidal, jointly solved time-domain junction (§6.2).
 
 Mode k has frequency f_k, quality factor Q_k, effective mass m_k along its own direction and
 angle theta_k from +X toward +Y. Each mode carries a complex modal velocity q_k. With

@@ -32,9 +32,11 @@ HALFBAND_DELAY = (HALFBAND_TAPS - 1) // 2
 
 
 def halfband_taps() -> np.ndarray:
-    """Taps of the 2:1 decimation filter. Half-band: the taps at even offsets from the centre,
-    except the centre, are zero (set exactly; the sinc gives them to rounding), so
-    `_decimate2` skips them."""
+    """Return the taps of the 2:1 decimation filter.
+
+    Half-band: the taps at even offsets from the centre, except the centre, are zero (set
+    exactly; the sinc gives them to rounding), so `_decimate2` skips them.
+    """
     j = np.arange(HALFBAND_TAPS) - HALFBAND_DELAY
     h = 0.5 * np.sinc(0.5 * j) * np.kaiser(HALFBAND_TAPS, 7.86)
     h[(j % 2 == 0) & (j != 0)] = 0.0
@@ -154,8 +156,10 @@ class Decimator:
                               for r, name in enumerate(OUT_FIELDS)})
 
     def decimate(self, block: SignalBlock) -> tuple[int, np.ndarray, np.ndarray]:
-        """Decimate the next block of the run: (first output sample, states, rows of
-        ``fields`` at the output rate)."""
+        """Decimate the next block of the run.
+
+        Returns (first output sample, states, rows of ``fields`` at the output rate).
+        """
         if block.first_sample != self._next[0]:
             raise ValueError(f"Decimator expects step {self._next[0]}, got block at "
                              f"{block.first_sample}")

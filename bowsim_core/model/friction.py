@@ -1,5 +1,6 @@
-"""Bow-string friction (spec §5): hyperbolic law, closed-form load-line intersections and the
-McIntyre-Woodhouse hysteresis rule.
+"""Bow-string friction (spec §5): hyperbolic law, load-line intersections and hysteresis.
+
+Hyperbolic law, closed-form load-line intersections and the McIntyre-Woodhouse hysteresis rule.
 
 Sign conventions (spec §2): f is the friction force on the string along X; s is the sliding
 velocity (string contact point minus hair contact point), s < 0 in the Helmholtz flyback.

@@ -79,8 +79,9 @@ def uses_full_model(features) -> bool:
 
 
 class FullModel:
-    """Everything the core II step loop (`bowsim_core.model.kernel`) needs for one parameter set
-    and beta.
+    """Everything the core II step loop needs for one parameter set and beta.
+
+    The step loop is that of `bowsim_core.model.kernel`.
 
     :param params: `bowsim_core.model.params.ModelParams` (any legal feature combination, §1.1).
     :param beta: bow position x_b/L in (0, 0.5).
@@ -105,8 +106,11 @@ class FullModel:
             convs.append((ch, filt))
 
         def add_hair(line, r_frog, ch_frog, r_tip, ch_tip, r_tip_in, ch_tip_out):
-            """Hair line ``line`` ("t" or "l"): the frog round trip, and the tip round trip
-            (rigid tip) or, with stick modes, its contact -> tip and tip -> contact legs."""
+            """Add the convolvers of hair line ``line`` ("t" or "l").
+
+            They are the frog round trip, and the tip round trip (rigid tip) or, with stick
+            modes, its contact -> tip and tip -> contact legs.
+            """
             add(r_frog, ch_frog, fl[f"hair_{line}_frog"])
             if stick:
                 add(r_tip_in, ch_tip, fl[f"hair_{line}_tip_out"])
@@ -166,8 +170,10 @@ class FullModel:
                                       "stick_modes": feat.stick_modes})
 
     def reset(self, v_b0: float, F0: float, initial: str = SAWTOOTH) -> None:
-        """§11 start: X histories of ``initial`` (sawtooth or rest), everything else (Y, hair,
-        modes) zero, stick."""
+        """Start (§11): X histories of ``initial`` (sawtooth or rest), everything else zero.
+
+        Everything else (Y, hair, modes) is zero; the contact state is stick.
+        """
         start(self, v_b0, F0, initial)
 
     def run(self, n0: int, v_b, F, f_drive):

@@ -1,5 +1,8 @@
-"""Initial conditions: the §11 "proper sawtooth" (ideal Helmholtz motion at t = 0, mid-stick)
-and ``rest`` (every wave, mode and line at rest: an attack from a string at rest, issue 18)."""
+"""Initial conditions: the §11 "proper sawtooth" and ``rest``.
+
+The sawtooth is ideal Helmholtz motion at t = 0, mid-stick; ``rest`` has every wave, mode and
+line at rest (an attack from a string at rest, issue 18).
+"""
 
 from __future__ import annotations
 
@@ -13,7 +16,10 @@ INITIAL_CONDITIONS = (SAWTOOTH, REST)
 
 
 def check_initial(initial: object) -> str:
-    """``initial`` if it is one of `INITIAL_CONDITIONS`, else a ParameterError naming it."""
+    """Return ``initial`` if it is one of `INITIAL_CONDITIONS`, else raise a ParameterError.
+
+    The error names ``initial``.
+    """
     if initial not in INITIAL_CONDITIONS:
         raise ParameterError("initial", initial, " or ".join(map(repr, INITIAL_CONDITIONS)),
                              message=f"initial = {initial!r} is not one of "
@@ -76,8 +82,10 @@ def sawtooth_departures(n, fs: float, f0: float, v_b: float, beta: float):
 
 
 def start_departures(initial: str, n, fs: float, f0: float, v_b: float, beta: float):
-    """X departures (d_B, d_F) at steps n < 0 for ``initial``: the §11 sawtooth of
-    `sawtooth_departures`, or zeros for ``rest`` (m/s)."""
+    """Return the X departures (d_B, d_F) at steps n < 0 for ``initial`` (m/s).
+
+    They are the §11 sawtooth of `sawtooth_departures`, or zeros for ``rest``.
+    """
     if initial == REST:
         zeros = np.zeros(np.shape(n))
         return zeros, zeros.copy()

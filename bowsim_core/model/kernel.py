@@ -187,7 +187,10 @@ NO_PROBE = Probe(rev=_Z, tails=np.zeros((0, 0)), rows=np.zeros((0, 3), np.int64)
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _pair(ci, head, outbuf, hist, nh, c1, c2, n):
-    """Outputs of convolvers c1 and c2 at step n (`bowsim_core.model.fftconv._arrival`)."""
+    """Return the outputs of convolvers c1 and c2 at step n.
+
+    Each output is that of `bowsim_core.model.fftconv._arrival`.
+    """
     return (_arrival(ci, head, outbuf, hist, nh, c1, n),
             _arrival(ci, head, outbuf, hist, nh, c2, n))
 
@@ -527,7 +530,7 @@ _LOOPS: dict[tuple[bool, bool], object] = {}
 
 
 def step_loop(core2: bool, moving: bool):
-    """The compiled §10 loop of one kind (module docstring); built once per process."""
+    """Return the compiled §10 loop of one kind (module docstring); built once per process."""
     key = (bool(core2), bool(moving))
     if key not in _LOOPS:
         _LOOPS[key] = _make_step_loop(*key)

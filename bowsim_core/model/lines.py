@@ -72,8 +72,10 @@ def line_delays(beta, gp):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _phase(p, tab):
-    """Where the band-limited kernel sits at the fractional step p: (first step, phase row j
-    of ``tab``, fraction toward row j + 1)."""
+    """Return where the band-limited kernel sits at the fractional step p.
+
+    The result is (first step, phase row j of ``tab``, fraction toward row j + 1).
+    """
     fl = math.floor(p)
     x = (p - fl) * PHASES
     j = min(int(x), PHASES - 1)
@@ -82,8 +84,10 @@ def _phase(p, tab):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _read(ring, base, mask, p, tab):
-    """Band-limited value at the fractional step p of the ring at ``ring[base:]`` (length
-    mask + 1, indexed by step)."""
+    """Return the band-limited value at the fractional step p of the ring at ``ring[base:]``.
+
+    The ring has length mask + 1 and is indexed by step.
+    """
     i0, j, fr = _phase(p, tab)
     acc = 0.0
     for t in range(TAPS):  # a constant trip count: the loop unrolls
@@ -94,9 +98,11 @@ def _read(ring, base, mask, p, tab):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _read_short(ring, base, mask, p, n):
-    """Value of the ring at ``ring[base:]`` at the fractional step p <= n - 2 from steps
-    <= n - 1 only: the cubic Lagrange interpolator on the four steps around p (centred for
-    p <= n - 2)."""
+    """Return the value of the ring at ``ring[base:]`` at the fractional step p <= n - 2.
+
+    It uses steps <= n - 1 only: the cubic Lagrange interpolator on the four steps around p
+    (centred for p <= n - 2).
+    """
     i0 = min(math.floor(p) - 1, n - 4)
     x = p - i0
     return (-(x - 1.0) * (x - 2.0) * (x - 3.0) / 6.0 * ring[base + (i0 & mask)]
@@ -107,8 +113,10 @@ def _read_short(ring, base, mask, p, n):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _splat(ring, base, mask, p, value, tab):
-    """Add ``value`` to the ring at ``ring[base:]`` at the fractional step p (the transpose of
-    `_read`)."""
+    """Add ``value`` to the ring at ``ring[base:]`` at the fractional step p.
+
+    This is the transpose of `_read`.
+    """
     i0, j, fr = _phase(p, tab)
     for t in range(TAPS):
         w = tab[j, t] + fr * (tab[j + 1, t] - tab[j, t])
@@ -117,13 +125,15 @@ def _splat(ring, base, mask, p, value, tab):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def string_arrivals(fo, uh, tab, gp, row_b, row_n, n, beta, dxb, dxf, lumped, sigma_B):
-    """(a_B, a_F) of one string polarisation at step n, read off its lines at the bow's
-    fractional positions; with the bridge side lumped, a_B is its §4.3.4 fractional pure
-    delay of the bridge-output history, sign ``sigma_B``.
+    """Read (a_B, a_F) of one string polarisation at step n off its lines.
+
+    Both are read at the bow's fractional positions; with the bridge side lumped, a_B is its
+    §4.3.4 fractional pure delay of the bridge-output history, sign ``sigma_B``.
 
     The per-step stages take the `bowsim_core.model.kernel.Lines` arrays they use, not the
     bundle: with numba's reference counting on (`preroll`), a field taken from a bundle in
-    an inlined stage costs an atomic pair per step."""
+    an inlined stage costs an atomic pair per step.
+    """
     nr = fo.size // N_LROWS
     nu = uh.size // (2 * N_LROWS)
     if lumped:
@@ -135,9 +145,11 @@ def string_arrivals(fo, uh, tab, gp, row_b, row_n, n, beta, dxb, dxf, lumped, si
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def line_velocity(rail, fo, tab, row_n, n, d_p):
-    """String velocity at step n where the line ``row_n`` toward the nut is d_p samples of
-    travel short of its virtual end: the wave that will arrive there d_p later plus the wave
-    that left the end d_p ago."""
+    """Return the string velocity at step n on the line ``row_n`` toward the nut.
+
+    The point is d_p samples of travel short of the line's virtual end: the velocity there is the
+    wave that will arrive there d_p later plus the wave that left the end d_p ago.
+    """
     nr = fo.size // N_LROWS
     return (_read(rail, row_n * nr, nr - 1, n + d_p, tab)
             + _read(fo, row_n * nr, nr - 1, n - d_p, tab))
@@ -145,9 +157,11 @@ def line_velocity(rail, fo, tab, row_n, n, d_p):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _fir(fk, fi, slot, which, uh, row, nu, k):
-    """Output at step k of end filter ``slot`` (``which``: 0 old, 1 new) on the input ring of
-    line row ``row``. Unsigned indices: the tap loop vectorises (signed ones were 4-5x
-    slower per tap)."""
+    """Return the output at step k of end filter ``slot`` on the input ring of line row ``row``.
+
+    ``which``: 0 old, 1 new. Unsigned indices: the tap loop vectorises (signed ones were 4-5x
+    slower per tap).
+    """
     off = fi[slot, which, 0]
     ln = fi[slot, which, 1]
     kmax = fk.size // (2 * N_ENDS)
@@ -161,9 +175,12 @@ def _fir(fk, fi, slot, which, uh, row, nu, k):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _write(rail, thist, gp, tab, n, delays, d_B, d_F, d_BY, d_FY, t_B, t_F, torsion, dual):
-    """Write the bow's departures of step n into the lines at the bow's `line_delays`
-    ``delays``; return the string waves (X, Y) arriving at the bridge junction at step n: the
-    lines' bridge ends, or (lumped) this step's departures toward the bridge (§4.3.5)."""
+    """Write the bow's departures of step n into the lines; return the arriving string waves.
+
+    The departures go in at the bow's `line_delays` ``delays``; the return value is the string
+    waves (X, Y) arriving at the bridge junction at step n: the lines' bridge ends, or (lumped)
+    this step's departures toward the bridge (§4.3.5).
+    """
     nr = rail.size // N_LROWS
     mask = nr - 1
     nt = thist.size // N_TH
@@ -196,9 +213,11 @@ def _write(rail, thist, gp, tab, n, delays, d_B, d_F, d_BY, d_FY, t_B, t_F, tors
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _inputs(rail, uh, n, u_x, u_y, torsion, dual):
-    """Store the bridge-end inputs of step n, ``u_x`` and ``u_y`` (the string waves leaving
-    the bridge junction), and free the nut-side slots of step n (their waves are already in
-    the nut-end inputs, `_nut_outputs`)."""
+    """Store the bridge-end inputs of step n and free the nut-side slots of step n.
+
+    The inputs are ``u_x`` and ``u_y`` (the string waves leaving the bridge junction); the
+    nut-side slots' waves are already in the nut-end inputs (`_nut_outputs`).
+    """
     nr = rail.size // N_LROWS
     nu = uh.size // (2 * N_LROWS)
     k = n & (nr - 1)
@@ -224,10 +243,13 @@ def _fade_weight(fade, slot, m):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
 def _nut_run(rail, uh, fo, fk, fi, fade, acc, row, slot, m0, ln_out):
-    """Outputs of nut end ``slot`` on line ``row`` at steps m0 .. m0 + ln_out - 1 into
-    ``fo``, after copying the waves arriving at the nut at those steps off ``rail`` into the
-    end-filter inputs. Each output is summed by `bowsim_core.model.probe._fir_lanes` in a padded
-    block of `LANES`, so its value does not depend on the block it is computed in."""
+    """Compute the outputs of nut end ``slot`` on line ``row`` at steps m0 .. m0 + ln_out - 1.
+
+    The outputs go into ``fo``, after copying the waves arriving at the nut at those steps off
+    ``rail`` into the end-filter inputs. Each output is summed by
+    `bowsim_core.model.probe._fir_lanes` in a padded block of `LANES`, so its value does not depend
+    on the block it is computed in.
+    """
     nr = fo.size // N_LROWS
     nu = uh.size // (2 * N_LROWS)
     kmax = fk.size // (2 * N_ENDS)
@@ -254,10 +276,13 @@ def _nut_run(rail, uh, fo, fk, fi, fade, acc, row, slot, m0, ln_out):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _nut_block(n, d, gp, done):
-    """Outputs to compute from step n for a nut end whose outputs stop at ``gp[done]``: 0 if
-    they reach beyond n, else L, the largest power of two <= ``config.MOVING_NUT_BLOCK`` with
-    L <= d - 5 (``d`` the line delay: the waves of steps < n + d - 4 have arrived, the bow's
-    writes reach no earlier) that ends by the next control period."""
+    """Return the number of outputs to compute from step n for a nut end.
+
+    The nut end's outputs stop at ``gp[done]``. The number is 0 if they reach beyond n, else L,
+    the largest power of two <= ``config.MOVING_NUT_BLOCK`` with L <= d - 5 (``d`` the line
+    delay: the waves of steps < n + d - 4 have arrived, the bow's writes reach no earlier) that
+    ends by the next control period.
+    """
     if n < gp[done]:
         return 0
     period = config.MOVING_CONTROL_PERIOD
@@ -271,9 +296,12 @@ def _nut_block(n, d, gp, done):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _outputs(rail, uh, fo, fk, fi, fade, gp, acc, n, delays, torsion, dual):
-    """Every end's output at step n, after the control-rate update of step n, cross-faded
-    over the control period (§4.5): the bridge ends from their inputs up to n - 1, the nut
-    ends a block at a time (`_nut_block`); ``delays`` are the bow's `line_delays` at n."""
+    """Compute every end's output at step n, after the control-rate update of step n.
+
+    The outputs are cross-faded over the control period (§4.5): the bridge ends from their inputs
+    up to n - 1, the nut ends a block at a time (`_nut_block`); ``delays`` are the bow's
+    `line_delays` at n.
+    """
     nr = fo.size // N_LROWS
     nu = uh.size // (2 * N_LROWS)
     if gp[G_LUMP] == 0.0:
@@ -299,15 +327,18 @@ def _outputs(rail, uh, fo, fk, fi, fade, gp, acc, n, delays, torsion, dual):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def quantize(slot, beta, gp):
-    """Design beta of end ``slot`` for the bow at ``beta``: rounded to the slot's step
-    (``config.MOVING_BETA_QUANTUM*``) and kept inside the moving range."""
+    """Return the design beta of end ``slot`` for the bow at ``beta``.
+
+    It is rounded to the slot's step (``config.MOVING_BETA_QUANTUM*``) and kept inside the moving
+    range.
+    """
     q = config.MOVING_BETA_QUANTUM if slot == E_XB else config.MOVING_BETA_QUANTUM_NUT
     return min(max(round(beta / q) * q, gp[G_BMIN]), gp[G_BMAX] - q)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def table_of(slot, lumped):
-    """The design table of end ``slot`` (``T_*``) for the bridge-side structure."""
+    """Return the design table of end ``slot`` (``T_*``) for the bridge-side structure."""
     if slot == E_XB:
         return T_XB
     if slot == E_TN:
@@ -325,8 +356,11 @@ def table_cell(t, beta, tgrid):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
 def _install(lines, slot, which, beta):
-    """Install in ``fk[slot, which]`` the design of end ``slot`` at ``beta``: the linear
-    interpolation (taps, in lag order) of the two table entries around it, reversed."""
+    """Install in ``fk[slot, which]`` the design of end ``slot`` at ``beta``.
+
+    The design is the linear interpolation (taps, in lag order) of the two table entries around
+    it, reversed.
+    """
     fk, fi, tk, ti, tgrid = lines.fk, lines.fi, lines.tk, lines.ti, lines.tgrid
     t = table_of(slot, lines.gp[G_LUMP] != 0.0)
     j, w = table_cell(t, beta, tgrid)
@@ -361,10 +395,12 @@ def _put(lines, slot, beta):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
 def _switch(n, beta, dual, lines):
-    """Change the string's bridge-side structure at step n (`bowsim_core.model.moving`): line ->
-    lumped drops what is still on the bridge-side lines and idles the bridge end; lumped ->
-    line lays the last departures into them again (into the steps not yet reached) and
-    computes the bridge-end outputs that the first reads at n - D_XB touch."""
+    """Change the string's bridge-side structure at step n (`bowsim_core.model.moving`).
+
+    Line -> lumped drops what is still on the bridge-side lines and idles the bridge end; lumped
+    -> line lays the last departures into them again (into the steps not yet reached) and
+    computes the bridge-end outputs that the first reads at n - D_XB touch.
+    """
     rail, fo, thist, gp, tab = lines.rail, lines.fo, lines.thist, lines.gp, lines.tab
     nr = rail.size // N_LROWS
     mask = nr - 1
@@ -402,10 +438,12 @@ def _switch(n, beta, dual, lines):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
 def _control(n, beta, beta_low, torsion, dual, lines):
-    """Control-rate update at the period start n, with ``beta`` the (delayed, smoothed) bow
-    position at n and ``beta_low`` its lowest value over the period: choose the bridge side's
-    structure, then per end finish the last fade and start a new one if the bow position,
-    quantised for that end, moved."""
+    """Run the control-rate update at the period start n.
+
+    ``beta`` is the (delayed, smoothed) bow position at n and ``beta_low`` its lowest value over
+    the period: choose the bridge side's structure, then per end finish the last fade and start a
+    new one if the bow position, quantised for that end, moved.
+    """
     gp, fk, fi, fade, dbeta = lines.gp, lines.fk, lines.fi, lines.fade, lines.dbeta
     lumped = gp[G_LUMP] != 0.0
     edge = gp[G_BLINE] * (1.0 + config.MOVING_LINE_HYSTERESIS * lumped)
@@ -432,8 +470,9 @@ def _control(n, beta, beta_low, torsion, dual, lines):
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
 def preroll(n0, beta, d, torsion, dual, passive, lines):
-    """Lay down the line state from prescribed departures ``d`` (rows d_B, d_F, d_B^Y, d_F^Y,
-    t_B, t_F) at steps n0 .. n0 + d.shape[1] - 1.
+    """Lay down the line state from prescribed departures ``d``.
+
+    ``d`` has rows d_B, d_F, d_B^Y, d_F^Y, t_B, t_F, at steps n0 .. n0 + d.shape[1] - 1.
 
     The bridge is passive: rigid, or (``passive``) the modal bridge at rest with e = -i, as
     in §11.

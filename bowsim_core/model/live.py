@@ -93,7 +93,7 @@ class LiveModel:
         self.decimator = Decimator(self.fs, self.params.numerics.output_rate)
 
     def _simulator(self, beta: float) -> Simulator:
-        """A simulator at ``beta`` from the cache, reset, or a new one."""
+        """Return a simulator at ``beta`` from the cache, reset, or a new one."""
         key = round(float(beta), 12)
         if key in self._sims:
             self._sims.move_to_end(key)

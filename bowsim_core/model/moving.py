@@ -228,8 +228,11 @@ class EndTables:
                 self.diagnostics[t, j] = f.diagnostics
 
     def check(self, b_lo: float, b_hi: float) -> None:
-        """Raise the design failure of a refused entry that a design beta in [b_lo, b_hi]
-        interpolates from (the usual parameter sets have none)."""
+        """Raise the design failure of a refused entry needed for beta in [b_lo, b_hi].
+
+        The entry is one that a design beta in [b_lo, b_hi] interpolates from (the usual
+        parameter sets have none).
+        """
         for t, j in self.refused:
             # the entries `bowsim_core.model.lines.table_cell` takes for any beta in the range (it
             # clamps to the grid; entries beyond the domain repeat its edge design)
@@ -237,8 +240,11 @@ class EndTables:
                 raise self.refused[t, j]
 
     def taps(self, slot: int, beta: float, lumped: bool) -> np.ndarray:
-        """The dense taps r[0..] of end ``slot`` designed at ``beta`` as the loop installs
-        them (the interpolation of `bowsim_core.model.lines._install`); for references and tests."""
+        """Return the dense taps r[0..] of end ``slot`` designed at ``beta``.
+
+        The taps are as the loop installs them (the interpolation of
+        `bowsim_core.model.lines._install`); for references and tests.
+        """
         self.check(beta, beta)
         t = table_of(slot, lumped)
         j, w = table_cell(t, beta, self.tgrid)
@@ -251,8 +257,11 @@ class EndTables:
 
 @functools.lru_cache(maxsize=4)
 def tables(params) -> EndTables:
-    """The shared `EndTables` of a parameter set (about 480 designs at 88.2 kHz; its build time
-    is ``moving_table_build_s_*`` in benchmarks/results.json)."""
+    """Return the shared `EndTables` of a parameter set.
+
+    The tables hold about 480 designs at 88.2 kHz; their build time is
+    ``moving_table_build_s_*`` in benchmarks/results.json.
+    """
     return EndTables(params)
 
 
@@ -338,9 +347,12 @@ class MovingModel:
 
     # --- state ----------------------------------------------------------------------------
     def reset(self, v_b0: float, F0: float, initial: str = SAWTOOTH) -> None:
-        """§11 start at beta0: the X departures of ``initial`` (sawtooth or rest) of steps < 0
-        laid into the lines (modal bridge at rest, e = -d_B), everything else (Y, torsion,
-        hair, modes) zero, stick."""
+        """Start at beta0 (§11) from the X departures of ``initial``.
+
+        The X departures of ``initial`` (sawtooth or rest) of steps < 0 are laid into the lines
+        (modal bridge at rest, e = -d_B), everything else (Y, torsion, hair, modes) is zero, and
+        the contact state is stick.
+        """
         self._start_lines(self.beta0)
         p = self.lines.uh.size // (2 * N_LROWS) + self.lines.rail.size // N_LROWS
         d = np.zeros((6, p))
@@ -357,14 +369,17 @@ class MovingModel:
             modes[M_QR:M_QI + 1] = 0.0
 
     def take_over(self, fixed, n: int) -> None:
-        """Continue a fixed-beta run at step n: the lines are rebuilt from the string and
-        torsion departures of the last NH steps in the fixed model's rings (bridge passive
-        while laying them), the hair lines and stick tip go on in place, and the controls,
-        contact state and modes are copied. The body then sees the last bridge-side line
-        delay of departures a second time, and the bridge signals' lead over physical time
-        changes from tau_B/2 to the bridge-end filter's kept delay (6 samples earlier at
-        beta = 0.1; none with the bridge side lumped), so F_br jumps once at the switch; the
-        contact states stay those of the fixed path (checked over 20 ms at beta = 0.1)."""
+        """Continue a fixed-beta run at step n.
+
+        The lines are rebuilt from the string and torsion departures of the last NH steps in the
+        fixed model's rings (bridge passive while laying them), the hair lines and stick tip go
+        on in place, and the controls, contact state and modes are copied. The body then sees
+        the last bridge-side line delay of departures a second time, and the bridge signals'
+        lead over physical time changes from tau_B/2 to the bridge-end filter's kept delay (6
+        samples earlier at beta = 0.1; none with the bridge side lumped), so F_br jumps once at
+        the switch; the contact states stay those of the fixed path (checked over 20 ms at
+        beta = 0.1).
+        """
         self._start_lines(fixed.beta)
         bank = fixed.bank
         nh = bank.nh
@@ -381,8 +396,11 @@ class MovingModel:
 
     # --- stepping -------------------------------------------------------------------------
     def check_beta(self, beta: np.ndarray) -> None:
-        """Refuse raw bow positions outside `beta_range` (then the smoothed ones, convex
-        combinations of them and of the current one, stay inside too)."""
+        """Refuse raw bow positions outside `beta_range`.
+
+        Then the smoothed ones, convex combinations of them and of the current one, stay inside
+        too.
+        """
         i = _first_outside(beta, self.beta_min, self.beta_max, False, True)
         if i >= 0:
             raise ParameterError(
@@ -393,8 +411,9 @@ class MovingModel:
                 f">= {config.MOVING_MIN_LINE_DELAY:g} samples")
 
     def run(self, n0: int, v_b, F, f_drive, beta) -> tuple:
-        """Advance by len(v_b) steps from global step n0 with raw bow positions ``beta``
-        (checked by `check_beta`).
+        """Advance by len(v_b) steps from global step n0 with raw bow positions ``beta``.
+
+        The positions are checked by `check_beta`.
 
         Returns (whether the outputs are finite, as the step loop found them; output rows
         ``FULL_FIELDS``, of which the base model fills the first ``len(BASE_FIELDS)``;

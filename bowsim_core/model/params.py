@@ -89,9 +89,12 @@ def _positive(obj: Any, section: str, *names: str) -> None:
 
 def param(default: Any, unit: str, text: str, lo: float | None = None,
           hi: float | None = None):
-    """A parameter field with its ``default``, ``unit`` (SI, "1" if none), a one-line ``text``
-    and the range [lo, hi] a live change may take (`parameter_table`); the dataclass's
-    ``__post_init__`` checks the physics (open ends, cross-field rules) on top."""
+    """Return a dataclass field that describes a parameter: default, unit, text and live range.
+
+    The field has its ``default``, ``unit`` (SI, "1" if none), a one-line ``text`` and the range
+    [lo, hi] a live change may take (`parameter_table`); the dataclass's ``__post_init__`` checks
+    the physics (open ends, cross-field rules) on top.
+    """
     return field(default=default, metadata={"unit": unit, "text": text, "range": (lo, hi)})
 
 
@@ -115,6 +118,7 @@ class StringParams:
     Q_t: float = param(45.0, "1", "torsional quality factor Q_t", 1.0, 1000000.0)
 
     def __post_init__(self) -> None:
+        """Validate the string fields, raising ParameterError."""
         _positive(self, "string", "f0", "L", "T", "Z0", "Q", "Z_t", "c_t", "Q_t")
         _set(self, "B", _check("string.B", self.B, 0.0, lo_open=False))
 
@@ -146,7 +150,9 @@ class StringParams:
 
 @dataclass(frozen=True)
 class FrictionParams:
-    """Hyperbolic friction law (§3.2, §5.1): mu_s static, mu_d limiting, v0 velocity scale (m/s).
+    """Hyperbolic friction law (§3.2, §5.1).
+
+    mu_s static, mu_d limiting, v0 velocity scale (m/s).
     """
 
     mu_s: float = param(0.8, "1", "static friction coefficient mu_s", 0.0, 10.0)
@@ -154,6 +160,7 @@ class FrictionParams:
     v0: float = param(0.1, "m/s", "velocity scale v0 of the hyperbolic friction law", 1e-06, 10.0)
 
     def __post_init__(self) -> None:
+        """Validate the friction fields (mu_d <= mu_s), raising ParameterError."""
         _set(self, "mu_s", _check("friction.mu_s", self.mu_s, 0.0))
         _set(self, "mu_d", _check("friction.mu_d", self.mu_d, 0.0, self.mu_s, lo_open=False,
                                   hi_open=False))
@@ -162,9 +169,11 @@ class FrictionParams:
 
 @dataclass(frozen=True)
 class HairParams:
-    """Bow hair (§3.2): mu_h mass per length (kg/m), L_h ribbon length (m), T_h tension (N),
-    Q_t transverse Q, bow_beta contact-to-frog distance / L_h, Z_bL0 longitudinal impedance
-    (N s/m), c_L longitudinal speed (m/s), Q_L longitudinal Q.
+    """Bow hair (§3.2).
+
+    mu_h mass per length (kg/m), L_h ribbon length (m), T_h tension (N), Q_t transverse Q,
+    bow_beta contact-to-frog distance / L_h, Z_bL0 longitudinal impedance (N s/m), c_L
+    longitudinal speed (m/s), Q_L longitudinal Q.
     """
 
     mu_h: float = param(0.0077, "kg/m", "bow-hair mass per length mu_h", 1e-06, 1.0)
@@ -177,6 +186,7 @@ class HairParams:
     Q_L: float = param(10.0, "1", "longitudinal hair quality factor Q_L", 1.0, 100000.0)
 
     def __post_init__(self) -> None:
+        """Validate the hair fields, raising ParameterError."""
         _positive(self, "hair", "mu_h", "L_h", "T_h", "Q_t", "Z_bL0", "c_L", "Q_L")
         _set(self, "bow_beta", _check("hair.bow_beta", self.bow_beta, 0.0, 1.0))
 
@@ -202,8 +212,10 @@ def _table_path(name: str, value: Any) -> str | None:
 
 @dataclass(frozen=True)
 class StickParams:
-    """Bow-stick modes (§9): Q applied to every mode (10 in play, 30 free; None keeps the
-    table's Q column) and the mode table path (None = the shipped SYNTHETIC table).
+    """Bow-stick modes (§9): their Q and the mode table.
+
+    Q applied to every mode (10 in play, 30 free; None keeps the table's Q column) and the mode
+    table path (None = the shipped SYNTHETIC table).
     """
 
     Q: float | None = param(
@@ -212,6 +224,7 @@ class StickParams:
         None, "", "bow-stick mode table CSV (empty = shipped SYNTHETIC table)")
 
     def __post_init__(self) -> None:
+        """Validate the stick fields, raising ParameterError."""
         if self.Q is not None:
             _positive(self, "stick", "Q")
         _set(self, "table", _table_path("stick.table", self.table))
@@ -224,14 +237,17 @@ class BodyParams:
     table: str | None = param(None, "", "body mode table CSV (empty = shipped SYNTHETIC table)")
 
     def __post_init__(self) -> None:
+        """Validate the body table path, raising ParameterError."""
         _set(self, "table", _table_path("body.table", self.table))
 
 
 @dataclass(frozen=True)
 class NumericsParams:
-    """Numerics (§3.3, §4.4): fs internal rate (Hz, >= 44.1 kHz); lowpass_cutoff_hz (None =
-    0.3 fs/2); output_rate (Hz, fs/output_rate an integer); probe_position (m from the bridge,
-    where probe displacement/velocity are output; [E] default 0.2 L).
+    """Numerics (§3.3, §4.4): sample rates, low-pass cut-off and probe position.
+
+    fs internal rate (Hz, >= 44.1 kHz); lowpass_cutoff_hz (None = 0.3 fs/2); output_rate (Hz,
+    fs/output_rate an integer); probe_position (m from the bridge, where probe
+    displacement/velocity are output; [E] default 0.2 L).
     """
 
     fs: float = param(config.FS_DEFAULT, "Hz", "internal sample rate f_s", 44100.0, 705600.0)
@@ -242,6 +258,7 @@ class NumericsParams:
     probe_position: float = param(0.138, "m", "probe point, distance from the bridge", 0.0, 3.0)
 
     def __post_init__(self) -> None:
+        """Validate the numerics fields, raising ParameterError."""
         fs = _check("numerics.fs", self.fs, config.FS_MIN, lo_open=False)
         _set(self, "fs", fs)
         if self.lowpass_cutoff_hz is not None:
@@ -283,6 +300,7 @@ class Features:
     forward_slip: bool = param(True, "", "forward slip (string ahead of the bow) allowed")
 
     def __post_init__(self) -> None:
+        """Validate the feature toggles and their combinations, raising ParameterError."""
         if self.body not in BODY_MODES:
             raise ParameterError("features.body", self.body, "one of " + ", ".join(BODY_MODES))
         for n in ("dual_polarization", "hair_longitudinal", "stick_modes", "torsion",
@@ -340,6 +358,7 @@ class ModelParams:
     features: Features = field(default_factory=Features)
 
     def __post_init__(self) -> None:
+        """Check the section types and the probe position, raising ParameterError."""
         for name, cls in _SECTIONS.items():
             if not isinstance(getattr(self, name), cls):
                 raise ParameterError(name, getattr(self, name), cls.__name__,
@@ -426,8 +445,10 @@ def _read_text(path_or_text: str | os.PathLike) -> tuple[str, str]:
 
 
 def parameter_table() -> dict[str, tuple[str, str, float | None, float | None]]:
-    """Every described field of `ModelParams` as ``section.key`` -> (unit, text, lo, hi), in
-    declaration order: what the ROS simulator node declares as its parameters."""
+    """Return every described field of `ModelParams` as ``section.key`` -> (unit, text, lo, hi).
+
+    The fields are in declaration order: what the ROS simulator node declares as its parameters.
+    """
     out = {}
     for section in fields(ModelParams):
         for f in fields(section.default_factory):
@@ -490,8 +511,10 @@ def beta_ok(value: float) -> bool:
 
 
 def check_beta(value: Any, name: str = "beta") -> float:
-    """``value`` as a float if it is a legal bow position, else a ParameterError naming
-    ``name`` and the allowed range."""
+    """Return ``value`` as a float if it is a legal bow position, else raise a ParameterError.
+
+    The error names ``name`` and the allowed range.
+    """
     try:
         v = float(value)
     except (TypeError, ValueError):

@@ -33,8 +33,11 @@ LANES = 8
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
 def _fir_lanes(rev, x, acc):
-    """acc[i] = sum_j rev[j] x[i + j], `LANES` outputs at a time (acc.size a multiple of
-    it): each output in its own register, its taps summed in order."""
+    """Compute acc[i] = sum_j rev[j] x[i + j], `LANES` outputs at a time.
+
+    acc.size is a multiple of `LANES`: each output in its own register, its taps summed in
+    order.
+    """
     i = 0
     while i + LANES <= acc.size:
         a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
@@ -62,8 +65,10 @@ def _fir_lanes(rev, x, acc):
 # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
 @numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
 def _probe_fir(rev, tail, v, d, h, y0):
-    """One block of one probe, in place: ``v`` (arrivals a, m/s) becomes v_p and ``d``
-    (departures toward x_p, m/s) the displacement y (m) from ``y0``.
+    """Run one block of one probe in place: ``v`` becomes v_p and ``d`` the displacement y.
+
+    ``v`` (arrivals a, m/s) becomes v_p and ``d`` (departures toward x_p, m/s) the displacement
+    y (m) from ``y0``.
 
     ``rev`` is P reversed and ``tail`` the last o + len(P) - 1 departures before the block
     (updated in place): over the departures x extended in front by the tail,
@@ -110,7 +115,10 @@ class ProbeStage:
         """The `Probe` the step loop runs."""
 
     def reset(self, histories) -> None:
-        """Back to t = 0: ``histories[r]`` holds the departures of row pair r at steps
-        -history .. -1 (m/s; the §11 start)."""
+        """Go back to t = 0 from the departures ``histories``.
+
+        ``histories[r]`` holds the departures of row pair r at steps -history .. -1 (m/s; the
+        §11 start).
+        """
         for r, hist in enumerate(histories):
             self.bundle.tails[r] = hist

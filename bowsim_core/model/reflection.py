@@ -107,6 +107,7 @@ class ReflectionFilter:
     diagnostics: FilterDiagnostics
 
     def __post_init__(self) -> None:
+        """Check the offset (>= 1) and store the kernel as a read-only float64 array."""
         if int(self.offset) < 1:
             raise ValueError(f"offset = {self.offset} must be >= 1 (no delay-free loop)")
         k = np.ascontiguousarray(self.kernel, dtype=np.float64)
@@ -120,7 +121,7 @@ class ReflectionFilter:
         return self.offset + self.kernel.size
 
     def taps(self) -> np.ndarray:
-        """The dense impulse response r[0..end-1] (r[0..offset-1] = 0)."""
+        """Return the dense impulse response r[0..end-1] (r[0..offset-1] = 0)."""
         r = np.zeros(self.end)
         r[self.offset:] = self.kernel
         return r
@@ -137,10 +138,12 @@ class ReflectionFilter:
 
 
 def fft_length(tau_samples: float, Q: float | None = None) -> int:
-    """Design FFT length: smallest power of 2 >= max(32768, 16 x round trip) (§3.3), and, if Q
-    is given, >= 4 (tau + a/sqrt(1e-5)) with a = tau/(2Q), so that the Lorentzian tail of the
-    constant-Q damping decays below the truncation threshold well inside N/2 ([E], see
-    ``config.FFT_TAIL_FACTOR``)."""
+    """Return the design FFT length: the smallest power of 2 that meets the bounds below.
+
+    The length is >= max(32768, 16 x round trip) (§3.3), and, if Q is given, >= 4 (tau +
+    a/sqrt(1e-5)) with a = tau/(2Q), so that the Lorentzian tail of the constant-Q damping
+    decays below the truncation threshold well inside N/2 ([E], see ``config.FFT_TAIL_FACTOR``).
+    """
     need = max(config.FFT_MIN_LENGTH, config.FFT_ROUND_TRIPS * float(tau_samples))
     if Q is not None:
         a = float(tau_samples) / (2.0 * Q)
@@ -186,8 +189,10 @@ def wavenumber(omega, c: float, stiffness: tuple[float, float, float] | None = N
 
 @numba.njit(cache=True)
 def _dtft(x, theta):
-    """sum_n x[n] exp(-i theta n) by Horner's rule (a complex exponential per tap costs more
-    than the rest of a design)."""
+    """Return sum_n x[n] exp(-i theta n) by Horner's rule.
+
+    (A complex exponential per tap costs more than the rest of a design.)
+    """
     z = complex(math.cos(theta), -math.sin(theta))
     acc = 0j
     for n in range(x.size - 1, -1, -1):
@@ -197,8 +202,11 @@ def _dtft(x, theta):
 
 @functools.lru_cache(maxsize=16)
 def _grid(N: int, fs: float, c: float, stiffness, f_c, lp_power: float):
-    """The beta-independent part of a design on the N-point grid: (omega, k(omega),
-    H_LP^lp_power), read-only; the moving bow's design tables reuse it for every entry."""
+    """Return the beta-independent part of a design on the N-point grid, read-only.
+
+    The part is (omega, k(omega), H_LP^lp_power); the moving bow's design tables reuse it for
+    every entry.
+    """
     f = np.arange(N // 2 + 1) * (fs / N)
     w = 2.0 * np.pi * f
     out = (w, wavenumber(w, c, stiffness), lowpass(f, f_c) ** lp_power)

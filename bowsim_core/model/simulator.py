@@ -108,8 +108,10 @@ class _Model:
         return model_diagnostics(self, list(self.filters.values()))
 
     def reset(self, v_b0: float, F0: float, initial: str = SAWTOOTH) -> None:
-        """§11 start for bow speed v_b0 (X histories of ``initial``), everything else zero,
-        stick."""
+        """Start for bow speed v_b0 (§11): X histories of ``initial``, everything else zero.
+
+        The contact state is stick.
+        """
         start(self, v_b0, F0, initial)
 
     def run(self, n0: int, v_b, F, f_drive) -> SignalBlock:
@@ -214,8 +216,11 @@ class Simulator:
         self.reset()
 
     def reset(self) -> None:
-        """Back to the start of ``initial`` (laid down at the next step) and step 0, on the
-        fixed-beta path at the constructor's beta (unless ``moving_beta``)."""
+        """Go back to the start of ``initial`` (laid down at the next step) and step 0.
+
+        The run restarts on the fixed-beta path at the constructor's beta (unless
+        ``moving_beta``).
+        """
         self.n = 0
         self._started = False
         self._model = _MovingRun(self._fixed) if self._moving_always else self._fixed
@@ -309,8 +314,11 @@ class Simulator:
 
 
 class _LazyOutput(SignalBlock):
-    """A whole run decimated by `Decimator` (`Run.output`): the states at construction,
-    each float field on its first access (bit for bit what decimating every field gives)."""
+    """A whole run decimated by `Decimator` (`Run.output`).
+
+    The states are decimated at construction, each float field on its first access (bit for
+    bit what decimating every field gives).
+    """
 
     def __init__(self, internal: SignalBlock, out_rate: float) -> None:
         self._internal, self._out_rate = internal, out_rate
@@ -338,8 +346,10 @@ class Run:
 
     @functools.cached_property
     def output(self) -> SignalBlock:
-        """The run decimated to 44.1 kHz (`Decimator`; state by its group-delay rule), each
-        float field decimated when first read."""
+        """The run decimated to 44.1 kHz (`Decimator`; state by its group-delay rule).
+
+        Each float field is decimated when first read.
+        """
         return _LazyOutput(self.internal, float(self.params.numerics.output_rate))
 
     def write_wav(self, path, normalize: bool = True) -> float:

@@ -1,5 +1,6 @@
-"""Compile the numba kernels (simulator, classifier) in a child process, so every run uses
-cached code.
+"""Compile the numba kernels (simulator, classifier) in a child process for cached runs.
+
+The kernels are compiled in a child process so that every run uses cached code.
 
 Design notes: docs/modules.md (`bowsim_core/model/warmup.py`).
 """
@@ -29,8 +30,10 @@ measures ``jit_cold_s``, the first fixed-beta run, ``jit_cold_moving_s`` and
 
 
 def ensure_compiled(*groups: str) -> None:
-    """Run the warm-up child of each of ``groups`` (default and first: "base") once per kernel
-    cache; a no-op when the cache is warm."""
+    """Run the warm-up child of each of ``groups`` once per kernel cache.
+
+    ``groups`` default and first: "base". A no-op when the cache is warm.
+    """
     cache = os.environ.get("NUMBA_CACHE_DIR")
     if not cache or os.environ.get(_CHILD) or os.environ.get("NUMBA_DISABLE_JIT", "0") != "0":
         return

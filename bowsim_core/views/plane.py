@@ -54,7 +54,7 @@ TEXT_WIDTH = 40
 
 
 def regime_rgb(regime: str) -> tuple[int, int, int]:
-    """The classifier colour of ``regime`` (``MARKERS``) as 0-255 RGB; grey if none."""
+    """Return the classifier colour of ``regime`` (``MARKERS``) as 0-255 RGB; grey if none."""
     if regime not in MARKERS:
         return _UNKNOWN_RGB
     return tuple(int(round(255 * c)) for c in to_rgb(MARKERS[regime][1]))
@@ -66,7 +66,7 @@ def plane_xy(beta, force) -> np.ndarray:
 
 
 def view() -> rrb.Spatial2DView:
-    """The plane's view: everything logged up to the time cursor on ``sim_time``."""
+    """Return the plane's view: everything logged up to the time cursor on ``sim_time``."""
     return rrb.Spatial2DView(
         name="Schelleng plane: x = log10 beta, y = log10 F [N] upward", origin=PLANE,
         time_ranges=rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.infinite(),
@@ -75,8 +75,11 @@ def view() -> rrb.Spatial2DView:
 
 def log_axes(rec: rr.RecordingStream, entity: str, x_ticks, x_format: str, force_ticks,
              text: str) -> None:
-    """Static tick labels below (``x_ticks``, ``x_format``) and left (``force_ticks`` [N]) of
-    a plane with coordinates :func:`plane_xy`, and ``text`` (wrapped) below them."""
+    """Log static tick labels and a text for a plane with coordinates :func:`plane_xy`.
+
+    The tick labels go below (``x_ticks``, ``x_format``) and left (``force_ticks`` [N]) of the
+    plane, and ``text`` (wrapped) below them.
+    """
     lo_x, lo_f = min(x_ticks) / 1.3, min(force_ticks) / 1.3
     lines = textwrap.wrap(text, TEXT_WIDTH)
     mid_x = math.sqrt(min(x_ticks) * max(x_ticks))
@@ -89,8 +92,10 @@ def log_axes(rec: rr.RecordingStream, entity: str, x_ticks, x_format: str, force
 
 
 def log_discs(rec: rr.RecordingStream, entity: str, x, force, colors, labels) -> None:
-    """Static background cells: a disc per grid point (x, F) of a log grid, touching its
-    neighbours along the finer of the two steps, with hover ``labels``."""
+    """Log static background cells: a disc per grid point (x, F) of a log grid.
+
+    Each disc touches its neighbours along the finer of the two steps, with hover ``labels``.
+    """
     steps = [abs(np.diff(np.log10(np.unique(g)))[0]) for g in (x, force)
              if np.unique(g).size > 1]
     rec.log(entity, rr.Points2D(plane_xy(x, force), radii=0.5 * min(steps, default=0.1),
@@ -103,8 +108,11 @@ def _differences(a: Features, b: Features) -> list[str]:
 
 
 def closest_shipped(features: Features, root: Path = SHIPPED) -> tuple[str, list[str]] | None:
-    """The shipped preset whose features differ from ``features`` in the fewest toggles (the
-    first of M1…M5 on a tie) and those differences; None if no map is shipped."""
+    """Return the shipped preset closest to ``features`` and the toggles in which they differ.
+
+    That is the preset whose features differ from ``features`` in the fewest toggles (the first
+    of M1…M5 on a tie), and those differences; None if no map is shipped.
+    """
     found = [(len(d), name, d) for name in PRESETS if (root / name / "map.csv").is_file()
              for d in [_differences(preset_params(name).features, features)]]
     if not found:
@@ -132,8 +140,10 @@ class PlaneLogger:
         self._beta_force = np.zeros((0, 2))
 
     def set_features(self, features: Features) -> None:
-        """Log the background map for a run with ``features`` (static: replaces an earlier
-        one) and the axis ticks."""
+        """Log the background map for a run with ``features``, and the axis ticks.
+
+        The map is static: it replaces an earlier one.
+        """
         if self.given is not None:
             path, smap = self.given
             text = f"map: {path} (given)"
@@ -162,8 +172,11 @@ class PlaneLogger:
 
 
     def add_controls(self, t: np.ndarray, beta: np.ndarray, force: np.ndarray) -> None:
-        """Gesture samples at times ``t`` [s] (increasing): β and F_nom [N]. Times before the
-        last ones (a restarted run counts from 0 again) drop the earlier samples."""
+        """Add gesture samples at times ``t`` [s] (increasing): β and F_nom [N].
+
+        Times before the last ones (a restarted run counts from 0 again) drop the earlier
+        samples.
+        """
         if t.size and self._t.size and t[0] <= self._t[-1]:
             self._t, self._beta_force = self._t[:0], self._beta_force[:0]
         self._t = np.concatenate([self._t, t])
@@ -171,9 +184,12 @@ class PlaneLogger:
 
     def log_labels(self, end_sample: np.ndarray, fs: float, names: list[str],
                    time_columns: Callable[[np.ndarray, float], list[rr.TimeColumn]]) -> None:
-        """Points for labels whose windows end at samples ``end_sample`` (rate ``fs`` [Hz],
-        stamped by ``time_columns``), at the gesture's last (β, F) before each (inside the
-        window, so live and offline agree); labels before any gesture sample are skipped."""
+        """Log a point per label, at the gesture's last (β, F) before its window's end.
+
+        The labels' windows end at samples ``end_sample`` (rate ``fs`` [Hz], stamped by
+        ``time_columns``); each point is at the gesture's last (β, F) before the end (inside the
+        window, so live and offline agree); labels before any gesture sample are skipped.
+        """
         k = np.searchsorted(self._t, np.asarray(end_sample) / fs, side="left") - 1
         ok = np.flatnonzero(k >= 0)
         if ok.size == 0:
@@ -190,7 +206,7 @@ class PlaneLogger:
         self._t, self._beta_force = self._t[keep:], self._beta_force[keep:]
 
     def finish(self) -> None:
-        """The background for the default features if no run configuration was seen."""
+        """Log the background for the default features if no run configuration was seen."""
         if self.background is None:
             self.set_features(ModelParams().features)
 
@@ -215,15 +231,19 @@ ATTACK_WAIT_S = 10.0
 
 
 def guettler_view() -> rrb.Spatial2DView:
-    """The Guettler plane's view: latest at the time cursor, so the attack's point has the
-    colour of the label at the cursor."""
+    """Return the Guettler plane's view: latest at the time cursor.
+
+    Showing the latest at the cursor gives the attack's point the colour of the label at the
+    cursor.
+    """
     return rrb.Spatial2DView(name="Guettler plane: x = log10 a [m/s^2], y = log10 F [N] upward",
                              origin=GUETTLER)
 
 
 def load_shipped_diagram(path: str | os.PathLike) -> GuettlerDiagram:
-    """A shipped diagram table (``docs/guettler/<preset>_b<β>.csv``) with the ``config`` of its
-    ``.summary.json`` as metadata.
+    """Load a shipped diagram table (``docs/guettler/<preset>_b<β>.csv``) and its metadata.
+
+    The metadata is the ``config`` of its ``.summary.json``.
 
     :raises DataFileError: a missing or malformed file.
     """
@@ -240,9 +260,12 @@ def load_shipped_diagram(path: str | os.PathLike) -> GuettlerDiagram:
 
 def closest_diagram(features: Features, beta: float | None, root: Path = SHIPPED_GUETTLER
                     ) -> tuple[Path, str, list[str]] | None:
-    """The shipped diagram whose preset's features differ from ``features`` in the fewest
-    toggles, then whose β is nearest ``beta`` (on a log scale; 0.1 if None): its path,
-    preset and the differences; None if none is shipped."""
+    """Return the shipped diagram closest to ``features`` and ``beta``.
+
+    That is the diagram whose preset's features differ from ``features`` in the fewest toggles,
+    then whose β is nearest ``beta`` (on a log scale; 0.1 if None): its path, preset and the
+    differences; None if none is shipped.
+    """
     found = []
     for path in sorted(root.glob("M*_b*.csv")) if root.is_dir() else ():
         m = _SHIPPED_NAME.match(path.name)
@@ -257,9 +280,12 @@ def closest_diagram(features: Features, beta: float | None, root: Path = SHIPPED
 
 
 def transient_rgb(row: dict) -> tuple[int, int, int]:
-    """Colour of a diagram cell: white for a perfect attack, grey where Helmholtz motion is
-    not reached, else its transient length on ``viridis_r`` over [0, T_MAX_MS] ms (the
-    figure's scale, `bowsim_core.analysis.guettler_plot`)."""
+    """Return the colour of a diagram cell.
+
+    White for a perfect attack, grey where Helmholtz motion is not reached, else its transient
+    length on ``viridis_r`` over [0, T_MAX_MS] ms (the figure's scale,
+    `bowsim_core.analysis.guettler_plot`).
+    """
     if row["perfect"]:
         return _PERFECT_RGB
     if not row["reached"]:
@@ -302,7 +328,7 @@ class GuettlerPlaneLogger:
         self._pending: list[tuple] = []
 
     def set_config(self, features: Features, initial: str) -> None:
-        """A run's configuration (``initial``: its ``initial_condition``, "" if unrecorded)."""
+        """Set a run's configuration (``initial``: its ``initial_condition``, "" if unrecorded)."""
         self.features, self.initial = features, initial
         self.attack, self.why = None, ""
         if initial != REST:
@@ -313,8 +339,11 @@ class GuettlerPlaneLogger:
             self._measure()
 
     def add_controls(self, t, velocity, force, beta) -> None:
-        """Gesture samples at times ``t`` [s]; times before the last ones start a new run
-        (whose configuration may come before or after them)."""
+        """Add gesture samples at times ``t`` [s].
+
+        Times before the last ones start a new run (whose configuration may come before or after
+        them).
+        """
         if t.size and t[0] <= self._t_last:
             self._controls, self._pending = [], []
             if self.initial == REST:
@@ -401,8 +430,10 @@ class GuettlerPlaneLogger:
         self.points += n
 
     def finish(self) -> None:
-        """Say what the run was if that is still open: no configuration, or an unfinished
-        or motionless gesture."""
+        """Say what the run was if that is still open.
+
+        That is a run with no configuration, or with an unfinished or motionless gesture.
+        """
         if self.initial is None:
             self.why = "no run configuration (/sim/config) was seen"
             self._log_background(None)

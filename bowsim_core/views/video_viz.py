@@ -48,8 +48,11 @@ def frame_times(result: Comparison, n_frames: int, frame_rate: float) -> np.ndar
 
 
 def placement_line(video_path: str | os.PathLike, result: Comparison) -> str:
-    """Where the video goes: its first frame's sim time, the placement note
-    (``metrics["placement"]``), the lag and the correlation."""
+    """Return a line saying where the video goes.
+
+    It gives its first frame's sim time, the placement note (``metrics["placement"]``), the lag
+    and the correlation.
+    """
     m = result.metrics
     return (f"{video_path} at sim time {frame_times(result, 1, 1.0)[0]:.6f} s "
             f"({m['placement']}; lag {m['lag_s'] * 1e3:+.4f} ms, correlation "
@@ -57,8 +60,10 @@ def placement_line(video_path: str | os.PathLike, result: Comparison) -> str:
 
 
 def _along(angle_deg: float, xy: dict[str, np.ndarray]) -> np.ndarray | None:
-    """The displacement a line measuring ``angle_deg`` sees, X cos + Y sin (None if a
-    component it needs is missing)."""
+    """Return the displacement a line measuring ``angle_deg`` sees, X cos + Y sin.
+
+    None if a component it needs is missing.
+    """
     w = {"x": math.cos(math.radians(angle_deg)), "y": math.sin(math.radians(angle_deg))}
     w = {k: v for k, v in w.items() if abs(v) > 1e-12}
     if not set(w) <= set(xy):
@@ -69,8 +74,12 @@ def _along(angle_deg: float, xy: dict[str, np.ndarray]) -> np.ndarray | None:
 def log_video(rec: rr.RecordingStream, video_path: str | os.PathLike,
               geometry_path: str | os.PathLike, frame_rate: float,
               tracks: dict[str, LineTrack], result: Comparison) -> None:
-    """Log the video (tracked at ``frame_rate`` [Hz] into ``tracks``), the lines, the tracked
-    and simulated points (see the module) and, at ``/video/status``, :func:`placement_line`."""
+    """Log the video, its tracking lines and points, and where it was placed.
+
+    The video was tracked at ``frame_rate`` [Hz] into ``tracks``. Logged with it: the lines, the
+    tracked and simulated points (see the module) and, at ``/video/status``,
+    :func:`placement_line`.
+    """
     rec.log(STATUS, rr.TextDocument(f"video {placement_line(video_path, result)}"), static=True)
     geom = load_geometry(geometry_path)
     n_frames = next(iter(tracks.values())).position.size  # one per frame tracked
@@ -151,8 +160,7 @@ class LiveVideo:
         return tuple(sorted(self.tracks))
 
     def add(self, rec: rr.RecordingStream, topic: str, msg: dict) -> str | None:
-        """Take one decoded message; returns :attr:`status` when it placed the video in
-        ``rec``."""
+        """Take one decoded message; return :attr:`status` when it placed the video in ``rec``."""
         if self._log is None:
             return None
         self._log.add(topic, msg)
@@ -186,9 +194,11 @@ class LiveVideo:
             return None
 
     def finish(self, rec: rr.RecordingStream) -> tuple[bool, str]:
-        """At the end of the run: place the video over the whole run if :meth:`add` did not
-        (as ``bowsim compare``), or log why it is not shown. Returns whether it is shown, and
-        :attr:`status`."""
+        """Place the video over the whole run at its end, if :meth:`add` did not.
+
+        At the end of the run the video is placed as ``bowsim compare`` places it, or the log
+        says why it is not shown. Returns whether it is shown, and :attr:`status`.
+        """
         if self._log is not None:
             try:
                 self._place(rec, None, None)
@@ -212,9 +222,11 @@ class LiveVideo:
 
 def log_comparison(result: Comparison, rrd_path: str | os.PathLike, recording_id: str,
                    overlay: tuple | None = None) -> None:
-    """Write the overlaid and side-by-side Rerun views of ``result`` to ``rrd_path`` (which
-    appears only once complete); with ``overlay`` = (video path, geometry path, frame rate
-    [Hz], line tracks) the video beside them (:func:`log_video`)."""
+    """Write the overlaid and side-by-side Rerun views of ``result`` to ``rrd_path``.
+
+    The file appears only once complete. With ``overlay`` = (video path, geometry path, frame
+    rate [Hz], line tracks) the video goes beside them (:func:`log_video`).
+    """
     with atomic_output(rrd_path) as tmp:
         _log_comparison(result, tmp, recording_id, overlay)
 

@@ -94,11 +94,13 @@ _COLORS = ([31, 119, 180], [255, 127, 14])
 
 
 def blueprint(orbit: bool = False, video: tuple[str, ...] = ()) -> rrb.Blueprint:
-    """The run layout: signals on the left; the X-Y orbit (with ``orbit``: the run has a Y
-    signal), the gesture on the Schelleng plane (:mod:`.plane`), regime track, gesture F, v_b
-    and beta (an axis each) and the regime changes on the right; with ``video`` (its tracked
-    components) the video first
-    (:func:`video_views`). The time cursor opens paused at the start of ``sim_time``."""
+    """Return the run layout: the signals on the left, the other views on the right.
+
+    Signals on the left; the X-Y orbit (with ``orbit``: the run has a Y signal), the gesture on
+    the Schelleng plane (:mod:`.plane`), regime track, gesture F, v_b and beta (an axis each)
+    and the regime changes on the right; with ``video`` (its tracked components) the video first
+    (:func:`video_views`). The time cursor opens paused at the start of ``sim_time``.
+    """
     def ts(name: str, entities: Iterable[str]) -> rrb.TimeSeriesView:
         ents = list(entities)
         return rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ {e}" for e in ents],
@@ -142,8 +144,11 @@ def blueprint(orbit: bool = False, video: tuple[str, ...] = ()) -> rrb.Blueprint
 
 
 def video_views(components: list[str]) -> list:
-    """The high-speed video with its tracking lines and points, and per component the
-    tracked and simulated displacement (:mod:`bowsim_core.views.video_viz`)."""
+    """Return the video views: the video and, per component, its displacements.
+
+    The high-speed video with its tracking lines and points, and per component the tracked and
+    simulated displacement (:mod:`bowsim_core.views.video_viz`).
+    """
     return [rrb.Spatial2DView(name="High-speed video: tracked (red), simulated (blue)",
                               origin=VIDEO),
             *(rrb.TimeSeriesView(name=f"{c} at the tracked point [mm]", origin=f"{VIDEO}/{c}",
@@ -153,8 +158,11 @@ def video_views(components: list[str]) -> list:
 
 def comparison_blueprint(components: list[str], labels: tuple[str, str],
                          video: bool = False) -> rrb.Blueprint:
-    """Simulation and video (or a second run): overlaid per component, and side by side;
-    with ``video`` the video itself (:func:`video_views`)."""
+    """Return the comparison layout of simulation and video (or a second run).
+
+    They are overlaid per component, and side by side; with ``video`` the video itself
+    (:func:`video_views`).
+    """
     ref, other = labels
     overlay = [rrb.TimeSeriesView(name=f"{c}: {ref} and {other} overlaid", origin="/compare",
                                   contents=[f"+ /compare/sim/{c}", f"+ /compare/video/{c}"],
@@ -179,15 +187,21 @@ def _time_columns(sample: np.ndarray, fs: float) -> list[rr.TimeColumn]:
 
 
 def envelope_bin(fs: float) -> int:
-    """Samples per envelope bin at ``fs`` [Hz] (:data:`ENVELOPE_S`); 1 or 2 mean no gain."""
+    """Return the samples per envelope bin at ``fs`` [Hz] (:data:`ENVELOPE_S`).
+
+    1 or 2 mean no gain.
+    """
     return max(1, int(round(fs * ENVELOPE_S)))
 
 
 def envelope(sample: np.ndarray, values: np.ndarray, bin_len: int
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Min/max of ``values`` (rows of samples ``sample``, increasing) per bin of ``bin_len``
-    samples: the bin indices ``sample // bin_len`` present, and the minima and maxima (one row
-    per bin, a column per series)."""
+    """Compute the min/max of ``values`` per bin of ``bin_len`` samples.
+
+    ``values`` has rows of samples ``sample`` (increasing). Gives the bin indices
+    ``sample // bin_len`` present, and the minima and maxima (one row per bin, a column per
+    series).
+    """
     bins = np.asarray(sample, dtype=np.int64) // bin_len
     starts = np.flatnonzero(np.r_[True, bins[1:] != bins[:-1]])
     return (bins[starts], np.minimum.reduceat(values, starts, axis=0),
@@ -205,8 +219,10 @@ class _Bin:
 
 
 class RunLogger:
-    """Log bowsim messages (decoded to dicts by :class:`~bowsim_core.io.mcap_io.CdrDecoder`)
-    or whole :class:`~bowsim_core.io.mcap_io.BlockSeries` to a Rerun recording.
+    """Log bowsim messages or whole block series to a Rerun recording.
+
+    The messages are decoded to dicts by :class:`~bowsim_core.io.mcap_io.CdrDecoder`; the block
+    series are whole :class:`~bowsim_core.io.mcap_io.BlockSeries`.
 
     :param rec: the recording stream.
     :param full_rate: log every sample of the audio-rate series; default: their min/max
@@ -254,8 +270,11 @@ class RunLogger:
 
     def log_signals(self, topic: str, sample: np.ndarray, fs: float,
                     arrays: dict[str, np.ndarray]) -> None:
-        """Send the series of ``topic`` for samples ``sample`` (int64, increasing) at rate
-        ``fs`` [Hz]: every sample, or the envelope bins completed by them (see the class)."""
+        """Send the series of ``topic`` for samples ``sample`` at rate ``fs`` [Hz].
+
+        The samples are int64 and increasing. Sent are every sample, or the envelope bins
+        completed by them (see the class).
+        """
         sample = np.asarray(sample, dtype=np.int64)
         if topic not in self._by_topic or sample.size == 0:
             return
@@ -297,8 +316,11 @@ class RunLogger:
         self._send(topic, _time_columns(first, fs), rows)
 
     def finish(self) -> None:
-        """Send the envelope bins still open (the end of the run), and the Schelleng map if
-        no run configuration came; say what the Guettler plane shows if still open."""
+        """Send the envelope bins still open (the end of the run), and finish both planes.
+
+        The Schelleng plane gets its map if no run configuration came; the Guettler plane says
+        what it shows if that is still open.
+        """
         self.plane.finish()
         self.guettler.finish()
         for topic, b in list(self._open.items()):
@@ -306,8 +328,10 @@ class RunLogger:
         self._open.clear()
 
     def _orbit(self, sample: np.ndarray, fs: float, arrays: dict[str, np.ndarray]) -> None:
-        """One X-Y strip [mm] per block of ``/sim/string`` (logged at its first sample), for
-        blocks with a Y signal (without dual polarisation Y is zero)."""
+        """Log one X-Y strip [mm] per block of ``/sim/string`` (at its first sample).
+
+        Only for blocks with a Y signal (without dual polarisation Y is zero).
+        """
         x = np.asarray(arrays["probe_displacement_x"]) * 1e3
         y = np.asarray(arrays["probe_displacement_y"]) * 1e3
         ok = np.isfinite(x) & np.isfinite(y)
@@ -352,8 +376,10 @@ class RunLogger:
                          static=True)
 
     def log_regimes(self, end_sample: np.ndarray, fs: float, names: list[str]) -> None:
-        """Regime labels as a state track and as points on the Schelleng and Guettler planes,
-        stamped at each window's end sample."""
+        """Log regime labels as a state track and as points on the Schelleng and Guettler planes.
+
+        They are stamped at each window's end sample.
+        """
         end_sample = np.asarray(end_sample, dtype=np.int64)
         self.rec.send_columns(REGIME_ENTITY, indexes=_time_columns(end_sample, fs),
                               columns=rr.StateChange.columns(state=list(names)))
@@ -361,7 +387,7 @@ class RunLogger:
         self.guettler.log_labels(end_sample, fs, list(names), _time_columns)
 
     def log_series(self, series: BlockSeries) -> None:
-        """A whole block topic (concatenated by the reader); gap samples are left out."""
+        """Log a whole block topic (concatenated by the reader); gap samples are left out."""
         idx = np.flatnonzero(series.valid)
         arrays = {k: v[idx] for k, v in series.signals.items()}
         sample = series.first_sample + idx
@@ -462,13 +488,13 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *,
                 video: tuple[tuple[str, ...], Callable[[rr.RecordingStream], None]] | None = None,
                 schelleng: str | os.PathLike | None = None,
                 guettler: str | os.PathLike | None = None) -> ConversionReport:
-    """Convert a recorded run to an ``.rrd`` at display rate with the bowsim blueprint (the
-    orbit panel only if the run has a Y signal), and optionally the full-rate recording.
+    """Convert a recorded run to an ``.rrd`` at display rate with the bowsim blueprint.
 
-    The recording id is the run id, so a video trace logged by ``bowsim compare`` with the
-    same id merges with it in the viewer (§3.1); the full-rate one is ``<run id>-full``, same
-    application and blueprint, one click away in the viewer's recording list when both files
-    are open. Each file appears only once complete
+    The blueprint has the orbit panel only if the run has a Y signal; optionally the full-rate
+    recording is written too. The recording id is the run id, so a video trace logged by
+    ``bowsim compare`` with the same id merges with it in the viewer (§3.1); the full-rate one
+    is ``<run id>-full``, same application and blueprint, one click away in the viewer's
+    recording list when both files are open. Each file appears only once complete
     (:func:`~bowsim_core.io.outputs.atomic_output`). ``video`` = (components, log function):
     the function logs a video into the display-rate recording, the layout shows it.
     ``schelleng``: a ``bowsim schelleng`` output directory behind the Schelleng plane, and
@@ -539,7 +565,10 @@ class RrdEntity:
 
 
 def read_rrd(path: str | os.PathLike) -> tuple[list[str], dict[str, RrdEntity]]:
-    """Recording ids and, per entity path, the rows, timelines [int64] and scalar values."""
+    """Return the recording ids and, per entity path, the rows, timelines [int64] and scalars.
+
+    The scalars are the entity's scalar values.
+    """
     from rerun.chunk import RrdReader
 
     path = Path(path)
@@ -592,7 +621,10 @@ def _components(chunks) -> dict[str, dict[str, list]]:
 
 
 def read_rrd_static(path: str | os.PathLike) -> dict[str, dict[str, list]]:
-    """The static data of an ``.rrd`` (the recording's): per entity its components and values."""
+    """Return the static data of an ``.rrd`` (the recording's).
+
+    Per entity: its components and values.
+    """
     from rerun.chunk import RrdReader
 
     rd = RrdReader(str(path))
@@ -600,10 +632,11 @@ def read_rrd_static(path: str | os.PathLike) -> dict[str, dict[str, list]]:
 
 
 def read_rrd_blueprint(path: str | os.PathLike) -> list[dict[str, dict[str, list]]]:
-    """The blueprints stored in an ``.rrd`` (one per blueprint store, in no fixed order): per
-    blueprint entity
-    (``/view/<id>``, ``/container/<id>``, ``/time_panel``, ...) its components (e.g.
-    ``ViewBlueprint:display_name``) and their values."""
+    """Return the blueprints stored in an ``.rrd`` (one per blueprint store, in no fixed order).
+
+    Each gives, per blueprint entity (``/view/<id>``, ``/container/<id>``, ``/time_panel``,
+    ...), its components (e.g. ``ViewBlueprint:display_name``) and their values.
+    """
     from rerun.chunk import RrdReader
 
     rd = RrdReader(str(path))
@@ -629,7 +662,7 @@ def ensure_analytics_disabled() -> None:
 
 
 def open_command(rrd_path: str | os.PathLike) -> str:
-    """The shell command that opens ``rrd_path`` in the Rerun viewer of this environment."""
+    """Return the shell command that opens ``rrd_path`` in the Rerun viewer of this environment."""
     venv_rerun = Path(sys.executable).parent / "rerun"
     exe = str(venv_rerun) if venv_rerun.is_file() else "rerun"
     return f"{exe} {Path(rrd_path).resolve()}"

@@ -48,7 +48,7 @@ def parse_features(text: str) -> dict[str, object]:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    """The bringup's arguments (the launch file declares the same names)."""
+    """Build the bringup's arguments (the launch file declares the same names)."""
     from bowsim_core.cli import ArgumentParser  # numpy: under the entry point's Ctrl-C guard
 
     parser = parser or ArgumentParser(
@@ -114,9 +114,11 @@ def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
 
 
 def set_by_bringup(rules: list[str], params: dict[str, dict[str, object]]) -> str:
-    """The first ``-p`` rule among ``rules`` that sets a parameter the bringup sets itself
-    (``params``, from `node_parameters`; the node's own value would win), as one line; or
-    ""."""
+    """Return the first ``-p`` rule among ``rules`` that sets a parameter the bringup sets itself.
+
+    The bringup's parameters are ``params``, from `node_parameters` (the node's own value would
+    win). The rule is returned as one line; or "".
+    """
     for rule in rules:
         node, sep, name = rule.split(":=", 1)[0].rpartition(":")
         for n in [node] if sep else sorted(params):
@@ -128,9 +130,11 @@ def set_by_bringup(rules: list[str], params: dict[str, dict[str, object]]) -> st
 
 
 def gesture_initial(script: str) -> str | None:
-    """Load the ``--gesture`` file as the gesture node will (its default control rate and
-    bad-input policy), so that a missing or malformed file is refused before the simulator's
-    start-up; returns the script's ``initial`` (None: not given, or no script).
+    """Load the ``--gesture`` file as the gesture node will; return the script's ``initial``.
+
+    It is loaded with the gesture node's default control rate and bad-input policy, so that a
+    missing or malformed file is refused before the simulator's start-up. The ``initial`` is
+    None when not given, or when there is no script.
 
     :raises DataFileError: naming the file (and the folders searched) or its bad line.
     """
@@ -179,8 +183,7 @@ DRAIN_MAX_S = 10.0
 
 
 def recorded_to(recorder, end_sample: int) -> bool:
-    """Whether ``recorder`` (None: nothing records) has every signal topic up to
-    ``end_sample``."""
+    """Whether ``recorder`` (None: nothing records) has every signal topic up to ``end_sample``."""
     from bowsim_nodes import qos
 
     if recorder is None:
@@ -231,9 +234,12 @@ def main(argv: list[str] | None = None) -> int:
     finished_at: list[float] = []
 
     def done() -> bool:
-        """True once the simulator has finished its run at --duration and the rest of the graph
-        has taken the last blocks: DRAIN_S of wall time, and the recorder has them all (or
-        DRAIN_MAX_S has passed; the summary line then counts what it lacks)."""
+        """Return True once the simulator's run at --duration is done and the graph has drained.
+
+        That is, the simulator has finished its run at --duration and the rest of the graph has
+        taken the last blocks: DRAIN_S of wall time, and the recorder has them all (or
+        DRAIN_MAX_S has passed; the summary line then counts what it lacks).
+        """
         sim = nodes.get("simulator")
         if not (sim and sim.run_finished):
             return False

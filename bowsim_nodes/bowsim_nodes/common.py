@@ -35,8 +35,10 @@ def policy_from(values: dict) -> BadInputPolicy:
 
 
 def find_config(path: str) -> Path:
-    """Resolve a config file: as given (a relative path from the working directory), else in
-    the installed, then the source ``config/`` (where they exist).
+    """Resolve a config file: as given, else in the installed, then the source ``config/``.
+
+    A path as given is relative to the working directory; the installed and the source
+    ``config/`` are searched where they exist.
 
     :raises DataFileError: if there is no such file, naming the folders searched.
     """

@@ -185,8 +185,11 @@ class GestureNode(Node):
 
 
     def destroy_node(self) -> None:
-        """Send the final counts and wait (up to 1 s each) until the subscribers have every
-        control message and the counts, then destroy the node."""
+        """Send the final counts, wait for the subscribers to have them, then destroy the node.
+
+        The wait (up to 1 s each) lasts until the subscribers have every control message and the
+        counts.
+        """
         self._final = True  # nothing is published after these counts
         self._diagnostics()
         for pub in (self.pub, self.diag_pub):

@@ -56,7 +56,7 @@ class Handshake:
         return [t for t in self.publishers if t in qos.DATA_TOPICS] or list(self.publishers)
 
     def missing(self) -> list[str]:
-        """What is not matched yet, one phrase per node and topic."""
+        """Return what is not matched yet, one phrase per node and topic."""
         out = []
         for name in self.wait_for:
             for topic in self._topics(name):
@@ -72,9 +72,11 @@ class Handshake:
         return out
 
     def ready(self) -> bool:
-        """True once every ``wait_for`` node is matched, or ``wait_for_timeout_s`` has passed
-        since the first call (then the missing ones are logged as an error and kept in
-        ``missing_at_start``)."""
+        """Return True once every ``wait_for`` node is matched, or the wait has timed out.
+
+        The wait times out when ``wait_for_timeout_s`` has passed since the first call (then the
+        missing ones are logged as an error and kept in ``missing_at_start``).
+        """
         if self.done:
             return True
         now = time.monotonic()

@@ -39,9 +39,12 @@ def message_class(type_name: str):
 
 
 def message_from_dict(cls, values: Mapping):
-    """A ``cls`` message from a decoded one (:class:`~bowsim_core.io.mcap_io.CdrDecoder`'s dict,
-    perhaps of another version of the type): each field of ``cls`` that ``values`` has is
-    copied (nested messages recursively); the others keep their defaults."""
+    """Build a ``cls`` message from a decoded one.
+
+    ``values`` is :class:`~bowsim_core.io.mcap_io.CdrDecoder`'s dict, perhaps of another version
+    of the type: each field of ``cls`` that ``values`` has is copied (nested messages
+    recursively); the others keep their defaults.
+    """
     msg = cls()
     for name, kind in cls.get_fields_and_field_types().items():
         if name not in values:

@@ -42,9 +42,11 @@ is 3 s), on top of a gesture's burst of ``lead_s``."""
 
 
 def controls_depth(lead_s: float, control_rate: float, samples_per_message: int) -> int:
-    """KEEP_LAST depth of ``/gesture/controls`` for a gesture ``lead_s`` ahead [s], at
-    ``control_rate`` [Hz] with ``samples_per_message``: its burst (``lead_s`` at once at a start,
-    a reset or a new script) and ``CONTROLS_STALL_S`` more."""
+    """Return the KEEP_LAST depth of ``/gesture/controls`` for a gesture ``lead_s`` ahead [s].
+
+    At ``control_rate`` [Hz] with ``samples_per_message``: its burst (``lead_s`` at once at a
+    start, a reset or a new script) and ``CONTROLS_STALL_S`` more.
+    """
     return max(10, math.ceil((lead_s + CONTROLS_STALL_S) * control_rate / samples_per_message))
 
 

@@ -45,7 +45,7 @@ RECORD_DEPTH = 1000
 
 
 def offered_qos(profile: QoSProfile) -> OfferedQos:
-    """rclpy QoS of one discovered publisher -> the writer's v9 QoS record."""
+    """Convert the rclpy QoS of one discovered publisher to the writer's v9 QoS record."""
     dur = OfferedQos.duration_from_ns
     return OfferedQos(
         history=profile.history.name.lower(), depth=int(profile.depth),
@@ -58,7 +58,7 @@ def offered_qos(profile: QoSProfile) -> OfferedQos:
 
 
 def _recording_qos(publishers: list[QoSProfile], default: QoSProfile | None) -> QoSProfile:
-    """Subscriber QoS compatible with the publishers (rosbag2's adaptive rule, §1.3)."""
+    """Return a subscriber QoS compatible with the publishers (rosbag2's adaptive rule, §1.3)."""
     if publishers:
         reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
         latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
@@ -114,7 +114,7 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording {len(wanted)} topics to {self.output}")
 
     def _start_provenance(self, topics: list[str]) -> dict[str, str]:
-        """What the recorder knows when it opens the file: its settings and the gesture."""
+        """Return what the recorder knows when it opens the file: its settings and the gesture."""
         prov = {f"recorder.{name}": str(self.get_parameter(name).value)
                 for name in ("output", "compression", "chunk_size", "flush_period_s")}
         prov["recorder.topics"] = json.dumps(topics)
@@ -130,8 +130,11 @@ class RecorderNode(Node):
         return prov
 
     def _note_provenance(self, topic: str, data: bytes) -> None:
-        """Run parameters and data-file hashes from /sim/config; the gesture's source from
-        the controls' frame_id (written at once when new)."""
+        """Note the provenance in one message (``data``, received on ``topic``).
+
+        Run parameters and data-file hashes from /sim/config; the gesture's source from the
+        controls' frame_id (written at once when new).
+        """
         if topic == CONFIG_TOPIC:
             self.writer.update_provenance(
                 provenance_from_run_config(self._config_decoder.decode(data)))
@@ -188,8 +191,10 @@ class RecorderNode(Node):
     # -- the run's end: a missing end counted, the simulator's counts, the summary line --------
 
     def _watch_simulator(self) -> None:
-        """Keep the simulator's latest ``/diagnostics`` values (its final ones at the end of
-        its run): where its last block ended, and the counts for the summary."""
+        """Keep the simulator's latest ``/diagnostics`` values (its final ones at its run's end).
+
+        They give where its last block ended, and the counts for the summary.
+        """
         self.print_summary, self.strict = summary.declare(self)
         self.exit_code = 0  # of the process (spin.run), set at destroy_node
         self.simulator_status: dict[str, str] = {}
@@ -202,9 +207,12 @@ class RecorderNode(Node):
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, take, DIAGNOSTICS_QOS)
 
     def _account_end(self) -> None:
-        """Count the blocks the simulator published after the last recorded one (or all of
-        them, on a signal topic that recorded nothing) as a gap; add its counts to the
-        provenance."""
+        """Count the blocks published after the last recorded one as a gap; add the counts.
+
+        The blocks are those the simulator published after the last recorded one (or all of
+        them, on a signal topic that recorded nothing); the simulator's counts are added to the
+        provenance.
+        """
         status = self.simulator_status
         if not status:
             return
@@ -218,8 +226,10 @@ class RecorderNode(Node):
                                        if k in status})
 
     def destroy_node(self) -> None:
-        """Finalise the ``.mcap`` (summary, statistics, provenance), print the run's summary
-        line if asked to, then destroy the node."""
+        """Finalise the ``.mcap``, print the run's summary line if asked to, destroy the node.
+
+        Finalising writes the summary, statistics and provenance.
+        """
         self._account_end()
         self.writer.finish()
         if self.print_summary:

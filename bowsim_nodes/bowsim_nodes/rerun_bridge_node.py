@@ -70,8 +70,10 @@ class RerunBridgeNode(Node):
             self.get_logger().info(placed)
 
     def destroy_node(self) -> None:
-        """Send the last envelope bins (and the video, if the run did not place it yet), then
-        destroy the node."""
+        """Send the last envelope bins (and the video, if not placed yet), then destroy the node.
+
+        The video is sent only if the run did not place it yet.
+        """
         self.logger.finish()
         if self.video is not None and self.video.status is None:
             shown, status = self.video.finish(self.rec)

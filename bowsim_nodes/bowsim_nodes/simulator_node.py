@@ -203,8 +203,11 @@ class SimulatorNode(Node):
             f"{self.params.numerics.output_rate:g} Hz (f_s = {self.fs:g} Hz), run {self.run_id}")
 
     def apply_process_settings(self) -> None:
-        """Set what the node needs of its process, from ``main()``: in fast mode Python's
-        thread switch interval (``gil_switch_interval_s``, see FAST_SWITCH_INTERVAL_S)."""
+        """Set what the node needs of its process, from ``main()``.
+
+        In fast mode: Python's thread switch interval (``gil_switch_interval_s``, see
+        FAST_SWITCH_INTERVAL_S).
+        """
         if self.switch_interval_s > 0:
             sys.setswitchinterval(self.switch_interval_s)
             self.get_logger().info(f"thread switch interval {self.switch_interval_s * 1e3:g} ms")
@@ -212,7 +215,7 @@ class SimulatorNode(Node):
     # -- models ------------------------------------------------------------------------------
 
     def _live_model(self, params: ModelParams) -> LiveModel:
-        """The model of a run with ``params``, at the current (or default) bow position."""
+        """Return the model of a run with ``params``, at the current (or default) bow position."""
         beta = self.live.beta if hasattr(self, "live") else self.defaults[2]
         return LiveModel(params, beta, initial=self.initial, beta_tolerance=self.beta_tolerance,
                          warm=(self.defaults[0], self.defaults[1]))
@@ -229,8 +232,10 @@ class SimulatorNode(Node):
             self._publish_block(self._inflight.popleft().result())
 
     def destroy_node(self) -> None:
-        """Drop the blocks in flight, send the final counts and wait (up to ``ACK_WAIT_S``
-        each) until the subscribers have what was published."""
+        """Drop the blocks in flight, send the final counts and wait for the subscribers.
+
+        The wait (up to ``ACK_WAIT_S`` each) lasts until the subscribers have what was published.
+        """
         self._join()
         if self._worker is not None:
             self._worker.shutdown(wait=True)
@@ -244,8 +249,10 @@ class SimulatorNode(Node):
         super().destroy_node()
 
     def _restart(self, why: str) -> None:
-        """Back to the sawtooth start at sample 0: a new run with a new ``run_id``; republish
-        the configuration."""
+        """Go back to the sawtooth start at sample 0 and republish the configuration.
+
+        The restart is a new run with a new ``run_id``.
+        """
         self._join()
         self.run_id = uuid.uuid4().hex
         self.live.reset()
@@ -288,7 +295,7 @@ class SimulatorNode(Node):
     # -- controls ----------------------------------------------------------------------------
 
     def _take_controls(self, msg: BowControl) -> None:
-        """The subscription's callback: this message and every one waiting behind it."""
+        """Take this message and every one waiting behind it (the subscription's callback)."""
         self._on_controls(msg)
         self._drain_controls()
 
@@ -338,9 +345,11 @@ class SimulatorNode(Node):
                     self._step_block()
 
     def _count_sequence(self, sequence: int) -> None:
-        """Count the BowControl messages lost before this one (``sequence`` jumped; a first
-        message with sequence k > 0: k sent before the subscription was matched). A step back
-        is a new stream: another publisher, or the same one restarted."""
+        """Count the BowControl messages lost before this one (``sequence`` jumped).
+
+        A first message with sequence k > 0: k sent before the subscription was matched. A step
+        back is a new stream: another publisher, or the same one restarted.
+        """
         expected = self._next_sequence if self._next_sequence is not None else 0
         if sequence > expected:
             self.counters["controls_lost"] += sequence - expected
@@ -417,9 +426,11 @@ class SimulatorNode(Node):
             self.timer.reset()  # its wake-up may have come before the cancel above
 
     def _may_start(self) -> bool:
-        """Whether the first block of a run may be computed: once the start-up handshake is
-        done (``wait_for``) and, in realtime mode, the gesture's first controls cover it (fast
-        mode waits for controls before every block)."""
+        """Whether the first block of a run may be computed.
+
+        It may once the start-up handshake is done (``wait_for``) and, in realtime mode, the
+        gesture's first controls cover it (fast mode waits for controls before every block).
+        """
         if not self.handshake.ready():
             return False
         if self._ready_at is None:
@@ -437,8 +448,9 @@ class SimulatorNode(Node):
             self.timer.reset()
 
     def _controls_ready(self, n0: int) -> bool:
-        """Wait for controls covering the block at sample ``n0`` while a gesture is there
-        (fast mode: every block; realtime mode: the first of a run).
+        """Wait for controls covering the block at sample ``n0`` while a gesture is there.
+
+        In fast mode this is done for every block; in realtime mode for the first of a run.
 
         A gesture that stops sending for ``gesture_timeout_s`` is given up on (counted as a
         control underrun): the run goes on holding the last controls until a block arrives.
@@ -474,14 +486,18 @@ class SimulatorNode(Node):
         self._publish_block(self._compute(*self._next_controls(self.n)))
 
     def _next_controls(self, n0: int) -> tuple:
-        """The block at sample ``n0``: n0, its controls per internal sample and the range of
-        its β (taken here, on the executor thread, to spare the worker two GIL round trips)."""
+        """Return the block at sample ``n0``: n0, its controls per internal sample, its β range.
+
+        The range of its β is taken here, on the executor thread, to spare the worker two GIL
+        round trips.
+        """
         c = self.buffer.sample((n0 + np.arange(self.n_step)) / self.fs)
         return n0, c, (float(c.beta.min()), float(c.beta.max()))
 
     def _compute(self, n0: int, controls, beta_range):
-        """Step the model by one block (on the worker thread in fast mode: it touches only
-        the model, the decimator and the counters).
+        """Step the model by one block (on the worker thread in fast mode).
+
+        It touches only the model, the decimator and the counters.
 
         Returns (output block or None, the reason it failed, compute time in ms).
         """
@@ -508,8 +524,11 @@ class SimulatorNode(Node):
             self._send(out)
 
     def _advance(self, result):
-        """Count a computed block into the run (its samples are the run's from now on) and
-        return it for `_send`; or report its failure, restart and return None."""
+        """Count a computed block into the run and return it for `_send`, or handle its failure.
+
+        Counted, its samples are the run's from now on; a failed block is reported, the run
+        restarted and None returned.
+        """
         out, why, ms = result
         if out is None:
             self._fail(why)
@@ -604,7 +623,7 @@ class SimulatorNode(Node):
             self._restart("parameter")
 
     def status_values(self) -> dict[str, object]:
-        """The counters and state that ``/diagnostics`` reports (key -> value)."""
+        """Return the counters and state that ``/diagnostics`` reports (key -> value)."""
         c = self.counters
         wall = time.monotonic() - self._wall0
         sim_s = self.n / self.fs
@@ -652,8 +671,11 @@ class SimulatorNode(Node):
 
     @property
     def blocks_simulated(self) -> int:
-        """Blocks the model computed: counted into the run, refused as non-finite, or
-        dropped from the worker's queue at a restart or shutdown."""
+        """Blocks the model computed, whether counted, refused or dropped.
+
+        That is, counted into the run, refused as non-finite, or dropped from the worker's queue
+        at a restart or shutdown.
+        """
         c = self.counters
         return c["blocks"] + c["non_finite_resets"] + c["dropped_in_flight"]
 

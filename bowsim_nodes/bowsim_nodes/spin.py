@@ -86,7 +86,7 @@ def run(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
 
 
 def parameter_rules(args: Sequence[str]) -> list[str]:
-    """The ``-p``/``--param`` rules (``[NODE:]NAME:=VALUE``) among the ROS arguments."""
+    """Return the ``-p``/``--param`` rules (``[NODE:]NAME:=VALUE``) among the ROS arguments."""
     rules, ros = [], False
     for i, arg in enumerate(args):
         if arg == "--ros-args":
@@ -99,8 +99,9 @@ def parameter_rules(args: Sequence[str]) -> list[str]:
 
 
 def unknown_parameter(args: Sequence[str], nodes: Sequence[Node]) -> str:
-    """The first ``-p`` rule in ``args`` that sets no parameter of ``nodes``, as one line
-    naming it and what is known; "" if every rule sets one.
+    """Return the first ``-p`` rule in ``args`` that sets no parameter of ``nodes``.
+
+    It is returned as one line naming it and what is known; "" if every rule sets one.
 
     ``NODE:NAME`` must name a node and one of its parameters; a plain ``NAME`` (rclpy gives it
     to every node) one parameter of some node. ``recorder.output`` is a plain name (dots nest
@@ -126,7 +127,7 @@ def unknown_parameter(args: Sequence[str], nodes: Sequence[Node]) -> str:
 
 
 def events_executor():
-    """rclpy's ``EventsExecutor`` class (Jazzy rclpy >= 7.1.4), or None."""
+    """Return rclpy's ``EventsExecutor`` class (Jazzy rclpy >= 7.1.4), or None."""
     try:
         from rclpy.experimental import EventsExecutor
     except ImportError:
@@ -135,7 +136,10 @@ def events_executor():
 
 
 def make_executor(mode: str, context=None) -> Executor:
-    """The bringup's executor for ``mode``: in fast mode an ``EventsExecutor`` where rclpy has
-    one, else (and in realtime mode) a ``SingleThreadedExecutor``."""
+    """Make the bringup's executor for ``mode``.
+
+    In fast mode an ``EventsExecutor`` where rclpy has one, else (and in realtime mode) a
+    ``SingleThreadedExecutor``.
+    """
     events = events_executor() if mode == "fast" else None
     return events(context=context) if events else SingleThreadedExecutor(context=context)

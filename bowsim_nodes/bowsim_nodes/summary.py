@@ -53,8 +53,11 @@ class RunSummary:
 
 def from_status(status: Mapping[str, object],
                 recording: Mapping[str, TopicStats] | None) -> RunSummary:
-    """The summary from the simulator's diagnostics values (``SimulatorNode.status_values``,
-    or the strings of a received ``/diagnostics`` status) and the recorder's topic stats."""
+    """Build the summary from the simulator's diagnostics values and the recorder's topic stats.
+
+    The diagnostics values are ``SimulatorNode.status_values``, or the strings of a received
+    ``/diagnostics`` status.
+    """
     def count(key: str) -> int:
         return int(status.get(key, 0))
 
@@ -69,8 +72,10 @@ def from_status(status: Mapping[str, object],
 
 
 def declare(node: Node) -> tuple[bool, bool]:
-    """Declare ``summary`` and ``strict`` on ``node`` (the launch file sets them on the node
-    that reports); returns their values."""
+    """Declare ``summary`` and ``strict`` on ``node``; return their values.
+
+    The launch file sets them on the node that reports.
+    """
     return (descriptors.declare(node, "summary", False, "print the run's summary line at exit",
                                 read_only=True),
             descriptors.declare(node, "strict", False, "with summary: exit 1 if any block or "

@@ -65,6 +65,7 @@ def _nodes(context):
 
 
 def generate_launch_description():
+    """Return the launch description: the declared arguments and the graph's nodes."""
     defaults = {a.dest: a for a in build_parser()._actions if a.dest in ARGUMENTS}
     declared = [DeclareLaunchArgument(name, default_value=str(defaults[name].default).lower()
                                       if name == "strict" else str(defaults[name].default),
