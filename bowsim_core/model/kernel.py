@@ -151,6 +151,13 @@ BASE_FIELDS = FULL_FIELDS[:O_PDY]
 """The rows the base model's loop writes (the others are derived in
 `bowsim_core.model.simulator`)."""
 
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _record(out, c, r0, values):
+    """Write sample ``c`` of consecutive output rows: ``out[r0 + k, c] = values[k]`` (§12)."""
+    for k in range(len(values)):
+        out[r0 + k, c] = values[k]
+
+
 # --- rows of a modal junction array (bridge body or stick tip), see `modal_arrays` ----------
 M_QR, M_QI, M_ER, M_EI, M_GR, M_GI, M_COS, M_SIN = range(8)
 N_MODAL_ROWS = 8
@@ -483,27 +490,11 @@ def _make_step_loop(core2: bool, moving: bool):
                 r_py = y_py
             # 8. record (§12)
             c = i_out + i
-            out[O_VTR, c] = v_tr
-            out[O_W, c] = w
-            out[O_PDX, c] = r_px
-            out[O_PVX, c] = v_px
-            out[O_FBX, c] = F_x
-            out[O_VBX, c] = V_x
-            out[O_F, c] = f
-            out[O_S, c] = s
-            out[O_VC, c] = v_h + f * inv2Zeff
-            out[O_FNOM, c] = F_s
-            out[O_VB, c] = vb_s
+            _record(out, c, O_VTR, (v_tr, w, r_px, v_px, F_x, V_x, f, s, v_h + f * inv2Zeff,
+                                    F_s, vb_s))
             if core2:
-                out[O_PDY, c] = r_py
-                out[O_PVY, c] = v_py
-                out[O_FBY, c] = F_y
-                out[O_VBY, c] = V_y
-                out[O_FEFF, c] = F_eff
-                out[O_VBEFF, c] = V_bEff
-                out[O_FFLUC, c] = F_fluc
-                out[O_VMATCH, c] = V_match
-                out[O_BETA, c] = bt
+                _record(out, c, O_PDY, (r_py, v_py, F_y, V_y, F_eff, V_bEff, F_fluc, V_match,
+                                        bt))
             state_out[c] = st
         cs[S_VB] = vb_s
         cs[S_F] = F_s

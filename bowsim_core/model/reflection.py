@@ -24,6 +24,7 @@ from bowsim_core import jit_cache
 from bowsim_core.model import config
 
 jit_cache.configure()  # before the first cached kernel
+log = logging.getLogger(__name__)
 
 __all__ = [
     "FilterDiagnostics",
@@ -37,8 +38,6 @@ __all__ = [
     "string_filters",
     "hair_filters",
 ]
-
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
