@@ -36,7 +36,7 @@ p = ModelParams()
 if sys.argv[1] == "full":  # one core II feature: the full model's kernels too
     p = dataclasses.replace(p, features=dataclasses.replace(p.features, dual_polarization=True))
 beta = np.linspace(0.1, 0.11, 882) if sys.argv[1] == "moving" else 0.1  # 10 ms at f_s
-simulate(p, 0.01, 0.05, 0.5, beta)
+simulate(p, 0.01, v_b=0.05, F=0.5, beta=beta)
 print(time.perf_counter() - t)
 """
 
@@ -67,12 +67,12 @@ def main() -> int:
     ns, cpu_ns = {}, {}
     for beta in BETAS:
         sim = Simulator(params, beta=beta)
-        sim.step(1000, 0.05, 0.5)  # compile / warm up
+        sim.step(1000, v_b=0.05, F=0.5)  # compile / warm up
         best = best_cpu = np.inf
         for _ in range(REPEATS):
             sim.reset()
             t, c = time.perf_counter(), time.process_time()
-            sim.step(n, 0.05, 0.5)
+            sim.step(n, v_b=0.05, F=0.5)
             best = min(best, time.perf_counter() - t)
             best_cpu = min(best_cpu, time.process_time() - c)
         ns[beta], cpu_ns[beta] = best / n * 1e9, best_cpu / n * 1e9

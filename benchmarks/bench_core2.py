@@ -53,14 +53,14 @@ def _sim(features: dict, beta: float):
     p = ModelParams()
     p = dataclasses.replace(p, features=dataclasses.replace(p.features, **features))
     sim = Simulator(p, beta=beta)
-    sim.step(1000, 0.05, 0.5)  # compile / warm up
+    sim.step(1000, v_b=0.05, F=0.5)  # compile / warm up
     return sim
 
 
 def _time(sim, n: int, clock=time.perf_counter) -> float:
     sim.reset()
     t = clock()
-    sim.step(n, 0.05, 0.5)
+    sim.step(n, v_b=0.05, F=0.5)
     return clock() - t
 
 

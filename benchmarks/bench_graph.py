@@ -76,7 +76,7 @@ def classifier_ms_per_block(seconds: float) -> float:
     from bowsim_core.model.simulator import simulate
 
     params = ModelParams()
-    out = simulate(params, seconds, 0.05, FORCES[0], BETA).output
+    out = simulate(params, seconds, v_b=0.05, F=FORCES[0], beta=BETA).output
     sc = StreamingClassifier(out.sample_rate, params.string.f0, params.numerics.f_c)
     blocks = len(out) // 441
     c0 = time.process_time()

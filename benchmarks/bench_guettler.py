@@ -28,7 +28,7 @@ def _single_core_rtf(cfg: GuettlerConfig) -> float:
     for _ in range(3):
         sim.reset()
         t0 = time.perf_counter()
-        sim.step(t.size, v, cfg.forces[len(cfg.forces) // 2])
+        sim.step(t.size, v_b=v, F=cfg.forces[len(cfg.forces) // 2])
         best = min(best, time.perf_counter() - t0)
     return cfg.duration / best
 

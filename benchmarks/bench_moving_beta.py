@@ -35,11 +35,11 @@ def _time(params, beta):
     best = best_cpu = np.inf
     for _ in range(REPEATS):
         sim = Simulator(params, beta=float(beta[0]), moving_beta=True)
-        sim.step(BLOCK, 0.05, 0.5, beta=beta[:BLOCK])  # compile / warm up, first designs
+        sim.step(BLOCK, v_b=0.05, F=0.5, beta=beta[:BLOCK])  # compile / warm up, first designs
         sim.reset()
         t, c = time.perf_counter(), time.process_time()
         for a in range(0, beta.size, BLOCK):
-            sim.step(min(BLOCK, beta.size - a), 0.05, 0.5, beta=beta[a:a + BLOCK])
+            sim.step(min(BLOCK, beta.size - a), v_b=0.05, F=0.5, beta=beta[a:a + BLOCK])
         best = min(best, time.perf_counter() - t)
         best_cpu = min(best_cpu, time.process_time() - c)
     return best, best_cpu

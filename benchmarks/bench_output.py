@@ -51,13 +51,13 @@ for line in sys.stdin:
                 p.features, body="modal_2d", dual_polarization=True, hair_longitudinal=True,
                 stick_modes=True))
         sims[kind] = (p, Simulator(p, 0.1))
-        warm = sims[kind][1].step(882, 0.05, 0.5)  # JIT load / compile, untimed
+        warm = sims[kind][1].step(882, v_b=0.05, F=0.5)  # JIT load / compile, untimed
         Run(params=p, internal=warm, diagnostics={}).write_wav(wav)
     p, sim = sims[kind]
     n = int(float(sim_s) * sim.fs)
     sim.reset()
     t0 = time.process_time()
-    blk = sim.step(n, 0.05, 0.5)
+    blk = sim.step(n, v_b=0.05, F=0.5)
     t1 = time.process_time()
     Run(params=p, internal=blk, diagnostics={}).write_wav(wav)
     t2 = time.process_time()

@@ -53,7 +53,7 @@ def step_ns(sim, n: int) -> float:
     """CPU ns per internal sample of ``n`` steps of ``sim`` from the §11 start."""
     sim.reset()
     t = time.process_time()
-    sim.step(n, V_B, F_NOM)
+    sim.step(n, v_b=V_B, F=F_NOM)
     return (time.process_time() - t) / n * 1e9
 
 
@@ -67,7 +67,7 @@ def main() -> int:
     figures: dict[str, float] = {"peer_load_avg_1min": round(os.getloadavg()[0], 2)}
     sims = {"base": Simulator(base, BETA), "full": Simulator(full_params(base), BETA)}
     for sim in sims.values():
-        sim.step(882, V_B, F_NOM)  # JIT load / compile and first touch, untimed
+        sim.step(882, v_b=V_B, F=F_NOM)  # JIT load / compile and first touch, untimed
     has_stk = STK_DRIVER.exists()
     if not has_stk:
         print(f"bench_peer: no STK driver at {STK_DRIVER}: install libstk-dev "

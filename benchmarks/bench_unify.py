@@ -70,7 +70,7 @@ def run(kind, path, sim_s, block):
     moving = path != "fixed"
     beta = beta_of(path, n, fs)
     sim = Simulator(p, 0.1, moving_beta=moving) if moving else Simulator(p, 0.1)
-    sim.step(block, 0.05, 0.5, **({"beta": beta[:block]} if moving else {}))
+    sim.step(block, v_b=0.05, F=0.5, **({"beta": beta[:block]} if moving else {}))
     sim.reset()
     design = [0.0]
     if moving:  # time any end-filter design during the run (the tables are built before it)
@@ -86,9 +86,9 @@ def run(kind, path, sim_s, block):
     for a in range(0, n, block):
         b = min(block, n - a)
         if moving:
-            sim.step(b, 0.05, 0.5, beta=beta[a:a + b])
+            sim.step(b, v_b=0.05, F=0.5, beta=beta[a:a + b])
         else:
-            sim.step(b, 0.05, 0.5)
+            sim.step(b, v_b=0.05, F=0.5)
     cpu = time.process_time() - t0
     if moving:
         mv.end_filter = orig

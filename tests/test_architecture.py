@@ -178,3 +178,18 @@ def test_import_has_no_side_effects_and_keeps_the_public_names():
         import bowsim_core
 
         bowsim_core.simulat  # noqa: B018
+
+
+def test_the_controls_triple_has_one_order():
+    """F, v_b, beta: the `Controls` fields, and the keyword-only controls of `simulate`,
+    `Simulator.step` and `validate_controls` (a positional call would swap F and v_b)."""
+    import inspect
+
+    from bowsim_core.model.params import Controls, validate_controls
+    from bowsim_core.model.simulator import Simulator, simulate
+
+    assert Controls._fields == ("F", "v_b", "beta")
+    for fn in (simulate, Simulator.step, validate_controls):
+        params = inspect.signature(fn).parameters
+        names = [n for n, p in params.items() if p.kind == p.KEYWORD_ONLY]
+        assert names[:3] == ["F", "v_b", "beta"], fn.__qualname__

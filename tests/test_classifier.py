@@ -402,7 +402,7 @@ def test_simulated_runs():
     beta = 0.1
     fr = p.friction
     F = 0.4 * f_max_hyperbolic(beta, p.string.Z_eff, VB, fr.mu_s - fr.mu_d, fr.v0)
-    blk = simulate(p, 0.5, VB, F, beta).internal
+    blk = simulate(p, 0.5, v_b=VB, F=F, beta=beta).internal
     fs, f0, f_c = blk.sample_rate, p.string.f0, p.numerics.f_c
     lab = classify_run(blk.bridge_force_x, blk.state, fs, f0, beta, VB, f_c, Z0=p.string.Z0)
     assert lab.regime == "helmholtz"
@@ -414,7 +414,7 @@ def test_simulated_runs():
                           blk.beta[a : a + 882], blk.nominal_bow_velocity[a : a + 882])
     steady = [lab for lab in labels if lab.window_start >= int(0.2 * fs)]
     assert steady and all(lab.regime == "helmholtz" for lab in steady)
-    high = simulate(p, 0.5, VB, 2.5, beta).internal
+    high = simulate(p, 0.5, v_b=VB, F=2.5, beta=beta).internal
     lab = classify_run(high.bridge_force_x, high.state, fs, f0, beta, VB, f_c, Z0=p.string.Z0)
     assert lab.regime != "helmholtz"
 
@@ -448,7 +448,7 @@ def gesture_run(*segments: str):
     buf.insert(0.0, track.control_rate, track.force, track.velocity, track.beta)
     sim = Simulator(p, beta)
     force, v_b, _ = buf.sample(np.arange(int(round(track.duration * sim.fs))) / sim.fs)
-    return p, sim.step(force.size, v_b, force)
+    return p, sim.step(force.size, v_b=v_b, F=force)
 
 
 def stream(p, blk) -> list[Label]:

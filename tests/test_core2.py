@@ -60,7 +60,7 @@ NAIVE_CASES = {  # name: (params kwargs, beta, F, steps)
 
 def _compare(params, beta, v_b, F, block_override=None, f_drive=None):
     sim = Simulator(params, beta, _block_override=block_override)
-    blk = sim.step(v_b.size, v_b, F, f_drive=f_drive)
+    blk = sim.step(v_b.size, v_b=v_b, F=F, f_drive=f_drive)
     ref = kernel_full_naive(params, beta, v_b, F, f_drive=f_drive,
                             smoothing_s=CONTROL_SMOOTHING_S)
     np.testing.assert_array_equal(blk.state, ref["state"])
@@ -122,7 +122,7 @@ def test_hair_longitudinal_fundamental():  # item 7
     n = 8820
     f_drive = np.zeros(n)
     f_drive[1] = 1.0
-    blk = simulate(p, n / FS, 0.05, 0.0, 0.1, f_drive=f_drive).internal
+    blk = simulate(p, n / FS, v_b=0.05, F=0.0, beta=0.1, f_drive=f_drive).internal
     assert np.all(blk.effective_force == 0.0)
     u = blk.effective_bow_velocity - blk.nominal_bow_velocity
     target = p.hair.c_L / (2 * p.hair.L_h)  # 1769 Hz
@@ -188,7 +188,7 @@ def test_hair_energy_window_keeps_the_loop_modes(prefix, n):
 
 def test_dual_polarisation_reference_case():  # item 20
     p = _params("modal_2d")
-    blk = simulate(p, 0.6, 0.05, 0.544, 0.037).internal
+    blk = simulate(p, 0.6, v_b=0.05, F=0.544, beta=0.037).internal
     last = slice(-int(0.3 * FS), None)
     amp = 0.5 * np.ptp(blk.fluctuating_force[last])
     assert 0.002 * 0.544 <= amp <= 0.2 * 0.544, amp
@@ -199,7 +199,7 @@ def test_dual_polarisation_reference_case():  # item 20
 
 def test_longitudinal_hair_reference_case():  # item 21
     p = _params("modal_1d", dual_polarization=False, hair_longitudinal=True)
-    blk = simulate(p, 1.0, 0.05, 2.11, 0.02).internal
+    blk = simulate(p, 1.0, v_b=0.05, F=2.11, beta=0.02).internal
     v = blk.effective_bow_velocity[-int(0.5 * FS):]
     assert -0.30 <= v.min() <= -0.05, v.min()
     assert 0.15 <= v.max() <= 0.40, v.max()
@@ -239,8 +239,8 @@ def _assert_close(a, b, rel, skip=()):
 
 def test_zero_angles_dual_equals_modal_1d(tmp_path):  # item 23
     table = _table_with(tmp_path, lambda t: 0.0)
-    two = simulate(_params("modal_2d", table=table), 0.3, 0.05, 0.5, 0.08).internal
-    one = simulate(_params("modal_1d", table=table), 0.3, 0.05, 0.5, 0.08).internal
+    two = simulate(_params("modal_2d", table=table), 0.3, v_b=0.05, F=0.5, beta=0.08).internal
+    one = simulate(_params("modal_1d", table=table), 0.3, v_b=0.05, F=0.5, beta=0.08).internal
     assert np.all(two.fluctuating_force == 0.0)
     y = ("probe_displacement_y", "probe_velocity_y", "bridge_force_y", "bridge_velocity_y",
          "fluctuating_force", "match_velocity")
@@ -251,9 +251,9 @@ def test_zero_angles_dual_equals_modal_1d(tmp_path):  # item 23
 def test_angles_plus_180_change_nothing(tmp_path):  # item 24, all toggles on, full run
     kw = dict(hair_longitudinal=True, stick_modes=True)
     base = simulate(_params("modal_2d", table=_table_with(tmp_path, lambda t: t), **kw), 1.0,
-                    0.05, 0.544, 0.037).internal
+                    v_b=0.05, F=0.544, beta=0.037).internal
     flip = simulate(_params("modal_2d", table=_table_with(tmp_path, lambda t: t + 180.0),
-                            **kw), 1.0, 0.05, 0.544, 0.037).internal
+                            **kw), 1.0, v_b=0.05, F=0.544, beta=0.037).internal
     _assert_close(flip, base, 1e-9)
     assert np.ptp(base.fluctuating_force) > 1e-3
 
@@ -261,7 +261,7 @@ def test_angles_plus_180_change_nothing(tmp_path):  # item 24, all toggles on, f
 @pytest.mark.parametrize("hair_l", [False, True])
 def test_dual_rigid_has_no_fluctuating_force(hair_l):  # item 25
     blk = simulate(_params("rigid", dual_polarization=True, hair_longitudinal=hair_l), 0.3,
-                   0.05, 0.5, 0.08).internal
+                   v_b=0.05, F=0.5, beta=0.08).internal
     assert np.all(blk.fluctuating_force == 0.0) and np.all(blk.match_velocity == 0.0)
     assert np.all(blk.effective_force == blk.nominal_force)
     assert np.ptp(blk.bridge_force_x) > 0.1
@@ -328,7 +328,7 @@ def test_every_toggle_combination_runs_or_is_refused(monkeypatch):
         if c["hair_transverse"] is not None:
             assert feat.hair_transverse_on == c["dual_polarization"]
             continue  # the same model as hair_transverse = None, which runs below
-        blk = Simulator(dataclasses.replace(base, features=feat), 0.1).step(400, 0.05, 0.4)
+        blk = Simulator(dataclasses.replace(base, features=feat), 0.1).step(400, v_b=0.05, F=0.4)
         assert all(np.all(np.isfinite(getattr(blk, nm))) for nm in FLOAT_FIELDS), c
         assert (np.ptp(blk.effective_bow_velocity) > 0) == c["hair_longitudinal"], c
         if not c["dual_polarization"]:
@@ -374,7 +374,8 @@ def test_stick_mode_q_is_selectable(Q):
     tip = sim._model.stick
     w = 2 * np.pi * np.asarray(load_stick_table().f_hz)
     np.testing.assert_allclose(np.abs(tip.E), np.exp(-w / (2 * Q) / FS), rtol=1e-12)
-    blk = sim.step(2000, 0.05, 0.4)
+    blk = sim.step(2000, v_b=0.05, F=0.4)
     other = dataclasses.replace(p, stick=dataclasses.replace(p.stick, Q=40.0 - Q))
     assert not np.array_equal(blk.effective_bow_velocity,
-                              Simulator(other, 0.1).step(2000, 0.05, 0.4).effective_bow_velocity)
+                              Simulator(other, 0.1).step(2000, v_b=0.05, F=0.4)
+                              .effective_bow_velocity)

@@ -19,7 +19,7 @@ from bowsim_core.model.simulator import simulate
 p = ModelParams()
 p = dataclasses.replace(p, features=dataclasses.replace(p.features, body="rigid"))
 beta = 0.05 if sys.argv[2] == "fixed" else np.linspace(0.05, 0.06, 4410)  # 0.05 s at f_s
-np.save(sys.argv[1], simulate(p, 0.05, 0.05, 0.2, beta).internal.bridge_force_x)
+np.save(sys.argv[1], simulate(p, 0.05, v_b=0.05, F=0.2, beta=beta).internal.bridge_force_x)
 """
 
 

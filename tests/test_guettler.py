@@ -203,12 +203,12 @@ def test_unknown_initial_condition_is_refused():
 def test_rest_start_is_at_rest_for_every_feature():
     """String, torsion, body, hair and stick at rest: with the bow still on the string
     nothing moves (M5: modal_2d body, dual polarisation, both hair lines, stick modes)."""
-    blk = simulate(preset_params("M5"), 0.02, 0.0, 0.5, 0.1, initial="rest").internal
+    blk = simulate(preset_params("M5"), 0.02, v_b=0.0, F=0.5, beta=0.1, initial="rest").internal
     for name in ("bow_point_velocity", "bridge_force_x", "bridge_force_y", "friction_force",
                  "contact_velocity", "fluctuating_force", "torsion_velocity"):
         assert not np.any(getattr(blk, name)), name
     assert np.all(blk.state == STICK)
-    saw = simulate(preset_params("M5"), 0.02, 0.05, 0.0, 0.1).internal
+    saw = simulate(preset_params("M5"), 0.02, v_b=0.05, F=0.0, beta=0.1).internal
     assert np.any(saw.bridge_force_x)  # the sawtooth (of v_b = 0.05 m/s) rings
 
 
@@ -216,7 +216,7 @@ def _attack(a: float, F: float, T: float = 0.25, preset: str = "M1"):
     p = preset_params(preset)
     fs = p.numerics.fs
     t = np.arange(int(round(T * fs))) / fs
-    blk = simulate(p, T, attack_speed(t, a, 0.05), F, BETA, initial="rest").internal
+    blk = simulate(p, T, v_b=attack_speed(t, a, 0.05), F=F, beta=BETA, initial="rest").internal
     return classify_transient(blk.state, fs, p.string.f0, BETA, p.numerics.f_c), blk
 
 
@@ -236,9 +236,9 @@ def test_attacks_from_rest_show_both_sides_of_the_wedge():
 
 def test_rest_start_is_deterministic_and_differs_from_the_sawtooth():
     p = dataclasses.replace(ModelParams(), features=preset_params("M1").features)
-    a = simulate(p, 0.01, 0.05, 0.3, 0.1, initial="rest").internal
-    b = simulate(p, 0.01, 0.05, 0.3, 0.1, initial="rest").internal
-    c = simulate(p, 0.01, 0.05, 0.3, 0.1).internal
+    a = simulate(p, 0.01, v_b=0.05, F=0.3, beta=0.1, initial="rest").internal
+    b = simulate(p, 0.01, v_b=0.05, F=0.3, beta=0.1, initial="rest").internal
+    c = simulate(p, 0.01, v_b=0.05, F=0.3, beta=0.1).internal
     np.testing.assert_array_equal(a.bridge_force_x, b.bridge_force_x)
     assert not np.array_equal(a.bridge_force_x, c.bridge_force_x)
 

@@ -24,7 +24,7 @@ def _run(body, beta):
     s, fr = p.string, p.friction
     F_max = 2 * s.Z_eff / (fr.mu_s - fr.mu_d) * (V_B / beta + fr.v0)  # §15.2
     F = 0.4 * F_max
-    return p, F, simulate(p, 1.0, V_B, F, beta)
+    return p, F, simulate(p, 1.0, v_b=V_B, F=F, beta=beta)
 
 
 @pytest.fixture(scope="module", params=[(b, beta) for b in ("rigid", "modal_1d")
@@ -125,6 +125,6 @@ def test_first_release_after_sawtooth_start(F, release):
     implementation released at samples 270, 272, 274 and 278 [P]."""
     p = ModelParams()
     p = dataclasses.replace(p, features=dataclasses.replace(p.features, body="rigid"))
-    st = simulate(p, 400 / p.numerics.fs, V_B, F, 0.1).internal.state
+    st = simulate(p, 400 / p.numerics.fs, v_b=V_B, F=F, beta=0.1).internal.state
     assert np.all(st[:260] == STICK)
     assert abs(int(np.argmax(st != STICK)) - release) <= 2

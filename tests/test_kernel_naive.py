@@ -27,7 +27,7 @@ def _params(body, torsion=True, probe=0.138):
 
 def _compare(params, beta, v_b, F, block_override=None, f_drive=None):
     sim = Simulator(params, beta, _block_override=block_override)
-    blk = sim.step(v_b.size, v_b, F, f_drive=f_drive)
+    blk = sim.step(v_b.size, v_b=v_b, F=F, f_drive=f_drive)
     ref = kernel_naive(params, beta, v_b, F, f_drive=f_drive, smoothing_s=CONTROL_SMOOTHING_S)
     np.testing.assert_array_equal(blk.state, ref["state"])
     for name in FIELDS:

@@ -49,7 +49,7 @@ def test_string_partials_and_q(beta):  # items 1, 2
     p = _rigid()
     s = p.string
     fs = p.numerics.fs
-    run = simulate(p, 8.0, 0.05, 0.0, beta)
+    run = simulate(p, 8.0, v_b=0.05, F=0.0, beta=beta)
     x = run.internal.bridge_force_x
     assert np.all(run.internal.state == 3)  # free: the bow is lifted
     b = np.pi ** 2 * s.B / (s.T * s.L ** 2)
@@ -75,7 +75,7 @@ def test_torsion_partials_and_q(beta):  # item 3
     n_steps = int(0.5 * fs)
     f_drive = np.zeros(n_steps)
     f_drive[0] = 1.0
-    run = simulate(p, 0.5, 0.05, 0.0, beta, f_drive=f_drive)
+    run = simulate(p, 0.5, v_b=0.05, F=0.0, beta=beta, f_drive=f_drive)
     w = run.internal.torsion_velocity[400:]
     f_t = s.c_t / (2 * s.L)
     checked = 0

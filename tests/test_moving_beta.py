@@ -63,9 +63,9 @@ def test_constant_beta_reproduces_the_fixed_path(body, beta):
     p = _params(body)
     F = _force(p, beta)
     n = int(0.6 * FS)
-    fixed = _metrics(p, simulate(p, n / FS, V_B, F, beta).internal, beta)
+    fixed = _metrics(p, simulate(p, n / FS, v_b=V_B, F=F, beta=beta).internal, beta)
     sim = Simulator(p, beta, moving_beta=True)
-    moving = _metrics(p, sim.step(n, V_B, F), beta)
+    moving = _metrics(p, sim.step(n, v_b=V_B, F=F), beta)
     assert sim.moving
     assert sim.diagnostics["moving_beta"]["x_bridge_lumped"] == (beta < line_beta(p))
     assert fixed[0] == moving[0] == "helmholtz"
@@ -88,9 +88,10 @@ def test_slow_sweep_stays_helmholtz_and_duty_tracks_beta():
     beta = np.full(n, 0.08)
     a0 = int(0.2 * FS)
     beta[a0:] = np.linspace(0.08, 0.12, n - a0)
-    blk = simulate(p, n / FS, V_B, F, beta).internal
+    blk = simulate(p, n / FS, v_b=V_B, F=F, beta=beta).internal
     grid = np.array([0.08, 0.09, 0.1, 0.11, 0.12])
-    ref = np.array([_metrics(p, simulate(p, 0.6, V_B, F, b).internal, b)[1:3] for b in grid])
+    ref = np.array([_metrics(p, simulate(p, 0.6, v_b=V_B, F=F, beta=b).internal, b)[1:3]
+                    for b in grid])
     st = blk.state
     w = int(0.1 * FS)
     duties = []
@@ -124,7 +125,7 @@ def test_linear_string_with_the_moving_machinery(beta):
     fd = np.zeros(n)
     fd[0] = 1.0
     sim = Simulator(p, beta, moving_beta=True)
-    blk = sim.step(n, 0.0, 0.0, f_drive=fd)
+    blk = sim.step(n, v_b=0.0, F=0.0, f_drive=fd)
     assert np.all(blk.state == FREE)
     b = np.pi ** 2 * s.B / (s.T * s.L ** 2)
     for k in range(1, 11):
@@ -144,7 +145,7 @@ def test_jitted_equals_naive(body):
     F = np.where(np.arange(n) < 900, 0.5, 0.3)
     v_b = np.full(n, V_B)
     ref = moving_naive(p, beta, v_b, F, smoothing_s=CONTROL_SMOOTHING_S)
-    blk = Simulator(p, 0.1, moving_beta=True).step(n, v_b, F, beta=beta)
+    blk = Simulator(p, 0.1, moving_beta=True).step(n, v_b=v_b, F=F, beta=beta)
     assert np.any(blk.state != STICK) and np.any(blk.state == STICK)
     np.testing.assert_array_equal(blk.state, ref["state"])
     for name in ("bow_point_velocity", "torsion_velocity", "probe_displacement_x",
@@ -166,9 +167,9 @@ def test_probe_on_the_moving_path():
     beta = 0.1
     F = _force(p, beta)
     n = int(0.4 * FS)
-    fixed = simulate(p, n / FS, V_B, F, beta)
+    fixed = simulate(p, n / FS, v_b=V_B, F=F, beta=beta)
     sim = Simulator(p, beta, moving_beta=True)
-    moving = sim.step(n, V_B, F)
+    moving = sim.step(n, v_b=V_B, F=F)
     assert sim.diagnostics["probe_on_line"] and sim.diagnostics["probe_delay_s"] == 0.0
     lag = fixed.diagnostics["probe_delay_s"] * FS
     assert lag == pytest.approx((p.numerics.probe_position - beta * p.string.L) / p.string.c0
@@ -188,7 +189,7 @@ def test_probe_on_the_moving_path():
     assert abs(np.mean(b < 0) - x_p) < 0.02
     assert not np.allclose(b, moving.bow_point_velocity[n - w - k:n - k], atol=0.05)
     sim = Simulator(p, 0.2, moving_beta=True)
-    blk = sim.step(2000, V_B, 0.4)
+    blk = sim.step(2000, v_b=V_B, F=0.4)
     assert not sim.diagnostics["probe_on_line"]
     np.testing.assert_array_equal(blk.probe_velocity_x, blk.bow_point_velocity)
 
@@ -207,7 +208,7 @@ def test_jitted_equals_naive_across_the_structure_switches():
     v_b = np.full(n, V_B)
     ref = moving_naive(p, beta, v_b, F, smoothing_s=CONTROL_SMOOTHING_S)
     sim = Simulator(p, 0.11, moving_beta=True)
-    blk = sim.step(n, v_b, F, beta=beta)
+    blk = sim.step(n, v_b=v_b, F=F, beta=beta)
     assert sim.diagnostics["moving_beta"]["structure_switches"] == 2
     np.testing.assert_array_equal(blk.state, ref["state"])
     for name in ("bow_point_velocity", "torsion_velocity", "probe_velocity_x",
@@ -229,7 +230,7 @@ def test_sweep_across_the_line_switch_stays_helmholtz():
     t = np.arange(n) / FS
     beta = np.interp(t, [0, 0.3, 0.9, 1.5, 2.0], [0.06, 0.06, 0.11, 0.06, 0.06])
     sim = Simulator(p, 0.06)
-    blk = sim.step(n, V_B, 0.45, beta=beta)
+    blk = sim.step(n, v_b=V_B, F=0.45, beta=beta)
     assert sim.diagnostics["moving_beta"]["structure_switches"] == 2
     w = int(0.1 * FS)
     for a in range(int(0.2 * FS), n - w + 1, w):
@@ -272,13 +273,13 @@ def test_streaming_equals_offline(start):
     beta = np.full(n, 0.1)
     beta[start:] = 0.1 + 0.02 * np.sin(2 * np.pi * 8 * t[start:])
     F = 0.5 + 0.1 * np.sin(2 * np.pi * 5 * t)
-    run = simulate(p, n / FS, V_B, F, beta)
+    run = simulate(p, n / FS, v_b=V_B, F=F, beta=beta)
     sim = Simulator(p, beta=0.1)
     sizes = [1, 7, 0, 64, 333, 1000, 2, 4096, 127]
     blocks, pos, i = [], 0, 0
     while pos < n:
         k = min(sizes[i % len(sizes)], n - pos)
-        blk = sim.step(k, V_B, F[pos:pos + k], beta=beta[pos:pos + k])
+        blk = sim.step(k, v_b=V_B, F=F[pos:pos + k], beta=beta[pos:pos + k])
         if k:
             blocks.append(blk)
         pos += k
@@ -286,7 +287,7 @@ def test_streaming_equals_offline(start):
     assert sim.moving
     _assert_same(SignalBlock.concatenate(blocks), run.internal)
     assert np.ptp(run.internal.beta) > 0.03
-    again = simulate(p, n / FS, V_B, F, beta)  # deterministic
+    again = simulate(p, n / FS, v_b=V_B, F=F, beta=beta)  # deterministic
     _assert_same(again.internal, run.internal)
 
 
@@ -300,8 +301,8 @@ def test_fast_beta_change_stays_bounded():
     beta[a:b] = np.linspace(0.065, 0.2, b - a)
     beta[b:] = 0.2
     F = 0.6
-    blk = simulate(p, n / FS, V_B, F, beta).internal
-    ref = simulate(p, n / FS, V_B, F, 0.2).internal
+    blk = simulate(p, n / FS, v_b=V_B, F=F, beta=beta).internal
+    ref = simulate(p, n / FS, v_b=V_B, F=F, beta=0.2).internal
     for name in ("bow_point_velocity", "bridge_force_x"):
         x, r = getattr(blk, name), getattr(ref, name)
         assert np.all(np.isfinite(x))
@@ -309,7 +310,7 @@ def test_fast_beta_change_stays_bounded():
         assert np.max(np.abs(x)) < 3 * np.max(np.abs(r)), name
         assert np.std(x[tail]) < 1.5 * np.std(r[tail]), name
     # bow lifted during and after the change: the free string only decays
-    blk = simulate(p, n / FS, V_B, np.where(np.arange(n) < a, F, 0.0), beta).internal
+    blk = simulate(p, n / FS, v_b=V_B, F=np.where(np.arange(n) < a, F, 0.0), beta=beta).internal
     e = np.convolve(blk.bow_point_velocity ** 2, np.ones(2000) / 2000, "valid")
     assert np.all(np.isfinite(e)) and e[-1] < e[b]
 
@@ -327,7 +328,7 @@ def test_bad_beta_arrays_are_refused(beta, match):
     n = 3000
     sim = Simulator(_params(), 0.1)
     with pytest.raises(ParameterError, match=match) as exc:
-        sim.step(n, V_B, 0.5, beta=beta(n))
+        sim.step(n, v_b=V_B, F=0.5, beta=beta(n))
     assert exc.value.field.startswith("beta")
     assert sim.n == 0 and not sim.moving
 
@@ -370,18 +371,18 @@ def test_design_tables_are_built_before_the_run_and_refused_entries_raise(monkey
     monkeypatch.setattr(mv, "end_filter", refusing)
     try:
         sim = Simulator(p, 0.1)
-        sim.step(1000, V_B, 0.5)
-        sim.step(3000, V_B, 0.5, beta=np.linspace(0.1, 0.13, 3000))  # the tables are built
+        sim.step(1000, v_b=V_B, F=0.5)
+        sim.step(3000, v_b=V_B, F=0.5, beta=np.linspace(0.1, 0.13, 3000))  # the tables are built
         tb = mv.tables(p)
         assert len(tb.refused) == 1 and len(tb.diagnostics) + 1 == len(calls)
         n_designs = len(calls)
-        sim.step(3000, V_B, 0.5, beta=np.linspace(0.13, 0.12, 3000))
+        sim.step(3000, v_b=V_B, F=0.5, beta=np.linspace(0.13, 0.12, 3000))
         assert len(calls) == n_designs  # nothing designed while the bow moves
         n_before = sim.n
         with pytest.raises(ParameterError, match="end filter: test") as exc:
-            sim.step(3000, V_B, 0.5, beta=np.linspace(0.12, 0.16, 3000))
+            sim.step(3000, v_b=V_B, F=0.5, beta=np.linspace(0.12, 0.16, 3000))
         assert exc.value.field == "beta" and sim.n == n_before
-        blk = sim.step(3000, V_B, 0.5, beta=np.full(3000, 0.12))  # and the run goes on
+        blk = sim.step(3000, v_b=V_B, F=0.5, beta=np.full(3000, 0.12))  # and the run goes on
         assert np.all(np.isfinite(blk.bridge_force_x))
     finally:
         mv.tables.cache_clear()
@@ -401,12 +402,12 @@ def test_placement_rule(features):
     assert sim.placement(0.1, 0.1) == KEEP
     assert sim.placement(0.1, 0.1001, tolerance=0.01) == KEEP
     assert sim.placement(0.1, 0.12) == REPLACE  # a run's start
-    sim.step(100, V_B, 0.5)
+    sim.step(100, v_b=V_B, F=0.5)
     assert sim.placement(0.1, 0.12) == SLIDE
     assert sim.placement(0.9 * lo, 0.1) == REPLACE
     with pytest.raises(ParameterError, match=r"beta\[\d+\]"):
-        sim.step(10, V_B, 0.5, beta=np.linspace(0.1, 0.9 * lo, 10))
-    sim.step(100, V_B, 0.5, beta=np.linspace(0.1, 0.11, 100))
+        sim.step(10, v_b=V_B, F=0.5, beta=np.linspace(0.1, 0.9 * lo, 10))
+    sim.step(100, v_b=V_B, F=0.5, beta=np.linspace(0.1, 0.11, 100))
     assert sim.moving and sim.placement(0.11, 0.11) == SLIDE
 
 

@@ -50,9 +50,9 @@ def test_constant_beta_moving_equals_fixed_per_feature_group(group):
     beta = 0.1
     F = _force(p, beta)
     n = int(0.6 * FS)
-    fixed_blk = simulate(p, n / FS, V_B, F, beta).internal
+    fixed_blk = simulate(p, n / FS, v_b=V_B, F=F, beta=beta).internal
     sim = Simulator(p, beta, moving_beta=True)
-    moving_blk = sim.step(n, V_B, F)
+    moving_blk = sim.step(n, v_b=V_B, F=F)
     assert sim.moving
     fixed, moving = _metrics(p, fixed_blk, beta), _metrics(p, moving_blk, beta)
     assert fixed[0] == moving[0] == "helmholtz", (fixed, moving)
@@ -80,7 +80,7 @@ def test_slow_sweep_with_every_feature_is_helmholtz_throughout():
     beta = np.linspace(0.06, 0.12, n)
     F = _force(p, 0.12)
     sim = Simulator(p, 0.06)
-    blk = sim.step(n, V_B, F, beta=beta)
+    blk = sim.step(n, v_b=V_B, F=F, beta=beta)
     assert sim.moving and sim.diagnostics["moving_beta"]["structure_switches"] == 1
     f0, f_c = p.string.f0, p.numerics.f_c
     w = int(0.1 * FS)

@@ -50,7 +50,7 @@ def _moving_run(p, beta, F):
     n = beta.size
     v_b = np.full(n, V_B)
     sim = Simulator(p, float(beta[0]), moving_beta=True)
-    blk = sim.step(n, v_b, F, beta=beta)
+    blk = sim.step(n, v_b=v_b, F=F, beta=beta)
     ref = moving_naive(p, beta, v_b, F, smoothing_s=CONTROL_SMOOTHING_S)
     return sim, blk, ref
 
@@ -114,9 +114,9 @@ def test_take_over_of_a_fixed_beta_run():
     beta = np.r_[np.full(k, 0.1), np.linspace(0.0999, 0.07, n - k)]
     v_b, F = np.full(n, V_B), np.full(n, 0.5)
     sim = Simulator(p, 0.1)
-    head = sim.step(k, v_b[:k], F[:k])
+    head = sim.step(k, v_b=v_b[:k], F=F[:k])
     assert not sim.moving
-    tail = sim.step(n - k, v_b[k:], F[k:], beta=beta[k:])
+    tail = sim.step(n - k, v_b=v_b[k:], F=F[k:], beta=beta[k:])
     assert sim.moving and tail.first_sample == k
     assert sim.diagnostics["moving_beta"]["structure_switches"] == 1
     ref_head, state = kernel_full_naive(p, 0.1, v_b[:k], F[:k], smoothing_s=CONTROL_SMOOTHING_S,

@@ -154,7 +154,8 @@ def test_published_blocks_equal_the_streaming_core_and_the_naive_reference(
         got[src] = np.concatenate([messages.view(getattr(m, dst)) for m in probe.bridge[:2]])
     steps = 2 * sim.n_step
     core, dec = CoreSimulator(sim.params, 0.1), Decimator(sim.fs)
-    stream = SignalBlock.concatenate([dec(core.step(sim.n_step, 0.05, 0.5)) for _ in range(2)])
+    stream = SignalBlock.concatenate([dec(core.step(sim.n_step, v_b=0.05, F=0.5))
+                                      for _ in range(2)])
     ref = kernel_naive(sim.params, 0.1, np.full(steps, 0.05), np.full(steps, 0.5),
                        smoothing_s=CONTROL_SMOOTHING_S)
     zeros = {name: np.zeros(steps) for name in OUT_FIELDS}

@@ -228,7 +228,7 @@ def test_short_segment_rule_prints_nothing_by_default():
             "from bowsim_core.model.simulator import simulate\n"
             "f = string_filters(ModelParams(), 0.05)\n"
             "assert f['torsion_bridge'].diagnostics.short_segment\n"
-            "simulate(ModelParams(), 0.01, 0.05, 0.5, 0.05)\n")
+            "simulate(ModelParams(), 0.01, v_b=0.05, F=0.5, beta=0.05)\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=600)
     assert done.returncode == 0, done.stderr

@@ -168,7 +168,7 @@ def test_run_cells_equals_simulate_and_classify(tiny_rows):
     # the batch reuses one Simulator per column; a cell must equal a fresh simulate() run
     i, j = 1, 2
     beta, F = TINY.betas[i], TINY.forces[j]
-    blk = simulate(TINY.params, TINY.duration, TINY.v_b, F, beta).internal
+    blk = simulate(TINY.params, TINY.duration, v_b=TINY.v_b, F=F, beta=beta).internal
     lab = classify_run(blk.bridge_force_x, blk.state, blk.sample_rate, P.string.f0, beta,
                        TINY.v_b, P.numerics.f_c, Z0=P.string.Z0)
     row = next(r for r in tiny_rows if (r["i"], r["j"]) == (i, j))
@@ -329,7 +329,7 @@ def test_item19_rigid_plain_string_bottom_row_is_helmholtz():
 def test_item22_longitudinal_hair_map_is_at_least_as_playable(maps):
     cfg = reduced("M4")
     try:
-        simulate(cfg.params, 0.01, VB, 0.5, 0.1)
+        simulate(cfg.params, 0.01, v_b=VB, F=0.5, beta=0.1)
     except ParameterError as exc:
         if "hair" not in str(exc):
             raise

@@ -46,7 +46,7 @@ def test_blocks_of_any_size_equal_offline(body):
     t = np.arange(n) / FS
     v_b = 0.05 + 0.01 * np.sin(2 * np.pi * 3 * t)
     F = 0.5 + 0.2 * np.sin(2 * np.pi * 5 * t)
-    run = simulate(params, n / FS, v_b, F, 0.08)
+    run = simulate(params, n / FS, v_b=v_b, F=F, beta=0.08)
     sim = Simulator(params, beta=0.08)
     sizes = [1, 7, 0, 64, 333, 1000, 2, 4096, 127]
     blocks, dec, pos = [], Decimator(FS), 0
@@ -54,7 +54,7 @@ def test_blocks_of_any_size_equal_offline(body):
     i = 0
     while pos < n:
         k = min(sizes[i % len(sizes)], n - pos)
-        blk = sim.step(k, v_b[pos:pos + k], F[pos:pos + k], beta=0.08)
+        blk = sim.step(k, v_b=v_b[pos:pos + k], F=F[pos:pos + k], beta=0.08)
         assert blk.first_sample == pos and len(blk) == k
         if k:
             blocks.append(blk)
@@ -73,14 +73,14 @@ def test_blocks_of_any_size_equal_offline(body):
 
 def test_deterministic_and_reset():
     params = _params()
-    a = simulate(params, 0.05, 0.05, 0.6, 0.12)
-    b = simulate(params, 0.05, 0.05, 0.6, 0.12)
+    a = simulate(params, 0.05, v_b=0.05, F=0.6, beta=0.12)
+    b = simulate(params, 0.05, v_b=0.05, F=0.6, beta=0.12)
     _assert_same(a.internal, b.internal)
     sim = Simulator(params, beta=0.12)
-    first = sim.step(3000, 0.05, 0.6)
-    sim.step(500, 0.07, 0.3)
+    first = sim.step(3000, v_b=0.05, F=0.6)
+    sim.step(500, v_b=0.07, F=0.3)
     sim.reset()
-    again = sim.step(3000, 0.05, 0.6)
+    again = sim.step(3000, v_b=0.05, F=0.6)
     _assert_same(first, again)
     head = {f.name: getattr(a.internal, f.name) for f in dataclasses.fields(SignalBlock)}
     head = {k: (v[:3000] if isinstance(v, np.ndarray) else v) for k, v in head.items()}
@@ -92,7 +92,7 @@ def test_decimator_passes_the_audio_band_and_delays_state():
     n = 8820
     t = np.arange(n) / FS
     x = np.sin(2 * np.pi * 1000.0 * t)
-    blk = simulate(_params("rigid"), n / FS, 0.05, 0.4, 0.1).internal
+    blk = simulate(_params("rigid"), n / FS, v_b=0.05, F=0.4, beta=0.1).internal
     blk.bridge_force_x = x
     out = dec(blk)
     y = out.bridge_force_x[200:]
@@ -118,7 +118,7 @@ def test_decimator_equals_direct_convolution():
     assert np.all(taps[(j % 2 == 0) & (j != 0)] == 0.0) and abs(taps.sum() - 1) < 1e-15
     rng = np.random.default_rng(3)
     n = 5000
-    blk = simulate(_params("rigid"), n / FS, 0.05, 0.4, 0.1).internal
+    blk = simulate(_params("rigid"), n / FS, v_b=0.05, F=0.4, beta=0.1).internal
     for name in OUT_FIELDS:
         setattr(blk, name, rng.standard_normal(n))
     blk.bridge_force_y = np.zeros(n)
@@ -144,7 +144,7 @@ def test_decimator_equals_direct_convolution():
 
 
 def test_wav_export(tmp_path):
-    run = simulate(_params(), 0.05, 0.05, 0.5, 0.1)
+    run = simulate(_params(), 0.05, v_b=0.05, F=0.5, beta=0.1)
     path = tmp_path / "bridge.wav"
     scale = run.write_wav(path)
     rate, data = wavfile.read(path)
@@ -156,7 +156,7 @@ def test_wav_export(tmp_path):
 def test_run_output_decimates_a_field_when_it_is_read(tmp_path):
     """`Run.output` decimates lazily, per field, and `write_wav` only the X bridge force;
     every field is still bit for bit the whole run through one `Decimator`."""
-    run = simulate(_params(), 0.02, 0.05, 0.5, 0.1)
+    run = simulate(_params(), 0.02, v_b=0.05, F=0.5, beta=0.1)
     out = run.output
     assert not set(vars(out)) & set(OUT_FIELDS)  # nothing filtered yet
     run.write_wav(tmp_path / "bridge.wav")
@@ -166,7 +166,7 @@ def test_run_output_decimates_a_field_when_it_is_read(tmp_path):
 
 
 def test_diagnostics_name_every_filter():
-    d = simulate(_params(), 0.01, 0.05, 0.5, 0.05).diagnostics
+    d = simulate(_params(), 0.01, v_b=0.05, F=0.5, beta=0.05).diagnostics
     assert set(d["filters"]) == {"string_bridge", "string_finger", "torsion_bridge",
                                  "torsion_finger", "probe"}
     tb = d["filters"]["torsion_bridge"]
@@ -185,13 +185,13 @@ def test_non_finite_state_is_reported(model):
     moving = model.endswith("moving")
     sim = Simulator(params, beta=0.1, moving_beta=moving)
     beta = {"beta": np.full(10, 0.1)} if moving else {}
-    sim.step(10, 0.05, 0.5, **beta)
+    sim.step(10, v_b=0.05, F=0.5, **beta)
     # corrupt the state: the next step must notice (and name it, not a row the kind leaves
     # unwritten)
     state = sim._model.model.lines.fo if moving else sim._model.bank.hist
     state[:] = np.nan
     with pytest.raises(FloatingPointError, match="non-finite state at step 10 "):
-        sim.step(10, 0.05, 0.5, **beta)
+        sim.step(10, v_b=0.05, F=0.5, **beta)
 
 
 @pytest.mark.parametrize("kwargs,field", [
@@ -216,18 +216,18 @@ def test_simulate_rejects_bad_controls(kwargs, field):
 def test_simulator_rejects_bad_steps_and_switches_to_moving_beta():
     sim = Simulator(_params(), beta=0.1)
     with pytest.raises(ParameterError, match="n = -1"):
-        sim.step(-1, 0.05, 0.5)
+        sim.step(-1, v_b=0.05, F=0.5)
     with pytest.raises(ParameterError) as exc:
-        sim.step(3, 0.05, 0.5, f_drive=np.array([0.0, np.nan, 0.0]))
+        sim.step(3, v_b=0.05, F=0.5, f_drive=np.array([0.0, np.nan, 0.0]))
     assert exc.value.field == "f_drive"
-    sim.step(3, 0.05, 0.5, beta=np.full(3, 0.1))  # a constant beta array: the fixed path
+    sim.step(3, v_b=0.05, F=0.5, beta=np.full(3, 0.1))  # a constant beta array: the fixed path
     assert not sim.moving
     with pytest.raises(ParameterError, match="shape"):
-        sim.step(3, 0.05, 0.5, beta=np.full(4, 0.1))
+        sim.step(3, v_b=0.05, F=0.5, beta=np.full(4, 0.1))
     # a new beta: the moving-bow path of spec §4.5 from that sample on (tests/test_moving_beta)
-    blk = sim.step(3, 0.05, 0.5, beta=np.array([0.1, 0.1, 0.12]))
+    blk = sim.step(3, v_b=0.05, F=0.5, beta=np.array([0.1, 0.1, 0.12]))
     assert sim.moving and sim.beta == 0.12 and np.all(blk.beta == 0.1)
-    blk = sim.step(300, 0.05, 0.5)  # no beta: the last one is kept
+    blk = sim.step(300, v_b=0.05, F=0.5)  # no beta: the last one is kept
     assert sim.beta == 0.12
     # the smoothed beta reaches the kernel one control period late (bowsim_core.model.moving)
     k = config.MOVING_CONTROL_PERIOD - 1  # step 5 + 256, the first one moved
@@ -240,6 +240,6 @@ def test_simulator_rejects_bad_steps_and_switches_to_moving_beta():
 def test_output_rate_needs_power_of_two_ratio():
     p = ModelParams()
     p = dataclasses.replace(p, numerics=dataclasses.replace(p.numerics, output_rate=29400.0))
-    run = simulate(p, 0.001, 0.05, 0.5, 0.1)
+    run = simulate(p, 0.001, v_b=0.05, F=0.5, beta=0.1)
     with pytest.raises(ParameterError, match="power-of-2"):
         _ = run.output

@@ -142,7 +142,7 @@ def run_cells(cfg: GuettlerConfig, cells: Sequence[tuple[int, int]]) -> list[dic
     for i, j in cells:
         a, F = cfg.accels[i], cfg.forces[j]
         sim.reset()
-        blk = sim.step(t.size, attack_speed(t, a, cfg.v_final), F)
+        blk = sim.step(t.size, v_b=attack_speed(t, a, cfg.v_final), F=F)
         tr = guettler.classify_transient(blk.state, fs, f0, cfg.beta, f_c)
         lab = classifier.classify_run(blk.bridge_force_x[settled:], blk.state[settled:], fs,
                                       f0, cfg.beta, cfg.v_final, f_c, Z0=p.string.Z0)

@@ -202,7 +202,7 @@ def _run_cell(cfg: MapConfig, consts: dict, sim, i: int, j: int) -> dict:
     """Simulate and classify cell (i, j) with ``sim``, the Simulator of column i."""
     beta, F = cfg.betas[i], cfg.forces[j]
     sim.reset()  # the §11 sawtooth start: identical to simulate(params, duration, v_b, F, beta)
-    blk = sim.step(int(round(cfg.duration * sim.fs)), cfg.v_b, F)
+    blk = sim.step(int(round(cfg.duration * sim.fs)), v_b=cfg.v_b, F=F)
     lab = classifier.classify_run(blk.bridge_force_x, blk.state, blk.sample_rate,
                                   consts["f0"], beta, cfg.v_b, consts["f_c"], Z0=consts["Z0"],
                                   check_halves=cfg.check_halves)

@@ -55,7 +55,7 @@ def run_case(name: str, duration: float = 1.0, params: ModelParams | None = None
     case = CASES[name]
     p = params or ModelParams()
     p = dataclasses.replace(p, features=dataclasses.replace(p.features, **case["features"]))
-    blk = simulate(p, duration, V_B, case["F"], case["beta"]).internal
+    blk = simulate(p, duration, v_b=V_B, F=case["F"], beta=case["beta"]).internal
     fs = blk.sample_rate
     w = slice(blk.state.size - int(0.4 * blk.state.size), None)
     lab = classify_run(blk.bridge_force_x, blk.state, fs, p.string.f0, case["beta"], V_B,

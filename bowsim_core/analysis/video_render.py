@@ -181,7 +181,7 @@ def simulated_probe(duration: float = 0.4, v_b: float = 0.05, F: float = 0.4,
     from bowsim_core.model.simulator import simulate
 
     params = ModelParams()
-    out = simulate(params, duration, v_b, F, beta).output
+    out = simulate(params, duration, v_b=v_b, F=F, beta=beta).output
     return (np.arange(len(out.probe_displacement_x)) / out.sample_rate,
             np.asarray(out.probe_displacement_x), params.numerics.probe_position)
 

@@ -35,20 +35,20 @@ def main(group: str) -> int:
         rigid = dataclasses.replace(base, features=dataclasses.replace(base.features,
                                                                        body="rigid"))
         for params in (base, rigid):
-            non_finite_fields(decimated(simulate(params, 0.01, 0.05, 0.4, 0.1)))
+            non_finite_fields(decimated(simulate(params, 0.01, v_b=0.05, F=0.4, beta=0.1)))
         print(next(stages), flush=True)
         from bowsim_core.analysis import classifier
 
         classifier.warm_up()
     elif group == "moving":
-        simulate(base, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
+        simulate(base, 0.01, v_b=0.05, F=0.4, beta=np.linspace(0.1, 0.11, n))  # moving bow (§4.5)
     else:
         full = dataclasses.replace(base, features=dataclasses.replace(
             base.features, body="modal_2d", dual_polarization=True, hair_longitudinal=True,
             stick_modes=True))
-        non_finite_fields(decimated(simulate(full, 0.01, 0.05, 0.4, 0.1)))
+        non_finite_fields(decimated(simulate(full, 0.01, v_b=0.05, F=0.4, beta=0.1)))
         print(next(stages), flush=True)
-        simulate(full, 0.01, 0.05, 0.4, np.linspace(0.1, 0.11, n))
+        simulate(full, 0.01, v_b=0.05, F=0.4, beta=np.linspace(0.1, 0.11, n))
     print(next(stages), flush=True)
     (Path(os.environ["NUMBA_CACHE_DIR"]) / f"{MARKER}-{group}").write_text("kernels compiled\n")
     return 0

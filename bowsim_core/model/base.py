@@ -250,7 +250,7 @@ def model_diagnostics(model, filts, **extra) -> dict:
     return out
 
 
-def start(model, v_b0: float, F0: float, initial: str) -> None:
+def start(model, F0: float, v_b0: float, initial: str) -> None:
     """Start a model's convolver bank and carried state (§11) for bow speed v_b0.
 
     X histories of ``initial`` (d_B, d_F and e = -d_B: the sawtooth, or zero at rest), every
@@ -282,7 +282,7 @@ def start(model, v_b0: float, F0: float, initial: str) -> None:
         modes[M_QR:M_QI + 1] = 0.0  # q = 0: the body and the stick start at rest
 
 
-def run_fixed(model, n0: int, v_b, F, f_drive) -> SignalBlock:
+def run_fixed(model, n0: int, F, v_b, f_drive) -> SignalBlock:
     """Advance a fixed-beta model by len(v_b) steps from global step n0.
 
     The model is a `_Model` or a `bowsim_core.model.full.FullModel`.
@@ -291,14 +291,14 @@ def run_fixed(model, n0: int, v_b, F, f_drive) -> SignalBlock:
     out = np.empty((len(FULL_FIELDS) if model.core2 else len(BASE_FIELDS), n))
     st = np.empty(n, np.uint8)
     beta = np.full(n, model.beta)
-    ok = step_loop(model.core2, False)(n0, LoopInputs(v_b, F, f_drive, beta), model.bank_b,
+    ok = step_loop(model.core2, False)(n0, LoopInputs(F, v_b, beta, f_drive), model.bank_b,
                                        NO_LINES, model.junc, model.scal, model.probe_b, out,
                                        st, 0)
-    return signal_block(ok, model.core2, n0, model.fs, out, st, v_b, F, beta,
+    return signal_block(ok, model.core2, n0, model.fs, out, st, F, v_b, beta,
                         f"beta = {model.beta}")
 
 
-def signal_block(ok: bool, core2: bool, n0: int, fs: float, out, st, v_b, F, beta,
+def signal_block(ok: bool, core2: bool, n0: int, fs: float, out, st, F, v_b, beta,
                  note: str) -> SignalBlock:
     """Wrap a step-loop block as a SignalBlock.
 
@@ -306,7 +306,7 @@ def signal_block(ok: bool, core2: bool, n0: int, fs: float, out, st, v_b, F, bet
     base model, the first ``BASE_FIELDS`` with the other fields derived; ``beta`` is the bow
     position used.
     """
-    check_finite(ok, n0, fs, out[:len(FULL_FIELDS if core2 else BASE_FIELDS)], v_b, F, note)
+    check_finite(ok, n0, fs, out[:len(FULL_FIELDS if core2 else BASE_FIELDS)], F, v_b, note)
     if core2:
         return SignalBlock(first_sample=n0, sample_rate=fs, state=st,
                            **{name: out[r] for r, name in enumerate(FULL_FIELDS)})
@@ -329,7 +329,7 @@ def _zeros(n: int) -> np.ndarray:
     return zeros
 
 
-def check_finite(ok: bool, n0: int, fs: float, out, v_b, F, note: str) -> None:
+def check_finite(ok: bool, n0: int, fs: float, out, F, v_b, note: str) -> None:
     """Raise FloatingPointError unless ``ok`` (the step loop found the block finite).
 
     The error names the first step of the block from ``n0`` with a non-finite output, its time

@@ -169,13 +169,13 @@ class FullModel:
                                       "hair_longitudinal": feat.hair_longitudinal,
                                       "stick_modes": feat.stick_modes})
 
-    def reset(self, v_b0: float, F0: float, initial: str = SAWTOOTH) -> None:
+    def reset(self, F0: float, v_b0: float, initial: str = SAWTOOTH) -> None:
         """Start (§11): X histories of ``initial`` (sawtooth or rest), everything else zero.
 
         Everything else (Y, hair, modes) is zero; the contact state is stick.
         """
-        start(self, v_b0, F0, initial)
+        start(self, F0, v_b0, initial)
 
-    def run(self, n0: int, v_b, F, f_drive):
+    def run(self, n0: int, F, v_b, f_drive):
         """Advance by len(v_b) steps from global step n0; returns a SignalBlock."""
-        return run_fixed(self, n0, v_b, F, f_drive)
+        return run_fixed(self, n0, F, v_b, f_drive)

@@ -55,7 +55,7 @@ from bowsim_core.model.states import FREE
 jit_cache.configure()  # before the first cached kernel
 
 # --- bundles --------------------------------------------------------------------------------
-LoopInputs = namedtuple("LoopInputs", "v_b F_nom f_drive beta")
+LoopInputs = namedtuple("LoopInputs", "F_nom v_b beta f_drive")
 """Per-step controls (float64 [N]): bow speed (m/s), nominal force (N) before smoothing, the
 X force at the bow while the contact is free (N; impulse responses of linear tests) and the
 bow position beta (smoothed and delayed on the moving path; recorded only on the fixed one)."""
@@ -298,7 +298,7 @@ def _make_step_loop(core2: bool, moving: bool):
         """
         ci, head, parts, fdl, outbuf, hist, nh = bank
         pv, flags, roles, cs, istate = sc.pv, sc.flags, sc.roles, sc.cs, sc.istate
-        v_b, F_nom, f_drive, beta = ctl
+        F_nom, v_b, beta, f_drive = ctl
         Z0, Zc, mu_s, mu_d, v0, h, alpha = (pv[P_Z0], pv[P_ZC], pv[P_MU_S], pv[P_MU_D],
                                             pv[P_V0], pv[P_H], pv[P_ALPHA])
         inv2Z0, inv2Zt, inv2Zc, inv2Zeff = (0.5 / pv[P_Z0], 0.5 / pv[P_ZT], 0.5 / pv[P_ZC],

@@ -346,7 +346,7 @@ class MovingModel:
                 self.lines)
 
     # --- state ----------------------------------------------------------------------------
-    def reset(self, v_b0: float, F0: float, initial: str = SAWTOOTH) -> None:
+    def reset(self, F0: float, v_b0: float, initial: str = SAWTOOTH) -> None:
         """Start at beta0 (§11) from the X departures of ``initial``.
 
         The X departures of ``initial`` (sawtooth or rest) of steps < 0 are laid into the lines
@@ -410,7 +410,7 @@ class MovingModel:
                 f"{config.MOVING_MIN_LINE_DELAY + 1:g} samples, and the nut-side line delays "
                 f">= {config.MOVING_MIN_LINE_DELAY:g} samples")
 
-    def run(self, n0: int, v_b, F, f_drive, beta) -> tuple:
+    def run(self, n0: int, F, v_b, f_drive, beta) -> tuple:
         """Advance by len(v_b) steps from global step n0 with raw bow positions ``beta``.
 
         The positions are checked by `check_beta`.
@@ -442,7 +442,7 @@ class MovingModel:
                     _block_updates(bank.ci, bank.parts, bank.fdl, bank.outbuf, bank.hist,
                                    bank.nh, m)
                 b = min(n, a + b_min - (m & (b_min - 1)))
-            ok &= loop(m, LoopInputs(v_b[a:b], F[a:b], f_drive[a:b], bs[a:b + period]), bank,
+            ok &= loop(m, LoopInputs(F[a:b], v_b[a:b], bs[a:b + period], f_drive[a:b]), bank,
                        self.lines, self.junc, self.scal, NO_PROBE, out, st, a)
             a = b
         return ok, out, st, bs[:n]

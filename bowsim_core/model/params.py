@@ -547,11 +547,11 @@ class Controls(NamedTuple):
     beta: np.ndarray
 
 
-def validate_controls(v_b: Any = None, F: Any = None, beta: Any = None) -> None:
+def validate_controls(*, F: Any = None, v_b: Any = None, beta: Any = None) -> None:
     """Validate control values (scalars or arrays); ``None`` skips a control.
 
-    :param v_b: bow speed (m/s), finite.
     :param F: nominal bow force (N), finite and >= 0.
+    :param v_b: bow speed (m/s), finite.
     :param beta: relative bow position, 0 < beta < 0.5.
     :raises ParameterError: naming the control (and the first bad index for arrays).
     """

@@ -107,16 +107,16 @@ class _Model:
         """Per-filter design diagnostics plus the convolver layout (spec §12)."""
         return model_diagnostics(self, list(self.filters.values()))
 
-    def reset(self, v_b0: float, F0: float, initial: str = SAWTOOTH) -> None:
+    def reset(self, F0: float, v_b0: float, initial: str = SAWTOOTH) -> None:
         """Start for bow speed v_b0 (§11): X histories of ``initial``, everything else zero.
 
         The contact state is stick.
         """
-        start(self, v_b0, F0, initial)
+        start(self, F0, v_b0, initial)
 
-    def run(self, n0: int, v_b, F, f_drive) -> SignalBlock:
+    def run(self, n0: int, F, v_b, f_drive) -> SignalBlock:
         """Advance by len(v_b) steps from global step n0."""
-        return run_fixed(self, n0, v_b, F, f_drive)
+        return run_fixed(self, n0, F, v_b, f_drive)
 
 
 
@@ -154,19 +154,19 @@ class _MovingRun:
         self.fs = fixed.fs
         self.target = fixed.beta  # the last commanded (raw) beta
 
-    def reset(self, v_b0: float, F0: float, initial: str) -> None:
-        self.model.reset(v_b0, F0, initial)
+    def reset(self, F0: float, v_b0: float, initial: str) -> None:
+        self.model.reset(F0, v_b0, initial)
 
     def diagnostics(self) -> dict:
         return self.model.diagnostics()
 
-    def run(self, n0: int, v_b, F, f_drive, beta=None) -> SignalBlock:
+    def run(self, n0: int, F, v_b, f_drive, beta=None) -> SignalBlock:
         if beta is None:
             beta = np.full(v_b.size, self.target)
         elif beta.size:
             self.target = float(beta[-1])
-        ok, out, st, bs = self.model.run(n0, v_b, F, f_drive, beta)
-        return signal_block(ok, self.model.core2, n0, self.fs, out, st, v_b, F, bs,
+        ok, out, st, bs = self.model.run(n0, F, v_b, f_drive, beta)
+        return signal_block(ok, self.model.core2, n0, self.fs, out, st, F, v_b, bs,
                             "moving beta")
 
 
@@ -256,12 +256,12 @@ class Simulator:
         lo, hi = self.moving_range
         return SLIDE if lo <= beta_lo and beta_hi < hi else REPLACE
 
-    def step(self, n: int, v_b, F, beta=None, f_drive=None) -> SignalBlock:
+    def step(self, n: int, *, F, v_b, beta=None, f_drive=None) -> SignalBlock:
         """Advance by n internal steps.
 
         :param n: number of steps at f_s (>= 0).
-        :param v_b: bow speed (m/s), scalar or length-n array.
         :param F: nominal normal force (N), scalar or length-n array.
+        :param v_b: bow speed (m/s), scalar or length-n array.
         :param beta: optional bow position in (0, 0.5), scalar or length-n array (per
             sample, smoothed by the same one-pole as v_b and F); None keeps the last one.
             A beta that differs from the current one during a run slides the bow
@@ -285,26 +285,26 @@ class Simulator:
         b = _beta_control(beta, n)
         if not self.moving:
             if b is None or not np.any(b != self.beta):
-                return self._advance(n, v, Fa, fd)
+                return self._advance(n, Fa, v, fd)
             k = int(np.argmax(b != self.beta))  # the first sample with a new beta
             moving = _MovingRun(self._fixed)
             moving.model.check_beta(b)  # before anything advances
-            head = self._advance(k, v[:k], Fa[:k], fd[:k]) if k else None
+            head = self._advance(k, Fa[:k], v[:k], fd[:k]) if k else None
             self._model = moving
             if self._started:
                 self._model.model.take_over(self._fixed, self.n)
-            tail = self._advance(n - k, v[k:], Fa[k:], fd[k:], b[k:])
+            tail = self._advance(n - k, Fa[k:], v[k:], fd[k:], b[k:])
             return SignalBlock.concatenate([head, tail]) if head is not None else tail
         if b is not None:
             self._model.model.check_beta(b)
-        return self._advance(n, v, Fa, fd, b)
+        return self._advance(n, Fa, v, fd, b)
 
-    def _advance(self, n, v, Fa, fd, b=None) -> SignalBlock:
-        args = (v, Fa, fd) if b is None else (v, Fa, fd, b)
+    def _advance(self, n, Fa, v, fd, b=None) -> SignalBlock:
+        args = (Fa, v, fd) if b is None else (Fa, v, fd, b)
         if n == 0:
             return self._model.run(self.n, *args)
         if not self._started:
-            self._model.reset(float(v[0]), float(Fa[0]), self.initial)
+            self._model.reset(float(Fa[0]), float(v[0]), self.initial)
             self._started = True
         blk = self._model.run(self.n, *args)
         self.n += n
@@ -369,14 +369,14 @@ class Run:
         return scale
 
 
-def simulate(params, duration: float, v_b, F, beta, *, f_drive=None,
+def simulate(params, duration: float, *, F, v_b, beta, f_drive=None,
              initial: str = SAWTOOTH) -> Run:
     """Offline run from the §11 sawtooth start, or from rest.
 
     :param params: `bowsim_core.model.params.ModelParams`.
     :param duration: run length (s); rounded to whole steps at f_s.
-    :param v_b: bow speed (m/s), scalar or array at f_s of the run's length.
     :param F: nominal normal force (N), scalar or array at f_s.
+    :param v_b: bow speed (m/s), scalar or array at f_s of the run's length.
     :param beta: bow position x_b/L in (0, 0.5): a scalar, or an array at f_s (a varying one
         runs the moving-bow path of spec §4.5 from its first differing sample).
     :param f_drive: optional force at the bow while F = 0 (see `Simulator.step`).
@@ -390,5 +390,5 @@ def simulate(params, duration: float, v_b, F, beta, *, f_drive=None,
     beta0 = float(b.flat[0])
     sim = Simulator(params, beta0, initial=initial)
     n = int(round(duration * sim.fs))
-    blk = sim.step(n, v_b, F, beta=beta, f_drive=f_drive)
+    blk = sim.step(n, v_b=v_b, F=F, beta=beta, f_drive=f_drive)
     return Run(params=params, internal=blk, diagnostics=sim.diagnostics)

@@ -27,7 +27,7 @@ def main() -> None:
     t = np.arange(int(T * fs)) / fs
     fig, axes = plt.subplots(len(CASES), 1, figsize=(10, 8), sharex=True)
     for ax, (a, F) in zip(axes, CASES, strict=True):
-        blk = simulate(p, T, attack_speed(t, a, 0.1), F, 0.1, initial="rest").internal
+        blk = simulate(p, T, v_b=attack_speed(t, a, 0.1), F=F, beta=0.1, initial="rest").internal
         tr = classify_transient(blk.state, fs, p.string.f0, 0.1, p.numerics.f_c)
         starts, _ = slip_episodes(blk.state)
         ax.plot(t * 1e3, blk.bow_point_velocity, lw=0.6, label="v_tr (bow-point velocity)")
