@@ -107,7 +107,8 @@ class ControlTrack:
     control_rate : float
         Control samples per second r [Hz].
     force, velocity, beta : numpy.ndarray
-        F_nom [N], v_b [m/s] and β [1] per control sample, equal lengths >= 1.
+        F_nom [N], v_b [m/s] and β [1] per control sample, equal lengths >= 1: the fields of
+        ``bowsim_msgs/BowControl`` in its order, the `Controls` triple (`controls`).
     loop : bool
         Play the track again from its start when it ends (otherwise hold the last sample).
     source : str
@@ -136,11 +137,16 @@ class ControlTrack:
         """Length of the track [s]."""
         return len(self) / self.control_rate
 
-    def block(self, start: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Control samples ``start .. start+n-1`` (looped, or the last sample held)."""
+    def block(self, start: int, n: int) -> Controls:
+        """Return control samples ``start .. start+n-1`` (looped, or the last sample held)."""
         idx = np.arange(int(start), int(start) + int(n))
         idx = idx % len(self) if self.loop else np.minimum(idx, len(self) - 1)
-        return self.force[idx], self.velocity[idx], self.beta[idx]
+        return Controls(self.force[idx], self.velocity[idx], self.beta[idx])
+
+    @property
+    def controls(self) -> Controls:
+        """Return the whole track as `Controls` (F, v_b, β per control sample)."""
+        return Controls(self.force, self.velocity, self.beta)
 
 
 def constant_track(force: float, velocity: float, beta: float,
@@ -327,6 +333,11 @@ class SanitizeResult:
     accepted: bool
     violations: list
     log_message: str | None
+
+    @property
+    def controls(self) -> Controls:
+        """Return the (clamped) arrays as `Controls`."""
+        return Controls(self.force, self.velocity, self.beta)
 
 
 def apply_slew(values: dict, control_rate: float, policy: BadInputPolicy,

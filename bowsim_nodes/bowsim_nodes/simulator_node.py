@@ -334,7 +334,7 @@ class SimulatorNode(Node):
             committed = self.n + len(self._inflight) * self.n_step  # computed or under way
             if messages.time_ns(msg.header.stamp) < messages.sample_time_ns(committed, self.fs):
                 self.counters["controls_late"] += 1
-            self.buffer.insert(t0, msg.control_rate, result.force, result.velocity, result.beta)
+            self.buffer.insert(t0, msg.control_rate, *result.controls)
             self._wake()
             if self.mode == "realtime" and t0 <= self.sim_time_s and self._anchor is not None:
                 # a live change for the next block: compute it now rather than at the next
