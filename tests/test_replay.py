@@ -193,3 +193,22 @@ def test_replay_into_classifier_reproduces_labels(ctx, graph_run):
     # after its duration, so the recording holds the labels of every block)
     assert got == recorded
     assert all(lab[1] <= last_sample for lab in got)
+
+
+def test_reencoding_rebuilds_every_contract_message_exactly():
+    """The replay's re-encoder (decode by schema, build the installed type) returns each
+    contract message equal to the one serialised, nested sequences and octets included."""
+    from bowsim_nodes.messages import message_from_dict
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from mcap_fixtures import graph_messages
+    from rclpy.serialization import serialize_message
+
+    from bowsim_core.io.mcap_io import CdrDecoder
+
+    sent = [(t, m) for t, m in graph_messages(12) if t in TOPICS]
+    sent.append(("/diagnostics", DiagnosticArray(status=[DiagnosticStatus(
+        level=b"\x01", name="simulator", values=[KeyValue(key="blocks", value="3")])])))
+    assert {t for t, _ in sent} == set(TOPICS)
+    for topic, msg in sent:
+        decoded = CdrDecoder(TOPICS[topic][0]).decode(serialize_message(msg))
+        assert message_from_dict(message_class(TOPICS[topic][0]), decoded) == msg, topic

@@ -57,6 +57,8 @@ def message_from_dict(cls, values: Mapping):
             sub = message_class(f"{pkg}/msg/{typ}")
             value = (message_from_dict(sub, value) if inner == kind
                      else [message_from_dict(sub, v) for v in value])
+        elif inner == "octet":  # bytes in rclpy, integers in the decoded dict
+            value = bytes([value]) if kind == "octet" else bytes(bytearray(value))
         elif isinstance(value, np.ndarray):
             value = value.tolist()
         setattr(msg, name, value)
