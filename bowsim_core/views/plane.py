@@ -15,6 +15,7 @@ docs/schelleng.md and docs/guettler.md describe the views.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -107,6 +108,12 @@ def _differences(a: Features, b: Features) -> list[str]:
     return [k for k in _FEATURE_KEYS if getattr(a, k) != getattr(b, k)]
 
 
+def _match_text(diff: list[str]) -> str:
+    """Say how a shipped background's features compare with the run's (``diff``: toggles)."""
+    return ("matches the run's feature set" if not diff
+            else "closest to the run, differs in " + ", ".join(diff))
+
+
 def closest_shipped(features: Features, root: Path = SHIPPED) -> tuple[str, list[str]] | None:
     """Return the shipped preset closest to ``features`` and the toggles in which they differ.
 
@@ -154,9 +161,7 @@ class PlaneLogger:
             else:
                 name, diff = pick
                 smap = load_map(SHIPPED / name)
-                text = f"map: shipped {name} ({PRESETS[name][0]}); " + (
-                    "matches the run's feature set" if not diff
-                    else "closest to the run, differs in " + ", ".join(diff))
+                text = f"map: shipped {name} ({PRESETS[name][0]}); " + _match_text(diff)
         if smap is not None:
             self._log_map(smap)
             text += f"; cells at v_b = {smap.metadata['config'].get('v_b', '?')} m/s"
@@ -240,10 +245,13 @@ def guettler_view() -> rrb.Spatial2DView:
                              origin=GUETTLER)
 
 
+@functools.lru_cache(maxsize=8)
 def load_shipped_diagram(path: str | os.PathLike) -> GuettlerDiagram:
     """Load a shipped diagram table (``docs/guettler/<preset>_b<β>.csv``) and its metadata.
 
-    The metadata is the ``config`` of its ``.summary.json``.
+    The metadata is the ``config`` of its ``.summary.json``. Each file is read once (cached:
+    every view of a run, and every restart, asks again); the diagram returned is shared, so
+    callers read it and never change it.
 
     :raises DataFileError: a missing or malformed file.
     """
@@ -391,9 +399,8 @@ class GuettlerPlaneLogger:
             pick = closest_diagram(features, attack.beta if attack else None)
             diagram = None if pick is None else load_shipped_diagram(pick[0])
             text = (f"no shipped Guettler diagram under {SHIPPED_GUETTLER}" if pick is None
-                    else f"diagram: shipped {pick[0].stem} ({PRESETS[pick[1]][0]}); " + (
-                        "matches the run's feature set" if not pick[2]
-                        else "closest to the run, differs in " + ", ".join(pick[2])))
+                    else f"diagram: shipped {pick[0].stem} ({PRESETS[pick[1]][0]}); "
+                    + _match_text(pick[2]))
         if diagram is not None:
             cfg = diagram.metadata.get("config", {})
             text += (f"; cells at beta = {cfg.get('beta', '?')}, v_final = "
