@@ -37,8 +37,8 @@ ROUNDS = 5
 CHILD = r'''
 import dataclasses, json, os, sys, time
 import numpy as np
-from bowsim_core.model.params import ModelParams
-from bowsim_core.model.simulator import Run, Simulator
+ModelParams = core("params").ModelParams
+Run, Simulator = core("simulator").Run, core("simulator").Simulator
 
 ROWS = ("probe_velocity_x", "probe_displacement_x", "probe_velocity_y", "probe_displacement_y")
 sims = {}

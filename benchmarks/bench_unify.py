@@ -43,11 +43,22 @@ SIM_S = 1.0
 ROUNDS = 7
 BLOCK = 882
 
+LAYOUT = r'''
+import importlib, os
+
+def core(name):
+    """The model module ``name`` of the tree being timed (the child runs in it):
+    bowsim_core.model.<name>, or bowsim_core.<name> in a tree from before the wings."""
+    wing = "bowsim_core.model." if os.path.isdir("bowsim_core/model") else "bowsim_core."
+    return importlib.import_module(wing + name)
+'''
+"""Prepended to every child's program: old trees (UNIFY_BASE, OUTPUT_BASE) keep the flat
+layout of before issue 16."""
+
 CHILD = r'''
 import dataclasses, json, sys, time
 import numpy as np
-from bowsim_core.model.params import ModelParams
-from bowsim_core.model.simulator import Simulator
+ModelParams, Simulator = core("params").ModelParams, core("simulator").Simulator
 
 def params(kind):
     p = ModelParams()
@@ -74,7 +85,7 @@ def run(kind, path, sim_s, block):
     sim.reset()
     design = [0.0]
     if moving:  # time any end-filter design during the run (the tables are built before it)
-        import bowsim_core.model.moving as mv
+        mv = core("moving")
         orig = mv.end_filter
         def timed(*a):
             t = time.process_time()
@@ -95,7 +106,7 @@ def run(kind, path, sim_s, block):
     return {"ns": cpu / n * 1e9, "design_share": design[0] / cpu}
 
 def build(kind):
-    from bowsim_core.model.moving import EndTables
+    EndTables = core("moving").EndTables
     t = time.process_time()
     EndTables(params(kind))
     return {"s": time.process_time() - t}
@@ -117,7 +128,7 @@ class Child:
     def __init__(self, tree: Path, code: str = CHILD) -> None:
         env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1",
                    OMP_NUM_THREADS="1")
-        self.proc = subprocess.Popen([sys.executable, "-c", code], cwd=tree, env=env,
+        self.proc = subprocess.Popen([sys.executable, "-c", LAYOUT + code], cwd=tree, env=env,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
 
     def ask(self, request: str) -> dict:
