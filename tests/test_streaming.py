@@ -243,3 +243,28 @@ def test_output_rate_needs_power_of_two_ratio():
     run = simulate(p, 0.001, v_b=0.05, F=0.5, beta=0.1)
     with pytest.raises(ParameterError, match="power-of-2"):
         _ = run.output
+
+
+@pytest.mark.parametrize("model", ["base", "core2"])
+def test_a_run_without_the_probe_is_the_same_run_with_nan_probe_fields(model):
+    # issue 17: map cells skip the probe's filter; it is feed-forward, so nothing else moves
+    p = _params(**CORE2["dual-modal_2d-hair_l-stick"]) if model == "core2" else _params()
+    probe_x = ("probe_displacement_x", "probe_velocity_x")
+    probe = probe_x + (("probe_displacement_y", "probe_velocity_y") if model == "core2" else ())
+    beta = np.concatenate([np.full(2000, 0.1), np.linspace(0.1, 0.12, 2000)])  # then moving
+    blocks = []
+    for on in (True, False):
+        sim = Simulator(p, 0.1, probe=on)
+        names = set(sim.diagnostics["filters"])
+        blocks.append(SignalBlock.concatenate([sim.step(1500, v_b=0.05, F=0.5),
+                                               sim.step(4000, v_b=0.05, F=0.5, beta=beta)]))
+        assert ("probe" in names) == on
+        assert sim.moving
+    with_probe, without = blocks
+    assert all(np.isfinite(getattr(with_probe, f)).all() for f in probe)
+    for f in dataclasses.fields(SignalBlock):
+        x, y = getattr(with_probe, f.name), getattr(without, f.name)
+        if f.name in probe:
+            assert np.all(np.isnan(y)), f.name
+        elif isinstance(x, np.ndarray):
+            assert np.array_equal(x, y), f.name

@@ -128,14 +128,15 @@ class GuettlerConfig:
 def run_cells(cfg: GuettlerConfig, cells: Sequence[tuple[int, int]]) -> list[dict]:
     """Simulate and classify a batch of cells (the unit of work of every engine).
 
-    One ``Simulator`` (one β) serves them all, reset to rest for each.
+    One ``Simulator`` (one β, without the probe output) serves them all, reset to rest for
+    each.
     """
     from bowsim_core.gesture.script import attack_speed
     from bowsim_core.model.simulator import Simulator
 
     p = cfg.params
     fs, f0, f_c = p.numerics.fs, p.string.f0, p.numerics.f_c
-    sim = Simulator(p, cfg.beta, initial="rest")
+    sim = Simulator(p, cfg.beta, initial="rest", probe=False)
     t = np.arange(int(round(cfg.duration * fs))) / fs
     settled = int(math.ceil(cfg.v_final / cfg.accels[0] * fs))  # every attack at v_final
     rows = []

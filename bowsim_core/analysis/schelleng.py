@@ -220,7 +220,9 @@ def run_cells(cfg: MapConfig, cells: Sequence[tuple[int, int]]) -> list[dict]:
     """Simulate and classify a batch of cells (the unit of work of every engine).
 
     The reflection functions depend on β only, so one ``Simulator`` is built per β column
-    of the batch and reset to the sawtooth start for each force.
+    of the batch and reset to the sawtooth start for each force. It runs without the probe
+    output, which a cell does not use (`Simulator`'s ``probe``: the rest is the same bit for
+    bit).
     """
     from bowsim_core.model.simulator import Simulator
 
@@ -228,7 +230,7 @@ def run_cells(cfg: MapConfig, cells: Sequence[tuple[int, int]]) -> list[dict]:
     rows, sims = [], {}
     for i, j in cells:
         if i not in sims:
-            sims = {i: Simulator(cfg.params, cfg.betas[i])}
+            sims = {i: Simulator(cfg.params, cfg.betas[i], probe=False)}
         rows.append({"i": i, "j": j} | _run_cell(cfg, consts, sims[i], i, j))
     return rows
 

@@ -43,6 +43,10 @@ from bowsim_core.model.kernel import (
     NO_LINES,
     NO_PROBE,
     O_FNOM,
+    O_PDX,
+    O_PDY,
+    O_PVX,
+    O_PVY,
     O_VB,
     P_ALPHA,
     P_H,
@@ -165,15 +169,19 @@ def _all_finite(rows):
 
 
 
-def probe_filter(model):
+def probe_filter(model, wanted: bool = True):
     """Return the probe's one-way filter over 2|x_p - x_b| of a fixed-beta model, or None.
 
-    The filter is that of docs/architecture.md, or None within N_MIN of the bow; sets
-    ``model.probe_delay_s``.
+    The filter is that of docs/architecture.md, or None within N_MIN of the bow or when not
+    ``wanted`` (the probe's fields are then NaN, `signal_block`); sets ``model.probe_delay_s``
+    and ``model.probe_on``.
     """
     s, num, feat = model.params.string, model.params.numerics, model.params.features
     dist = abs(float(num.probe_position) - model.beta * s.L)
     model.probe_delay_s = dist / s.c0
+    model.probe_on = bool(wanted)
+    if not wanted:
+        return None
     if 2.0 * dist / s.c0 * model.fs < config.N_MIN:
         model.probe_delay_s = 0.0
         return None  # too close to the bow for a filter: the probe reports v_tr
@@ -295,18 +303,21 @@ def run_fixed(model, n0: int, F, v_b, f_drive) -> SignalBlock:
                                        NO_LINES, model.junc, model.scal, model.probe_b, out,
                                        st, 0)
     return signal_block(ok, model.core2, n0, model.fs, out, st, F, v_b, beta,
-                        f"beta = {model.beta}")
+                        f"beta = {model.beta}", model.probe_on)
 
 
 def signal_block(ok: bool, core2: bool, n0: int, fs: float, out, st, F, v_b, beta,
-                 note: str) -> SignalBlock:
+                 note: str, probe: bool) -> SignalBlock:
     """Wrap a step-loop block as a SignalBlock.
 
     ``ok`` is as the loop returned it (`check_finite`); rows ``FULL_FIELDS`` (core II) or, for the
     base model, the first ``BASE_FIELDS`` with the other fields derived; ``beta`` is the bow
-    position used.
+    position used. Without the ``probe``, its displacement and velocity (X, and Y in core II)
+    are NaN.
     """
     check_finite(ok, n0, fs, out[:len(FULL_FIELDS if core2 else BASE_FIELDS)], F, v_b, note)
+    if not probe:
+        out[[O_PDX, O_PVX, O_PDY, O_PVY] if core2 else [O_PDX, O_PVX]] = np.nan
     if core2:
         return SignalBlock(first_sample=n0, sample_rate=fs, state=st,
                            **{name: out[r] for r, name in enumerate(FULL_FIELDS)})

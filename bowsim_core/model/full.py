@@ -88,7 +88,8 @@ class FullModel:
     :param block_override: force one FFT block size for every convolver (tests).
     """
 
-    def __init__(self, params, beta: float, block_override: int | None = None) -> None:
+    def __init__(self, params, beta: float, block_override: int | None = None,
+                 probe: bool = True) -> None:
         validate_controls(beta=beta)
         self.params, self.beta = params, float(beta)
         s, num, feat, hp = params.string, params.numerics, params.features, params.hair
@@ -138,7 +139,7 @@ class FullModel:
                                block_override)
         Z0, Zt = float(s.Z0), float(s.Z_t)
         # the probe filter of the base model (same rule, same delay), on X and Y
-        self.probe = probe_filter(self)
+        self.probe = probe_filter(self, probe)
         self.probe_finger = float(num.probe_position) > self.beta * s.L
         probes = ((O_PVX, O_PDX, S_PROBE_X), (O_PVY, O_PDY, S_PROBE_Y))
         shared_scalars(self, probes[:1 + int(dual)])

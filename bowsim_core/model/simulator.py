@@ -64,7 +64,8 @@ __all__ = ["Run", "Simulator", "simulate"]
 class _Model:
     """Everything the kernel needs for one parameter set and bow position."""
 
-    def __init__(self, params, beta: float, block_override: int | None = None) -> None:
+    def __init__(self, params, beta: float, block_override: int | None = None,
+                 probe: bool = True) -> None:
         validate_controls(beta=beta)
         self.params, self.beta = params, float(beta)
         s, num, feat = params.string, params.numerics, params.features
@@ -85,7 +86,7 @@ class _Model:
         self.roles = roles
         self.bank = build_bank([(ch, f.offset, f.kernel) for ch, f in specs], N_CH_BASE,
                                block_override)
-        self.probe = probe_filter(self)
+        self.probe = probe_filter(self, probe)
         self.probe_finger = float(num.probe_position) > self.beta * s.L
         shared_scalars(self, ((O_PVX, O_PDX, S_PROBE_X),))
         Z0, Zt = float(s.Z0), float(s.Z_t)
@@ -152,6 +153,7 @@ class _MovingRun:
             ensure_compiled("moving")
         self.model = MovingModel(fixed)
         self.fs = fixed.fs
+        self.probe = fixed.probe_on
         self.target = fixed.beta  # the last commanded (raw) beta
 
     def reset(self, F0: float, v_b0: float, initial: str) -> None:
@@ -167,7 +169,7 @@ class _MovingRun:
             self.target = float(beta[-1])
         ok, out, st, bs = self.model.run(n0, F, v_b, f_drive, beta)
         return signal_block(ok, self.model.core2, n0, self.fs, out, st, F, v_b, bs,
-                            "moving beta")
+                            "moving beta", self.probe)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -193,20 +195,24 @@ class Simulator:
         however a run is cut into blocks, so streaming equals offline.
     :param initial: ``"sawtooth"`` (the §11 start) or ``"rest"`` (string, torsion, body,
         hair and stick all at rest: an attack, `bowsim_core.analysis.guettler`).
+    :param probe: False leaves out the probe output (feed-forward, so every other field is
+        the same bit for bit): its filter is not built or run, and the probe fields are NaN.
+        Map cells, which classify the bridge force, run without it.
 
     The start is laid down at the first `step` after construction or `reset`, for the bow
     speed and force of that step's first sample.
     """
 
     def __init__(self, params, beta: float, *, moving_beta: bool = False,
-                 initial: str = SAWTOOTH, _block_override: int | None = None) -> None:
+                 initial: str = SAWTOOTH, probe: bool = True,
+                 _block_override: int | None = None) -> None:
         from bowsim_core.model.full import FullModel, uses_full_model
         from bowsim_core.model.moving import beta_range
 
         full = uses_full_model(params.features)  # core II: §7-9
         ensure_compiled("full" if full else "base")  # kernels from numba's cache, bit-identical
         model = FullModel if full else _Model
-        self._fixed = model(params, beta, _block_override)
+        self._fixed = model(params, beta, _block_override, probe)
         self.params = params
         self.fs = self._fixed.fs
         self.moving_range = beta_range(params)
