@@ -268,3 +268,47 @@ def test_a_run_without_the_probe_is_the_same_run_with_nan_probe_fields(model):
             assert np.all(np.isnan(y)), f.name
         elif isinstance(x, np.ndarray):
             assert np.array_equal(x, y), f.name
+
+
+@pytest.mark.parametrize("moving", [False, True])
+def test_a_model_build_runs_blas_on_one_thread(monkeypatch, moving):
+    # issue 17: OpenBLAS's idle threads spun on the other core for ~0.1 s after every build,
+    # taking it from a map's second worker; the build's BLAS runs on one thread, then the
+    # process's own setting is back
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from bowsim_core.io import data
+    from bowsim_core.model import moving as moving_mod
+    from bowsim_core.model import simulator as simulator_mod
+
+    def blas_threads():
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    def build():
+        sim = Simulator(_params(), 0.1, moving_beta=moving)
+        sim.step(10, v_b=0.05, F=0.5)
+
+    build()  # every library a build loads is loaded
+    seen = []
+
+    def spy(module, name):
+        inner = getattr(module, name)
+
+        def recorded(*args, **kwargs):
+            seen.append((name, blas_threads()))
+            return inner(*args, **kwargs)
+
+        monkeypatch.setattr(module, name, recorded)
+
+    spy(moving_mod if moving else simulator_mod, "_design" if moving else "string_filters")
+    spy(data, "load_body_table")
+    moving_mod.tables.cache_clear()  # the moving bow's design tables are built again
+    with threadpool_limits(limits=2, user_api="blas"):  # a process that runs BLAS on 2 threads
+        before = blas_threads()
+        build()
+        after = blas_threads()
+    assert before and set(before) == {2}
+    assert {name for name, _ in seen} == {"_design" if moving else "string_filters",
+                                          "load_body_table"}
+    assert all(n == [1] * len(before) for _, n in seen), seen
+    assert after == before

@@ -19,6 +19,7 @@ from dataclasses import dataclass, fields
 import numba
 import numpy as np
 from numba import literal_unroll
+from threadpoolctl import threadpool_limits
 
 from bowsim_core import jit_cache
 from bowsim_core.model import config
@@ -67,7 +68,8 @@ from bowsim_core.model.states import STICK
 
 jit_cache.configure()  # before the first cached kernel
 
-__all__ = ["SignalBlock", "non_finite_fields", "check_finite", "run_fixed", "start"]
+__all__ = ["SignalBlock", "non_finite_fields", "check_finite", "one_blas_thread", "run_fixed",
+           "start"]
 
 
 OUT_FIELDS = FULL_FIELDS
@@ -167,6 +169,18 @@ def _all_finite(rows):
     return True
 
 
+
+
+def one_blas_thread():
+    """Return a context in which BLAS runs on one thread: around a model's build.
+
+    A build's linear algebra is small (2 x 2 solves, products over 51 modes or a few hundred
+    taps): more threads only add overhead, and OpenBLAS's idle threads then spin on another
+    core for about 0.1 s after each build, taking it from a map's other worker or another
+    node (docs/modules.md, `bowsim_core/model/base.py`). Every BLAS library loaded is limited
+    (found anew at each build, about 1 ms).
+    """
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def probe_filter(model, wanted: bool = True):

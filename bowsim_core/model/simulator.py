@@ -21,6 +21,7 @@ from bowsim_core.model.base import (
     OUT_FIELDS,
     SignalBlock,
     model_diagnostics,
+    one_blas_thread,
     probe_filter,
     run_fixed,
     shared_scalars,
@@ -151,7 +152,8 @@ class _MovingRun:
 
         if not uses_full_model(fixed.params.features):  # the "full" group has its moving bow
             ensure_compiled("moving")
-        self.model = MovingModel(fixed)
+        with one_blas_thread():
+            self.model = MovingModel(fixed)
         self.fs = fixed.fs
         self.probe = fixed.probe_on
         self.target = fixed.beta  # the last commanded (raw) beta
@@ -212,7 +214,8 @@ class Simulator:
         full = uses_full_model(params.features)  # core II: §7-9
         ensure_compiled("full" if full else "base")  # kernels from numba's cache, bit-identical
         model = FullModel if full else _Model
-        self._fixed = model(params, beta, _block_override, probe)
+        with one_blas_thread():
+            self._fixed = model(params, beta, _block_override, probe)
         self.params = params
         self.fs = self._fixed.fs
         self.moving_range = beta_range(params)
