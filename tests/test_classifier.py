@@ -510,3 +510,22 @@ def test_bowed_note_is_never_free(segments):
     assert [lb.regime for lb in labels].count("free") == 0
     steady = [lb for lb in labels if 0.2 * fs <= lb.window_start and lb.window_end <= NOTE_S * fs]
     assert steady and all(lb.regime == "helmholtz" for lb in steady)
+
+
+def test_fast_len_is_scipys_next_fast_len_and_spares_a_worker_scipy_fft():
+    # issue 17: the autocorrelation's FFT is numpy's (the same pocketfft), so a map worker's
+    # imports (the pool's forkserver preload) leave out scipy.fft and scipy.special
+    import subprocess
+    import sys
+
+    import scipy.fft
+
+    from bowsim_core.analysis.classifier import fast_len
+
+    for n in [*range(1, 5001), 35281, 52921, 10**6 + 7, 2**20 + 1]:
+        assert fast_len(n) == scipy.fft.next_fast_len(n, real=True), n
+    code = ("import sys, bowsim_core.analysis.schelleng, bowsim_core.model.simulator; "
+            "print(sorted(m for m in sys.modules if m.startswith(('scipy.fft', 'scipy.special'))))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True).stdout
+    assert out.strip() == "[]"

@@ -21,7 +21,6 @@ import math
 
 import numba
 import numpy as np
-import scipy.fft
 
 from bowsim_core import jit_cache
 from bowsim_core.errors import ParameterError
@@ -213,6 +212,24 @@ def _normalise(x, acf):
     return r
 
 
+def fast_len(n: int) -> int:
+    """Return the smallest 2^a 3^b 5^c >= n: an FFT length pocketfft transforms fast.
+
+    The length ``scipy.fft.next_fast_len(n, real=True)`` gives (tested); numpy's FFT, the same
+    pocketfft as scipy's, spares the classifier scipy's import (issue 17: a map worker's
+    start-up).
+    """
+    best = 1 << max(0, (n - 1).bit_length())
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            best = min(best, p35 << max(0, (-(-n // p35) - 1).bit_length()))
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
 def _autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
     """Normalised autocorrelation r(τ), τ = 0..max_lag, of each row of x (§14 step 3).
 
@@ -220,9 +237,9 @@ def _autocorrelation(x: np.ndarray, max_lag: int) -> np.ndarray:
     rows, zero-padded so that nothing wraps around up to max_lag.
     """
     x = np.atleast_2d(x)
-    nfft = scipy.fft.next_fast_len(x.shape[1] + max_lag + 1, real=True)
-    spec = scipy.fft.rfft(x, nfft, axis=1)
-    acf = scipy.fft.irfft(spec.real**2 + spec.imag**2, nfft, axis=1)[:, : max_lag + 1]
+    nfft = fast_len(x.shape[1] + max_lag + 1)
+    spec = np.fft.rfft(x, nfft, axis=1)
+    acf = np.fft.irfft(spec.real**2 + spec.imag**2, nfft, axis=1)[:, : max_lag + 1]
     return _normalise(x, np.ascontiguousarray(acf))
 
 
