@@ -513,8 +513,9 @@ def test_bowed_note_is_never_free(segments):
 
 
 def test_fast_len_is_scipys_next_fast_len_and_spares_a_worker_scipy_fft():
-    # issue 17: the autocorrelation's FFT is numpy's (the same pocketfft), so a map worker's
-    # imports (the pool's forkserver preload) leave out scipy.fft and scipy.special
+    # issue 17: the autocorrelation's FFT is numpy's (the same pocketfft) and the kernels' are
+    # bowsim_core.model.rfft, so a map worker (the pool's forkserver preload, then a cell,
+    # which loads the kernels) never imports scipy.fft or scipy.special
     import subprocess
     import sys
 
@@ -524,8 +525,14 @@ def test_fast_len_is_scipys_next_fast_len_and_spares_a_worker_scipy_fft():
 
     for n in [*range(1, 5001), 35281, 52921, 10**6 + 7, 2**20 + 1]:
         assert fast_len(n) == scipy.fft.next_fast_len(n, real=True), n
-    code = ("import sys, bowsim_core.analysis.schelleng, bowsim_core.model.simulator; "
-            "print(sorted(m for m in sys.modules if m.startswith(('scipy.fft', 'scipy.special'))))")
+    code = ("import sys, bowsim_core.analysis.schelleng as s, bowsim_core.model.simulator\n"
+            "def loaded():\n"
+            "    return sorted(m for m in sys.modules if m.startswith(('scipy.fft', "
+            "'scipy.special')))\n"
+            "print(loaded())\n"
+            "m2 = s.MapConfig.from_preset('M2', n_beta=2, n_force=2, duration=0.1)\n"
+            "rows = s.run_cells(m2, [(1, 1)])\n"
+            "print(len(rows), loaded())")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True).stdout
-    assert out.strip() == "[]"
+    assert out.split("\n")[:2] == ["[]", "1 []"]

@@ -19,6 +19,7 @@ import numpy as np
 
 from bowsim_core import jit_cache
 from bowsim_core.model import config
+from bowsim_core.model.rfft import MAX_HALF, MIN_HALF, irfft_rows, rfft_rows
 
 jit_cache.configure()  # before the first cached kernel
 
@@ -36,9 +37,10 @@ C_FDL_SIZE = 9  # number of segment spectra kept (= last partition index)
 C_OUT_START = 10  # start of this convolver's block output in `outbuf`
 N_COLS = 11
 
-# Cost model for `choose_block` (ns, measured with numba 0.68 / rocket-fft on the dev machine):
-# one direct tap, one complex multiply-add per FFT bin, and the fixed cost of one block update
-# (rfft + irfft of size 2B plus bookkeeping) for each block size B.
+# Cost model for `choose_block` (ns, measured with numba 0.68 on the dev machine): one direct
+# tap, one complex multiply-add per FFT bin, and the fixed cost of one block update (rfft +
+# irfft of size 2B plus bookkeeping) for each block size B. The block costs were measured with
+# the rocket-fft transforms; `bowsim_core.model.rfft`'s block updates cost 0.96 of theirs.
 _NS_PER_TAP = 0.085
 _NS_PER_CMAC = 0.48
 _NS_BLOCK = {16: 1180.0, 32: 1040.0, 64: 1540.0, 128: 2420.0, 256: 5140.0, 512: 10800.0}
@@ -120,6 +122,9 @@ def build_bank(specs: list[tuple[int, int, np.ndarray]], n_ch: int,
         if block == 0:
             block = 1 << int(np.ceil(np.log2(offset + kernel.size)))  # head covers everything
         head_len, p_first, n_part = _layout(offset, kernel.size, block)
+        if n_part and (block & (block - 1) or not MIN_HALF <= block <= MAX_HALF):
+            raise ValueError(f"FFT block size = {block} must be a power of 2 in "
+                             f"[{MIN_HALF}, {MAX_HALF}] (bowsim_core.model.rfft)")
         lmax = offset + head_len - 1
         # reversed head: head[j] is the tap at lag lmax - j
         heads.append(kernel[:head_len][::-1].copy())
@@ -162,16 +167,12 @@ def _push(hist, nh, ch, n, value):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
-def _segment_spectrum(ci, fdl, hist, nh, c, m):
+def _segment_spectrum(ci, fdl, hist, nh, c, m, z):
     """FDL entry S_m = rfft(d[(m-1)B .. (m+1)B)) of convolver c (stored as re/im rows)."""
     ch, block = ci[c, C_CH], ci[c, C_BLOCK]
     start = 2 * nh * ch + (((m - 1) * block) & (nh - 1))
-    spec = np.fft.rfft(hist[start:start + 2 * block])
-    size = ci[c, C_FDL_SIZE]
-    base = ci[c, C_FDL_START] + (m % size) * (block + 1)
-    for k in range(block + 1):
-        fdl[0, base + k] = spec[k].real
-        fdl[1, base + k] = spec[k].imag
+    slot = ci[c, C_FDL_START] + (m % ci[c, C_FDL_SIZE]) * (block + 1)
+    rfft_rows(hist, start, block, z, fdl, slot)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
@@ -180,11 +181,13 @@ def _block_update(ci, parts, fdl, outbuf, hist, nh, c, n):
     block = ci[c, C_BLOCK]
     n_part = ci[c, C_N_PART]
     m0 = n // block
-    _segment_spectrum(ci, fdl, hist, nh, c, m0 - 1)
-    size = ci[c, C_FDL_SIZE]
     nb = block + 1
-    acc_re = np.zeros(nb)
-    acc_im = np.zeros(nb)
+    z = np.empty((2, block))  # the FFTs' scratch
+    _segment_spectrum(ci, fdl, hist, nh, c, m0 - 1, z)
+    size = ci[c, C_FDL_SIZE]
+    acc = np.zeros((2, nb))
+    acc_re = acc[0]
+    acc_im = acc[1]
     p_first, ps, fs = ci[c, C_P_FIRST], ci[c, C_PART_START], ci[c, C_FDL_START]
     for j in range(n_part):
         slot = (m0 - p_first - j) % size
@@ -196,13 +199,8 @@ def _block_update(ci, parts, fdl, outbuf, hist, nh, c, n):
         for k in range(nb):
             acc_re[k] += Sr[k] * Hr[k] - Si[k] * Hi[k]
             acc_im[k] += Sr[k] * Hi[k] + Si[k] * Hr[k]
-    Y = np.empty(nb, np.complex128)
-    for k in range(nb):
-        Y[k] = complex(acc_re[k], acc_im[k])
-    y = np.fft.irfft(Y, 2 * block)
-    os_ = ci[c, C_OUT_START]
-    for k in range(block):  # a loop, not a slice copy: no shape-check message to compile
-        outbuf[os_ + k] = y[block + k]
+    # the block's outputs are the second half of the inverse (overlap-save)
+    irfft_rows(acc, block, z, outbuf, ci[c, C_OUT_START], block // 2)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
@@ -211,8 +209,9 @@ def _prime(ci, fdl, hist, nh):
     for c in range(ci.shape[0]):
         if ci[c, C_N_PART] == 0:
             continue
+        z = np.empty((2, ci[c, C_BLOCK]))
         for p in range(2, ci[c, C_FDL_SIZE] + 1):
-            _segment_spectrum(ci, fdl, hist, nh, c, -p)
+            _segment_spectrum(ci, fdl, hist, nh, c, -p, z)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
