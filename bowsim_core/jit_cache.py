@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 
 _configured = False
+_compiled: set[str] = set()  # bowsim kernels this process compiled (`compiled_here`)
+_watching = False
 
 
 def cache_root() -> Path:
@@ -39,6 +41,7 @@ def configure() -> None:
     of other keys older than a week are removed. An explicit NUMBA_CACHE_DIR is respected.
     """
     global _configured
+    _watch_compiles()
     if _configured or "NUMBA_CACHE_DIR" in os.environ:
         return
     _configured = True
@@ -71,3 +74,33 @@ def configure() -> None:
     if "numba" in sys.modules:  # imported before us: make it read the variable again
         sys.modules["numba"].core.config.reload_config()
 
+
+
+def _watch_compiles() -> None:
+    """Record every bowsim kernel numba compiles in this process (not loaded from its cache)."""
+    global _watching
+    if _watching:
+        return
+    _watching = True
+    from numba.core import event
+
+    class Watch(event.Listener):
+        def on_start(self, ev):
+            func = ev.data["dispatcher"].py_func
+            if (getattr(func, "__module__", None) or "").startswith("bowsim_core"):
+                _compiled.add(f"{func.__module__}.{func.__qualname__}")
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", Watch())
+
+
+def compiled_here() -> bool:
+    """Whether this process compiled any bowsim kernel rather than loading it from the cache.
+
+    A freshly compiled kernel and the same kernel loaded from the cache can differ in the last
+    bits of their results, so a process whose kernels all came from the cache runs the same
+    machine code as any other process that loads them (`bowsim_core.analysis.sweep`).
+    """
+    return bool(_compiled)

@@ -233,6 +233,54 @@ def test_dask_local_cluster_equals_local_process_pool(tiny_rows):
         assert a["F_br_max"] == pytest.approx(b["F_br_max"], rel=1e-9)
 
 
+_FORKED_POOL = """
+import json, multiprocessing, sys
+from bowsim_core.analysis import sweep
+from bowsim_core.analysis.schelleng import run_map
+sys.path.insert(0, sys.argv[1])
+from test_schelleng import TINY
+methods = []
+get_context = multiprocessing.get_context
+sweep.multiprocessing.get_context = lambda m=None: methods.append(m) or get_context(m)
+rows = run_map(TINY, None, workers=2, batch=1, progress=False).rows
+print(json.dumps({"methods": methods, "exact": sweep._fork_is_exact(), "rows": rows}))
+"""
+
+
+def test_a_pool_of_cache_loaded_kernels_forks_and_equals_dask():
+    # issue 17: a process whose kernels all came from numba's cache (the warm-up child compiles
+    # them) forks its pool, whose workers start with the kernels loaded; they are the machine
+    # code Dask workers load, so the tables are equal bit for bit. Run in a fresh interpreter:
+    # this one may have compiled a kernel, or run threads (Dask), and then uses the forkserver.
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = subprocess.run([sys.executable, "-c", _FORKED_POOL, str(Path(__file__).parent)],
+                         check=True, capture_output=True, text=True).stdout
+    got = json.loads(out.strip().splitlines()[-1])
+    assert got["methods"] == ["fork"] and got["exact"]
+    dask = run_map(TINY, None, workers=1, dask_local=True, progress=False).rows
+    assert json.loads(json.dumps(dask)) == got["rows"]
+
+
+def test_a_kernel_compiled_here_keeps_the_pool_off_fork():
+    code = ("import numba\n"
+            "from bowsim_core.analysis import schelleng, sweep\n"
+            "before = sweep._fork_is_exact()\n"
+            "def probe(x):\n"
+            "    return x + 1.0\n"
+            "probe.__module__ = 'bowsim_core.compile_probe'\n"
+            "numba.njit(probe)(1.0)\n"
+            "print(before, sweep._fork_is_exact())")
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True).stdout
+    assert out.split() == ["True", "False"]
+
+
 def test_cli_reproduce_writes_figures_and_summaries(tmp_path):
     out = tmp_path / "maps"
     args = ["schelleng", "--reproduce", "M2", "--n-beta", "2", "--n-force", "3",

@@ -25,6 +25,7 @@ import platform
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -33,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 import bowsim_core
+from bowsim_core import jit_cache
 from bowsim_core.errors import DataFileError, ParameterError
 from bowsim_core.io.outputs import write_text
 
@@ -178,7 +180,7 @@ def batches(cells: list, batch: int) -> list[list]:
 
 # --- engines ------------------------------------------------------------------------------
 def _start_method() -> str:
-    """Choose the multiprocessing start method.
+    """Choose the multiprocessing start method of a pool that has not warmed up yet.
 
     forkserver (else spawn) when the children can re-import ``__main__`` (a module, a script
     file, or an interactive session), else fork (e.g. a script piped into ``python -``).
@@ -192,27 +194,42 @@ def _start_method() -> str:
     return "fork" if "fork" in methods else "spawn"
 
 
+def _fork_is_exact() -> bool:
+    """Whether workers forked from this process now run the kernels Dask workers would.
+
+    They do when every bowsim kernel here came from numba's cache (`jit_cache.compiled_here`),
+    and forking is safe when no other thread runs.
+    """
+    return ("fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+            and not jit_cache.compiled_here())
+
+
 def _local_engine(work, cfg, tasks: list, workers: int, warm: Callable[[], object]
                   ) -> Generator[list[dict], None, None]:
-    """Run the tasks here (one worker) or on a pool of fresh worker processes.
+    """Run the tasks here (one worker) or on a pool of worker processes.
 
-    The pool uses the forkserver (or spawn) start method where it can (``_start_method``):
-    its workers load the kernels from numba's cache exactly as Dask workers do, so the local
-    pool and Dask give bit-identical tables even when this process compiled its kernels
-    itself (a freshly compiled kernel and the same kernel loaded from the cache can differ in
-    the last bits). ``warm()`` (a short run here) fills the cache before the workers load it.
+    The pool's workers must run the same machine code as Dask workers, which load the kernels
+    from numba's cache, so that the local pool and Dask give bit-identical tables (a freshly
+    compiled kernel and the same kernel loaded from the cache can differ in the last bits).
+    ``warm()`` (a short run) loads the kernels here, or compiles them into the cache. If they
+    all came from the cache (`_fork_is_exact`), the workers are forked from this process and
+    start with them loaded (issue 17: no imports, no kernel loads, about 0.6 s sooner).
+    Otherwise the pool uses the forkserver (or spawn, `_start_method`): its workers import
+    bowsim and load the kernels from the cache that ``warm()`` filled, as Dask workers do.
     """
     if workers == 1:
         for b in tasks:
             yield work(cfg, b)
         return
-    ctx = multiprocessing.get_context(_start_method())
-    if ctx.get_start_method() == "forkserver":
+    warm()
+    method = _start_method()
+    if method != "fork" and _fork_is_exact():
+        method = "fork"
+    ctx = multiprocessing.get_context(method)
+    if method == "forkserver":
         ctx.set_forkserver_preload([work.__module__, "bowsim_core.model.simulator"])
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                              initializer=_quit_on_ctrl_c) as pool:
-        pool.submit(os.getpid)  # start the workers (imports) while this process warms up
-        warm()
         futures = [pool.submit(work, cfg, b) for b in tasks]
         try:
             for fut in as_completed(futures):
@@ -369,8 +386,11 @@ def run_sweep(cfg, work, table: Table, out_dir: str | os.PathLike | None, *,
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(cfg.cells), initial=len(done), unit="cell", file=sys.stderr,
-                   desc=desc, dynamic_ncols=True)
+        class Bar(tqdm):
+            monitor_interval = 0  # no monitor thread: the local pool may fork (_fork_is_exact)
+
+        bar = Bar(total=len(cfg.cells), initial=len(done), unit="cell", file=sys.stderr,
+                  desc=desc, dynamic_ncols=True)
     cells_file = open(out / "cells.csv", "a") if out is not None else None
     try:
         for rows in engine:
