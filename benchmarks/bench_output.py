@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-from bench_unify import Child, checkout, summarise  # noqa: E402
+from bench_unify import Child, checkout, old_deps, summarise  # noqa: E402
 
 OUTPUT_BASE = "3477ae7"
 """The last commit before issue 17's output stage."""
@@ -72,7 +72,7 @@ def main() -> int:
     figures: dict[str, float] = {"output_load_avg_1min": round(os.getloadavg()[0], 2)}
     rounds: dict[str, list[float]] = {}
     with checkout(OUTPUT_BASE) as old_tree, tempfile.TemporaryDirectory() as tmp:
-        new, old = Child(ROOT, CHILD), Child(old_tree, CHILD)
+        new, old = Child(ROOT, CHILD), Child(old_tree, CHILD, old_deps())
 
         def ask(child, kind, tag):
             probe = Path(tmp) / f"{tag}.npy"

@@ -42,6 +42,12 @@ UNIFY_BASE = "c09da96"
 SIM_S = 1.0
 ROUNDS = 7
 BLOCK = 882
+OLD_DEPS = ("rocket-fft==0.4.1",)
+"""What the previous commits of these A/Bs import that this tree no longer requires: their
+kernels called np.fft through rocket-fft (until `bowsim_core.model.rfft`). Installed once into
+``OLD_DEPS_DIR`` and put on the old children's path only (`old_deps`), never into the venv:
+numba would load it in every process."""
+OLD_DEPS_DIR = ROOT / ".cache" / "bench-old-deps"
 
 LAYOUT = r'''
 import importlib, os
@@ -123,11 +129,12 @@ class Child:
 
     :param tree: the source tree (its ``bowsim_core`` is imported).
     :param code: the child's program (``CHILD`` by default: timings of this script).
+    :param deps: a directory of further packages for its path (`old_deps`).
     """
 
-    def __init__(self, tree: Path, code: str = CHILD) -> None:
-        env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1",
-                   OMP_NUM_THREADS="1")
+    def __init__(self, tree: Path, code: str = CHILD, deps: Path | None = None) -> None:
+        path = os.pathsep.join([str(tree)] + ([str(deps)] if deps is not None else []))
+        env = dict(os.environ, PYTHONPATH=path, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
         self.proc = subprocess.Popen([sys.executable, "-c", LAYOUT + code], cwd=tree, env=env,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
 
@@ -145,6 +152,16 @@ class Child:
     def close(self) -> None:
         self.proc.stdin.close()
         self.proc.wait()
+
+
+def old_deps() -> Path:
+    """``OLD_DEPS_DIR`` with ``OLD_DEPS`` installed in it (pip, once per list of pins)."""
+    marker = OLD_DEPS_DIR / ".installed"
+    if not marker.is_file() or marker.read_text() != repr(OLD_DEPS):
+        subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--upgrade",
+                        "--target", str(OLD_DEPS_DIR), *OLD_DEPS], check=True)
+        marker.write_text(repr(OLD_DEPS))
+    return OLD_DEPS_DIR
 
 
 @contextmanager
@@ -179,7 +196,7 @@ def summarise(rounds: dict[str, list[float]]) -> dict[str, float]:
 def main() -> int:
     figures: dict[str, float] = {"unify_load_avg_1min": round(os.getloadavg()[0], 2)}
     with checkout(UNIFY_BASE) as old_tree:
-        new, old = Child(ROOT), Child(old_tree)
+        new, old = Child(ROOT), Child(old_tree, deps=old_deps())
         ratios: dict[str, list[float]] = {}
         for kind in ("base", "full"):
             old.time(kind, "fixed")  # first use: compile / load, designs
