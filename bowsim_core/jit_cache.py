@@ -75,7 +75,6 @@ def configure() -> None:
         sys.modules["numba"].core.config.reload_config()
 
 
-
 def _watch_compiles() -> None:
     """Record every bowsim kernel numba compiles in this process (not loaded from its cache)."""
     global _watching
@@ -85,8 +84,8 @@ def _watch_compiles() -> None:
     from numba.core import event
 
     class Watch(event.Listener):
-        def on_start(self, ev):
-            func = ev.data["dispatcher"].py_func
+        def on_start(self, ev):  # ev.data: {"dispatcher", "args", "return_type"}
+            func = getattr(ev.data["dispatcher"], "py_func", None)
             if (getattr(func, "__module__", None) or "").startswith("bowsim_core"):
                 _compiled.add(f"{func.__module__}.{func.__qualname__}")
 

@@ -3,7 +3,8 @@
 The transforms run on split real/imaginary rows, the layout of the convolver's frequency-domain
 delay line (`bowsim_core.model.fftconv`), so a block update needs no complex arrays, and the
 kernels call no FFT library: a process that loads them from numba's cache imports none (the
-rocket-fft extension they used imported scipy.fft into every map worker, 0.26 s of its start).
+rocket-fft extension they used imported scipy.fft at each process's first kernel call, 0.08 s;
+docs/modules.md).
 
 A real transform of size N = 2m packs the even and odd samples into one complex sequence of
 length m (z[q] = x[2q] + i x[2q+1]), transforms it by an iterative radix-2 decimation in time
