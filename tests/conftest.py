@@ -54,6 +54,14 @@ def executor(ros_context):
         ex.shutdown()
 
 
+def fresh_python(code: str, *args: str) -> str:
+    """Run ``code`` in a fresh interpreter (``python -c code args``); return its stdout."""
+    import subprocess
+
+    return subprocess.run([sys.executable, "-c", code, *args], check=True, capture_output=True,
+                          text=True).stdout
+
+
 def spin_until(ex, predicate, timeout: float = 5.0) -> bool:
     """Spin ``ex`` until ``predicate()`` holds or ``timeout`` wall seconds pass."""
     end = time.monotonic() + timeout

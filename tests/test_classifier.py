@@ -516,10 +516,8 @@ def test_fast_len_is_scipys_next_fast_len_and_spares_a_worker_scipy_fft():
     # issue 17: the autocorrelation's FFT is numpy's (the same pocketfft) and the kernels' are
     # bowsim_core.model.rfft, so a map worker (the pool's forkserver preload, then a cell,
     # which loads the kernels) never imports scipy.fft or scipy.special
-    import subprocess
-    import sys
-
     import scipy.fft
+    from conftest import fresh_python
 
     from bowsim_core.analysis.classifier import fast_len
 
@@ -533,6 +531,4 @@ def test_fast_len_is_scipys_next_fast_len_and_spares_a_worker_scipy_fft():
             "m2 = s.MapConfig.from_preset('M2', n_beta=2, n_force=2, duration=0.1)\n"
             "rows = s.run_cells(m2, [(1, 1)])\n"
             "print(len(rows), loaded())")
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                         text=True).stdout
-    assert out.split("\n")[:2] == ["[]", "1 []"]
+    assert fresh_python(code).split("\n")[:2] == ["[]", "1 []"]

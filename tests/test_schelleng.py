@@ -252,13 +252,11 @@ def test_a_pool_of_cache_loaded_kernels_forks_and_equals_dask():
     # them) forks its pool, whose workers start with the kernels loaded; they are the machine
     # code Dask workers load, so the tables are equal bit for bit. Run in a fresh interpreter:
     # this one may have compiled a kernel, or run threads (Dask), and then uses the forkserver.
-    import subprocess
-    import sys
     from pathlib import Path
 
-    out = subprocess.run([sys.executable, "-c", _FORKED_POOL, str(Path(__file__).parent)],
-                         check=True, capture_output=True, text=True).stdout
-    got = json.loads(out.strip().splitlines()[-1])
+    from conftest import fresh_python
+
+    got = json.loads(fresh_python(_FORKED_POOL, str(Path(__file__).parent)).splitlines()[-1])
     assert got["methods"] == ["fork"] and got["exact"]
     dask = run_map(TINY, None, workers=1, dask_local=True, progress=False).rows
     assert json.loads(json.dumps(dask)) == got["rows"]
@@ -273,12 +271,9 @@ def test_a_kernel_compiled_here_keeps_the_pool_off_fork():
             "probe.__module__ = 'bowsim_core.compile_probe'\n"
             "numba.njit(probe)(1.0)\n"
             "print(before, sweep._fork_is_exact())")
-    import subprocess
-    import sys
+    from conftest import fresh_python
 
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
-                         text=True).stdout
-    assert out.split() == ["True", "False"]
+    assert fresh_python(code).split() == ["True", "False"]
 
 
 def test_cli_reproduce_writes_figures_and_summaries(tmp_path):
