@@ -64,6 +64,9 @@ step_deps() {
     || fail "pip install" "check that PyPI is reachable (pip config list); a partial venv can be removed with rm -rf .venv"
   "$VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e . \
     || fail "pip install -e ." "pyproject.toml must be valid; see the pip output above"
+  # what the project dropped but an older venv still holds: numba loads every installed numba
+  # extension in every process (rocket-fft imported scipy.fft there, issue 17)
+  "$VENV/bin/python" -m pip uninstall -q -y --disable-pip-version-check rocket-fft >/dev/null 2>&1 || true
   fix_wheel_cmake
   # Rerun analytics off for every project command (ros-integration.md section 3.8).
   "$VENV/bin/rerun" analytics disable >/dev/null 2>&1 || true
