@@ -4,7 +4,9 @@
    runs in one process and the ``recorder`` node in another (Fast DDS, localhost, a reserved
    domain): blocks lost while recording are counted from ``first_sample`` continuity of the
    four block topics; blocks published before the recorder had matched the simulator's
-   publishers (cross-process discovery at start-up) are counted separately.
+   publishers (cross-process discovery at start-up) are counted separately. The graph waits
+   for the recorder (``--wait-for recorder``): in fast mode it simulates the 5 s faster than
+   discovery across processes completes, and without the wait the file held none of them.
 2. The raw messages of that recording are written again with ``McapRunWriter`` (zstd) into
    memory: messages and CDR megabytes per second of the writer.
 3. The recording is converted to ``.rrd`` (``bowsim_core.views.viz.mcap_to_rrd``): scalar samples
@@ -47,8 +49,8 @@ def record_graph(out: Path) -> dict:
         t0 = time.perf_counter()
         graph = subprocess.run([sys.executable, "-m", "bowsim_nodes.bringup", "--gesture",
                                 "crescendo_wedge.yaml", "--mode", "fast", "--duration",
-                                str(SIM_SECONDS)], env=env, capture_output=True, text=True,
-                               timeout=600)
+                                str(SIM_SECONDS), "--wait-for", "recorder"], env=env,
+                               capture_output=True, text=True, timeout=600)
         graph_wall = time.perf_counter() - t0
         time.sleep(2.0)  # let the recorder drain its queues
         rec.send_signal(signal.SIGINT)

@@ -469,6 +469,14 @@ def test_bringup_and_launch_share_arguments():
     assert params["simulator"]["features.body"] == "rigid"
     assert params["simulator"]["features.torsion"] is False
     assert params["gesture"]["use_sim_time"] and params["classifier"]["use_sim_time"]
+    # --wait-for: nodes of other processes (a recorder of its own), each named once
+    params = bringup.node_parameters(parser.parse_args(["--wait-for", "recorder, viewer"]))
+    assert params["simulator"]["wait_for"] == "classifier,gesture,recorder,viewer"
+    assert params["gesture"]["wait_for"] == "simulator,recorder,viewer"
+    assert params["classifier"]["wait_for"] == "recorder,viewer"
+    params = bringup.node_parameters(parser.parse_args(["--record", "on", "--wait-for",
+                                                        "recorder"]))
+    assert params["simulator"]["wait_for"] == "classifier,gesture,recorder"
     with pytest.raises(ValueError, match="warp"):
         bringup.parse_features("warp=9")
     with pytest.raises(ValueError, match="maybe"):

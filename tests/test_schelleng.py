@@ -242,6 +242,8 @@ from test_schelleng import TINY
 methods = []
 get_context = multiprocessing.get_context
 sweep.multiprocessing.get_context = lambda m=None: methods.append(m) or get_context(m)
+import warnings
+warnings.simplefilter("error", DeprecationWarning)  # the fork's own warning is accounted for
 rows = run_map(TINY, None, workers=2, batch=1, progress=False).rows
 print(json.dumps({"methods": methods, "exact": sweep._fork_is_exact(), "rows": rows}))
 """
@@ -262,18 +264,22 @@ def test_a_pool_of_cache_loaded_kernels_forks_and_equals_dask():
     assert json.loads(json.dumps(dask)) == got["rows"]
 
 
-def test_a_kernel_compiled_here_keeps_the_pool_off_fork():
-    code = ("import numba\n"
+def test_a_kernel_compiled_here_or_a_thread_keeps_the_pool_off_fork():
+    code = ("import numba, threading, time\n"
             "from bowsim_core.analysis import schelleng, sweep\n"
             "before = sweep._fork_is_exact()\n"
+            "t = threading.Thread(target=time.sleep, args=(1.0,))\n"
+            "t.start()\n"
+            "threaded = sweep._fork_is_exact()\n"
+            "t.join()\n"
             "def probe(x):\n"
             "    return x + 1.0\n"
             "probe.__module__ = 'bowsim_core.compile_probe'\n"
             "numba.njit(probe)(1.0)\n"
-            "print(before, sweep._fork_is_exact())")
+            "print(before, threaded, sweep._fork_is_exact())")
     from conftest import fresh_python
 
-    assert fresh_python(code).split() == ["True", "False"]
+    assert fresh_python(code).split() == ["True", "False", "False"]
 
 
 def test_cli_reproduce_writes_figures_and_summaries(tmp_path):

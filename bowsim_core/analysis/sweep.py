@@ -27,6 +27,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable, Generator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -194,13 +195,35 @@ def _start_method() -> str:
     return "fork" if "fork" in methods else "spawn"
 
 
+FORK_WARNING = r"This process \(pid=\d+\) is multi-threaded, use of fork\(\) may lead to deadlocks"
+"""CPython's (3.12+) DeprecationWarning at a fork while the OS shows more than one thread."""
+
+
+def _other_threads() -> int:
+    """Threads of this process besides the calling one and the BLAS pools' idle workers.
+
+    The OS's count where it shows one (Linux), so native threads count too (a DDS participant's,
+    say); OpenBLAS's pools are left out: they are fork-aware (shut down across a fork), and
+    numpy and scipy each start one at import.
+    """
+    try:
+        n = len(os.listdir("/proc/self/task"))
+    except OSError:
+        return threading.active_count() - 1
+    from threadpoolctl import threadpool_info
+
+    blas = sum(max(0, int(lib.get("num_threads") or 1) - 1) for lib in threadpool_info()
+               if lib.get("internal_api") == "openblas")
+    return max(threading.active_count() - 1, n - 1 - blas)
+
+
 def _fork_is_exact() -> bool:
     """Whether workers forked from this process now run the kernels Dask workers would.
 
     They do when every bowsim kernel here came from numba's cache (`jit_cache.compiled_here`),
-    and forking is safe when no other thread runs.
+    and forking is safe when no other thread runs (`_other_threads`).
     """
-    return ("fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+    return ("fork" in multiprocessing.get_all_start_methods() and _other_threads() == 0
             and not jit_cache.compiled_here())
 
 
@@ -230,7 +253,10 @@ def _local_engine(work, cfg, tasks: list, workers: int, warm: Callable[[], objec
         ctx.set_forkserver_preload([work.__module__, "bowsim_core.model.simulator"])
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                              initializer=_quit_on_ctrl_c) as pool:
-        futures = [pool.submit(work, cfg, b) for b in tasks]
+        with warnings.catch_warnings():  # the first submit forks every worker
+            if method == "fork":  # CPython counts the BLAS pools too (`_other_threads`)
+                warnings.filterwarnings("ignore", FORK_WARNING, DeprecationWarning)
+            futures = [pool.submit(work, cfg, b) for b in tasks]
         try:
             for fut in as_completed(futures):
                 yield fut.result()

@@ -71,6 +71,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument("--output", default="",
                         help="with --record on: the recording's path (default: the recorder's "
                              "bowsim_run_<UTC time>.mcap)")
+    parser.add_argument("--wait-for", dest="wait_for", default="",
+                        help="further nodes, e.g. a recorder in a process of its own, whose "
+                             "subscriptions the graph's first data waits for (comma-separated "
+                             "names; the nodes started here are waited for anyway)")
     parser.add_argument("--strict", action="store_true",
                         help="exit 1 if any block or control message was lost (the summary "
                              "line printed at exit counts them)")
@@ -86,29 +90,32 @@ def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, object]]:
     """Parameters per node name, from the bringup/launch arguments.
 
     The simulator, the gesture and the classifier wait for the nodes started with them that
-    take their topics (``wait_for``, bowsim_nodes.handshake); the controls' history is sized
-    from the gesture's lead.
+    take their topics, and for the ``--wait-for`` nodes of other processes (``wait_for``,
+    bowsim_nodes.handshake); the controls' history is sized from the gesture's lead.
     """
     from bowsim_core.gesture.controls import CONTROL_RATE_DEFAULT
     from bowsim_nodes import qos
+    from bowsim_nodes.handshake import parse_wait_for
 
     fast = args.mode == "fast"
-    recorder = ["recorder"] if args.record == "on" else []
+    # the recorder started here, then the --wait-for nodes of other processes
+    waited = list(dict.fromkeys((["recorder"] if args.record == "on" else [])
+                                + list(parse_wait_for(args.wait_for))))
     per_message = FAST_CONTROL_SAMPLES if fast else qos.SAMPLES_PER_MESSAGE_DEFAULT
     sim = {"mode": args.mode, "duration_s": float(args.duration), **parse_features(args.features),
-           "wait_for": ",".join(["classifier", "gesture", *recorder]),
+           "wait_for": ",".join(["classifier", "gesture", *waited]),
            "controls_depth": qos.controls_depth(qos.LEAD_S_DEFAULT, CONTROL_RATE_DEFAULT,
                                                 per_message)}
     initial = gesture_initial(args.gesture)
     if initial is not None:  # the script's ``initial`` (bowsim_core.gesture.script)
         sim["initial"] = initial
     gesture = {"script": args.gesture, "use_sim_time": fast,
-               "wait_for": ",".join(["simulator", *recorder])}
+               "wait_for": ",".join(["simulator", *waited])}
     if fast:
         gesture["samples_per_message"] = FAST_CONTROL_SAMPLES
     return {"simulator": sim,
             "gesture": gesture,
-            "classifier": {"use_sim_time": fast, "wait_for": ",".join(recorder)},
+            "classifier": {"use_sim_time": fast, "wait_for": ",".join(waited)},
             "recorder": {"use_sim_time": fast, "gesture": args.gesture,
                          **({"output": args.output} if args.output else {})}}
 
@@ -124,7 +131,8 @@ def set_by_bringup(rules: list[str], params: dict[str, dict[str, object]]) -> st
         for n in [node] if sep else sorted(params):
             if name in params.get(n, {}):
                 return (f"-p {rule}: the bringup sets {n}:{name} itself from its arguments "
-                        "(--gesture, --mode, --features, --record, --duration, --output); "
+                        "(--gesture, --mode, --features, --record, --duration, --output, "
+                        "--wait-for); "
                         "give it there")
     return ""
 

@@ -28,7 +28,7 @@ from launch_ros.actions import Node
 
 SIGTERM_TIMEOUT_S = 30
 ARGUMENTS = ("gesture", "mode", "features", "record", "duration", "params_file", "output",
-             "strict")
+             "wait_for", "strict")
 
 
 class RequiredNodeExited(RuntimeError):
