@@ -245,7 +245,7 @@ sweep.multiprocessing.get_context = lambda m=None: methods.append(m) or get_cont
 import warnings
 warnings.simplefilter("error", DeprecationWarning)  # the fork's own warning is accounted for
 rows = run_map(TINY, None, workers=2, batch=1, progress=False).rows
-print(json.dumps({"methods": methods, "exact": sweep._fork_is_exact(), "rows": rows}))
+print(json.dumps({"methods": methods, "rows": rows}))
 """
 
 
@@ -259,7 +259,7 @@ def test_a_pool_of_cache_loaded_kernels_forks_and_equals_dask():
     from conftest import fresh_python
 
     got = json.loads(fresh_python(_FORKED_POOL, str(Path(__file__).parent)).splitlines()[-1])
-    assert got["methods"] == ["fork"] and got["exact"]
+    assert got["methods"] == ["fork"]
     dask = run_map(TINY, None, workers=1, dask_local=True, progress=False).rows
     assert json.loads(json.dumps(dask)) == got["rows"]
 

@@ -246,7 +246,8 @@ def _local_engine(work, cfg, tasks: list, workers: int, warm: Callable[[], objec
         return
     warm()
     method = _start_method()
-    if method != "fork" and _fork_is_exact():
+    exact_fork = method != "fork" and _fork_is_exact()
+    if exact_fork:
         method = "fork"
     ctx = multiprocessing.get_context(method)
     if method == "forkserver":
@@ -254,7 +255,7 @@ def _local_engine(work, cfg, tasks: list, workers: int, warm: Callable[[], objec
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                              initializer=_quit_on_ctrl_c) as pool:
         with warnings.catch_warnings():  # the first submit forks every worker
-            if method == "fork":  # CPython counts the BLAS pools too (`_other_threads`)
+            if exact_fork:  # CPython counts the BLAS pools' workers too (`_other_threads`)
                 warnings.filterwarnings("ignore", FORK_WARNING, DeprecationWarning)
             futures = [pool.submit(work, cfg, b) for b in tasks]
         try:
