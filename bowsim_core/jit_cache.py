@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 _configured = False
-_compiled: set[str] = set()  # bowsim kernels this process compiled (`compiled_here`)
+_compiled = False  # whether this process compiled a bowsim kernel (`compiled_here`)
 _watching = False
 
 
@@ -85,9 +85,10 @@ def _watch_compiles() -> None:
 
     class Watch(event.Listener):
         def on_start(self, ev):  # ev.data: {"dispatcher", "args", "return_type"}
+            global _compiled
             func = getattr(ev.data["dispatcher"], "py_func", None)
             if (getattr(func, "__module__", None) or "").startswith("bowsim_core"):
-                _compiled.add(f"{func.__module__}.{func.__qualname__}")
+                _compiled = True
 
         def on_end(self, ev):
             pass
@@ -102,4 +103,4 @@ def compiled_here() -> bool:
     bits of their results, so a process whose kernels all came from the cache runs the same
     machine code as any other process that loads them (`bowsim_core.analysis.sweep`).
     """
-    return bool(_compiled)
+    return _compiled
