@@ -213,7 +213,8 @@ def _control_alpha(fs: float) -> float:
 
 def bank_arrays(bank) -> Bank:
     """Return the `Bank` bundle of a `bowsim_core.model.fftconv.ConvBank` (the same arrays)."""
-    return Bank(bank.ci, bank.head, bank.parts, bank.fdl, bank.outbuf, bank.hist, bank.nh)
+    return Bank(bank.ci, bank.head, bank.parts, bank.fdl, bank.outbuf, bank.hsum, bank.hist,
+                bank.nh)
 
 
 def shared_scalars(model, probe_rows) -> None:
@@ -283,6 +284,7 @@ def start(model, F0: float, v_b0: float, initial: str) -> None:
     b.hist[:] = 0.0
     b.fdl[:] = 0.0
     b.outbuf[:] = 0.0
+    b.hsum[:] = 0.0
     nh = b.nh
     n = np.arange(-nh, 0)
     d_B, d_F = start_departures(initial, n, model.fs, model.f0, v_b0, model.beta)

@@ -5,7 +5,8 @@ kernel, ``r[o + i] = kernel[i]``. Its output at step n (the arrival at the bow) 
 
     a[n] = sum_{j >= o} r[j] d[n - j]  (departures up to n - o only),
 
-split into directly summed heads and FFT-partitioned tails.
+split into directly summed heads and FFT-partitioned tails; a head's lags >= `LANES` are
+summed for `LANES` steps at once (`bowsim_core.model.headpass`).
 
 Design notes: docs/modules.md (`bowsim_core/model/fftconv.py`).
 """
@@ -19,6 +20,7 @@ import numpy as np
 
 from bowsim_core import jit_cache
 from bowsim_core.model import config
+from bowsim_core.model.headpass import LANES, head_pass, near_sum
 from bowsim_core.model.rfft import MAX_HALF, MIN_HALF, irfft_rows, rfft_rows
 
 jit_cache.configure()  # before the first cached kernel
@@ -35,7 +37,9 @@ C_P_FIRST = 7  # index p of the first FFT partition (>= 1)
 C_FDL_START = 8  # start of this convolver's FDL in `fdl`
 C_FDL_SIZE = 9  # number of segment spectra kept (= last partition index)
 C_OUT_START = 10  # start of this convolver's block output in `outbuf`
-N_COLS = 11
+C_FAR = 11  # far head taps (lags >= LANES, `_head_blocks`): the first C_FAR of the reversed head
+C_NEAR_TAPS = 12  # start in `head` of the near taps at lags LANES .. 1 (zero outside o .. LANES-1)
+N_COLS = 13
 
 # Cost model for `choose_block` (ns, measured with numba 0.68 on the dev machine): one direct
 # tap, one complex multiply-add per FFT bin, and the fixed cost of one block update (rfft +
@@ -88,6 +92,7 @@ class ConvBank:
     parts: np.ndarray  # float64 [2, ...]: real and imaginary rows of the partition spectra
     fdl: np.ndarray  # float64 [2, ...] (state): segment spectra, real and imaginary rows
     outbuf: np.ndarray  # float64 (state)
+    hsum: np.ndarray  # float64 [n_conv * LANES] (state): far head sums of the head block
     hist: np.ndarray  # float64 [n_ch * 2*NH] (state): channel ch at ch*2*NH .. (ch+1)*2*NH
     nh: int  # ring length NH (samples, a power of 2) of every channel history
 
@@ -110,7 +115,7 @@ def build_bank(specs: list[tuple[int, int, np.ndarray]], n_ch: int,
     block_override : int, optional
         Force this block size for every convolver (0 = all direct); tests use it.
     """
-    rows, heads, parts = [], [], []
+    rows, heads, nears, parts = [], [], [], []
     head_pos = part_pos = fdl_pos = out_pos = 0
     need = 16
     for ch, offset, kernel in specs:
@@ -126,8 +131,13 @@ def build_bank(specs: list[tuple[int, int, np.ndarray]], n_ch: int,
             raise ValueError(f"FFT block size = {block} must be a power of 2 in "
                              f"[{MIN_HALF}, {MAX_HALF}] (bowsim_core.model.rfft)")
         lmax = offset + head_len - 1
+        n_near = max(0, min(head_len, LANES - offset))
         # reversed head: head[j] is the tap at lag lmax - j
         heads.append(kernel[:head_len][::-1].copy())
+        near = np.zeros(LANES)  # near[k]: the tap at lag LANES - k
+        if n_near:
+            near[LANES - offset - n_near + 1:LANES - offset + 1] = kernel[:n_near][::-1]
+        nears.append(near)
         spectra = []
         for j in range(n_part):
             p = p_first + j
@@ -139,20 +149,23 @@ def build_bank(specs: list[tuple[int, int, np.ndarray]], n_ch: int,
         fdl_size = p_first + n_part - 1 if n_part else 0
         parts.extend(spectra)
         rows.append([ch, offset, block, head_pos, head_len, part_pos, n_part, p_first,
-                     fdl_pos, fdl_size, out_pos])
+                     fdl_pos, fdl_size, out_pos, head_len - n_near, -1])
         head_pos += head_len
         part_pos += n_part * (block + 1)
         fdl_pos += fdl_size * (block + 1)
         out_pos += block
-        need = max(need, lmax + 1, (fdl_size + 2) * block if n_part else 0)
+        need = max(need, lmax + LANES, (fdl_size + 2) * block if n_part else 0)
     nh = 1 << int(np.ceil(np.log2(need)))
+    for c, row in enumerate(rows):  # the near taps follow the heads
+        row[C_NEAR_TAPS] = head_pos + c * LANES
     allp = np.concatenate(parts) if parts else None
     return ConvBank(
         ci=np.array(rows, dtype=np.int64).reshape(-1, N_COLS),
-        head=np.concatenate(heads) if heads else np.zeros(0),
+        head=np.concatenate(heads + nears) if heads else np.zeros(0),
         parts=np.stack([allp.real, allp.imag]) if parts else np.zeros((2, 0)),
         fdl=np.zeros((2, fdl_pos)),
         outbuf=np.zeros(out_pos),
+        hsum=np.zeros(len(rows) * LANES),
         hist=np.zeros(n_ch * 2 * nh),
         nh=nh,
     )
@@ -237,21 +250,36 @@ def _block_updates(ci, parts, fdl, outbuf, hist, nh, n):
             _block_update(ci, parts, fdl, outbuf, hist, nh, c, n)
 
 
-@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _arrival(ci, head, outbuf, hist, nh, c, n):
-    """Output of convolver c at step n (after `_block_updates` ran for this step).
+@numba.njit(cache=True, fastmath=config.FASTMATH)
+def _head_blocks(hb, n):
+    """Far head sums of steps n .. n+LANES-1 of every convolver (n % LANES == 0).
 
+    Call it at the top of step n, before any `_arrival`. The far lags (>= LANES) of those
+    steps only read departures up to n - 1, so one `head_pass` per convolver computes them.
+    ``hb`` is the tuple (ci, head, hsum, hist, nh).
+    """
+    ci, head, hsum, hist, nh = hb
+    for c in range(ci.shape[0]):
+        far = ci[c, C_FAR]
+        lmax = ci[c, C_OFFSET] + ci[c, C_HEAD_LEN] - 1
+        xs = 2 * nh * ci[c, C_CH] + ((n - lmax) & (nh - 1))
+        y = head_pass(head, np.uintp(ci[c, C_HEAD_START]), hist, np.uintp(xs), np.uintp(far))
+        for i in range(LANES):
+            hsum[c * LANES + i] = y[i]
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _arrival(ci, head, outbuf, hsum, hist, nh, c, n):
+    """Output of convolver c at step n (after `_block_updates` and `_head_blocks` ran for it).
+
+    The block output, the far head sum, and the near head taps (lags o .. LANES-1, whose
+    departures are up to LANES-1 steps newer than the head block's start) as one 8-tap
+    `near_sum` over the departures n-LANES .. n-1 (the taps outside o .. LANES-1 are zero).
     Straight-line code on purpose: no array slices (reference-count traffic) and no branches
-    around the head loop (either made this 10-20x slower once inlined into the step loop).
-    A convolver without FFT partitions reads its all-zero block output.
+    (either made the direct sums 10-20x slower once inlined into the step loop). A convolver
+    without FFT partitions reads its all-zero block output.
     """
     y = outbuf[ci[c, C_OUT_START] + (n & (ci[c, C_BLOCK] - 1))]
-    hl = ci[c, C_HEAD_LEN]
-    lmax = ci[c, C_OFFSET] + hl - 1
-    # unsigned indices: the loop vectorises without negative-index wraparound code
-    xs = np.uintp(2 * nh * ci[c, C_CH] + ((n - lmax) & (nh - 1)))
-    hs = np.uintp(ci[c, C_HEAD_START])
-    acc = 0.0
-    for j in range(np.uintp(hl)):
-        acc += head[hs + j] * hist[xs + j]
-    return y + acc
+    far = hsum[c * LANES + (n & (LANES - 1))]
+    xs = 2 * nh * ci[c, C_CH] + ((n - LANES) & (nh - 1))
+    return y + far + near_sum(head, np.uintp(ci[c, C_NEAR_TAPS]), hist, np.uintp(xs))

@@ -24,8 +24,9 @@ import numpy as np
 
 from bowsim_core import jit_cache
 from bowsim_core.model import config
-from bowsim_core.model.fftconv import _arrival, _block_updates, _min_block, _push
+from bowsim_core.model.fftconv import _arrival, _block_updates, _head_blocks, _min_block, _push
 from bowsim_core.model.friction import solve_contact
+from bowsim_core.model.headpass import LANES
 from bowsim_core.model.lines import (
     G_HXF,
     G_LUMP,
@@ -59,7 +60,7 @@ LoopInputs = namedtuple("LoopInputs", "F_nom v_b beta f_drive")
 """Per-step controls (float64 [N]): bow speed (m/s), nominal force (N) before smoothing, the
 X force at the bow while the contact is free (N; impulse responses of linear tests) and the
 bow position beta (smoothed and delayed on the moving path; recorded only on the fixed one)."""
-Bank = namedtuple("Bank", "ci head parts fdl outbuf hist nh")
+Bank = namedtuple("Bank", "ci head parts fdl outbuf hsum hist nh")
 """The convolver bank's tables and state (`bowsim_core.model.fftconv.ConvBank`)."""
 Lines = namedtuple("Lines", "rail uh fo thist fk fi fade gp tab tk ti tgrid dbeta acc")
 """The moving bow's delay lines, end filters, design tables and geometry
@@ -193,13 +194,13 @@ NO_PROBE = Probe(rev=_Z, tails=np.zeros((0, 0)), rows=np.zeros((0, 3), np.int64)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _pair(ci, head, outbuf, hist, nh, c1, c2, n):
+def _pair(ci, head, outbuf, hsum, hist, nh, c1, c2, n):
     """Return the outputs of convolvers c1 and c2 at step n.
 
     Each output is that of `bowsim_core.model.fftconv._arrival`.
     """
-    return (_arrival(ci, head, outbuf, hist, nh, c1, n),
-            _arrival(ci, head, outbuf, hist, nh, c2, n))
+    return (_arrival(ci, head, outbuf, hsum, hist, nh, c1, n),
+            _arrival(ci, head, outbuf, hsum, hist, nh, c2, n))
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
@@ -296,7 +297,7 @@ def _make_step_loop(core2: bool, moving: bool):
         (and, core II, F_fluc and V_bEff) are all finite: a non-finite state anywhere
         reaches them.
         """
-        ci, head, parts, fdl, outbuf, hist, nh = bank
+        ci, head, parts, fdl, outbuf, hsum, hist, nh = bank
         pv, flags, roles, cs, istate = sc.pv, sc.flags, sc.roles, sc.cs, sc.istate
         F_nom, v_b, beta, f_drive = ctl
         Z0, Zc, mu_s, mu_d, v0, h, alpha = (pv[P_Z0], pv[P_ZC], pv[P_MU_S], pv[P_MU_D],
@@ -342,6 +343,8 @@ def _make_step_loop(core2: bool, moving: bool):
             bt = beta[i]
             if fixed and b_min > 0 and (n & (b_min - 1)) == 0:
                 _block_updates(ci, parts, fdl, outbuf, hist, nh, n)
+            if (n & (LANES - 1)) == 0:
+                _head_blocks((ci, head, hsum, hist, nh), n)
             # 1. controls (one-pole smoothing, §4.5; exact for constant controls)
             vb_s = _one_pole(vb_s, v_b[i], alpha)
             F_s = _one_pole(F_s, F_nom[i], alpha)
@@ -374,18 +377,18 @@ def _make_step_loop(core2: bool, moving: bool):
                     a_BY, a_FY = string_arrivals(fo, uh, tab, gp, L_YB, L_YN, n, bt, dxb, dxf,
                                                  lumped, sigma_B)
             else:
-                a_B, a_F = _pair(ci, head, outbuf, hist, nh, c_xb, c_xf, n)
+                a_B, a_F = _pair(ci, head, outbuf, hsum, hist, nh, c_xb, c_xf, n)
                 if torsion:
-                    b_B, b_F = _pair(ci, head, outbuf, hist, nh, c_tb, c_tf, n)
+                    b_B, b_F = _pair(ci, head, outbuf, hsum, hist, nh, c_tb, c_tf, n)
                 if dual:
-                    a_BY, a_FY = _pair(ci, head, outbuf, hist, nh, c_yb, c_yf, n)
+                    a_BY, a_FY = _pair(ci, head, outbuf, hsum, hist, nh, c_yb, c_yf, n)
             # 3. bilateral Y contact (§7.3, Eq. 7-8), solved before the X friction
             d_BY = 0.0
             d_FY = 0.0
             F_fluc = 0.0
             V_match = 0.0
             if dual:
-                c_fr, c_tip = _pair(ci, head, outbuf, hist, nh, c_cfr, c_ctip, n)
+                c_fr, c_tip = _pair(ci, head, outbuf, hsum, hist, nh, c_cfr, c_ctip, n)
                 V_Yh = a_BY + a_FY
                 V_match = w_s * V_Yh + w_h * (c_fr + c_tip)  # (7)
                 F_fluc = 2.0 * Z0 * (V_match - V_Yh)  # (8), force of the hair on the string
@@ -399,7 +402,7 @@ def _make_step_loop(core2: bool, moving: bool):
             u_fr = 0.0
             u_tip = 0.0
             if hair_l:
-                u_fr, u_tip = _pair(ci, head, outbuf, hist, nh, c_ufr, c_utip, n)
+                u_fr, u_tip = _pair(ci, head, outbuf, hsum, hist, nh, c_ufr, c_utip, n)
             u_h = u_fr + u_tip
             # 4. X friction on the load line (L1), F_eff = max(0, F_nom + F_fluc)
             v_h = a_B + a_F + b_B + b_F
@@ -454,9 +457,9 @@ def _make_step_loop(core2: bool, moving: bool):
                 uL_in = 0.0
                 uT_in = 0.0
                 if hair_l:
-                    uL_in = _arrival(ci, head, outbuf, hist, nh, c_tip_l, n)
+                    uL_in = _arrival(ci, head, outbuf, hsum, hist, nh, c_tip_l, n)
                 if dual:
-                    uT_in = _arrival(ci, head, outbuf, hist, nh, c_tip_t, n)
+                    uT_in = _arrival(ci, head, outbuf, hsum, hist, nh, c_tip_t, n)
                 _, _, U_L, U_T = _modes_step(tip, tip_m, 2.0 * uL_in, 2.0 * uT_in)
                 if hair_l:
                     _push(hist, nh, CH_BL, n, U_L - uL_in)

@@ -284,7 +284,7 @@ class MovingModel:
         self.dual = bool(self.flags[F_DUAL])
         self._base_bank = b = base.bank
         self.bank = Bank(np.ascontiguousarray(b.ci[:base.n_free]), b.head, b.parts, b.fdl,
-                         b.outbuf, b.hist, b.nh)
+                         b.outbuf, b.hsum, b.hist, b.nh)
         self._b_min = int(_min_block(self.bank.ci))  # block updates every _b_min steps (0: none)
         j = base.junc
         self.junc = Junctions(j.body.copy(), j.body_m, j.tip.copy(), j.tip_m)
@@ -360,7 +360,7 @@ class MovingModel:
                                       self.beta0)
         self._lay(-p, self.beta0, d)
         b = self._base_bank
-        for a in (b.hist, b.fdl, b.outbuf):
+        for a in (b.hist, b.fdl, b.outbuf, b.hsum):
             a[:] = 0.0
         self.cs[:] = 0.0
         self.cs[S_VB], self.cs[S_F] = v_b0, F0
