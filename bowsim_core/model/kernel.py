@@ -239,9 +239,10 @@ def _body_1d(modes, mats, i_x, v_pred):
     for k in range(qr.size):
         a = qr[k] + gr[k] * F
         b = qi[k] + gi[k] * F
-        qr[k] = Er[k] * a - Ei[k] * b
+        q_re = Er[k] * a - Ei[k] * b
+        qr[k] = q_re
         qi[k] = Er[k] * b + Ei[k] * a
-        v_next += qr[k]
+        v_next += q_re  # not qr[k]: a load after the store (the loop ran 1.3x slower)
     return F, v_pred + mats[2, 0] * F, v_next
 
 
