@@ -1,7 +1,6 @@
 """The convolver bank's direct sums (`bowsim_core.model.headpass`, `fftconv._arrival`) against
 numpy: the 8-output pass, the 8-tap near sum, and whole convolvers of every head layout."""
 
-import numba
 import numpy as np
 import pytest
 
@@ -15,33 +14,25 @@ from bowsim_core.model.fftconv import (
     _push,
     build_bank,
 )
-from bowsim_core.model.headpass import LANES, UNROLL, head_pass, near_sum
+from bowsim_core.model.headpass import LANES, head_pass, near_sum
 
 
-@numba.njit
-def _head_pass(head, hs, hist, xs, n):  # intrinsics run inside compiled code only
-    return head_pass(head, np.uintp(hs), hist, np.uintp(xs), np.uintp(n))
-
-
-@numba.njit
-def _near_sum(head, hs, hist, xs):
-    return near_sum(head, np.uintp(hs), hist, np.uintp(xs))
-
-
-@pytest.mark.parametrize("n", [0, 1, UNROLL - 1, UNROLL, UNROLL + 1, 37, 209])
+@pytest.mark.parametrize("n", [0, 1, 3, 4, 5, 37, 209])
 def test_head_pass_is_eight_sliding_dot_products(n):
     rng = np.random.default_rng(n)
     head, hist = rng.standard_normal(n + 13), rng.standard_normal(n + 40)
     hs, xs = 5, 11
-    y = _head_pass(head, hs, hist, xs, n)
+    out = np.full(LANES + 3, np.nan)
+    head_pass(head, hs, hist, xs, n, out, 2)
     want = [head[hs:hs + n] @ hist[xs + i:xs + i + n] for i in range(LANES)]
-    np.testing.assert_allclose(y, want, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(out[2:2 + LANES], want, rtol=1e-13, atol=1e-13)
+    assert np.isnan(out[:2]).all() and np.isnan(out[2 + LANES:]).all()  # nothing else written
 
 
 def test_near_sum_is_an_eight_tap_dot_product():
     rng = np.random.default_rng(1)
     head, hist = rng.standard_normal(30), rng.standard_normal(30)
-    got = _near_sum(head, 3, hist, 17)
+    got = near_sum(head, 3, hist, 17)
     assert got == pytest.approx(head[3:3 + LANES] @ hist[17:17 + LANES], rel=1e-14)
 
 

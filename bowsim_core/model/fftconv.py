@@ -263,9 +263,7 @@ def _head_blocks(hb, n):
         far = ci[c, C_FAR]
         lmax = ci[c, C_OFFSET] + ci[c, C_HEAD_LEN] - 1
         xs = 2 * nh * ci[c, C_CH] + ((n - lmax) & (nh - 1))
-        y = head_pass(head, np.uintp(ci[c, C_HEAD_START]), hist, np.uintp(xs), np.uintp(far))
-        for i in range(LANES):
-            hsum[c * LANES + i] = y[i]
+        head_pass(head, ci[c, C_HEAD_START], hist, xs, far, hsum, c * LANES)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
@@ -282,4 +280,4 @@ def _arrival(ci, head, outbuf, hsum, hist, nh, c, n):
     y = outbuf[ci[c, C_OUT_START] + (n & (ci[c, C_BLOCK] - 1))]
     far = hsum[c * LANES + (n & (LANES - 1))]
     xs = 2 * nh * ci[c, C_CH] + ((n - LANES) & (nh - 1))
-    return y + far + near_sum(head, np.uintp(ci[c, C_NEAR_TAPS]), hist, np.uintp(xs))
+    return y + far + near_sum(head, ci[c, C_NEAR_TAPS], hist, xs)

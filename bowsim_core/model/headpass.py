@@ -1,128 +1,66 @@
-"""Eight outputs of one direct sum in one pass over its taps (`bowsim_core.model.fftconv` heads).
+"""Eight outputs of one direct sum in one pass over its taps.
 
-`head_pass(head, hs, hist, xs, n)` returns the tuple (y_0 .. y_7),
+Used by the heads of `bowsim_core.model.fftconv` and the probe filter of
+`bowsim_core.model.probe`. `head_pass(head, hs, hist, xs, n, out, o)` writes
 
-    y_i = sum_{j < n} head[hs + j] hist[xs + j + i],
+    out[o + i] = sum_{j < n} head[hs + j] hist[xs + j + i],  i < LANES,
 
-the far head sums of eight consecutive steps (the window slides by one sample per step). Each
-tap costs one broadcast and one load of eight history samples for eight fused multiply-adds,
-where eight separate sums load the tap and the history once per output: the loop is bound by
-loads (docs/modules.md, issue 17).
+the far head sums of eight consecutive steps (the window slides by one sample per step). LLVM
+vectorises the loop over the taps with the eight sums in eight vector accumulators: per four
+taps, one load of the taps and eight of the history for 32 multiply-adds. Eight single sums
+need 16 loads for them, and the heads are bound by loads (docs/modules.md, issue 17).
+`near_sum` is the 8-tap sum of one step.
 
-It is an LLVM intrinsic because numba leaves LLVM's SLP vectoriser off, so eight scalar
-accumulators in plain code stay scalar. The vector is ``<8 x double>``; LLVM splits it on
-cores without 512-bit registers, with the same lane operations. The taps go round-robin into
-`UNROLL` accumulators, which are summed in a fixed order, then the remaining taps in order, so
-the result does not depend on the machine.
+The indices are masked non-negative: a signed index that may be negative gets numba's
+wraparound code, and an unsigned one may wrap; either way LLVM cannot prove the history loads
+consecutive, and the loop stays scalar (4x slower than a single sum).
 """
 
 from __future__ import annotations
 
-from llvmlite import ir
-from numba.core import cgutils, types
-from numba.extending import intrinsic
+import numba
+
+from bowsim_core import jit_cache
+from bowsim_core.model import config
+
+jit_cache.configure()  # before the first cached kernel
 
 LANES = 8  # outputs per pass (steps per head block)
-UNROLL = 4  # independent accumulators (FMA latency)
+_NON_NEGATIVE = (1 << 62) - 1  # index mask (module docstring)
 
 
-@intrinsic
-def head_pass(typingctx, head, hs, hist, xs, n):
-    """(y_0 .. y_7), y_i = sum_{j < n} head[hs + j] hist[xs + j + i] (uintp indices)."""
-    sig = types.UniTuple(types.float64, LANES)(head, hs, hist, xs, n)
-
-    def codegen(context, builder, signature, args):
-        head_v, hs_v, hist_v, xs_v, n_v = args
-        hp = context.make_array(signature.args[0])(context, builder, head_v).data
-        xp = context.make_array(signature.args[2])(context, builder, hist_v).data
-        i64, i32 = ir.IntType(64), ir.IntType(32)
-        vec = ir.VectorType(ir.DoubleType(), LANES)
-        zero = ir.Constant(vec, [0.0] * LANES)
-        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vec, [vec] * 3),
-                                             f"llvm.fma.v{LANES}f64")
-
-        def const(v):
-            return ir.Constant(i64, v)
-
-        def tap(j, acc):  # acc + head[hs + j] * hist[xs + j : xs + j + LANES]
-            h = builder.load(builder.gep(hp, [builder.add(hs_v, j)]))
-            hv = builder.shuffle_vector(
-                builder.insert_element(ir.Constant(vec, ir.Undefined), h, ir.Constant(i32, 0)),
-                ir.Constant(vec, ir.Undefined), ir.Constant(ir.VectorType(i32, LANES),
-                                                            [0] * LANES))
-            x = builder.gep(xp, [builder.add(xs_v, j)])
-            xv = builder.load(builder.bitcast(x, vec.as_pointer()), align=8)
-            return builder.call(fma, [hv, xv, acc])
-
-        def loop(name, more, init, body):
-            """Emit a counted loop over phis (j, accumulators...); return their exit values."""
-            pre = builder.basic_block
-            lp = builder.append_basic_block(name + ".loop")
-            end = builder.append_basic_block(name + ".end")
-            builder.cbranch(more(init[0]), lp, end)
-            builder.position_at_end(lp)
-            phis = [builder.phi(v.type) for v in init]
-            nxt = body(*phis)
-            last = builder.basic_block
-            for p, v0, v1 in zip(phis, init, nxt, strict=True):
-                p.add_incoming(v0, pre)
-                p.add_incoming(v1, last)
-            builder.cbranch(more(nxt[0]), lp, end)
-            builder.position_at_end(end)
-            outs = []
-            for v0, v1 in zip(init, nxt, strict=True):
-                p = builder.phi(v0.type)
-                p.add_incoming(v0, pre)
-                p.add_incoming(v1, last)
-                outs.append(p)
-            return outs
-
-        def main_body(j, *accs):
-            return [builder.add(j, const(UNROLL))] + [
-                tap(builder.add(j, const(u)), a) for u, a in enumerate(accs)]
-
-        j, *accs = loop(
-            "head_pass.main",
-            lambda jj: builder.icmp_unsigned("<=", builder.add(jj, const(UNROLL)), n_v),
-            [const(0)] + [zero] * UNROLL, main_body)
-        acc = accs[0]
-        for a in accs[1:]:
-            acc = builder.fadd(acc, a)
-        _, acc = loop("head_pass.tail", lambda jj: builder.icmp_unsigned("<", jj, n_v),
-                      [j, acc], lambda jj, a: [builder.add(jj, const(1)), tap(jj, a)])
-        lanes = [builder.extract_element(acc, ir.Constant(i32, k)) for k in range(LANES)]
-        return context.make_tuple(builder, signature.return_type, lanes)
-
-    return sig, codegen
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def head_pass(head, hs, hist, xs, n, out, o):
+    """out[o + i] = sum_{j < n} head[hs + j] hist[xs + j + i] for i < LANES (indices >= 0)."""
+    hs &= _NON_NEGATIVE
+    xs &= _NON_NEGATIVE
+    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+    for j in range(n):
+        r = head[hs + j]
+        a0 += r * hist[xs + j]
+        a1 += r * hist[xs + 1 + j]
+        a2 += r * hist[xs + 2 + j]
+        a3 += r * hist[xs + 3 + j]
+        a4 += r * hist[xs + 4 + j]
+        a5 += r * hist[xs + 5 + j]
+        a6 += r * hist[xs + 6 + j]
+        a7 += r * hist[xs + 7 + j]
+    out[o] = a0
+    out[o + 1] = a1
+    out[o + 2] = a2
+    out[o + 3] = a3
+    out[o + 4] = a4
+    out[o + 5] = a5
+    out[o + 6] = a6
+    out[o + 7] = a7
 
 
-@intrinsic
-def near_sum(typingctx, head, hs, hist, xs):
-    """sum_{k < 8} head[hs + k] hist[xs + k] (uintp indices).
-
-    One vector multiply, then the lanes summed pairwise in a fixed order (k and k+4, then k
-    and k+2, then 0 and 1).
-    """
-    sig = types.float64(head, hs, hist, xs)
-
-    def codegen(context, builder, signature, args):
-        head_v, hs_v, hist_v, xs_v = args
-        hp = context.make_array(signature.args[0])(context, builder, head_v).data
-        xp = context.make_array(signature.args[2])(context, builder, hist_v).data
-        i32 = ir.IntType(32)
-        vec = ir.VectorType(ir.DoubleType(), LANES)
-
-        def load(ptr, i):
-            return builder.load(builder.bitcast(builder.gep(ptr, [i]), vec.as_pointer()), align=8)
-
-        v = builder.fmul(load(hp, hs_v), load(xp, xs_v))
-        width = LANES
-        while width > 1:
-            width //= 2
-            mask = ir.VectorType(i32, width)
-            lo = builder.shuffle_vector(v, v, ir.Constant(mask, list(range(width))))
-            hi = builder.shuffle_vector(v, v, ir.Constant(mask, list(range(width, 2 * width))))
-            v = builder.fadd(lo, hi)
-        return builder.extract_element(v, ir.Constant(i32, 0))
-
-    return sig, codegen
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def near_sum(head, hs, hist, xs):
+    """sum_{k < LANES} head[hs + k] hist[xs + k] (indices >= 0)."""
+    hs &= _NON_NEGATIVE
+    xs &= _NON_NEGATIVE
+    acc = 0.0
+    for k in range(LANES):
+        acc += head[hs + k] * hist[xs + k]
+    return acc

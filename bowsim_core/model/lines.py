@@ -12,7 +12,8 @@ import numpy as np
 
 from bowsim_core import jit_cache
 from bowsim_core.model import config
-from bowsim_core.model.probe import LANES, _fir_lanes
+from bowsim_core.model.headpass import LANES
+from bowsim_core.model.probe import _fir_lanes
 
 jit_cache.configure()  # before the first cached kernel
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from bowsim_core import jit_cache
 from bowsim_core.model import config
+from bowsim_core.model.headpass import LANES, head_pass
 
 jit_cache.configure()  # before the first cached kernel
 
@@ -27,39 +28,15 @@ Probe = namedtuple("Probe", "rev tails rows")
 reversed, the departures each probe carries across blocks (float64 [k, history]) and per
 probe the (velocity row, displacement row, carried slot) (int64 [k, 3]); k = 0: none."""
 
-LANES = 8
-"""Outputs summed side by side by `_probe_fir` (each in its own register, taps in order)."""
-
-
 @numba.njit(cache=True, fastmath=config.FASTMATH, nogil=True)
 def _fir_lanes(rev, x, acc):
-    """Compute acc[i] = sum_j rev[j] x[i + j], `LANES` outputs at a time.
+    """Compute acc[i] = sum_j rev[j] x[i + j], `LANES` outputs per `head_pass`.
 
     acc.size is a multiple of `LANES`: each output in its own register, its taps summed in
     order.
     """
-    i = 0
-    while i + LANES <= acc.size:
-        a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
-        for j in range(rev.size):
-            r = rev[j]
-            a0 += r * x[i + j]
-            a1 += r * x[i + 1 + j]
-            a2 += r * x[i + 2 + j]
-            a3 += r * x[i + 3 + j]
-            a4 += r * x[i + 4 + j]
-            a5 += r * x[i + 5 + j]
-            a6 += r * x[i + 6 + j]
-            a7 += r * x[i + 7 + j]
-        acc[i] = a0
-        acc[i + 1] = a1
-        acc[i + 2] = a2
-        acc[i + 3] = a3
-        acc[i + 4] = a4
-        acc[i + 5] = a5
-        acc[i + 6] = a6
-        acc[i + 7] = a7
-        i += LANES
+    for i in range(0, acc.size, LANES):
+        head_pass(rev, 0, x, i, rev.size, acc, i)
 
 
 # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
