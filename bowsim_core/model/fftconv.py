@@ -44,7 +44,8 @@ N_COLS = 13
 # Cost model for `choose_block` (ns, measured with numba 0.68 on the dev machine): one direct
 # tap, one complex multiply-add per FFT bin, and the fixed cost of one block update (rfft +
 # irfft of size 2B plus bookkeeping) for each block size B. The block costs were measured with
-# the rocket-fft transforms; `bowsim_core.model.rfft`'s block updates cost 0.96 of theirs.
+# the rocket-fft transforms; `bowsim_core.model.rfft`'s block updates cost 0.96 of theirs. The
+# head pass (`_head_blocks`) made direct taps cheaper, but a lower tap cost measured slower.
 _NS_PER_TAP = 0.085
 _NS_PER_CMAC = 0.48
 _NS_BLOCK = {16: 1180.0, 32: 1040.0, 64: 1540.0, 128: 2420.0, 256: 5140.0, 512: 10800.0}
