@@ -15,6 +15,7 @@ from bowsim_core import jit_cache
 from bowsim_core.errors import ParameterError
 from bowsim_core.model import config
 from bowsim_core.model.base import EXACT_FIELDS, OUT_FIELDS, SignalBlock, stack_rows
+from bowsim_core.model.headpass import NON_NEGATIVE
 from bowsim_core.model.states import STICK
 
 jit_cache.configure()  # before the first cached kernel
@@ -41,6 +42,10 @@ def halfband_taps() -> np.ndarray:
     h = 0.5 * np.sinc(0.5 * j) * np.kaiser(HALFBAND_TAPS, 7.86)
     h[(j % 2 == 0) & (j != 0)] = 0.0
     return h / h.sum()
+
+
+_TAPS = halfband_taps()
+"""The taps every `Decimator` shares (read only; the Kaiser window costs 0.25 ms per call)."""
 
 
 # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node
@@ -85,16 +90,21 @@ def _decimate2(x, st, tail, stail, n0, taps, delay, exact, y, sy):
                 cen[j >> 1] = v
             else:
                 oth[j >> 1] = v
-        u0 = (q0 - p0) // 2
+        # every index masked non-negative: LLVM then drops numba's wraparound code and
+        # vectorises the tap loops, 10x (`bowsim_core.model.headpass`)
+        u0 = ((q0 - p0) // 2) & NON_NEGATIVE
         for t0 in range(0, n_out, 256):  # output tiles that stay in L1 across the taps
+            t0 &= NON_NEGATIVE
             t1 = min(n_out, t0 + 256)
             for m in range(t0, t1):
+                m &= NON_NEGATIVE
                 y[r, m] = taps[delay] * cen[u0 + m]
             for d in range(1, delay + 1, 2):
-                a = (q0 + d - 1 + p0) // 2  # input[q0 + 2m + d] = oth[a + m]
-                b = (q0 - d - 1 + p0) // 2  # input[q0 + 2m - d] = oth[b + m]
+                a = ((q0 + d - 1 + p0) // 2) & NON_NEGATIVE  # input[q0 + 2m + d] = oth[a + m]
+                b = ((q0 - d - 1 + p0) // 2) & NON_NEGATIVE  # input[q0 + 2m - d] = oth[b + m]
                 tp, tm = taps[delay - d], taps[delay + d]
                 for m in range(t0, t1):
+                    m &= NON_NEGATIVE
                     y[r, m] += tp * oth[a + m] + tm * oth[b + m]
     for m in range(n_out):
         ii = i0 + 2 * m - delay
@@ -135,7 +145,7 @@ class Decimator:
             raise ParameterError("numerics.fs", fs, f"{out_rate:g} Hz x 2**k",
                                  "decimation to the output rate needs a power-of-2 ratio")
         self.fs, self.out_rate, self.stages = float(fs), float(out_rate), stages
-        self.taps = halfband_taps()
+        self.taps = _TAPS
         self.fields = tuple(fields)
         self._exact = np.array([name in EXACT_FIELDS for name in self.fields], np.uint8)
         self.reset()

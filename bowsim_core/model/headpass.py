@@ -26,14 +26,14 @@ from bowsim_core.model import config
 jit_cache.configure()  # before the first cached kernel
 
 LANES = 8  # outputs per pass (steps per head block)
-_NON_NEGATIVE = (1 << 62) - 1  # index mask (module docstring)
+NON_NEGATIVE = (1 << 62) - 1  # index mask (module docstring)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def head_pass(head, hs, hist, xs, n, out, o):
     """out[o + i] = sum_{j < n} head[hs + j] hist[xs + j + i] for i < LANES (indices >= 0)."""
-    hs &= _NON_NEGATIVE
-    xs &= _NON_NEGATIVE
+    hs &= NON_NEGATIVE
+    xs &= NON_NEGATIVE
     a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
     for j in range(n):
         r = head[hs + j]
@@ -58,8 +58,8 @@ def head_pass(head, hs, hist, xs, n, out, o):
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def near_sum(head, hs, hist, xs):
     """sum_{k < LANES} head[hs + k] hist[xs + k] (indices >= 0)."""
-    hs &= _NON_NEGATIVE
-    xs &= _NON_NEGATIVE
+    hs &= NON_NEGATIVE
+    xs &= NON_NEGATIVE
     acc = 0.0
     for k in range(LANES):
         acc += head[hs + k] * hist[xs + k]
