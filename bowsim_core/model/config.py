@@ -10,6 +10,11 @@ from __future__ import annotations
 # numba fastmath flag set for every @njit kernel. "nnan" and "ninf" are deliberately absent:
 # the kernels detect non-finite state (a diverging run must be reported, not optimised away).
 FASTMATH: set[str] = {"nsz", "arcp", "contract", "afn", "reassoc"}  # numba needs a set
+NON_NEGATIVE = (1 << 62) - 1
+"""Index mask: ``i & NON_NEGATIVE`` tells LLVM that a computed index i >= 0 is not negative.
+numba adds wraparound code to a signed index that may be negative (and an unsigned one may
+wrap), and then LLVM cannot prove a loop's loads consecutive and leaves the loop scalar
+(`bowsim_core.model.headpass`: 4x; the decimator's tap loops: 10x)."""
 
 # --- reflection-function design (spec §3.3, §4.3) -------------------------------------------
 FFT_MIN_LENGTH = 32768

@@ -15,7 +15,7 @@ from bowsim_core import jit_cache
 from bowsim_core.errors import ParameterError
 from bowsim_core.model import config
 from bowsim_core.model.base import EXACT_FIELDS, OUT_FIELDS, SignalBlock, stack_rows
-from bowsim_core.model.headpass import NON_NEGATIVE
+from bowsim_core.model.config import NON_NEGATIVE
 from bowsim_core.model.states import STICK
 
 jit_cache.configure()  # before the first cached kernel
@@ -91,7 +91,7 @@ def _decimate2(x, st, tail, stail, n0, taps, delay, exact, y, sy):
             else:
                 oth[j >> 1] = v
         # every index masked non-negative: LLVM then drops numba's wraparound code and
-        # vectorises the tap loops, 10x (`bowsim_core.model.headpass`)
+        # vectorises the tap loops, 10x (`bowsim_core.model.config.NON_NEGATIVE`)
         u0 = ((q0 - p0) // 2) & NON_NEGATIVE
         for t0 in range(0, n_out, 256):  # output tiles that stay in L1 across the taps
             t0 &= NON_NEGATIVE

@@ -20,6 +20,7 @@ import numpy as np
 
 from bowsim_core import jit_cache
 from bowsim_core.model import config
+from bowsim_core.model.config import NON_NEGATIVE
 from bowsim_core.model.headpass import LANES, head_pass, near_sum
 from bowsim_core.model.rfft import MAX_HALF, MIN_HALF, irfft_rows, rfft_rows
 
@@ -200,19 +201,17 @@ def _block_update(ci, parts, fdl, outbuf, hist, nh, c, n):
     _segment_spectrum(ci, fdl, hist, nh, c, m0 - 1, z)
     size = ci[c, C_FDL_SIZE]
     acc = np.zeros((2, nb))
-    acc_re = acc[0]
-    acc_im = acc[1]
     p_first, ps, fs = ci[c, C_P_FIRST], ci[c, C_PART_START], ci[c, C_FDL_START]
     for j in range(n_part):
-        slot = (m0 - p_first - j) % size
-        # split real/imaginary rows: the multiply-accumulate vectorises
-        Sr = fdl[0, fs + slot * nb:fs + (slot + 1) * nb]
-        Si = fdl[1, fs + slot * nb:fs + (slot + 1) * nb]
-        Hr = parts[0, ps + j * nb:ps + (j + 1) * nb]
-        Hi = parts[1, ps + j * nb:ps + (j + 1) * nb]
+        # split real/imaginary rows, indices masked non-negative: the multiply-accumulate
+        # vectorises (`bowsim_core.model.config.NON_NEGATIVE`)
+        so = (fs + ((m0 - p_first - j) % size) * nb) & NON_NEGATIVE
+        ho = (ps + j * nb) & NON_NEGATIVE
         for k in range(nb):
-            acc_re[k] += Sr[k] * Hr[k] - Si[k] * Hi[k]
-            acc_im[k] += Sr[k] * Hi[k] + Si[k] * Hr[k]
+            sr, si = fdl[0, so + k], fdl[1, so + k]
+            hr, hi = parts[0, ho + k], parts[1, ho + k]
+            acc[0, k] += sr * hr - si * hi
+            acc[1, k] += sr * hi + si * hr
     # the block's outputs are the second half of the inverse (overlap-save)
     irfft_rows(acc, block, z, outbuf, ci[c, C_OUT_START], block // 2)
 

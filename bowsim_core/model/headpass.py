@@ -11,9 +11,8 @@ taps, one load of the taps and eight of the history for 32 multiply-adds. Eight 
 need 16 loads for them, and the heads are bound by loads (docs/modules.md, issue 17).
 `near_sum` is the 8-tap sum of one step.
 
-The indices are masked non-negative: a signed index that may be negative gets numba's
-wraparound code, and an unsigned one may wrap; either way LLVM cannot prove the history loads
-consecutive, and the loop stays scalar (4x slower than a single sum).
+The indices are masked non-negative (`bowsim_core.model.config.NON_NEGATIVE`), without which
+the loop stays scalar, 4x slower than a single sum.
 """
 
 from __future__ import annotations
@@ -22,11 +21,11 @@ import numba
 
 from bowsim_core import jit_cache
 from bowsim_core.model import config
+from bowsim_core.model.config import NON_NEGATIVE
 
 jit_cache.configure()  # before the first cached kernel
 
 LANES = 8  # outputs per pass (steps per head block)
-NON_NEGATIVE = (1 << 62) - 1  # index mask (module docstring)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")

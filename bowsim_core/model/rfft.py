@@ -24,6 +24,7 @@ import numpy as np
 
 from bowsim_core import jit_cache
 from bowsim_core.model import config
+from bowsim_core.model.config import NON_NEGATIVE
 
 jit_cache.configure()  # before the first cached kernel
 
@@ -61,9 +62,13 @@ TW, REV = _tables(MAX_HALF)  # numba freezes them into the compiled code
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _dit(zr, zi, m):
-    """In-place complex FFT (exponent -1) of length m >= 4 of bit-reversed input (zr, zi)."""
-    mu = np.uintp(m)
-    for g in range(np.uintp(0), mu, np.uintp(4)):  # stages h = 1 (w = 1), h = 2 (w = 1, -i)
+    """In-place complex FFT (exponent -1) of length m >= 4 of bit-reversed input (zr, zi).
+
+    Every index is masked non-negative (`bowsim_core.model.config.NON_NEGATIVE`), so LLVM
+    vectorises the butterflies.
+    """
+    for g in range(0, m, 4):  # stages h = 1 (w = 1), h = 2 (w = 1, -i)
+        g &= NON_NEGATIVE
         a0r = zr[g] + zr[g + 1]
         a0i = zi[g] + zi[g + 1]
         a1r = zr[g] - zr[g + 1]
@@ -80,14 +85,15 @@ def _dit(zr, zi, m):
         zi[g + 1] = a1i - a3r
         zr[g + 3] = a1r - a3i
         zi[g + 3] = a1i + a3r
-    h = np.uintp(4)
-    while h < mu:
-        for g in range(np.uintp(0), mu, 2 * h):
+    h = 4
+    while h < m:
+        for g in range(0, m, 2 * h):
             for j in range(h):
-                wr = TW[0, h + j]
-                wi = TW[1, h + j]
-                a = g + j
-                b = a + h
+                t = (h + j) & NON_NEGATIVE
+                wr = TW[0, t]
+                wi = TW[1, t]
+                a = (g + j) & NON_NEGATIVE
+                b = (a + h) & NON_NEGATIVE
                 tr = wr * zr[b] - wi * zi[b]
                 ti = wr * zi[b] + wi * zr[b]
                 ur = zr[a]
@@ -96,7 +102,7 @@ def _dit(zr, zi, m):
                 zi[b] = ui - ti
                 zr[a] = ur + tr
                 zi[a] = ui + ti
-        h *= np.uintp(2)
+        h *= 2
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
@@ -109,27 +115,30 @@ def rfft_rows(x, x0, m, z, out, o0):
     zr = z[0]
     zi = z[1]
     for q in range(m):
-        r = REV[m + q]
-        zr[r] = x[x0 + 2 * q]
-        zi[r] = x[x0 + 2 * q + 1]
+        r = REV[m + q] & NON_NEGATIVE
+        xq = (x0 + 2 * q) & NON_NEGATIVE
+        zr[r] = x[xq]
+        zi[r] = x[xq + 1]
     _dit(zr, zi, m)
     out[0, o0] = zr[0] + zi[0]
     out[1, o0] = 0.0
     out[0, o0 + m] = zr[0] - zi[0]
     out[1, o0 + m] = 0.0
     for k in range(1, m):
+        mk = (m - k) & NON_NEGATIVE
         ar = zr[k]
         ai = zi[k]
-        br = zr[m - k]
-        bi = -zi[m - k]
+        br = zr[mk]
+        bi = -zi[mk]
         er = 0.5 * (ar + br)
         ei = 0.5 * (ai + bi)
         o_r = 0.5 * (ai - bi)  # O = -i (Z[k] - Z*[m-k]) / 2
         o_i = -0.5 * (ar - br)
         wr = TW[0, m + k]
         wi = TW[1, m + k]
-        out[0, o0 + k] = er + wr * o_r - wi * o_i
-        out[1, o0 + k] = ei + wr * o_i + wi * o_r
+        ok = (o0 + k) & NON_NEGATIVE
+        out[0, ok] = er + wr * o_r - wi * o_i
+        out[1, ok] = ei + wr * o_i + wi * o_r
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
@@ -143,10 +152,11 @@ def irfft_rows(spec, m, z, y, y0, q0):
     zr = z[0]
     zi = z[1]
     for k in range(m):
+        mk = (m - k) & NON_NEGATIVE
         ar = spec[0, k]
         ai = spec[1, k]
-        br = spec[0, m - k]
-        bi = -spec[1, m - k]
+        br = spec[0, mk]
+        bi = -spec[1, mk]
         er = 0.5 * (ar + br)
         ei = 0.5 * (ai + bi)
         dr = 0.5 * (ar - br)
@@ -155,11 +165,12 @@ def irfft_rows(spec, m, z, y, y0, q0):
         wi = -TW[1, m + k]  # W_N^-k
         o_r = dr * wr - di * wi
         o_i = dr * wi + di * wr
-        r = REV[m + k]
+        r = REV[m + k] & NON_NEGATIVE
         zr[r] = er - o_i  # conj(E + i O): the forward transform of the conjugate
         zi[r] = -(ei + o_r)
     _dit(zr, zi, m)
     s = 1.0 / m
     for q in range(q0, m):
-        y[y0 + 2 * (q - q0)] = zr[q] * s
-        y[y0 + 2 * (q - q0) + 1] = -zi[q] * s
+        yq = (y0 + 2 * (q - q0)) & NON_NEGATIVE
+        y[yq] = zr[q] * s
+        y[yq + 1] = -zi[q] * s
