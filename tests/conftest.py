@@ -75,3 +75,15 @@ def spin():
     """The :func:`spin_until` helper, as a fixture."""
     return spin_until
 
+
+def bank_step_start(bank, n: int) -> None:
+    """What the step loop runs at the top of step n on a `fftconv.ConvBank` before any
+    arrival: the block updates at block starts and the head blocks every `LANES` steps."""
+    from bowsim_core.model.fftconv import _block_updates, _head_blocks, _min_block
+    from bowsim_core.model.headpass import LANES
+
+    b_min = _min_block(bank.ci)
+    if b_min and n % b_min == 0:
+        _block_updates(bank.ci, bank.parts, bank.fdl, bank.outbuf, bank.hist, bank.nh, n)
+    if n % LANES == 0:
+        _head_blocks((bank.ci, bank.head, bank.hsum, bank.hist, bank.nh), n)

@@ -14,19 +14,12 @@ from bowsim_core.errors import ParameterError
 from bowsim_core.io.data import load_body_table, load_stick_table
 from bowsim_core.model import config
 from bowsim_core.model.base import CONTROL_SMOOTHING_S, SignalBlock
-from bowsim_core.model.fftconv import (
-    _arrival,
-    _block_updates,
-    _head_blocks,
-    _min_block,
-    _push,
-    build_bank,
-)
-from bowsim_core.model.headpass import LANES
+from bowsim_core.model.fftconv import _arrival, _push, build_bank
 from bowsim_core.model.params import Features, ModelParams
 from bowsim_core.model.reflection import hair_filters
 from bowsim_core.model.simulator import Simulator, simulate
 from bowsim_core.model.states import SLIP_BACKWARD, STICK
+from tests.conftest import bank_step_start
 from tests.naive import kernel_full_naive
 
 FS = 88200.0
@@ -145,13 +138,9 @@ def _line_impulse(frog, tip, Z, n):
     (departures c_out = c_in(other side) + F/(2Z)); returns the contact velocity."""
     bank = build_bank([(0, frog.offset, frog.kernel), (1, tip.offset, tip.kernel)], 2)
     v = np.zeros(n)
-    b_min = _min_block(bank.ci)
     args = (bank.ci, bank.head, bank.outbuf, bank.hsum, bank.hist, bank.nh)
     for k in range(n):
-        if b_min and k % b_min == 0:
-            _block_updates(bank.ci, bank.parts, bank.fdl, bank.outbuf, bank.hist, bank.nh, k)
-        if k % LANES == 0:
-            _head_blocks((bank.ci, bank.head, bank.hsum, bank.hist, bank.nh), k)
+        bank_step_start(bank, k)
         c_fr, c_tip = _arrival(*args, 0, k), _arrival(*args, 1, k)
         g = (1.0 if k == 1 else 0.0) / (2 * Z)
         _push(bank.hist, bank.nh, 0, k, c_tip + g)  # toward the frog

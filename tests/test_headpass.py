@@ -4,17 +4,9 @@ numpy: the 8-output pass, the 8-tap near sum, and whole convolvers of every head
 import numpy as np
 import pytest
 
-from bowsim_core.model.fftconv import (
-    C_FAR,
-    C_HEAD_LEN,
-    _arrival,
-    _block_updates,
-    _head_blocks,
-    _min_block,
-    _push,
-    build_bank,
-)
+from bowsim_core.model.fftconv import C_FAR, C_HEAD_LEN, _arrival, _push, build_bank
 from bowsim_core.model.headpass import LANES, head_pass, near_sum
+from tests.conftest import bank_step_start
 
 
 @pytest.mark.parametrize("n", [0, 1, 3, 4, 5, 37, 209])
@@ -56,12 +48,8 @@ def test_bank_arrivals_equal_direct_convolution(block):
     n_steps = 1500
     d = np.zeros((len(specs), n_steps))
     got = np.zeros_like(d)
-    b_min = _min_block(bank.ci)
     for n in range(n_steps):
-        if b_min and n % b_min == 0:
-            _block_updates(bank.ci, bank.parts, bank.fdl, bank.outbuf, bank.hist, bank.nh, n)
-        if n % LANES == 0:
-            _head_blocks((bank.ci, bank.head, bank.hsum, bank.hist, bank.nh), n)
+        bank_step_start(bank, n)
         for c in range(len(specs)):
             got[c, n] = _arrival(bank.ci, bank.head, bank.outbuf, bank.hsum, bank.hist,
                                  bank.nh, c, n)
