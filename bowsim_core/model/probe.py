@@ -32,8 +32,8 @@ probe the (velocity row, displacement row, carried slot) (int64 [k, 3]); k = 0: 
 def _fir_lanes(rev, x, acc):
     """Compute acc[i] = sum_j rev[j] x[i + j], `LANES` outputs per `head_pass`.
 
-    acc.size is a multiple of `LANES`: each output in its own register, its taps summed in
-    order.
+    acc.size is a multiple of `LANES`; every output's taps are summed by the same code, so
+    an output does not depend on where its block starts.
     """
     for i in range(0, acc.size, LANES):
         head_pass(rev, 0, x, i, rev.size, acc, i)
