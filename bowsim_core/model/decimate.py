@@ -45,7 +45,7 @@ def halfband_taps() -> np.ndarray:
 
 
 _TAPS = halfband_taps()
-"""The taps every `Decimator` shares (read only; the Kaiser window costs 0.25 ms per call)."""
+"""The taps every `Decimator` shares (never written; the Kaiser window costs 0.25 ms a call)."""
 
 
 # nogil: a per-block entry point, run on a worker thread by the fast-mode ROS node

@@ -117,8 +117,9 @@ def build_bank(specs: list[tuple[int, int, np.ndarray]], n_ch: int,
     block_override : int, optional
         Force this block size for every convolver (0 = all direct); tests use it.
     """
-    rows, heads, nears, parts = [], [], [], []
-    head_pos = part_pos = fdl_pos = out_pos = 0
+    rows, nears, heads, parts = [], [], [], []
+    head_pos = LANES * len(specs)  # `head`: the near taps of every convolver, then the heads
+    part_pos = fdl_pos = out_pos = 0
     need = 16
     for ch, offset, kernel in specs:
         kernel = np.ascontiguousarray(kernel, dtype=np.float64)
@@ -151,19 +152,17 @@ def build_bank(specs: list[tuple[int, int, np.ndarray]], n_ch: int,
         fdl_size = p_first + n_part - 1 if n_part else 0
         parts.extend(spectra)
         rows.append([ch, offset, block, head_pos, head_len, part_pos, n_part, p_first,
-                     fdl_pos, fdl_size, out_pos, head_len - n_near, -1])
+                     fdl_pos, fdl_size, out_pos, head_len - n_near, LANES * len(rows)])
         head_pos += head_len
         part_pos += n_part * (block + 1)
         fdl_pos += fdl_size * (block + 1)
         out_pos += block
         need = max(need, lmax + LANES, (fdl_size + 2) * block if n_part else 0)
     nh = 1 << int(np.ceil(np.log2(need)))
-    for c, row in enumerate(rows):  # the near taps follow the heads
-        row[C_NEAR_TAPS] = head_pos + c * LANES
     allp = np.concatenate(parts) if parts else None
     return ConvBank(
         ci=np.array(rows, dtype=np.int64).reshape(-1, N_COLS),
-        head=np.concatenate(heads + nears) if heads else np.zeros(0),
+        head=np.concatenate(nears + heads) if heads else np.zeros(0),
         parts=np.stack([allp.real, allp.imag]) if parts else np.zeros((2, 0)),
         fdl=np.zeros((2, fdl_pos)),
         outbuf=np.zeros(out_pos),
