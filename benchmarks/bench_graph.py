@@ -116,9 +116,11 @@ def fast_graph_rate(seconds: float, whole_graph: bool = True) -> dict[str, float
     rclpy.init(context=ctx)
     ex = spin.make_executor("fast", context=ctx)
     args = bringup.build_parser().parse_args(["--gesture", "", "--mode", "fast"])
-    made = bringup.factories(args, {
-        "simulator": {"default_force": FORCES[0], "default_beta": BETA, "gesture_timeout_s": 0.0},
-        "gesture": {"force": FORCES[0], "beta": BETA}})
+    sim_params = {"default_force": FORCES[0], "default_beta": BETA, "gesture_timeout_s": 0.0}
+    if not whole_graph:  # alone: no classifier or gesture to wait for (else 60 s and an error)
+        sim_params["wait_for"] = ""
+    made = bringup.factories(args, {"simulator": sim_params,
+                                    "gesture": {"force": FORCES[0], "beta": BETA}})
     nodes = [make(context=ctx) for make in made
              if whole_graph or make.func.__name__ == "SimulatorNode"]
     sim = next(node for node in nodes if node.get_name() == "simulator")
