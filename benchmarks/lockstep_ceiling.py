@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 from bowsim_core.model import config  # noqa: E402
 from bowsim_core.model.config import NON_NEGATIVE as NN  # noqa: E402
 from bowsim_core.model.headpass import head_pass  # noqa: E402
-from bowsim_core.model.rfft import REV, TW, rfft_rows  # noqa: E402
+from bowsim_core.model.rfft import REV, TW, four_points, rfft_rows  # noqa: E402
 
 M = 128  # complex points: the transform of a B = 128 block update
 ROUNDS = 7
@@ -59,25 +59,7 @@ def lane_rfft(lanes: int):
                 r0 = (g * L) & NN
                 for lane in range(L):
                     i0 = (r0 + lane) & NN
-                    i1 = (i0 + L) & NN
-                    i2 = (i0 + 2 * L) & NN
-                    i3 = (i0 + 3 * L) & NN
-                    a0r = zr[i0] + zr[i1]
-                    a0i = zi[i0] + zi[i1]
-                    a1r = zr[i0] - zr[i1]
-                    a1i = zi[i0] - zi[i1]
-                    a2r = zr[i2] + zr[i3]
-                    a2i = zi[i2] + zi[i3]
-                    a3r = zr[i2] - zr[i3]
-                    a3i = zi[i2] - zi[i3]
-                    zr[i0] = a0r + a2r
-                    zi[i0] = a0i + a2i
-                    zr[i2] = a0r - a2r
-                    zi[i2] = a0i - a2i
-                    zr[i1] = a1r + a3i
-                    zi[i1] = a1i - a3r
-                    zr[i3] = a1r - a3i
-                    zi[i3] = a1i + a3r
+                    four_points(zr, zi, i0, (i0 + L) & NN, (i0 + 2 * L) & NN, (i0 + 3 * L) & NN)
             h = 4
             while h < M:
                 for g in range(0, M, 2 * h):

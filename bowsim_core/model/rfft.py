@@ -61,30 +61,40 @@ TW, REV = _tables(MAX_HALF)  # numba freezes them into the compiled code
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def four_points(zr, zi, i0, i1, i2, i3):
+    """Stages h = 1 (w = 1) and h = 2 (w = 1, -i) of a DIT, in place, on the points i0 .. i3.
+
+    The first pass of `_dit` (i0 .. i3 = g .. g+3); benchmarks/lockstep_ceiling.py runs it on
+    lane-minor rows.
+    """
+    a0r = zr[i0] + zr[i1]
+    a0i = zi[i0] + zi[i1]
+    a1r = zr[i0] - zr[i1]
+    a1i = zi[i0] - zi[i1]
+    a2r = zr[i2] + zr[i3]
+    a2i = zi[i2] + zi[i3]
+    a3r = zr[i2] - zr[i3]
+    a3i = zi[i2] - zi[i3]
+    zr[i0] = a0r + a2r
+    zi[i0] = a0i + a2i
+    zr[i2] = a0r - a2r
+    zi[i2] = a0i - a2i
+    zr[i1] = a1r + a3i  # a3 * (-i) = (a3i, -a3r)
+    zi[i1] = a1i - a3r
+    zr[i3] = a1r - a3i
+    zi[i3] = a1i + a3r
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _dit(zr, zi, m):
     """In-place complex FFT (exponent -1) of length m >= 4 of bit-reversed input (zr, zi).
 
     Every index is masked non-negative (`bowsim_core.model.config.NON_NEGATIVE`), so LLVM
     vectorises the butterflies.
     """
-    for g in range(0, m, 4):  # stages h = 1 (w = 1), h = 2 (w = 1, -i)
+    for g in range(0, m, 4):
         g &= NON_NEGATIVE
-        a0r = zr[g] + zr[g + 1]
-        a0i = zi[g] + zi[g + 1]
-        a1r = zr[g] - zr[g + 1]
-        a1i = zi[g] - zi[g + 1]
-        a2r = zr[g + 2] + zr[g + 3]
-        a2i = zi[g + 2] + zi[g + 3]
-        a3r = zr[g + 2] - zr[g + 3]
-        a3i = zi[g + 2] - zi[g + 3]
-        zr[g] = a0r + a2r
-        zi[g] = a0i + a2i
-        zr[g + 2] = a0r - a2r
-        zi[g + 2] = a0i - a2i
-        zr[g + 1] = a1r + a3i  # a3 * (-i) = (a3i, -a3r)
-        zi[g + 1] = a1i - a3r
-        zr[g + 3] = a1r - a3i
-        zi[g + 3] = a1i + a3r
+        four_points(zr, zi, g, g + 1, g + 2, g + 3)
     h = 4
     while h < m:
         for g in range(0, m, 2 * h):
