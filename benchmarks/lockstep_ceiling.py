@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 from bowsim_core.model import config  # noqa: E402
 from bowsim_core.model.config import NON_NEGATIVE as NN  # noqa: E402
 from bowsim_core.model.headpass import head_pass  # noqa: E402
-from bowsim_core.model.rfft import REV, TW, four_points, rfft_rows  # noqa: E402
+from bowsim_core.model.rfft import REV, TW, butterfly, four_points, rfft_rows  # noqa: E402
 
 M = 128  # complex points: the transform of a B = 128 block update
 ROUNDS = 7
@@ -70,13 +70,7 @@ def lane_rfft(lanes: int):
                         a0 = ((g + j) * L) & NN
                         for lane in range(L):
                             a = (a0 + lane) & NN
-                            b = (a + h * L) & NN
-                            tr = wr * zr[b] - wi * zi[b]
-                            ti = wr * zi[b] + wi * zr[b]
-                            zr[b] = zr[a] - tr
-                            zi[b] = zi[a] - ti
-                            zr[a] = zr[a] + tr
-                            zi[a] = zi[a] + ti
+                            butterfly(zr, zi, a, (a + h * L) & NN, wr, wi)
                 h *= 2
             for k in range(1, M):
                 ka = (k * L) & NN

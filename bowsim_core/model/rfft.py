@@ -64,8 +64,8 @@ TW, REV = _tables(MAX_HALF)  # numba freezes them into the compiled code
 def four_points(zr, zi, i0, i1, i2, i3):
     """Stages h = 1 (w = 1) and h = 2 (w = 1, -i) of a DIT, in place, on the points i0 .. i3.
 
-    The first pass of `_dit` (i0 .. i3 = g .. g+3); benchmarks/lockstep_ceiling.py runs it on
-    lane-minor rows.
+    The first pass of `_dit` (i0 .. i3 = g .. g+3). benchmarks/lockstep_ceiling.py runs it and
+    `butterfly` on lane-minor rows.
     """
     a0r = zr[i0] + zr[i1]
     a0i = zi[i0] + zi[i1]
@@ -86,6 +86,19 @@ def four_points(zr, zi, i0, i1, i2, i3):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def butterfly(zr, zi, a, b, wr, wi):
+    """Radix-2 butterfly in place with twiddle w = wr + i wi: z[a], z[b] <- z[a] +- w z[b]."""
+    tr = wr * zr[b] - wi * zi[b]
+    ti = wr * zi[b] + wi * zr[b]
+    ur = zr[a]
+    ui = zi[a]
+    zr[b] = ur - tr
+    zi[b] = ui - ti
+    zr[a] = ur + tr
+    zi[a] = ui + ti
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def _dit(zr, zi, m):
     """In-place complex FFT (exponent -1) of length m >= 4 of bit-reversed input (zr, zi).
 
@@ -103,15 +116,7 @@ def _dit(zr, zi, m):
                 wr = TW[0, t]
                 wi = TW[1, t]
                 a = (g + j) & NON_NEGATIVE
-                b = (a + h) & NON_NEGATIVE
-                tr = wr * zr[b] - wi * zi[b]
-                ti = wr * zi[b] + wi * zr[b]
-                ur = zr[a]
-                ui = zi[a]
-                zr[b] = ur - tr
-                zi[b] = ui - ti
-                zr[a] = ur + tr
-                zi[a] = ui + ti
+                butterfly(zr, zi, a, (a + h) & NON_NEGATIVE, wr, wi)
         h *= 2
 
 
