@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 from bowsim_core.model import config  # noqa: E402
 from bowsim_core.model.config import NON_NEGATIVE as NN  # noqa: E402
 from bowsim_core.model.headpass import head_pass  # noqa: E402
-from bowsim_core.model.rfft import REV, TW, butterfly, four_points, rfft_rows  # noqa: E402
+from bowsim_core.model.rfft import REV, TW, first_pass, rfft_rows, stages  # noqa: E402
 
 M = 128  # complex points: the transform of a B = 128 block update
 ROUNDS = 7
@@ -41,8 +41,8 @@ LANE_COUNTS = (4, 8, 16)
 def lane_rfft(lanes: int):
     """A compiled rfft of 2M real samples on ``lanes`` lanes (sample s of lane l at s*L + l).
 
-    The same steps as `rfft_rows` (bit-reversed packing, a twiddle-free radix-4 first pass,
-    radix-2 stages, separation), each with the lane loop innermost and of constant length.
+    The same steps as `rfft_rows` (bit-reversed packing, the twiddle-free first pass, the
+    stages two per pass, separation), each with the lane loop innermost and of constant length.
     """
     L = lanes
 
@@ -56,22 +56,15 @@ def lane_rfft(lanes: int):
                     zr[(r + lane) & NN] = x[(s + lane) & NN]
                     zi[(r + lane) & NN] = x[(s + L + lane) & NN]
             for g in range(0, M, 4):  # stages h = 1, 2 in one twiddle-free pass, as rfft_rows
-                r0 = (g * L) & NN
                 for lane in range(L):
-                    i0 = (r0 + lane) & NN
-                    four_points(zr, zi, i0, (i0 + L) & NN, (i0 + 2 * L) & NN, (i0 + 3 * L) & NN)
-            h = 4
-            while h < M:
-                for g in range(0, M, 2 * h):
-                    for j in range(h):
-                        t = (h + j) & NN
-                        wr = TW[0, t]
-                        wi = TW[1, t]
-                        a0 = ((g + j) * L) & NN
-                        for lane in range(L):
-                            a = (a0 + lane) & NN
-                            butterfly(zr, zi, a, (a + h * L) & NN, wr, wi)
-                h *= 2
+                    i0 = (g * L + lane) & NN
+                    i1 = (i0 + L) & NN
+                    i2 = (i1 + L) & NN
+                    i3 = (i2 + L) & NN
+                    (zr[i0], zi[i0], zr[i1], zi[i1], zr[i2], zi[i2], zr[i3],
+                     zi[i3]) = first_pass(zr[i0], zi[i0], zr[i1], zi[i1], zr[i2], zi[i2],
+                                          zr[i3], zi[i3])
+            stages(zr, zi, M, L)
             for k in range(1, M):
                 ka = (k * L) & NN
                 kb = ((M - k) * L) & NN

@@ -190,16 +190,20 @@ def _segment_spectrum(ci, fdl, hist, nh, c, m, z):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
-def _block_update(ci, parts, fdl, outbuf, hist, nh, c, n):
-    """At a block start n (n % B == 0): push S_{m0-1}, then the tail output of block m0."""
+def _block_update(ci, parts, fdl, outbuf, hist, nh, c, n, z, acc):
+    """At a block start n (n % B == 0): push S_{m0-1}, then the tail output of block m0.
+
+    ``z`` (2, >= B) and ``acc`` (2, >= B + 1) are scratch arrays.
+    """
     block = ci[c, C_BLOCK]
     n_part = ci[c, C_N_PART]
     m0 = n // block
     nb = block + 1
-    z = np.empty((2, block))  # the FFTs' scratch
     _segment_spectrum(ci, fdl, hist, nh, c, m0 - 1, z)
     size = ci[c, C_FDL_SIZE]
-    acc = np.zeros((2, nb))
+    for k in range(nb):
+        acc[0, k] = 0.0
+        acc[1, k] = 0.0
     p_first, ps, fs = ci[c, C_P_FIRST], ci[c, C_PART_START], ci[c, C_FDL_START]
     for j in range(n_part):
         # split real/imaginary rows, indices masked non-negative: the multiply-accumulate
@@ -244,9 +248,14 @@ def _block_updates(ci, parts, fdl, outbuf, hist, nh, n):
     `_min_block`. It is kept out of line on purpose: a call into the FFT code inside the
     per-step loop body would stop LLVM from vectorising the direct sums.
     """
+    b_max = 0
+    for c in range(ci.shape[0]):
+        b_max = max(b_max, ci[c, C_BLOCK])
+    z = np.empty((2, b_max))  # the FFTs' scratch and the spectra's sum, shared by the
+    acc = np.empty((2, b_max + 1))  # convolvers: two allocations a call, not two a convolver
     for c in range(ci.shape[0]):
         if ci[c, C_N_PART] > 0 and (n & (ci[c, C_BLOCK] - 1)) == 0:
-            _block_update(ci, parts, fdl, outbuf, hist, nh, c, n)
+            _block_update(ci, parts, fdl, outbuf, hist, nh, c, n, z, acc)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)

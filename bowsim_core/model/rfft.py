@@ -8,8 +8,9 @@ docs/modules.md).
 
 A real transform of size N = 2m packs the even and odd samples into one complex sequence of
 length m (z[q] = x[2q] + i x[2q+1]), transforms it by an iterative radix-2 decimation in time
-(input in bit-reversed order, the first two stages as one twiddle-free radix-4 pass), and
-separates the two halves' spectra with the twiddles W_N^k = exp(-2 pi i k / N):
+(input gathered in bit-reversed order straight into the first two stages, one twiddle-free
+radix-4 pass; the later stages two per pass), and separates the two halves' spectra with the
+twiddles W_N^k = exp(-2 pi i k / N):
 
     X[k] = E[k] + W_N^k O[k],  E[k] = (Z[k] + Z*[m-k]) / 2,  O[k] = -i (Z[k] - Z*[m-k]) / 2.
 
@@ -61,63 +62,120 @@ TW, REV = _tables(MAX_HALF)  # numba freezes them into the compiled code
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def four_points(zr, zi, i0, i1, i2, i3):
-    """Stages h = 1 (w = 1) and h = 2 (w = 1, -i) of a DIT, in place, on the points i0 .. i3.
+def first_pass(p0r, p0i, p1r, p1i, p2r, p2i, p3r, p3i):
+    """Stages h = 1 (w = 1) and h = 2 (w = 1, -i) of a DIT on four points p0 .. p3 (re, im).
 
-    The first pass of `_dit` (i0 .. i3 = g .. g+3). benchmarks/lockstep_ceiling.py runs it and
-    `butterfly` on lane-minor rows.
+    Returns the four results as (re, im) x 4. The transforms gather their bit-reversed input
+    straight into it; benchmarks/lockstep_ceiling.py runs it on lane-minor rows.
     """
-    a0r = zr[i0] + zr[i1]
-    a0i = zi[i0] + zi[i1]
-    a1r = zr[i0] - zr[i1]
-    a1i = zi[i0] - zi[i1]
-    a2r = zr[i2] + zr[i3]
-    a2i = zi[i2] + zi[i3]
-    a3r = zr[i2] - zr[i3]
-    a3i = zi[i2] - zi[i3]
-    zr[i0] = a0r + a2r
-    zi[i0] = a0i + a2i
-    zr[i2] = a0r - a2r
-    zi[i2] = a0i - a2i
-    zr[i1] = a1r + a3i  # a3 * (-i) = (a3i, -a3r)
-    zi[i1] = a1i - a3r
-    zr[i3] = a1r - a3i
-    zi[i3] = a1i + a3r
+    a0r = p0r + p1r
+    a0i = p0i + p1i
+    a1r = p0r - p1r
+    a1i = p0i - p1i
+    a2r = p2r + p3r
+    a2i = p2i + p3i
+    a3r = p2r - p3r
+    a3i = p2i - p3i
+    return (a0r + a2r, a0i + a2i,
+            a1r + a3i, a1i - a3r,  # a3 * (-i) = (a3i, -a3r)
+            a0r - a2r, a0i - a2i,
+            a1r - a3i, a1i + a3r)
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _bfly(ar, ai, br, bi, wr, wi):
+    """Radix-2 butterfly (a + w b, a - w b) with twiddle w = wr + i wi, as (re, im, re, im)."""
+    tr = wr * br - wi * bi
+    ti = wr * bi + wi * br
+    return ar + tr, ai + ti, ar - tr, ai - ti
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
 def butterfly(zr, zi, a, b, wr, wi):
-    """Radix-2 butterfly in place with twiddle w = wr + i wi: z[a], z[b] <- z[a] +- w z[b]."""
-    tr = wr * zr[b] - wi * zi[b]
-    ti = wr * zi[b] + wi * zr[b]
-    ur = zr[a]
-    ui = zi[a]
-    zr[b] = ur - tr
-    zi[b] = ui - ti
-    zr[a] = ur + tr
-    zi[a] = ui + ti
+    """Radix-2 butterfly in place: z[a], z[b] <- z[a] +- w z[b] (`_bfly`)."""
+    zr[a], zi[a], zr[b], zi[b] = _bfly(zr[a], zi[a], zr[b], zi[b], wr, wi)
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def _dit(zr, zi, m):
-    """In-place complex FFT (exponent -1) of length m >= 4 of bit-reversed input (zr, zi).
+def _pass_pair(zr, zi, m, h, lanes):
+    """Radix-2 stages h and 2h in one pass: each four points h apart stay in registers.
 
-    Every index is masked non-negative (`bowsim_core.model.config.NON_NEGATIVE`), so LLVM
-    vectorises the butterflies.
+    Point q of lane l is at q * lanes + l (the transforms: one lane).
     """
-    for g in range(0, m, 4):
-        g &= NON_NEGATIVE
-        four_points(zr, zi, g, g + 1, g + 2, g + 3)
+    hl = h * lanes
+    for g in range(0, m, 4 * h):
+        for j in range(h):
+            t1 = (h + j) & NON_NEGATIVE  # W_2h^j
+            t2 = (2 * h + j) & NON_NEGATIVE  # W_4h^j
+            t3 = (t2 + h) & NON_NEGATIVE  # W_4h^(j+h)
+            for lane in range(lanes):
+                i0 = ((g + j) * lanes + lane) & NON_NEGATIVE
+                i1 = (i0 + hl) & NON_NEGATIVE
+                i2 = (i1 + hl) & NON_NEGATIVE
+                i3 = (i2 + hl) & NON_NEGATIVE
+                y0r, y0i, y1r, y1i = _bfly(zr[i0], zi[i0], zr[i1], zi[i1], TW[0, t1], TW[1, t1])
+                y2r, y2i, y3r, y3i = _bfly(zr[i2], zi[i2], zr[i3], zi[i3], TW[0, t1], TW[1, t1])
+                zr[i0], zi[i0], zr[i2], zi[i2] = _bfly(y0r, y0i, y2r, y2i, TW[0, t2], TW[1, t2])
+                zr[i1], zi[i1], zr[i3], zi[i3] = _bfly(y1r, y1i, y3r, y3i, TW[0, t3], TW[1, t3])
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def stages(zr, zi, m, lanes):
+    """Stages h = 4, 8, .. m/2 of an in-place complex FFT (exponent -1) of length m >= 4.
+
+    After `first_pass` on every four points of the bit-reversed input; point q of lane l at
+    q * lanes + l (the transforms call it with one lane; benchmarks/lockstep_ceiling.py with
+    lanes side by side). The stages run two per pass (`_pass_pair`), half the passes over the
+    data for the same arithmetic. The pairs h = 4, 8 and 16, 32 are compiled for that h: LLVM's
+    vector loops take 8 doubles or more per iteration here, so on inner loops of 4 or 16 they
+    would never or hardly run, and the loop code around them cost more than the butterflies.
+    Every index is masked non-negative (`bowsim_core.model.config.NON_NEGATIVE`), so LLVM
+    vectorises the longer stages.
+    """
     h = 4
-    while h < m:
+    if m >= 16:
+        _pass_pair(zr, zi, m, 4, lanes)
+        h = 16
+    if m >= 64:
+        _pass_pair(zr, zi, m, 16, lanes)
+        h = 64
+    while 4 * h <= m:
+        _pass_pair(zr, zi, m, h, lanes)
+        h *= 4
+    if h < m:  # an odd number of stages: the last one alone
         for g in range(0, m, 2 * h):
             for j in range(h):
                 t = (h + j) & NON_NEGATIVE
-                wr = TW[0, t]
-                wi = TW[1, t]
-                a = (g + j) & NON_NEGATIVE
-                butterfly(zr, zi, a, (a + h) & NON_NEGATIVE, wr, wi)
-        h *= 2
+                for lane in range(lanes):
+                    a = ((g + j) * lanes + lane) & NON_NEGATIVE
+                    butterfly(zr, zi, a, (a + h * lanes) & NON_NEGATIVE, TW[0, t], TW[1, t])
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _store4(zr, zi, g, v):
+    """Store the four results of `first_pass` at points g .. g+3."""
+    g &= NON_NEGATIVE
+    zr[g], zi[g], zr[g + 1], zi[g + 1], zr[g + 2], zi[g + 2], zr[g + 3], zi[g + 3] = v
+
+
+@numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
+def _inverse_pack(spec, m, k):
+    """Point k of the packed conjugate conj(E[k] + i O[k]) of spectrum rows ``spec`` (N = 2m)."""
+    k &= NON_NEGATIVE
+    mk = (m - k) & NON_NEGATIVE
+    ar = spec[0, k]
+    ai = spec[1, k]
+    br = spec[0, mk]
+    bi = -spec[1, mk]
+    er = 0.5 * (ar + br)
+    ei = 0.5 * (ai + bi)
+    dr = 0.5 * (ar - br)
+    di = 0.5 * (ai - bi)
+    wr = TW[0, m + k]
+    wi = -TW[1, m + k]  # W_N^-k
+    o_r = dr * wr - di * wi
+    o_i = dr * wi + di * wr
+    return er - o_i, -(ei + o_r)  # the forward transform of the conjugate
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH)
@@ -129,12 +187,14 @@ def rfft_rows(x, x0, m, z, out, o0):
     """
     zr = z[0]
     zi = z[1]
-    for q in range(m):
-        r = REV[m + q] & NON_NEGATIVE
-        xq = (x0 + 2 * q) & NON_NEGATIVE
-        zr[r] = x[xq]
-        zi[r] = x[xq + 1]
-    _dit(zr, zi, m)
+    for g in range(0, m, 4):  # z[r] = x[2q] + i x[2q+1] at r = rev(q), i.e. q = rev(r)
+        q0 = (x0 + 2 * REV[m + g]) & NON_NEGATIVE
+        q1 = (x0 + 2 * REV[m + g + 1]) & NON_NEGATIVE
+        q2 = (x0 + 2 * REV[m + g + 2]) & NON_NEGATIVE
+        q3 = (x0 + 2 * REV[m + g + 3]) & NON_NEGATIVE
+        _store4(zr, zi, g, first_pass(x[q0], x[q0 + 1], x[q1], x[q1 + 1], x[q2], x[q2 + 1],
+                                      x[q3], x[q3 + 1]))
+    stages(zr, zi, m, 1)
     out[0, o0] = zr[0] + zi[0]
     out[1, o0] = 0.0
     out[0, o0 + m] = zr[0] - zi[0]
@@ -166,24 +226,13 @@ def irfft_rows(spec, m, z, y, y0, q0):
     """
     zr = z[0]
     zi = z[1]
-    for k in range(m):
-        mk = (m - k) & NON_NEGATIVE
-        ar = spec[0, k]
-        ai = spec[1, k]
-        br = spec[0, mk]
-        bi = -spec[1, mk]
-        er = 0.5 * (ar + br)
-        ei = 0.5 * (ai + bi)
-        dr = 0.5 * (ar - br)
-        di = 0.5 * (ai - bi)
-        wr = TW[0, m + k]
-        wi = -TW[1, m + k]  # W_N^-k
-        o_r = dr * wr - di * wi
-        o_i = dr * wi + di * wr
-        r = REV[m + k] & NON_NEGATIVE
-        zr[r] = er - o_i  # conj(E + i O): the forward transform of the conjugate
-        zi[r] = -(ei + o_r)
-    _dit(zr, zi, m)
+    for g in range(0, m, 4):  # the conjugate's pack at bit-reversed points r = rev(k)
+        p0r, p0i = _inverse_pack(spec, m, REV[m + g])
+        p1r, p1i = _inverse_pack(spec, m, REV[m + g + 1])
+        p2r, p2i = _inverse_pack(spec, m, REV[m + g + 2])
+        p3r, p3i = _inverse_pack(spec, m, REV[m + g + 3])
+        _store4(zr, zi, g, first_pass(p0r, p0i, p1r, p1i, p2r, p2i, p3r, p3i))
+    stages(zr, zi, m, 1)
     s = 1.0 / m
     for q in range(q0, m):
         yq = (y0 + 2 * (q - q0)) & NON_NEGATIVE
