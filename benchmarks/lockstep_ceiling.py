@@ -11,7 +11,7 @@ interleaved rounds in one process:
 * the per-cell head pass (`bowsim_core.model.headpass.head_pass`, 209 taps) against this core's
   peak of fused multiply-adds (16 independent chains), per multiply-add of 4-wide vectors.
 
-Prints one JSON object. ``python benchmarks/lockstep_ceiling.py``; about 1 min (compiles).
+Prints one JSON object. ``python benchmarks/lockstep_ceiling.py``; a few seconds.
 """
 
 from __future__ import annotations
@@ -41,29 +41,28 @@ LANE_COUNTS = (4, 8, 16)
 def lane_rfft(lanes: int):
     """A compiled rfft of 2M real samples on ``lanes`` lanes (sample s of lane l at s*L + l).
 
-    The same steps as `rfft_rows` (bit-reversed packing, the twiddle-free first pass, the
-    stages two per pass, separation), each with the lane loop innermost and of constant length.
+    The same steps as `rfft_rows` (the bit-reversed gather into the twiddle-free first pass,
+    the stages two per pass, the separation but for bins 0 and M), each with the lane loop
+    innermost and of constant length.
     """
     L = lanes
 
     @numba.njit(fastmath=config.FASTMATH)
     def run(x, zr, zi, out_r, out_i, reps):
         for _ in range(reps):
-            for q in range(M):
-                r = (REV[M + q] * L) & NN
-                s = (2 * q * L) & NN
+            for g in range(0, M, 4):  # the bit-reversed gather into the first pass, as rfft_rows
                 for lane in range(L):
-                    zr[(r + lane) & NN] = x[(s + lane) & NN]
-                    zi[(r + lane) & NN] = x[(s + L + lane) & NN]
-            for g in range(0, M, 4):  # stages h = 1, 2 in one twiddle-free pass, as rfft_rows
-                for lane in range(L):
+                    q0 = (2 * REV[M + g] * L + lane) & NN
+                    q1 = (2 * REV[M + g + 1] * L + lane) & NN
+                    q2 = (2 * REV[M + g + 2] * L + lane) & NN
+                    q3 = (2 * REV[M + g + 3] * L + lane) & NN
                     i0 = (g * L + lane) & NN
                     i1 = (i0 + L) & NN
                     i2 = (i1 + L) & NN
                     i3 = (i2 + L) & NN
                     (zr[i0], zi[i0], zr[i1], zi[i1], zr[i2], zi[i2], zr[i3],
-                     zi[i3]) = first_pass(zr[i0], zi[i0], zr[i1], zi[i1], zr[i2], zi[i2],
-                                          zr[i3], zi[i3])
+                     zi[i3]) = first_pass(x[q0], x[q0 + L], x[q1], x[q1 + L], x[q2], x[q2 + L],
+                                          x[q3], x[q3 + L])
             stages(zr, zi, M, L)
             for k in range(1, M):
                 ka = (k * L) & NN
