@@ -249,8 +249,9 @@ def _block_updates(ci, parts, fdl, outbuf, hist, nh, n):
     per-step loop body would stop LLVM from vectorising the direct sums.
     """
     b_max = 0
-    for c in range(ci.shape[0]):
-        b_max = max(b_max, ci[c, C_BLOCK])
+    for c in range(ci.shape[0]):  # the largest block with partitions (a direct-only
+        if ci[c, C_N_PART] > 0:  # convolver's C_BLOCK spans its whole kernel)
+            b_max = max(b_max, ci[c, C_BLOCK])
     z = np.empty((2, b_max))  # the FFTs' scratch and the spectra's sum, shared by the
     acc = np.empty((2, b_max + 1))  # convolvers: two allocations a call, not two a convolver
     for c in range(ci.shape[0]):

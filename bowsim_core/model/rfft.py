@@ -91,7 +91,7 @@ def _bfly(ar, ai, br, bi, wr, wi):
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
-def butterfly(zr, zi, a, b, wr, wi):
+def _butterfly(zr, zi, a, b, wr, wi):
     """Radix-2 butterfly in place: z[a], z[b] <- z[a] +- w z[b] (`_bfly`)."""
     zr[a], zi[a], zr[b], zi[b] = _bfly(zr[a], zi[a], zr[b], zi[b], wr, wi)
 
@@ -148,7 +148,7 @@ def stages(zr, zi, m, lanes):
                 t = (h + j) & NON_NEGATIVE
                 for lane in range(lanes):
                     a = ((g + j) * lanes + lane) & NON_NEGATIVE
-                    butterfly(zr, zi, a, (a + h * lanes) & NON_NEGATIVE, TW[0, t], TW[1, t])
+                    _butterfly(zr, zi, a, (a + h * lanes) & NON_NEGATIVE, TW[0, t], TW[1, t])
 
 
 @numba.njit(cache=True, fastmath=config.FASTMATH, inline="always")
